@@ -1,0 +1,101 @@
+# python -m experiments.run --config experiments/configs/mia.py:baseline --workdir runs/baseline
+"""MIA agent configs: the paper's baseline, the Figure 3B ablations and the Figure 4 size presets.
+
+Widths the paper states: ResNet strides (1, 1, 2, 2), 20 3x3 convs, 24x18x512 output; MMT 4 layers,
+8 heads, 512; memory 2x1024 LSTM; language policy 4 layers, 8 heads, 256; vocab 4000.
+Widths it does not state were chosen here to land on its parameter counts (within 10%):
+ResNet stage channels (32, 64, 128, 320) then a 1x1 projection to 512; movement LSTM 1024;
+head MLPs one hidden layer of 512; action embeddings 32; ternary LSTM 128; CR discriminator
+one hidden layer of 512. The flat agent (66M in the paper vs 57M) has no movement LSTM; to
+match its count its memory LSTM is 2x1472 (the paper does not say where its extra parameters
+are). Size presets scale the MMT / memory / ResNet widths.
+"""
+from __future__ import annotations
+
+import ml_collections
+
+VARIANTS = ('baseline', 'no_vision', 'no_language', 'no_cr', 'flat', 'low_res', 'size_5m',
+            'size_16m', 'size_56m', 'size_121m', 'tiny', 'gpu')
+
+
+def _model():
+  return ml_collections.ConfigDict(dict(
+      use_vision=True, use_language=True, use_cr=True, hierarchical=True,
+      vision_channels=(32, 64, 128, 320), vision_strides=(1, 1, 2, 2), vision_blocks=2,
+      width=512, mmt_layers=4, mmt_heads=8, mlp_ratio=4,
+      memory_sizes=(1024, 1024), move_lstm=1024,
+      head_hidden=(512,), action_embed=32, ternary_lstm=128,
+      lang_width=256, lang_layers=4, lang_heads=8,
+      cr_hidden=(512,),
+  ))
+
+
+def _base():
+  c = ml_collections.ConfigDict()
+  c.variant = 'baseline'
+  c.model = _model()
+  c.loss = ml_collections.ConfigDict(dict(
+      move_noop=1.0, move=1.0, look=1.0, rotate=1.0, push_pull=1.0, grab=1.0,
+      text_noop=1.0, text=1.0, cr=1.0))
+  c.train = ml_collections.ConfigDict(dict(
+      steps=100_000, batch_size=32, unroll=16, lr=3e-4, warmup=1_000, decay='cosine',
+      end_lr_frac=0.1, weight_decay=0.01, clip=1.0, b1=0.9, b2=0.95, bf16=True, grad_accum=1,
+      carry_state=False, burn_in=0, ckpt_every=2_000, keep=3, log_every=100, val_every=2_000,
+      val_batches=8, seed=0, async_ckpt=True))
+  c.data = ml_collections.ConfigDict(dict(
+      source='disk', env='default', episodes=10_000, val_episodes=200, fraction=1.0,
+      include_drum=False, include_clear=False, seed=0))
+  c.eval = ml_collections.ConfigDict(dict(
+      probes=('go', 'lift', 'position', 'color', 'count', 'exist'), episodes=100, batch_size=32))
+  return c
+
+
+def _scale(c, channels, width, heads, memory, move, lang_width, lang_layers, cr, hidden):
+  m = c.model
+  m.vision_channels, m.width, m.mmt_heads = channels, width, heads
+  m.memory_sizes, m.move_lstm = memory, move
+  m.lang_width, m.lang_layers, m.cr_hidden, m.head_hidden = lang_width, lang_layers, cr, hidden
+  return c
+
+
+def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
+  """`arg` names a variant (see VARIANTS); default 'baseline'."""
+  arg = arg or 'baseline'
+  if arg not in VARIANTS:
+    raise ValueError(f'unknown mia config variant {arg!r}; valid variants: {", ".join(VARIANTS)}')
+  c = _base()
+  c.variant = arg
+  m = c.model
+  if arg == 'no_vision':
+    m.use_vision = False
+  elif arg == 'no_language':
+    m.use_language = False
+  elif arg == 'no_cr':
+    m.use_cr = False
+  elif arg == 'flat':
+    m.hierarchical = False
+    m.memory_sizes = (1472, 1472)
+  elif arg == 'low_res':
+    m.vision_strides = (2, 2, 2, 2)  # 96x72 -> 6x5
+  elif arg == 'size_5m':
+    _scale(c, (16, 32, 64, 96), 128, 4, (256, 256), 192, 128, 2, (128,), (128,))
+  elif arg == 'size_16m':
+    _scale(c, (24, 48, 96, 192), 256, 8, (512, 512), 384, 192, 2, (256,), (256,))
+  elif arg == 'size_121m':
+    _scale(c, (48, 96, 192, 448), 768, 12, (1536, 1536), 1536, 384, 4, (768,), (768,))
+  elif arg == 'tiny':
+    _scale(c, (4, 8, 8, 16), 32, 2, (64,), 32, 32, 1, (32,), (32,))
+    m.vision_strides = (2, 2, 2, 2)
+    m.vision_blocks = 1
+    m.mmt_layers = 1
+    m.action_embed, m.ternary_lstm = 8, 16
+    c.train.update(steps=200, batch_size=4, unroll=4, lr=1e-3, warmup=20, bf16=False,
+                   ckpt_every=100, keep=2, log_every=20, val_every=100, val_batches=2)
+    c.data.update(env='tiny', episodes=16, val_episodes=4)
+    c.eval.update(episodes=4, batch_size=4)
+  elif arg == 'gpu':
+    # Baseline-sized, bf16, sized to train well within ~30 min on one H100.
+    c.train.update(steps=3_000, batch_size=32, unroll=16, warmup=200, ckpt_every=1_000,
+                   log_every=50, val_every=500)
+    c.data.update(env='tiny', episodes=2_000, val_episodes=50)
+  return c

@@ -1,0 +1,91 @@
+"""Stage 3: score the trained agent on the probe tasks, beside the expert and a random policy.
+
+  python -m experiments.evaluate --workdir runs/tiny
+
+Loads the latest checkpoint of WORKDIR, runs `eval.episodes` episodes of each of `eval.probes`
+(vmapped batches of `eval.batch_size`) for the agent, the scripted expert and a random policy,
+writes WORKDIR/eval/{results.json,results.md,results.csv,probes.png} and GIFs of one agent and one
+expert episode per probe (the first `eval.videos` probes) under WORKDIR/videos.
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import jax
+from absl import app, flags
+
+from experiments import common
+from experiments.train import env_config
+
+
+def load_params(cfg, workdir: str):
+  from mia_jax.checkpoint import Checkpointer
+  from mia_jax.train_step import create_train_state
+  ckpt = Checkpointer(os.path.join(workdir, 'ckpt'), 1, cfg.train.keep, use_async=False)
+  step = ckpt.latest_step()
+  if step is None:
+    raise SystemExit(f'error: no checkpoint in {workdir}/ckpt; train first '
+                     f'(python -m experiments.train --workdir {workdir})')
+  template = create_train_state(cfg, jax.random.key(0))
+  state, meta = ckpt.restore(template)
+  ckpt.close()
+  return state.params, int(meta['step'])
+
+
+def agent_policy(cfg, params):
+  import mia_jax
+  from playhouse_mjx import evaluate as ev
+  init_carry, act = mia_jax.make_actor(cfg)
+  greedy = bool(cfg.eval.get('greedy', False))
+  batched = jax.vmap(lambda p, c, o, k: act(p, c, o, k, greedy), in_axes=(None, 0, 0, 0))
+
+  def act_fn(p, carry, obs, key):
+    return batched(p, carry, obs, jax.random.split(key, obs['text'].shape[0]))
+  return ev.agent_policy(act_fn, params, init_carry)
+
+
+def run(cfg, workdir: str, baselines: bool = True) -> dict:
+  import mia_jax
+  from playhouse_mjx import evaluate as ev
+  from experiments import videos
+  e = cfg.eval
+  out = os.path.join(workdir, 'eval')
+  os.makedirs(out, exist_ok=True)
+  params, step = load_params(cfg, workdir)
+  ecfg = env_config(cfg)
+  key = jax.random.key(int(e.get('seed', 1234)))
+  probes = tuple(e.probes)
+  results = {}
+  policies = {'agent': agent_policy(cfg, params)}
+  if baselines:
+    policies['expert'] = ev.expert_policy()
+    policies['random'] = ev.random_policy()
+  for name, pol in policies.items():
+    print(f'evaluating {name} on {", ".join(probes)} ({e.episodes} episodes each)')
+    results[name] = ev.evaluate(pol, probes, e.episodes, key, e.batch_size, ecfg)
+  results['info'] = {'step': step, 'params': int(mia_jax.count_parameters(cfg)),
+                     'variant': cfg.variant, 'episodes': int(e.episodes),
+                     'device': str(jax.devices()[0].device_kind)}
+  with open(os.path.join(out, 'results.json'), 'w') as f:
+    json.dump(results, f, indent=2)
+  ev.write_report(results['agent'], out, title=f'agent {cfg.variant} step {step}')
+  vids = []
+  for probe in probes[:int(e.get('videos', 2))]:
+    for name in ('agent', 'expert'):
+      if name in policies:
+        vids.append(videos.record_probe(policies[name], probe, ecfg,
+                                        os.path.join(workdir, 'videos', f'{name}_{probe}.gif')))
+  return {'step': step, 'mean_agent': sum(r['success'] for r in results['agent'].values()) / len(probes),
+          'videos': len(vids)}
+
+
+def main(argv):
+  del argv
+  cfg = common.resolve_config(flags.FLAGS.config, flags.FLAGS.workdir, flags.FLAGS.overwrite)
+  print(run(cfg, flags.FLAGS.workdir))
+
+
+if __name__ == '__main__':
+  common.define_flags()
+  app.run(main)

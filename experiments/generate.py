@@ -1,0 +1,52 @@
+"""Stage 1: write the run's expert demonstration sets (train + validation) to disk.
+
+  python -m experiments.generate --config experiments/configs/mia.py:tiny --workdir runs/tiny
+
+Skipped for `data.source='stream'` (the expert generates batches on the device during training).
+Data go to `data.dir` when set (share one set between runs, e.g. the scaling grid), else to
+`WORKDIR/data`. An interrupted generation continues where it stopped when rerun.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+from absl import app, flags
+
+from experiments import common
+
+
+def data_dirs(cfg, workdir: str) -> tuple[str, str]:
+  root = cfg.data.get('dir', '') or os.path.join(workdir, 'data')
+  return os.path.join(root, 'train'), os.path.join(root, 'val')
+
+
+def run(cfg, workdir: str) -> dict:
+  from playhouse_mjx.datasets import generate as gen
+  d = cfg.data
+  if d.source == 'stream':
+    return {'skipped': 'stream'}
+  train_dir, val_dir = data_dirs(cfg, workdir)
+  common_args = ['--env', d.env, '--batch', str(d.get('gen_batch', 8))]
+  if d.include_drum:
+    common_args.append('--drum')
+  if d.include_clear:
+    common_args.append('--clear')
+  if d.get('episode_steps', 0):
+    common_args += ['--episode-steps', str(d.episode_steps)]
+  for out, n, seed in ((train_dir, d.episodes, d.seed), (val_dir, d.val_episodes, d.seed + 10_007)):
+    rc = gen.main(['--out', out, '--episodes', str(n), '--seed', str(seed)] + common_args)
+    if rc:
+      raise SystemExit(f'error: generating {out} failed (exit {rc}); see the message above')
+  return {'train': train_dir, 'val': val_dir, 'episodes': int(d.episodes)}
+
+
+def main(argv):
+  del argv
+  cfg = common.resolve_config(flags.FLAGS.config, flags.FLAGS.workdir, flags.FLAGS.overwrite)
+  print(run(cfg, flags.FLAGS.workdir))
+
+
+if __name__ == '__main__':
+  common.define_flags()
+  app.run(main)

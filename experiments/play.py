@@ -1,0 +1,98 @@
+"""Play the Playhouse in a browser: be the setter (score a solver) or the solver (demonstrate).
+
+  python -m experiments.play                         # setter mode, tiny house, expert solver
+  python -m experiments.play --checkpoint WORKDIR    # setter mode against a trained agent
+  python -m experiments.play --mode solver           # a scripted setter instructs you
+  open http://127.0.0.1:PORT/?role=solver in a second tab (setter mode) to play both roles
+
+Serves on loopback by default and prints the address. Sessions go to --out DIR/<session id>/
+(episodes as a TFDS/RLDS dataset, judgements.jsonl); /summary shows success rates by prompt kind
+with Wilson 95% intervals. Everything is compiled once at start (the page says 'compiling...').
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import datetime
+import logging
+import os
+import secrets
+import signal
+import sys
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+  p = argparse.ArgumentParser(prog='python -m experiments.play', description=__doc__.split('\n')[0])
+  p.add_argument('--checkpoint', default=None, help='run workdir of a trained agent (config.json + '
+                 'checkpoints); the agent plays the solver. Default: the scripted expert')
+  p.add_argument('--port', type=int, default=8765, help='TCP port (0 = any free port)')
+  p.add_argument('--host', default='127.0.0.1', help='address to listen on (loopback by default)')
+  p.add_argument('--out', default='play_sessions', help='directory for session recordings')
+  p.add_argument('--env', default='tiny', choices=('tiny', 'default', 'fake'),
+                 help="house config ('fake': the tests' stand-in env, no house)")
+  p.add_argument('--mode', default='setter', choices=('setter', 'solver'),
+                 help='setter: you instruct, the agent/expert solves; solver: you play')
+  p.add_argument('--seed', type=int, default=0, help='seed of the houses (episode i uses fold_in(seed, i))')
+  p.add_argument('--hz', type=float, default=15.0, help='steps per second (the contract: 15)')
+  p.add_argument('--third-person-hz', type=float, default=4.0, help='max rate of the third-person view')
+  a = p.parse_args(argv)
+  if not 0 <= a.port <= 65535:
+    p.error(f'--port {a.port}: must be in 0..65535')
+  if not 0.5 <= a.hz <= 60:
+    p.error(f'--hz {a.hz}: must be in [0.5, 60]')
+  if a.third_person_hz <= 0:
+    p.error(f'--third-person-hz {a.third_person_hz}: must be > 0')
+  return a
+
+
+async def serve(args) -> None:
+  from aiohttp import web  # pylint: disable=g-import-not-at-top
+  from experiments.play_app import backend as backend_lib  # pylint: disable=g-import-not-at-top
+  from experiments.play_app import recorder as recorder_lib  # pylint: disable=g-import-not-at-top
+  from experiments.play_app import server  # pylint: disable=g-import-not-at-top
+  from experiments.play_app import session as session_lib  # pylint: disable=g-import-not-at-top
+
+  solver = 'agent' if args.checkpoint else ('human' if args.mode == 'solver' else 'expert')
+  try:
+    backend = backend_lib.Backend(args.env, solver, args.checkpoint)
+  except backend_lib.PlayError as e:
+    raise SystemExit(f'error: {e}') from e
+  os.makedirs(args.out, exist_ok=True)
+  sid = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%d-%H%M%S-') + secrets.token_hex(2)
+  rec = recorder_lib.SessionRecorder(args.out, sid, {
+      'mode': args.mode, 'env': args.env, 'solver': backend.solver_name, 'seed': args.seed,
+      'checkpoint': args.checkpoint, 'argv': sys.argv})
+  sess = session_lib.Session(backend, args.mode, rec, seed=args.seed)
+  app = server.make_app(sess, os.path.abspath(args.out), args.hz, args.third_person_hz)
+  runner = web.AppRunner(app, handle_signals=False)
+  await runner.setup()
+  site = web.TCPSite(runner, args.host, args.port)
+  await site.start()
+  port = site._server.sockets[0].getsockname()[1]  # pylint: disable=protected-access
+  host = f'[{args.host}]' if ':' in args.host else args.host
+  if args.host not in ('127.0.0.1', 'localhost', '::1'):
+    print(f'warning: listening on {args.host}, reachable beyond this machine', flush=True)
+  print(f'serving on http://{host}:{port}/  (mode {args.mode}, env {args.env}, solver '
+        f'{backend.solver_name}; session {rec.dir}; compiling...)', flush=True)
+  stop = asyncio.Event()
+  loop = asyncio.get_running_loop()
+  for sig in (signal.SIGINT, signal.SIGTERM):
+    try:
+      loop.add_signal_handler(sig, stop.set)
+    except NotImplementedError:
+      pass
+  await stop.wait()
+  print('stopping: saving the episode in progress...', flush=True)
+  await runner.cleanup()
+  print(f'saved under {rec.dir}', flush=True)
+
+
+def main(argv=None) -> None:
+  args = parse_args(argv)
+  logging.basicConfig(level=logging.INFO, format='%(asctime)s %(name)s %(message)s')
+  logging.getLogger('aiohttp.access').setLevel(logging.WARNING)
+  asyncio.run(serve(args))
+
+
+if __name__ == '__main__':
+  main()

@@ -1,0 +1,154 @@
+"""Sessions on disk: RLDS/TFDS episodes, a judgements file, and Wilson-interval summaries.
+
+Layout of one session, `OUT/<session id>/`:
+  session.json        mode, env, solver, checkpoint, start time
+  episodes/           a `mia_playhouse` TFDS dataset (RLDS layout, ArrayRecord, one shard per
+                      episode), readable by `datasets.writer.open_dataset` and the training
+                      `Loader`, so human sessions mix into training like generated data
+  judgements.jsonl    one JSON line per interaction the human setter marked (appended and fsynced
+                      at once, so a dropped connection loses nothing already marked)
+`summarize(OUT)` reads every session's judgements: success rate per prompt kind with Wilson 95%
+intervals (the page `/summary` shows it).
+"""
+from __future__ import annotations
+
+import glob
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+from playhouse_mjx import specs
+
+JUDGEMENTS = 'judgements.jsonl'
+EPISODES = 'episodes'
+
+
+def privileged(state) -> dict:
+  """The per-step privileged dict of the dataset format (datasets/features.PRIVILEGED_SPEC)."""
+  s, g = state.solver, state.game
+  return {'solver_pos': np.asarray(s.pos, np.float32), 'solver_yaw': np.asarray(s.yaw, np.float32),
+          'solver_pitch': np.asarray(s.pitch, np.float32), 'held': np.asarray(s.held, np.int32),
+          'prompt': np.asarray(g.prompt, np.int32), 'n_instr': np.asarray(g.n_instr, np.int32),
+          'n_success': np.asarray(g.n_success, np.int32), 'success': np.asarray(g.success, bool),
+          'reward': np.asarray(state.reward, np.float32)}
+
+
+def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+  """Wilson score interval of k successes in n trials (95% by default); (0, 1) when n == 0."""
+  if n <= 0:
+    return 0.0, 1.0
+  p = k / n
+  den = 1 + z * z / n
+  mid = (p + z * z / (2 * n)) / den
+  half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+  return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def _fsync_write(path: str, text: str, mode: str = 'w') -> None:
+  with open(path, mode) as f:
+    f.write(text)
+    f.flush()
+    os.fsync(f.fileno())
+
+
+class SessionRecorder:
+  """Everything one session writes. Steps are buffered per episode and written on `end_episode`."""
+
+  def __init__(self, out_dir: str, session_id: str, info: dict):
+    self.dir = os.path.join(out_dir, session_id)
+    self.session_id = session_id
+    os.makedirs(os.path.join(self.dir, EPISODES), exist_ok=True)
+    _fsync_write(os.path.join(self.dir, 'session.json'),
+                 json.dumps(dict(info, session=session_id, started=time.time()), indent=1))
+    self.steps: list[dict] = []
+    self.shards: list[dict] = []  # per saved episode: episodes, bytes, summary
+    self.episode_index = 0
+
+  # --- steps ----------------------------------------------------------------------------------
+  def add_step(self, state, action: dict, nxt) -> None:
+    """Record one RLDS step: the observation before acting, the action, what followed."""
+    self.steps.append({
+        'observation': {'rgb': np.asarray(state.obs['rgb'], np.uint8),
+                        'text': np.asarray(state.obs['text'], np.int32)},
+        'action': {k: np.asarray(action[k], np.int32) for k in specs.ACTION_SPEC},
+        'privileged': privileged(state),
+        'post': {'done': np.asarray(nxt.done, bool), 'n_instr': np.asarray(nxt.game.n_instr, np.int32),
+                 'n_success': np.asarray(nxt.game.n_success, np.int32),
+                 'prompt': np.asarray(nxt.game.prompt, np.int32)}})
+
+  @property
+  def num_steps(self) -> int:
+    return len(self.steps)
+
+  def end_episode(self, *, seed: int, env_name: str, has_drum: bool = False) -> str | None:
+    """Write the buffered steps as one episode shard and refresh the dataset's metadata."""
+    if not self.steps:
+      return None
+    from playhouse_mjx.datasets import features as feat  # pylint: disable=g-import-not-at-top
+    from playhouse_mjx.datasets import rollout, stats, writer  # pylint: disable=g-import-not-at-top
+    steps, self.steps = self.steps, []
+    raw = {k: _stack([s[k] for s in steps]) for k in ('observation', 'action', 'privileged', 'post')}
+    raw['post']['done'][-1] = True  # the episode ends here (time limit, or the session stopped)
+    ep, _ = rollout.to_episode(raw, seed=seed, episode_id=self.episode_index, env_name=env_name,
+                               has_drum=has_drum)
+    record = feat.episode_features().serialize_example(ep)
+    ddir = os.path.join(self.dir, EPISODES)
+    n = len(self.shards) + 1
+    for j in range(n - 1):  # shard names carry the shard count: rename the earlier ones
+      old = os.path.join(ddir, writer.shard_name(j, n - 1))
+      if os.path.exists(old):
+        os.replace(old, os.path.join(ddir, writer.shard_name(j, n)))
+    path = os.path.join(ddir, writer.shard_name(n - 1, n))
+    writer._write_records(path, [record])  # pylint: disable=protected-access
+    self.shards.append({'episodes': 1, 'dropped': 0, 'bytes': os.path.getsize(path),
+                        'episode_ids': [self.episode_index],
+                        'summaries': [stats.episode_summary(ep['episode_metadata'])]})
+    prog = {'version': feat.VERSION, 'args': {'session': self.session_id, 'env': env_name, 'seed': seed},
+            'shards': {str(j): s for j, s in enumerate(self.shards)}}
+    writer._write_json(os.path.join(ddir, writer.PROGRESS), prog)  # pylint: disable=protected-access
+    writer.write_info(ddir, [1] * n, sum(s['bytes'] for s in self.shards),
+                      description=f'MIA Playhouse human session {self.session_id}')
+    self.episode_index += 1
+    return path
+
+  # --- judgements -----------------------------------------------------------------------------
+  def add_judgement(self, row: dict) -> None:
+    _fsync_write(os.path.join(self.dir, JUDGEMENTS), json.dumps(row, sort_keys=True) + '\n', 'a')
+
+
+def _stack(rows):
+  if isinstance(rows[0], dict):
+    return {k: _stack([r[k] for r in rows]) for k in rows[0]}
+  return np.stack(rows)
+
+
+def read_judgements(out_dir: str) -> list[dict]:
+  rows = []
+  for path in sorted(glob.glob(os.path.join(out_dir, '*', JUDGEMENTS))):
+    with open(path) as f:
+      for line in f:
+        line = line.strip()
+        if line:
+          try:
+            rows.append(json.loads(line))
+          except json.JSONDecodeError:
+            continue  # a line cut by a crash: skip it, keep the rest
+  return rows
+
+
+def summarize(out_dir: str) -> dict:
+  """{'rows': [{kind, n, success, rate, lo, hi}], 'total': {...}} over every judged interaction."""
+  rows = [r for r in read_judgements(out_dir) if r.get('human') in ('success', 'failure')]
+  kinds = sorted({r.get('kind', 'other') for r in rows})
+  out = []
+  for k in kinds + ['all']:
+    sel = [r for r in rows if k == 'all' or r.get('kind', 'other') == k]
+    n, s = len(sel), sum(r['human'] == 'success' for r in sel)
+    lo, hi = wilson(s, n)
+    out.append({'kind': k, 'n': n, 'success': s, 'rate': s / n if n else 0.0, 'lo': lo, 'hi': hi,
+                'scripted_agree': sum(bool(r.get('scripted_success')) == (r['human'] == 'success')
+                                      for r in sel)})
+  return {'rows': out, 'sessions': len(glob.glob(os.path.join(out_dir, '*', 'session.json')))}

@@ -1,0 +1,263 @@
+"""One live game: roles, the conversation, interactions and judgements, and the 15 Hz step body.
+
+`Session.tick()` advances the env by one step (1/15 s of game time) with the action of whoever
+plays the solver (a human's controls, the expert or an agent), records the RLDS step, turns new
+utterances into conversation lines and returns the first-person frame. Inputs arrive from the
+server's event loop (`controls`, `say`, `judge`, ...) under a lock; `tick` runs in a worker thread.
+
+Roles: the human setter exists in mode 'setter' (the scripted setter is then silent and the
+human's words, grounded for the expert, become the instruction); the human solver exists while a
+client holds the solver role (in mode 'solver' the game waits for one; in mode 'setter' a second
+client may take over the solver from the automatic one). Episodes are saved when they end, when
+a human asks, and when every client has gone (a dropped connection keeps what was recorded).
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import jax
+import numpy as np
+
+from experiments.play_app import controls as controls_lib
+from experiments.play_app import grounding
+from experiments.play_app import textio
+from playhouse_mjx import specs
+
+MODES = ('setter', 'solver')
+ROLES = ('setter', 'solver', 'watch')
+
+
+def _decode(ids) -> str:
+  from playhouse_mjx.datasets import text as text_lib  # pylint: disable=g-import-not-at-top
+  return text_lib.decode(np.asarray(ids))
+
+
+class Session:
+  """See module doc. `events` is a list the server drains after each tick (JSON-able dicts)."""
+
+  def __init__(self, backend, mode: str, recorder, seed: int = 0):
+    if mode not in MODES:
+      raise ValueError(f'--mode {mode!r}: choose one of {", ".join(MODES)}')
+    self.backend, self.mode, self.rec, self.seed = backend, mode, recorder, int(seed)
+    self.lock = threading.Lock()
+    self.clients = {r: 0 for r in ROLES}
+    self.ctrl: dict = {}
+    self.pending_setter: list[str] = []
+    self.pending_solver: list[str] = []
+    self.pending_judgements: list[dict] = []
+    self.save_requested = False
+    self.events: list[dict] = []
+    self.conversation: list[dict] = []
+    self.interactions: list[dict] = []
+    self.episode = -1
+    self.state = None
+    self.key = jax.random.PRNGKey(self.seed)
+    self.ready = False
+    self.steps_done = 0
+
+  # --- roles and inputs (event-loop thread) ---------------------------------------------------
+  @property
+  def human_setter(self) -> bool:
+    return self.mode == 'setter'
+
+  @property
+  def human_solver(self) -> bool:
+    return self.clients['solver'] > 0 or self.backend.solver is None
+
+  def join(self, role: str) -> str:
+    role = role if role in ROLES else ('setter' if self.mode == 'setter' else 'solver')
+    with self.lock:
+      self.clients[role] += 1
+    return role
+
+  def leave(self, role: str) -> None:
+    with self.lock:
+      self.clients[role] = max(0, self.clients[role] - 1)
+      if role == 'solver' and self.clients['solver'] == 0:
+        self.ctrl = {}
+      if not any(self.clients.values()):
+        self.save_requested = True
+
+  def should_run(self) -> bool:
+    """Play only while the humans the mode needs are there."""
+    if not self.ready:
+      return False
+    if self.mode == 'setter':
+      return self.clients['setter'] > 0
+    return self.clients['solver'] > 0
+
+  def set_controls(self, ctrl: dict) -> None:
+    with self.lock:
+      self.ctrl = ctrl if isinstance(ctrl, dict) else {}
+
+  def say(self, role: str, text: str) -> None:
+    text = str(text or '')[:10 * textio.MAX_CHARS]
+    if not text.strip():
+      return
+    with self.lock:
+      if role == 'setter' and self.human_setter:
+        self.pending_setter.append(text)
+      elif role == 'solver':
+        self.pending_solver.append(text)
+      else:
+        self._event({'type': 'notice', 'text': f'the {role} role cannot speak in {self.mode} mode'})
+
+  def judge(self, verdict: str, interaction: int | None = None) -> None:
+    if verdict not in ('success', 'failure'):
+      return
+    with self.lock:
+      self.pending_judgements.append({'verdict': verdict, 'id': interaction})
+
+  def request_save(self) -> None:
+    with self.lock:
+      self.save_requested = True
+
+  def _event(self, ev: dict) -> None:
+    self.events.append(ev)
+
+  def _line(self, who: str, text: str, note: str = '') -> None:
+    line = {'type': 'line', 'who': who, 'text': text, 'note': note, 'step': self._t(),
+            'episode': self.episode}
+    self.conversation.append(line)
+    self._event(line)
+
+  def _t(self) -> int:
+    return int(self.state.t) if self.state is not None else 0
+
+  # --- the game (worker thread) ----------------------------------------------------------------
+  def start(self) -> dict:
+    """Compile (once) and start the first episode; returns the compile times."""
+    times = self.backend.warmup(self.human_setter)
+    self._new_episode()
+    self.ready = True
+    return times
+
+  def _new_episode(self) -> None:
+    self.episode += 1
+    self.key, k = jax.random.split(self.key)
+    self.episode_key = k
+    self.state = self.backend.reset(jax.random.fold_in(jax.random.PRNGKey(self.seed), self.episode))
+    if self.backend.solver is not None:
+      self.backend.solver.reset(self.state)
+    self.prev_setter_text = np.zeros((specs.SETTER_TEXT_LEN,), np.int32)
+    self.prev_success = False
+    self._line('system', f'episode {self.episode} starts', '')
+
+  def _save_episode(self, why: str) -> None:
+    path = self.rec.end_episode(seed=self.seed, env_name=self.backend.env_name)
+    if path:
+      self._event({'type': 'saved', 'path': path, 'why': why, 'episode': self.episode})
+      self._line('system', f'episode {self.episode} saved ({why})', path)
+
+  def _apply_setter_text(self, text: str) -> None:
+    enc = textio.encode(text, specs.SETTER_TEXT_LEN)
+    if not enc.kept:
+      self._event({'type': 'notice', 'text': 'nothing to say: ' + (enc.notice or 'empty message')})
+      return
+    facts = grounding.scene_facts(self.state) if not self.backend.is_fake else None
+    g = grounding.ground(enc.kept, facts)
+    self.state = self.backend.set_instruction(self.state, enc.ids, g)
+    self.prev_setter_text = enc.ids
+    self.prev_success = False
+    note = '; '.join(x for x in (enc.notice, g.note if self.backend.solver_name == 'expert' else '') if x)
+    self.interactions.append({'id': len(self.interactions), 'episode': self.episode, 'text': enc.kept,
+                              'typed': text[:textio.MAX_CHARS], 'kind': g.kind, 'prompt': g.prompt,
+                              'args': g.args, 'note': note, 'step': self._t(), 'solver_said': [],
+                              'scripted_success': False, 'human': None})
+    self._line('setter', enc.kept, note)
+    self._event({'type': 'interaction', 'id': len(self.interactions) - 1, 'kind': g.kind})
+    if enc.notice:
+      self._event({'type': 'notice', 'text': enc.notice})
+
+  def _apply_judgement(self, j: dict) -> None:
+    open_ = [x for x in self.interactions if x['human'] is None]
+    target = None
+    if j['id'] is not None:
+      target = next((x for x in open_ if x['id'] == j['id']), None)
+    elif open_:
+      target = open_[-1]
+    if target is None:
+      self._event({'type': 'notice', 'text': 'nothing to judge yet: type an instruction first'})
+      return
+    target['human'] = j['verdict']
+    row = dict(target, session=self.rec.session_id, judged_step=self._t(),
+               solver=self.backend.solver_name, env=self.backend.env_name, mode=self.mode,
+               time=time.time())
+    self.rec.add_judgement(row)
+    self._event({'type': 'judged', 'id': target['id'], 'verdict': j['verdict']})
+    self._line('system', f'marked {j["verdict"]}: "{target["text"]}"', '')
+
+  def tick(self):
+    """One env step (see module doc); returns the new first-person frame u8[72, 96, 3] (or None)."""
+    with self.lock:
+      ctrl = dict(self.ctrl)
+      setter_texts, self.pending_setter = self.pending_setter, []
+      solver_texts, self.pending_solver = self.pending_solver, []
+      judgements, self.pending_judgements = self.pending_judgements, []
+      save, self.save_requested = self.save_requested, False
+      human_solver = self.human_solver
+    for text in setter_texts[-1:]:  # several in one tick: the last one is the instruction
+      self._apply_setter_text(text)
+    for j in judgements:
+      self._apply_judgement(j)
+    if save and self.rec.num_steps:
+      self._save_episode('requested' if any(self.clients.values()) else 'all clients left')
+      self._new_episode()
+      return None
+    state = self.state
+    self.key, k = jax.random.split(self.key)
+    if human_solver:
+      ids = None
+      if solver_texts:
+        enc = textio.encode(solver_texts[-1], specs.SOLVER_TEXT_LEN)
+        ids = enc.ids
+        if enc.notice:
+          self._event({'type': 'notice', 'text': enc.notice})
+      action = controls_lib.action_from_controls(ctrl, ids)
+    else:
+      action = self.backend.solver.act(state, k)
+    step = self.backend.step_human_setter if self.human_setter else self.backend.step
+    nxt = step(state, action)
+    action = jax.device_get(action)
+    self.rec.add_step(state, action, nxt)
+    self.state = nxt
+    self.steps_done += 1
+    self._conversation_updates(action, nxt)
+    if bool(nxt.done):
+      self._save_episode('time limit')
+      self._new_episode()
+    return self.state.obs['rgb']
+
+  def _conversation_updates(self, action, nxt) -> None:
+    if int(np.asarray(action['text_noop'])) == 0 and np.any(np.asarray(action['text']) != 0):
+      said = _decode(action['text'])
+      self._line('solver', said)
+      for x in self.interactions:
+        if x['human'] is None and x['episode'] == self.episode:
+          x['solver_said'].append(said)
+    text = np.asarray(nxt.obs['text'])
+    if not self.human_setter and np.any(text != self.prev_setter_text) and np.any(text != 0):
+      self._line('setter', _decode(text), 'scripted setter')
+    self.prev_setter_text = text
+    success = bool(np.asarray(nxt.game.success))
+    if success and not self.prev_success and int(np.asarray(nxt.game.prompt)) >= 0:
+      self._line('system', 'scripted judge: success', '')
+      if self.interactions and self.interactions[-1]['episode'] == self.episode:
+        self.interactions[-1]['scripted_success'] = True
+    self.prev_success = success
+
+  def status(self) -> dict:
+    s = self.state
+    return {'type': 'status', 'ready': self.ready, 'mode': self.mode, 'episode': self.episode,
+            'step': self._t(), 'episode_steps': int(self.backend.cfg.episode_steps),
+            'solver': 'human' if self.human_solver else self.backend.solver_name,
+            'clients': dict(self.clients), 'env': self.backend.env_name,
+            'holding': bool(s is not None and int(np.asarray(s.solver.held)) >= 0),
+            'open_interactions': [x['id'] for x in self.interactions if x['human'] is None],
+            'recorded_steps': self.rec.num_steps}
+
+  def close(self) -> None:
+    """Save whatever is buffered (server shutdown)."""
+    if self.ready:
+      self._save_episode('server stopped')

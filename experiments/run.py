@@ -1,0 +1,41 @@
+"""Zero to a trained, evaluated agent: generate -> train -> evaluate -> report, for one config.
+
+  python -m experiments.run --config experiments/configs/mia.py:tiny --workdir runs/tiny
+  python -m experiments.run --workdir runs/tiny     # resume: finished stages are skipped
+
+Stage bookkeeping is in WORKDIR/stages.json; the report is WORKDIR/report/report.md.
+"""
+from __future__ import annotations
+
+import time
+
+from absl import app, flags
+
+from experiments import common, evaluate, generate, report, train
+
+
+def run(cfg, workdir: str) -> str:
+  stages = common.Stages(workdir)
+  for name, fn in (('generate', generate.run), ('train', train.run), ('evaluate', evaluate.run)):
+    if stages.is_done(name):
+      print(f'[{name}] done earlier, skipped')
+      continue
+    print(f'[{name}] ...', flush=True)
+    t0 = time.time()
+    info = fn(cfg, workdir)
+    stages.mark(name, seconds=round(time.time() - t0, 1),
+                **{k: v for k, v in (info or {}).items() if isinstance(v, (int, float, str))})
+  path = report.report_run(workdir)
+  print(f'report: {path}')
+  return path
+
+
+def main(argv):
+  del argv
+  cfg = common.resolve_config(flags.FLAGS.config, flags.FLAGS.workdir, flags.FLAGS.overwrite)
+  run(cfg, flags.FLAGS.workdir)
+
+
+if __name__ == '__main__':
+  common.define_flags()
+  app.run(main)

@@ -1,0 +1,91 @@
+"""Stage 2: train the agent on the run's demonstrations (disk) or on the expert stream.
+
+  python -m experiments.train --config experiments/configs/mia.py:tiny --workdir runs/tiny
+  python -m experiments.train --workdir runs/tiny          # resume a killed run
+
+Checkpoints go to WORKDIR/ckpt, metrics to WORKDIR/metrics.jsonl and TensorBoard WORKDIR/tb.
+`--stop_at N` trains up to step N only and checkpoints there (chained device calls).
+"""
+from __future__ import annotations
+
+import os
+
+import jax
+from absl import app, flags
+
+from experiments import common
+from experiments.generate import data_dirs
+
+
+def env_config(cfg):
+  """The Playhouse config a run's data and probes use (`data.env`)."""
+  import playhouse_mjx as ph
+  env_cfg = ph.default_config() if cfg.data.env == 'default' else ph.tiny_config()
+  env_cfg.enable_drum = bool(cfg.data.include_drum)
+  env_cfg.enable_clear = bool(cfg.data.include_clear)
+  if cfg.data.get('episode_steps', 0):
+    env_cfg.episode_steps = int(cfg.data.episode_steps)
+  return env_cfg
+
+
+def _disk_batches(cfg, path: str, seed: int, fraction: float = 1.0):
+  from playhouse_mjx.datasets import loader, splits, writer
+  table = writer.episode_table(path)
+  idx = splits.fraction(splits.base(table) if not (cfg.data.include_drum or cfg.data.include_clear)
+                        else range(len(table)), fraction, seed=cfg.data.seed)
+  if len(idx) == 0:
+    raise SystemExit(f'error: no episodes selected from {path} (data.fraction={fraction})')
+
+  def make(start_step: int):
+    return loader.Loader(path, batch_size=cfg.train.batch_size, seq_len=cfg.train.unroll,
+                         seed=seed, episodes=idx, start_step=start_step)
+  return make
+
+
+def _stream_batches(cfg, seed: int):
+  from playhouse_mjx import env as env_lib
+  from playhouse_mjx import expert as expert_lib
+  from playhouse_mjx.datasets import stream as stream_lib
+  ecfg = env_config(cfg)
+  ecfg.render_every_step = False
+  env = env_lib.Playhouse(ecfg)
+  st = stream_lib.Stream(env, expert_lib.Expert(ecfg), cfg.train.batch_size, cfg.train.unroll)
+
+  def make(start_step: int):
+    # The stream is unlimited i.i.d. play: a resumed run continues with fresh envs seeded by the
+    # step (not the exact envs of the killed run, which were never saved).
+    ss = st.init(jax.random.fold_in(jax.random.key(seed), start_step))
+    while True:
+      batch, ss = st.next(ss)
+      yield batch
+  return make
+
+
+def run(cfg, workdir: str, stop_at: int | None = None) -> dict:
+  from mia_jax import trainer
+  if cfg.data.source == 'disk':
+    train_dir, val_dir = data_dirs(cfg, workdir)
+    for p in (train_dir, val_dir):
+      if not os.path.isdir(p):
+        raise SystemExit(f'error: no dataset at {p}; run `python -m experiments.generate '
+                         f'--workdir {workdir}` first (or experiments.run, which chains it)')
+    make = _disk_batches(cfg, train_dir, cfg.data.seed, cfg.data.fraction)
+    make_val = _disk_batches(cfg, val_dir, cfg.data.seed + 1)
+  else:
+    make = _stream_batches(cfg, cfg.data.seed)
+    make_val = None
+  _, summary = trainer.train(cfg, workdir, make, make_val, stop_at=stop_at)
+  return summary
+
+
+def main(argv):
+  del argv
+  cfg = common.resolve_config(flags.FLAGS.config, flags.FLAGS.workdir, flags.FLAGS.overwrite)
+  s = run(cfg, flags.FLAGS.workdir, flags.FLAGS.stop_at)
+  print({k: v for k, v in s.items() if k != 'metrics'})
+
+
+if __name__ == '__main__':
+  common.define_flags()
+  flags.DEFINE_integer('stop_at', None, 'Stop (and checkpoint) at this step.')
+  app.run(main)

@@ -1,0 +1,58 @@
+"""The jitted actor: (params, carry, obs, key) -> (actions, carry), for ONE environment.
+
+vmap it over environments (carry from `init_carry(batch_size)` has a leading env axis). Per
+observation it emits 8 movement action sets (fields with a leading axis 8, contract ranges) and
+an utterance: `text_noop` i32[] and `text` i32[25], sampled one token at a time (or argmax when
+`greedy`) and all-pad after the first pad or when text_noop = 1.
+The flat agent also emits 8 sets per observation: its memory runs 8 steps on the same frame, as
+in training.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from mia_jax.model import MIA, build_model, initial_carry
+from playhouse_mjx import specs
+
+
+def _pick(logits, key, greedy):
+  if greedy:
+    return jnp.argmax(logits, -1).astype(jnp.int32)
+  return jax.random.categorical(key, logits.astype(jnp.float32), -1).astype(jnp.int32)
+
+
+def make_actor(config):
+  """-> (init_carry(batch_size), act(params, carry, obs, key, greedy=False) -> (actions, carry))."""
+  model = build_model(config)
+  length = specs.SOLVER_TEXT_LEN
+
+  def init_carry(batch_size: int):
+    return initial_carry(config, batch_size)
+
+  def act(params, carry, obs, key, greedy: bool = False):
+    v = {'params': params}
+    carry1 = jax.tree.map(lambda x: x[None], carry)
+    k_move, k_noop, k_text = jax.random.split(key, 3)
+    carry1, mem, moves, noop_logits = model.apply(
+        v, carry1, obs['rgb'][None], obs['text'][None].astype(jnp.int32), k_move, greedy,
+        method=MIA.observe)
+    text_noop = _pick(noop_logits[0], k_noop, greedy)
+
+    def token(tokens, xs):
+      i, k = xs
+      logits = model.apply(v, mem, tokens[None], method=MIA.speak_logits)[0, i]
+      tok = _pick(logits, k, greedy)
+      stopped = (i > 0) & (tokens[jnp.maximum(i - 1, 0)] == 0)
+      tok = jnp.where(stopped, 0, tok)
+      return tokens.at[i].set(tok), None
+
+    tokens, _ = jax.lax.scan(token, jnp.zeros((length,), jnp.int32),
+                             (jnp.arange(length), jax.random.split(k_text, length)))
+    tokens = jnp.where(text_noop == 1, 0, tokens)
+    actions = {k: moves[k][0] for k in specs.MOVEMENT_KEYS}
+    actions['text'] = tokens
+    actions['text_noop'] = text_noop
+    return actions, jax.tree.map(lambda x: x[0], carry1)
+
+  return init_carry, act

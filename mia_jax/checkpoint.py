@@ -1,0 +1,58 @@
+"""Orbax checkpoints of the train state plus the data position (exact resume).
+
+What is saved at step s: the whole TrainState (params, optimizer state, step counter, the
+carried memory state if any) and a JSON `meta` dict with at least {'step': s}; the trainer
+restarts its data iterator with `make_batches(s)`, so data order continues identically.
+"""
+from __future__ import annotations
+
+import os
+
+import jax
+import orbax.checkpoint as ocp
+
+
+class Checkpointer:
+  """CheckpointManager with every-N saving, keep-k retention and async saves where available."""
+
+  def __init__(self, directory: str, every: int, keep: int, use_async: bool = True):
+    if every < 1 or keep < 1:
+      raise ValueError(f'train.ckpt_every={every} and train.keep={keep} must both be >= 1')
+    self.every = int(every)
+    opts = ocp.CheckpointManagerOptions(max_to_keep=int(keep), save_interval_steps=1,
+                                        enable_async_checkpointing=bool(use_async), create=True)
+    self.manager = ocp.CheckpointManager(os.path.abspath(directory), options=opts)
+
+  def latest_step(self):
+    return self.manager.latest_step()
+
+  def all_steps(self):
+    return list(self.manager.all_steps())
+
+  def maybe_save(self, step: int, state, meta: dict, force: bool = False) -> bool:
+    """Save at multiples of `every` (or when `force`). Returns whether it saved."""
+    if not force and step % self.every:
+      return False
+    if step in self.manager.all_steps():
+      return False
+    self.manager.save(step, args=ocp.args.Composite(
+        state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(dict(meta, step=int(step)))))
+    return True
+
+  def restore(self, template, step: int | None = None):
+    """-> (state, meta) at `step` (default latest). `template`: a state with the target
+    shapes/shardings (e.g. a freshly created one)."""
+    step = self.latest_step() if step is None else step
+    if step is None:
+      raise FileNotFoundError('no checkpoint to restore')
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+    out = self.manager.restore(step, args=ocp.args.Composite(
+        state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()))
+    return out['state'], dict(out['meta'])
+
+  def wait(self):
+    self.manager.wait_until_finished()
+
+  def close(self):
+    self.manager.wait_until_finished()
+    self.manager.close()

@@ -1,0 +1,84 @@
+"""The training batch layout and fake batches for tests and benchmarks.
+
+Per device, B windows x K high-level steps (each step = one observation + 8 movement actions):
+  obs.rgb u8[B,K,72,96,3], obs.text i32[B,K,32],
+  action.{move i32[B,K,8,2], look i32[B,K,8,2], rotate i32[B,K,8,3], push_pull/grab/move_noop
+  i32[B,K,8], text i32[B,K,25], text_noop i32[B,K]},
+  is_first bool[B,K] (reset the memory before this step), mask bool[B,K] (False = padding).
+The flat agent uses the same batch: each frame is fed on its 8 low-level steps (see model.py).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from playhouse_mjx import specs
+
+M = specs.MACRO
+
+
+def data_spec(config, batch_size: int | None = None, unroll: int | None = None):
+  """{name: jax.ShapeDtypeStruct} tree of one batch (defaults: config.train sizes)."""
+  b = batch_size or config.train.batch_size
+  k = unroll or config.train.unroll
+  s = lambda shape, dt: jax.ShapeDtypeStruct((b, k) + tuple(shape), dt)
+  return {
+      'obs': {'rgb': s((specs.IMG_H, specs.IMG_W, 3), jnp.uint8),
+              'text': s((specs.SETTER_TEXT_LEN,), jnp.int32)},
+      'action': {'move': s((M, 2), jnp.int32), 'look': s((M, 2), jnp.int32),
+                 'rotate': s((M, 3), jnp.int32), 'push_pull': s((M,), jnp.int32),
+                 'grab': s((M,), jnp.int32), 'move_noop': s((M,), jnp.int32),
+                 'text': s((specs.SOLVER_TEXT_LEN,), jnp.int32), 'text_noop': s((), jnp.int32)},
+      'is_first': s((), jnp.bool_),
+      'mask': s((), jnp.bool_),
+  }
+
+
+def example_batch(config, batch_size: int = 1, unroll: int = 1):
+  """All-zeros batch of the right shapes (for init)."""
+  return jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), data_spec(config, batch_size, unroll))
+
+
+def _tokens(key, shape, max_len, vocab=specs.VOCAB_SIZE):
+  """Random utterances: 1..max_len tokens in [1, vocab), then pads."""
+  k1, k2 = jax.random.split(key)
+  n = jax.random.randint(k1, shape[:-1] + (1,), 1, max_len + 1)
+  tok = jax.random.randint(k2, shape, 1, vocab)
+  return jnp.where(jnp.arange(shape[-1]) < n, tok, 0).astype(jnp.int32)
+
+
+def fake_batch(config, key, batch_size: int | None = None, unroll: int | None = None,
+               pad_tail: int = 0):
+  """A random but valid batch (same key -> same batch). The first step of each window starts
+  an episode; the last `pad_tail` steps of every window are padding (mask False)."""
+  spec = data_spec(config, batch_size, unroll)
+  b, k = spec['is_first'].shape
+  ks = iter(jax.random.split(key, 16))
+  r = lambda shp, n: jax.random.randint(next(ks), shp, 0, n).astype(jnp.int32)
+  a = spec['action']
+  action = {
+      'move': r(a['move'].shape, specs.MOVE_BINS), 'look': r(a['look'].shape, specs.LOOK_BINS),
+      'rotate': r(a['rotate'].shape, specs.TERNARY_BINS),
+      'push_pull': r(a['push_pull'].shape, specs.TERNARY_BINS),
+      'grab': r(a['grab'].shape, 2), 'move_noop': r(a['move_noop'].shape, 2),
+      'text': _tokens(next(ks), a['text'].shape, specs.SOLVER_TEXT_LEN),
+      'text_noop': r(a['text_noop'].shape, 2),
+  }
+  obs = {'rgb': jax.random.randint(next(ks), spec['obs']['rgb'].shape, 0, 256).astype(jnp.uint8),
+         'text': _tokens(next(ks), spec['obs']['text'].shape, 12)}
+  is_first = jnp.zeros((b, k), bool).at[:, 0].set(True)
+  mask = jnp.broadcast_to(jnp.arange(k) < k - pad_tail, (b, k))
+  return {'obs': obs, 'action': action, 'is_first': is_first, 'mask': mask}
+
+
+def fake_batches(config, seed: int = 0, batch_size: int | None = None):
+  """`make_batches(start_step)` for the trainer: batch i is fake_batch(fold_in(seed, i)), so
+  the data order is a pure function of the step (resume-exact). Yields numpy trees."""
+  def make(start_step: int):
+    base = jax.random.key(seed)
+    step = start_step
+    while True:
+      yield jax.tree.map(np.asarray, fake_batch(config, jax.random.fold_in(base, step), batch_size))
+      step += 1
+  return make

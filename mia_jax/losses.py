@@ -1,0 +1,100 @@
+"""BC and CR losses of MIA with masks for padding, burn-in and no-op-gated heads.
+
+Normalisation: each loss is a sum over valid terms divided by the static B*K of the (micro-)
+batch, i.e. the paper's (1/B) sum_n sum_t with an extra 1/K so learning rates do not depend on
+the window length. Static denominators make per-device losses average exactly to the global
+loss under `pmean`, whatever the masks.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from playhouse_mjx import specs
+
+MOVE_HEADS = ('move', 'look', 'rotate', 'push_pull', 'grab')
+
+
+def _nll(logits, target):
+  return optax.softmax_cross_entropy_with_integer_labels(logits.astype(jnp.float32), target)
+
+
+def _acc(logits, target):
+  return (jnp.argmax(logits, -1) == target).astype(jnp.float32)
+
+
+def _masked_mean(x, m):
+  m = jnp.broadcast_to(m, x.shape).astype(jnp.float32)
+  return (x * m).sum() / jnp.maximum(m.sum(), 1.0)
+
+
+def text_token_mask(tokens):
+  """Tokens up to and including the first pad (the stop token) count; later pads do not."""
+  is_pad = (tokens == 0).astype(jnp.int32)
+  return (jnp.cumsum(is_pad, -1) - is_pad) == 0
+
+
+def step_mask(batch, burn_in: int = 0):
+  """bool [B, K]: valid (not padding) and past the burn-in steps of the window."""
+  k = batch['mask'].shape[1]
+  return batch['mask'] & (jnp.arange(k) >= burn_in)[None]
+
+
+def cr_masks(text, shifted, m):
+  """Where the matched / mismatched CR terms count: the setter has spoken (a non-empty text), and
+  for mismatches the shifted utterance is non-empty and differs from the own one."""
+  own = (text != 0).any(-1)
+  other = (shifted != 0).any(-1)
+  differs = (text != shifted).any(-1)
+  return m & own, m & own & other & differs
+
+
+def losses(out, batch, loss_cfg, burn_in: int = 0, cr_text=None):
+  """-> (total loss, metrics dict). `out` from MIA.__call__ on `batch`."""
+  act = batch['action']
+  b, k = batch['mask'].shape
+  denom = float(b * k)
+  m = step_mask(batch, burn_in)
+  mf = m.astype(jnp.float32)
+  mv = out['movement']
+  metrics, terms = {}, {}
+
+  sub = mf[:, :, None]  # [B, K, 1] over the 8 low-level steps
+  terms['move_noop'] = (_nll(mv['move_noop'], act['move_noop']) * sub).sum() / denom
+  metrics['acc/move_noop'] = _masked_mean(_acc(mv['move_noop'], act['move_noop']), sub > 0)
+  moving = sub * (1.0 - act['move_noop'].astype(jnp.float32))  # [B, K, 8]
+  targets = {
+      'move': act['move'], 'look': act['look'],
+      'rotate': specs.ternary_digits(act['rotate']),  # [B, K, 8, 3 axes, 3 digits]
+      'push_pull': specs.ternary_digits(act['push_pull']),  # [B, K, 8, 3 digits]
+      'grab': act['grab'],
+  }
+  for h in MOVE_HEADS:
+    nll = _nll(mv[h], targets[h])
+    extra = nll.ndim - 3
+    w = moving.reshape(moving.shape + (1,) * extra)
+    terms[h] = (nll * w).sum() / denom
+    metrics[f'acc/{h}'] = _masked_mean(_acc(mv[h], targets[h]), w > 0)
+
+  terms['text_noop'] = (_nll(out['text_noop'], act['text_noop']) * mf).sum() / denom
+  metrics['acc/text_noop'] = _masked_mean(_acc(out['text_noop'], act['text_noop']), m)
+  speaking = mf * (1.0 - act['text_noop'].astype(jnp.float32))
+  tmask = text_token_mask(act['text']).astype(jnp.float32) * speaking[..., None]
+  terms['text'] = (_nll(out['text'], act['text']) * tmask).sum() / denom
+  metrics['acc/text'] = _masked_mean(_acc(out['text'], act['text']), tmask > 0)
+
+  total = sum(loss_cfg[h] * v for h, v in terms.items())
+  if 'cr_match' in out:
+    text = batch['obs']['text']
+    shifted = text if cr_text is None else cr_text
+    mm, mx = cr_masks(text, shifted, m)
+    pos = -jax.nn.log_sigmoid(out['cr_match'].astype(jnp.float32))
+    neg = -jax.nn.log_sigmoid(-out['cr_mismatch'].astype(jnp.float32))
+    terms['cr'] = ((pos * mm).sum() + (neg * mx).sum()) / denom
+    total = total + loss_cfg.cr * terms['cr']
+    correct = jnp.concatenate([(out['cr_match'] > 0).ravel(), (out['cr_mismatch'] <= 0).ravel()])
+    metrics['acc/cr'] = _masked_mean(correct.astype(jnp.float32), jnp.concatenate([mm.ravel(), mx.ravel()]))
+  metrics.update({f'loss/{h}': v for h, v in terms.items()})
+  metrics['loss/total'] = total
+  return total, metrics

@@ -1,0 +1,133 @@
+"""The training loop: jitted shard_map step over local devices, logging, validation, checkpoints,
+automatic resume and a clean stop on non-finite losses.
+
+`make_batches(start_step)` must return an iterator of GLOBAL numpy batches (see mia_jax.data)
+whose first item is the batch of step `start_step`; resume calls it with the restored step.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+
+import jax
+import numpy as np
+import tqdm
+from jax.sharding import NamedSharding, PartitionSpec as P
+
+from mia_jax import parallel
+from mia_jax.checkpoint import Checkpointer
+from mia_jax.train_step import create_train_state, make_eval_step, make_train_step
+from playhouse_mjx import specs
+
+
+class NonFiniteLoss(RuntimeError):
+  pass
+
+
+def _scalars(tree):
+  return {k: float(v) for k, v in jax.device_get(tree).items()}
+
+
+def _validate(eval_fn, params, make_val_batches, n, mesh):
+  acc, count = {}, 0
+  for i, batch in enumerate(make_val_batches(0)):
+    if i >= n:
+      break
+    m = _scalars(eval_fn(params, jax.device_put(batch, NamedSharding(mesh, P('data')))))
+    for k, v in m.items():
+      acc[k] = acc.get(k, 0.0) + v
+    count += 1
+  return {f'val/{k}': v / max(count, 1) for k, v in acc.items()}
+
+
+def train(config, workdir: str, make_batches, make_val_batches=None, devices=None,
+          stop_at: int | None = None, progress: bool = True):
+  """Train to config.train.steps (or stop early at `stop_at`, saving a checkpoint there).
+
+  Resumes from the latest checkpoint in `workdir/ckpt` if there is one. Logs to
+  `workdir/metrics.jsonl` and TensorBoard `workdir/tb`. Returns (state, summary dict). Raises
+  NonFiniteLoss (after keeping the last good checkpoint) when a loss/gradient is not finite.
+  """
+  from tensorboardX import SummaryWriter
+  t = config.train
+  os.makedirs(workdir, exist_ok=True)
+  mesh = parallel.make_mesh(devices)
+  n_dev = mesh.devices.size
+  if t.batch_size % n_dev:
+    raise ValueError(f'train.batch_size={t.batch_size} must be divisible by the {n_dev} devices')
+  state = create_train_state(config, jax.random.key(t.seed))
+  ckpt = Checkpointer(os.path.join(workdir, 'ckpt'), t.ckpt_every, t.keep, t.async_ckpt)
+  start = 0
+  if ckpt.latest_step() is not None:
+    state, meta = ckpt.restore(state)
+    start = int(meta['step'])
+  step_fn = parallel.shard_map_step(make_train_step(config, 'data'), mesh, state, donate=True)
+  eval_fn = None
+  if make_val_batches is not None:
+    eval_fn = jax.jit(jax.shard_map(make_eval_step(config, 'data'), mesh=mesh,
+                                    in_specs=(P(), P('data')), out_specs=P()))
+  sspec = parallel.state_specs(state)
+  state = jax.tree.map(lambda x, s: jax.device_put(x, NamedSharding(mesh, s)), state, sspec)
+  end = t.steps if stop_at is None else min(stop_at, t.steps)
+  frames_per_step = t.batch_size * t.unroll * specs.MACRO
+  writer = SummaryWriter(os.path.join(workdir, 'tb'))
+  log = open(os.path.join(workdir, 'metrics.jsonl'), 'a')
+  bar = tqdm.tqdm(total=end, initial=start, disable=not progress, desc='train')
+  batches = make_batches(start)
+  pending, last_good, last, t0, s0 = [], start, {}, time.time(), start
+  summary = {'start_step': start, 'stopped': 'done'}
+
+  def check(step):
+    nonlocal pending, last_good
+    bad = [s for s, f in pending if float(f) < 0.5]
+    pending = []
+    if bad:
+      ckpt.wait()
+      msg = (f'non-finite loss or gradient at step {bad[0]}; stopping. The parameters were not '
+             f'updated by that step; last good checkpoint: step {ckpt.latest_step()} in '
+             f'{workdir}/ckpt (lower train.lr, check the data, or enable train.clip)')
+      raise NonFiniteLoss(msg)
+    last_good = step
+
+  try:
+    for step in range(start, end):
+      batch = next(batches)
+      batch = jax.device_put(batch, NamedSharding(mesh, P('data')))
+      state, metrics = step_fn(state, batch)
+      pending.append((step, metrics['finite']))
+      done = step + 1
+      bar.update(1)
+      is_log = done % t.log_every == 0 or done == end
+      is_ckpt = done % t.ckpt_every == 0 or done == end
+      is_val = eval_fn is not None and (done % t.val_every == 0 or done == end)
+      if is_log or is_ckpt or is_val:
+        check(done)
+      if is_log:
+        last = _scalars(metrics)
+        el = time.time() - t0
+        last['steps_per_s'] = (done - s0) / max(el, 1e-9)
+        last['frames_per_s'] = last['steps_per_s'] * frames_per_step
+        t0, s0 = time.time(), done
+      if is_val:
+        last.update(_validate(eval_fn, state.params, make_val_batches, t.val_batches, mesh))
+      if is_log or is_val:
+        for k, v in last.items():
+          writer.add_scalar(k, v, done)
+        log.write(json.dumps({'step': done, **last}) + '\n')
+        log.flush()
+        bar.set_postfix(loss=f"{last.get('loss/total', math.nan):.3f}")
+      if is_ckpt:
+        ckpt.maybe_save(done, state, {'data_step': done}, force=(done == end))
+  except NonFiniteLoss as e:
+    summary['stopped'] = str(e)
+    bar.close(); writer.close(); log.close(); ckpt.close()
+    raise
+  bar.close()
+  writer.close()
+  log.close()
+  ckpt.close()
+  summary.update({'end_step': end, 'last_checkpoint': ckpt.latest_step(), 'metrics': last,
+                  'devices': n_dev})
+  return state, summary

@@ -1,0 +1,103 @@
+"""CLI: write an expert demonstration dataset (TFDS/RLDS, ArrayRecord) and print its statistics.
+
+  python -m playhouse_mjx.datasets.generate --out DIR --episodes N --env tiny|default --seed S \
+      [--shard-size M] [--drum] [--clear] [--batch B] [--episode-steps T]
+
+Rerunning the same command after a crash or Ctrl-C continues from the last finished shard.
+`--env fake` uses the fake env/expert (tests, benchmarks of the writer alone).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+ENVS = ('tiny', 'default', 'fake')
+
+
+def make_config(env: str, drum: bool = False, clear: bool = False, episode_steps: int | None = None):
+  import playhouse_mjx as ph
+  if env not in ENVS:
+    raise ValueError(f'--env must be one of {ENVS}, got {env!r}')
+  cfg = ph.default_config() if env == 'default' else ph.tiny_config()
+  cfg.enable_drum = bool(drum)
+  cfg.enable_clear = bool(clear)
+  if episode_steps is not None:
+    if episode_steps < 8:
+      raise ValueError(f'--episode-steps must be >= 8, got {episode_steps}')
+    cfg.episode_steps = int(episode_steps)
+  return cfg
+
+
+def make_env_expert(env: str, cfg):
+  """(env, expert) for a name: the real Playhouse + scripted expert, or the fakes."""
+  if env == 'fake':
+    from playhouse_mjx.datasets import fake
+    return fake.FakeEnv(cfg), fake.FakeExpert
+  from playhouse_mjx import env as env_lib
+  from playhouse_mjx import expert
+  return env_lib.Playhouse(cfg), expert.Expert(cfg)
+
+
+def parse_args(argv=None):
+  p = argparse.ArgumentParser(prog='python -m playhouse_mjx.datasets.generate',
+                              description=__doc__.split('\n')[0])
+  p.add_argument('--out', required=True, help='dataset directory (created; reused to resume)')
+  p.add_argument('--episodes', type=int, required=True, help='episodes to keep (expert solved all)')
+  p.add_argument('--env', default='tiny', choices=ENVS)
+  p.add_argument('--seed', type=int, default=0)
+  p.add_argument('--shard-size', type=int, default=16, help='episodes per ArrayRecord shard')
+  p.add_argument('--drum', action='store_true', help='enable the drum (new-noun transfer data)')
+  p.add_argument('--clear', action='store_true', help='enable the clear prompt (new-verb data)')
+  p.add_argument('--batch', type=int, default=8, help='episodes rolled out in parallel')
+  p.add_argument('--chunk', type=int, default=150, help='env steps per jitted scan chunk')
+  p.add_argument('--episode-steps', type=int, default=None, help='override cfg.episode_steps')
+  return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+  a = parse_args(argv)
+  from tqdm import tqdm
+  from playhouse_mjx.datasets import rollout, stats, writer
+  try:
+    cfg = make_config(a.env, a.drum, a.clear, a.episode_steps)
+  except ValueError as e:
+    print(f'error: {e}', file=sys.stderr)
+    return 2
+  run_args = {'seed': a.seed, 'env': a.env, 'drum': a.drum, 'clear': a.clear,
+              'episode_steps': int(cfg.episode_steps), 'batch': a.batch}
+  try:
+    prog = writer.check_out_dir(a.out, dict(run_args, episodes=a.episodes, shard_size=a.shard_size))
+  except writer.DatasetError as e:
+    print(f'error: {e}', file=sys.stderr)
+    return 2
+  done = sum(s['episodes'] for s in prog['shards'].values()) if prog else 0
+  env, expert = make_env_expert(a.env, cfg)
+  ro = rollout.Rollout(env, expert, batch_size=a.batch, chunk=min(a.chunk, cfg.episode_steps))
+  gen = lambda ids: rollout.rollout_episodes(ro, a.seed, ids, env_name=a.env)
+  bar = tqdm(total=a.episodes, initial=done, unit='ep', desc='episodes')
+  t0 = time.time()
+  try:
+    table = writer.write_dataset(a.out, gen, num_episodes=a.episodes, shard_size=a.shard_size,
+                                 batch_size=a.batch, args=run_args, on_episodes=bar.update)
+  except writer.DatasetError as e:
+    bar.close()
+    print(f'error: {e}', file=sys.stderr)
+    return 2
+  except KeyboardInterrupt:
+    bar.close()
+    print('\ninterrupted: finished shards are kept; rerun the same command to continue',
+          file=sys.stderr)
+    return 130
+  bar.close()
+  wall = time.time() - t0
+  print(stats.to_markdown(table))
+  new_h = table['hours'] * (a.episodes - done) / max(a.episodes, 1)
+  print(f'wrote {a.out}: {table["episodes"]} episodes, {table["hours"]:.3f} h of play, '
+        f'{table["mb_per_hour"]:.1f} MB/h; this run {wall:.1f} s wall '
+        f'({new_h / max(wall, 1e-9) * 3600:.2f} play-hours per wall-hour)')
+  return 0
+
+
+if __name__ == '__main__':
+  sys.exit(main())

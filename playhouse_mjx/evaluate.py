@@ -1,0 +1,300 @@
+"""Batch evaluation of a policy on the scripted probe tasks, with 95% Wilson intervals.
+
+    from playhouse_mjx import evaluate as ev
+    res = ev.evaluate(ev.expert_policy(), probes=('go', 'lift'), episodes=100, key=jax.random.key(0))
+    # {'go': {'success': 0.97, 'ci95': (0.92, 0.99), 'n': 100}, ...}
+
+CLI: `python -m playhouse_mjx.evaluate --policy random|expert --probes go,lift --episodes 100
+--out DIR` writes results.csv, results.md, results.json and results.png (bars with CI error
+bars, like the paper's Figure 3C).
+
+A policy is an object with
+  `init(key, batch_size, states) -> carry`           (states: the batch just reset; may be ignored)
+  `advance(env, states, carry, key) -> (states, carry)`  advancing the batch by one macro step (8 steps)
+  `needs_pixels` (bool)                                  False lets env steps skip rendering.
+Episodes are vmapped in batches; each batch's rollout is a jitted `lax.scan` over macro steps, run
+in chunks of CHUNK macro steps so the tqdm bar moves (an episode runs whole chunks: a few steps
+past the probe's limit, which the game ignores since its one instruction has ended by then).
+JAX's default backend is used (GPU when present, else CPU).
+A probe episode succeeds when the judge scored its one instruction a success (`n_success > 0`).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import inspect
+import json
+import math
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from playhouse_mjx import probes as probes_lib
+from playhouse_mjx import specs
+
+CHUNK = 8  # macro steps per jitted call (progress granularity)
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+  """Wilson score interval of k successes in n trials."""
+  if n <= 0:
+    return (0.0, 1.0)
+  p = k / n
+  den = 1 + z * z / n
+  centre = (p + z * z / (2 * n)) / den
+  half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+  return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+# ---- policies ----------------------------------------------------------------------------------
+def _steps(env, states, carry, key, act_fn):
+  """8 env steps (no rendering needed) with per-step actions from act_fn(states, carry, key)."""
+  def body(sc, k):
+    s, c = sc
+    a, c = act_fn(s, c, k)
+    return (jax.vmap(env.step)(s, a), c), None
+  (states, carry), _ = jax.lax.scan(body, (states, carry), jax.random.split(key, specs.MACRO))
+  return states, carry
+
+
+class RandomPolicy:
+  """Uniformly random actions every step (movement and utterance; speaks half the time)."""
+  needs_pixels = False
+
+  def init(self, key, batch_size, states=None):
+    del key, states
+    return jnp.zeros((batch_size,), jnp.int32)
+
+  def advance(self, env, states, carry, key):
+    def act(s, c, k):
+      b = s.t.shape[0]
+      ks = jax.random.split(k, len(specs.ACTION_SPEC))
+      a = {name: jax.random.randint(kk, (b,) + shape, 0, n, jnp.int32)
+           for kk, (name, (shape, n)) in zip(ks, specs.ACTION_SPEC.items())}
+      return a, c
+    return _steps(env, states, carry, key, act)
+
+
+class ExpertPolicy:
+  """The scripted expert: `expert.act` then `env.step` per step, no rendering."""
+  needs_pixels = False
+
+  def __init__(self, cfg=None):
+    from playhouse_mjx import expert  # pylint: disable=g-import-not-at-top
+    self.expert = expert
+    self.cfg = cfg
+
+  def init(self, key, batch_size, states=None):
+    del key, batch_size
+    if states is None:
+      raise ValueError('ExpertPolicy.init needs the reset states (evaluate passes them)')
+    return jax.vmap(lambda s: self.expert.init(s, self.cfg))(states)
+
+  def advance(self, env, states, carry, key):
+    cfg = self.cfg if self.cfg is not None else env.cfg
+    def act(s, c, k):
+      ks = jax.random.split(k, s.t.shape[0])
+      return jax.vmap(lambda es, st, kk: self.expert.act(es, st, kk, cfg))(c, s, ks)
+    return _steps(env, states, carry, key, act)
+
+
+class AgentPolicy:
+  """A learned agent: `act_fn(params, carry, obs, key) -> (actions, carry)` on the batch.
+
+  actions: movement fields [B, 8, ...] (one set per env step of the macro step), `text` [B, 25]
+  and `text_noop` [B] (the utterance goes on the first of the 8 steps). `env.macro_step` renders
+  once at the end, giving the next observation.
+  """
+  needs_pixels = True
+
+  def __init__(self, act_fn, params, init_carry_fn):
+    self.act_fn, self.params, self.init_carry_fn = act_fn, params, init_carry_fn
+
+  def init(self, key, batch_size, states=None):
+    del states
+    n = len(inspect.signature(self.init_carry_fn).parameters)
+    return self.init_carry_fn(key, batch_size) if n >= 2 else self.init_carry_fn(batch_size)
+
+  def advance(self, env, states, carry, key):
+    acts, carry = self.act_fn(self.params, carry, states.obs, key)
+    b = states.t.shape[0]
+    first = (jnp.arange(specs.MACRO) == 0)[None, :]
+    full = {}
+    for name, (shape, _) in specs.ACTION_SPEC.items():
+      if name == 'text':
+        full[name] = jnp.where(first[..., None], jnp.asarray(acts['text'], jnp.int32)[:, None, :], 0)
+      elif name == 'text_noop':
+        full[name] = jnp.where(first, jnp.asarray(acts['text_noop'], jnp.int32)[:, None], 1)
+      else:
+        full[name] = jnp.broadcast_to(jnp.asarray(acts[name], jnp.int32), (b, specs.MACRO) + shape)
+    return jax.vmap(env.macro_step)(states, full), carry
+
+
+def random_policy() -> RandomPolicy:
+  return RandomPolicy()
+
+
+def expert_policy(cfg=None) -> ExpertPolicy:
+  return ExpertPolicy(cfg)
+
+
+def agent_policy(act_fn, params, init_carry_fn) -> AgentPolicy:
+  return AgentPolicy(act_fn, params, init_carry_fn)
+
+
+# ---- evaluation --------------------------------------------------------------------------------
+def _check(probes, episodes, batch_size):
+  if isinstance(probes, str):
+    probes = tuple(p for p in probes.split(',') if p)
+  if not probes:
+    raise ValueError(f'no probes given; valid probes: {", ".join(probes_lib.PROBE_NAMES)}')
+  bad = [p for p in probes if p not in probes_lib.PROBES]
+  if bad:
+    raise ValueError(f'unknown probe(s) {bad}; valid probes: {", ".join(probes_lib.PROBE_NAMES)}')
+  if not isinstance(episodes, (int, np.integer)) or isinstance(episodes, bool) or episodes < 1:
+    raise ValueError(f'episodes must be an integer >= 1, got {episodes!r}')
+  if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
+    raise ValueError(f'batch_size must be an integer >= 1 or None, got {batch_size!r}')
+  return tuple(probes)
+
+
+def make_rollout(env, policy, n_chunk: int):
+  """jitted (states, carry, key) -> (states, carry) over n_chunk macro steps."""
+  def run(states, carry, key):
+    def body(sc, k):
+      return policy.advance(env, sc[0], sc[1], k), None
+    (states, carry), _ = jax.lax.scan(body, (states, carry), jax.random.split(key, n_chunk))
+    return states, carry
+  return jax.jit(run)
+
+
+def _groups(probes):
+  """Probes sharing one compiled env: same drum/clear switches (house generation differs)."""
+  out = {}
+  for p in probes:
+    spec = probes_lib.PROBES[p]
+    out.setdefault((bool(spec.get('drum')), bool(spec.get('clear'))), []).append(p)
+  return list(out.values())
+
+
+def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=None,
+             batch_size: int | None = None, env_config=None, progress: bool = True,
+             env_factory=None) -> dict:
+  """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'seconds'}}.
+
+  Probes that need the same house switches share one env and one compiled rollout (the probe id
+  is a traced argument of the reset; see probes.reset_probe). `env_config` is the base config
+  (default: default_config()); `env_factory(cfg)` builds the env (default: Playhouse).
+  """
+  probes = _check(probes, episodes, batch_size)
+  key = jax.random.key(0) if key is None else key
+  batch_size = int(min(episodes, batch_size or 64))
+  if env_factory is None:
+    from playhouse_mjx.env import Playhouse  # pylint: disable=g-import-not-at-top
+    env_factory = Playhouse
+  try:
+    from tqdm.auto import tqdm  # pylint: disable=g-import-not-at-top
+  except ImportError:  # pragma: no cover
+    tqdm = None
+  results = {}
+  n_batches = -(-episodes // batch_size)
+  for group in _groups(probes):
+    cfg = probes_lib.group_config(group, env_config)
+    if not getattr(policy, 'needs_pixels', True):
+      with cfg.unlocked():
+        cfg.render_every_step = False
+    env = env_factory(cfg)
+    rollout = make_rollout(env, policy, CHUNK)
+    reset = jax.jit(jax.vmap(lambda k, pid: probes_lib.reset_probe(env, k, pid), in_axes=(0, None)))
+    init = jax.jit(lambda k, s: policy.init(k, batch_size, s))
+    for name in group:
+      pid = jnp.int32(probes_lib.PROBE_NAMES.index(name))
+      n_chunks = -(-probes_lib.probe_steps(name) // (specs.MACRO * CHUNK))
+      bar = tqdm(total=n_batches * n_chunks, desc=name, disable=not progress) if tqdm else None
+      wins, t0 = [], time.time()
+      pkey = jax.random.fold_in(key, probes_lib.PROBE_NAMES.index(name))
+      for b in range(n_batches):
+        k_reset, k_init, k_run = jax.random.split(jax.random.fold_in(pkey, b), 3)
+        states = reset(jax.random.split(k_reset, batch_size), pid)
+        carry = init(k_init, states)
+        for ci in range(n_chunks):
+          states, carry = rollout(states, carry, jax.random.fold_in(k_run, ci))
+          if bar:
+            bar.update(1)
+        wins.append(np.asarray(states.game.n_success > 0))
+      if bar:
+        bar.close()
+      won = np.concatenate(wins)[:episodes]
+      k = int(won.sum())
+      results[name] = {'success': k / episodes, 'ci95': wilson(k, episodes), 'n': int(episodes),
+                       'seconds': time.time() - t0}
+  return {p: results[p] for p in probes}
+
+
+# ---- reports -----------------------------------------------------------------------------------
+def write_report(results: dict, out: str, title: str = '') -> dict:
+  """results.csv, results.md, results.json and results.png (bars + 95% CI) under `out`."""
+  os.makedirs(out, exist_ok=True)
+  names = list(results)
+  paths = {k: os.path.join(out, f'results.{k}') for k in ('csv', 'md', 'json', 'png')}
+  with open(paths['csv'], 'w', newline='') as f:
+    w = csv.writer(f)
+    w.writerow(['probe', 'success', 'ci95_lo', 'ci95_hi', 'n'])
+    for p in names:
+      r = results[p]
+      w.writerow([p, f"{r['success']:.4f}", f"{r['ci95'][0]:.4f}", f"{r['ci95'][1]:.4f}", r['n']])
+  with open(paths['md'], 'w') as f:
+    f.write((f'### {title}\n\n' if title else '') + '| probe | success | 95% CI | n |\n|---|---|---|---|\n')
+    for p in names:
+      r = results[p]
+      f.write(f"| {p} | {r['success']:.1%} | {r['ci95'][0]:.1%} – {r['ci95'][1]:.1%} | {r['n']} |\n")
+  with open(paths['json'], 'w') as f:
+    json.dump(results, f, indent=1)
+  import matplotlib  # pylint: disable=g-import-not-at-top
+  matplotlib.use('Agg')
+  import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
+  fig, ax = plt.subplots(figsize=(1.1 * len(names) + 2, 3.2))
+  s = np.array([results[p]['success'] for p in names])
+  lo = np.array([results[p]['ci95'][0] for p in names])
+  hi = np.array([results[p]['ci95'][1] for p in names])
+  ax.bar(names, s, color='#4c72b0', yerr=[s - lo, hi - s], capsize=4)
+  ax.set_ylim(0, 1)
+  ax.set_ylabel('success rate')
+  ax.set_title(title or 'scripted probe tasks (95% Wilson CI)')
+  fig.tight_layout()
+  fig.savefig(paths['png'], dpi=120)
+  plt.close(fig)
+  return paths
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(description='Evaluate a policy on the scripted probe tasks.')
+  p.add_argument('--policy', choices=('random', 'expert'), default='random')
+  p.add_argument('--probes', default=','.join(probes_lib.PAPER_PROBES),
+                 help=f'comma-separated, from: {",".join(probes_lib.PROBE_NAMES)}')
+  p.add_argument('--episodes', type=int, default=100)
+  p.add_argument('--batch-size', type=int, default=None)
+  p.add_argument('--seed', type=int, default=0)
+  p.add_argument('--config', choices=('default', 'tiny'), default='default')
+  p.add_argument('--out', default='eval_results')
+  p.add_argument('--no-progress', action='store_true')
+  a = p.parse_args(argv)
+  from playhouse_mjx import config as config_lib  # pylint: disable=g-import-not-at-top
+  cfg = config_lib.tiny_config() if a.config == 'tiny' else config_lib.default_config()
+  policy = random_policy() if a.policy == 'random' else expert_policy()
+  try:
+    res = evaluate(policy, a.probes, a.episodes, jax.random.key(a.seed), a.batch_size, cfg,
+                   progress=not a.no_progress)
+  except ValueError as e:
+    p.error(str(e))
+  paths = write_report(res, a.out, f'{a.policy} policy, {a.episodes} episodes per probe')
+  for name, r in res.items():
+    print(json.dumps({'probe': name, **r}))
+  print(json.dumps({'written': paths}))
+
+
+if __name__ == '__main__':
+  main()

@@ -1,0 +1,49 @@
+"""The scripted expert solver (our stand-in for the paper's human demonstrators).
+
+Pure JAX, fixed shapes, vmappable; reads privileged state and emits contract actions.
+
+  es = expert.init(state, cfg)                    # per episode (room/door graph precomputed)
+  action, es = expert.act(es, state, key, cfg)    # one env step
+  ex = expert.Expert(cfg); ex.init(state); ex.act(es, state, key)   # same, cfg bound
+
+`cfg` defaults to `playhouse_mjx.default_config()`; the expert's knobs are the `expert_*` fields
+of the config (see `playhouse_mjx/config.py`).
+"""
+from __future__ import annotations
+
+from playhouse_mjx.expert import policy
+from playhouse_mjx.expert.policy import ExpertState
+
+
+def _cfg(cfg):
+  if cfg is None:
+    from playhouse_mjx.config import default_config  # pylint: disable=g-import-not-at-top
+    cfg = default_config()
+  return cfg
+
+
+def init(state, cfg=None) -> ExpertState:
+  """Expert memory for a fresh episode (`state` from `env.reset`)."""
+  return policy.init(state, _cfg(cfg))
+
+
+def act(estate: ExpertState, state, key, cfg=None):
+  """(action, estate): the expert's contract action for this step."""
+  return policy.act(estate, state, key, _cfg(cfg))
+
+
+class Expert:
+  """The expert with its config bound: `init(state)`, `act(estate, state, key)`."""
+
+  def __init__(self, cfg=None):
+    self.cfg = _cfg(cfg)
+    policy.validate(self.cfg)
+
+  def init(self, state) -> ExpertState:
+    return policy.init(state, self.cfg)
+
+  def act(self, estate: ExpertState, state, key):
+    return policy.act(estate, state, key, self.cfg)
+
+
+__all__ = ['Expert', 'ExpertState', 'init', 'act']

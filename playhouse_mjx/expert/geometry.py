@@ -1,0 +1,139 @@
+"""Planar geometry of a house for the expert: which room a point is in, the room/door graph and
+way-points through doors, and a cheap line-of-sight test against furniture footprints.
+
+Everything works on the `House` pytree with fixed shapes (no Python control flow on traced values)
+so it can run per env-step inside `jit`/`vmap`. Rooms are cells of a 2x2 grid joined by doors in
+shared walls; furniture stands against walls and never in front of a door, so every room's middle
+and every door approach are free (the Playhouse's layout promise).
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from playhouse_mjx.types import House
+
+BIG = 1e6
+
+
+def room_centres(house: House) -> jax.Array:
+  """f32[R, 2] centre of every room rectangle."""
+  r = house.room_rect
+  return jnp.stack([(r[:, 0] + r[:, 2]) * 0.5, (r[:, 1] + r[:, 3]) * 0.5], axis=-1)
+
+
+def room_of(house: House, p: jax.Array) -> jax.Array:
+  """Index of the (valid) room containing the point p=(x, y); the nearest room if none does."""
+  r = house.room_rect
+  inside = ((p[0] >= r[:, 0]) & (p[0] <= r[:, 2]) & (p[1] >= r[:, 1]) & (p[1] <= r[:, 3])
+            & house.room_mask)
+  d = jnp.sum((room_centres(house) - p[:2]) ** 2, axis=-1)
+  d = jnp.where(house.room_mask, d, BIG) - jnp.where(inside, BIG, 0.0)
+  return jnp.argmin(d).astype(jnp.int32)
+
+
+def room_hops(house: House) -> jax.Array:
+  """i32[R, R] number of doors on the shortest path between rooms (BIG-ish when unreachable)."""
+  n_room = house.room_rect.shape[0]
+  a, b = house.door_rooms[:, 0], house.door_rooms[:, 1]
+  ok = house.door_mask & (a >= 0) & (b >= 0)
+  adj = jnp.zeros((n_room, n_room), jnp.int32)
+  adj = adj.at[jnp.where(ok, a, 0), jnp.where(ok, b, 0)].max(ok.astype(jnp.int32))
+  adj = adj.at[jnp.where(ok, b, 0), jnp.where(ok, a, 0)].max(ok.astype(jnp.int32))
+  inf = 1000
+  dist = jnp.where(adj > 0, 1, inf)
+  dist = jnp.where(jnp.eye(n_room, dtype=bool), 0, dist)
+  for k in range(n_room):  # Floyd-Warshall over a static, tiny room count
+    dist = jnp.minimum(dist, dist[:, k:k + 1] + dist[k:k + 1, :])
+  return dist
+
+
+def next_door_table(house: House) -> jax.Array:
+  """i32[R, R]: the door to take from room a to get one room closer to room b (-1 if a == b).
+
+  Precomputed once per episode by the expert's `init`.
+  """
+  dist = room_hops(house)
+  a, b = house.door_rooms[:, 0], house.door_rooms[:, 1]
+  ok = house.door_mask & (a >= 0) & (b >= 0)
+  a_, b_ = jnp.maximum(a, 0), jnp.maximum(b, 0)
+  # Taking door d from room a_[d] lands in b_[d] (and the reverse); good if it shortens the path.
+  fwd = ok[:, None] & (dist[b_, :] == dist[a_, :] - 1)  # [D, R_goal], from a_ side
+  bwd = ok[:, None] & (dist[a_, :] == dist[b_, :] - 1)  # [D, R_goal], from b_ side
+  n_room = house.room_rect.shape[0]
+  rooms = jnp.arange(n_room)
+  from_room = ((a_[:, None] == rooms[None, :])[:, :, None] & fwd[:, None, :]) | (
+      (b_[:, None] == rooms[None, :])[:, :, None] & bwd[:, None, :])  # [D, R_from, R_goal]
+  has = jnp.any(from_room, axis=0)
+  best = jnp.argmax(from_room, axis=0).astype(jnp.int32)
+  return jnp.where(has, best, -1)
+
+
+def door_normal(house: House, door: jax.Array, room: jax.Array) -> jax.Array:
+  """Unit axis vector through door `door`, pointing out of `room` into the other room."""
+  other = jnp.where(house.door_rooms[door, 0] == room, house.door_rooms[door, 1],
+                    house.door_rooms[door, 0])
+  c = room_centres(house)
+  v = c[other] - c[room]
+  along_x = jnp.abs(v[0]) >= jnp.abs(v[1])
+  return jnp.where(along_x, jnp.array([1.0, 0.0]) * jnp.sign(v[0]),
+                   jnp.array([0.0, 1.0]) * jnp.sign(v[1]))
+
+
+def route_waypoint(house: House, next_door: jax.Array, p: jax.Array, goal: jax.Array,
+                   approach: float = 0.8, lane: float = 0.22) -> tuple[jax.Array, jax.Array]:
+  """Next 2-D way-point from p towards goal: the goal itself in the same room, else the near-side
+  approach of the next door, then straight through it once lined up with the doorway.
+
+  Returns (waypoint f32[2], same_room bool[]).
+  """
+  ra, rb = room_of(house, p), room_of(house, goal)
+  same = ra == rb
+  d = jnp.maximum(next_door[ra, rb], 0)
+  n = door_normal(house, d, ra)
+  t = jnp.array([-n[1], n[0]])
+  rel = p[:2] - house.door_pos[d]
+  lateral, along = jnp.dot(rel, t), jnp.dot(rel, n)
+  lined_up = (jnp.abs(lateral) < lane) & (along > -approach - 0.4)
+  through = house.door_pos[d] + n * approach
+  before = house.door_pos[d] - n * approach
+  wp = jnp.where(lined_up, through, before)
+  return jnp.where(same | (next_door[ra, rb] < 0), goal[:2], wp), same
+
+
+def segment_hits_boxes(p: jax.Array, q: jax.Array, centre: jax.Array, half: jax.Array,
+                       valid: jax.Array, inflate: float) -> jax.Array:
+  """bool[]: does the 2-D segment p->q cross any valid axis-aligned footprint (inflated)?
+
+  Slab test, vectorised over boxes: centre/half f32[N, >=2], valid bool[N].
+  """
+  d = q[:2] - p[:2]
+  lo = centre[:, :2] - half[:, :2] - inflate
+  hi = centre[:, :2] + half[:, :2] + inflate
+  safe = jnp.where(jnp.abs(d) < 1e-6, 1e-6, d)
+  t1, t2 = (lo - p[:2]) / safe, (hi - p[:2]) / safe
+  tmin = jnp.max(jnp.minimum(t1, t2), axis=-1)
+  tmax = jnp.min(jnp.maximum(t1, t2), axis=-1)
+  # Parallel to an axis: inside that slab or not at all.
+  par = jnp.abs(d) < 1e-6
+  in_slab = (p[None, :2] >= lo) & (p[None, :2] <= hi)
+  par_out = jnp.any(par[None, :] & ~in_slab, axis=-1)
+  # Only boxes entered from outside count: a footprint p already stands in is ignored, so the
+  # expert can always walk out of one it brushed against.
+  hit = (tmax >= tmin) & (tmin >= 0.0) & (tmin <= 1.0) & ~par_out & valid
+  return jnp.any(hit)
+
+
+def exit_distance(p: jax.Array, u: jax.Array, centre: jax.Array, half: jax.Array) -> jax.Array:
+  """Distance along the unit 2-D direction u from p (inside a footprint) to its boundary."""
+  lo, hi = centre[:2] - half[:2], centre[:2] + half[:2]
+  safe = jnp.where(jnp.abs(u) < 1e-6, 1e-6, u)
+  t = jnp.maximum((lo - p[:2]) / safe, (hi - p[:2]) / safe)
+  return jnp.maximum(jnp.min(t), 0.0)
+
+
+def clamp_to_room(house: House, room: jax.Array, p: jax.Array, margin: float) -> jax.Array:
+  """Clamp p into room `room`'s rectangle shrunk by margin."""
+  r = house.room_rect[room]
+  return jnp.stack([jnp.clip(p[0], r[0] + margin, r[2] - margin),
+                    jnp.clip(p[1], r[1] + margin, r[3] - margin)])

@@ -1,0 +1,367 @@
+"""The scripted expert solver: a small per-instruction state machine over privileged state.
+
+Each step it decodes the current instruction (`tasks.decode`), picks a goal (fetch an object,
+carry it to a destination, go to / look at a referent), routes there through doors
+(`geometry.route_waypoint`, going via the room centre when furniture blocks the straight line),
+aims the view, grabs on a rising edge, releases over the drop point and, for questions, looks at
+what the answer is about for a while before speaking it on a high-level step (t % 8 == 0).
+
+It is reactive: everything except a few flags (reaction delay, released, spoken, retries, noise)
+is recomputed from the state each step, so a failed grab or a drop that rolls away is retried.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from playhouse_mjx import physics
+from playhouse_mjx import specs
+from playhouse_mjx.expert import control as C
+from playhouse_mjx.expert import geometry as G
+from playhouse_mjx.expert import targets as T
+from playhouse_mjx.expert import tasks as K
+from playhouse_mjx.language import relations as R
+from playhouse_mjx.types import State
+
+
+@struct.dataclass
+class ExpertState:
+  """Memory of the expert between steps (one per episode; vmap it with the env state)."""
+  next_door: jax.Array  # i32[R, R] door to take from room a towards room b (from init)
+  instr: jax.Array  # i32[]  Game.n_instr of the instruction being worked on
+  wait: jax.Array  # i32[]  reaction steps left before acting on it
+  released: jax.Array  # bool[] the carried object was released at the destination
+  settle: jax.Array  # i32[]  steps since that release
+  looked: jax.Array  # i32[]  steps the answer's referent has been in view
+  spoken: jax.Array  # bool[] answered this instruction
+  retries: jax.Array  # i32[]  wrong/failed grabs (shifts the stand point sideways)
+  noise_left: jax.Array  # i32[] steps of injected mistake left
+  noise_val: jax.Array  # f32[4] (move x, move y, look x, look y) of that mistake
+  t_act: jax.Array  # i32[]  steps spent acting on this instruction
+
+
+def _cfg_get(cfg, name, default):
+  return cfg[name] if name in cfg else default
+
+
+def init(state: State, cfg) -> ExpertState:
+  """Expert memory for a fresh episode: precomputes the room/door graph of the house."""
+  del cfg
+  return ExpertState(
+      next_door=G.next_door_table(state.house),
+      instr=jnp.full((), -1, jnp.int32), wait=jnp.zeros((), jnp.int32),
+      released=jnp.zeros((), bool), settle=jnp.zeros((), jnp.int32),
+      looked=jnp.zeros((), jnp.int32), spoken=jnp.zeros((), bool),
+      retries=jnp.zeros((), jnp.int32), noise_left=jnp.zeros((), jnp.int32),
+      noise_val=jnp.zeros((4,), jnp.float32), t_act=jnp.zeros((), jnp.int32))
+
+
+def _answer_tokens(game, key):
+  """A correct, paraphrased answer utterance (int32[25]); zeros if the language module lacks it."""
+  try:
+    from playhouse_mjx import language  # pylint: disable=g-import-not-at-top
+    fn = language.answer_tokens
+  except (ImportError, AttributeError):
+    return jnp.zeros((specs.SOLVER_TEXT_LEN,), jnp.int32)
+  return jnp.asarray(fn(game, key), jnp.int32).reshape(specs.SOLVER_TEXT_LEN)
+
+
+def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, ExpertState]:
+  """One expert action for one env step (pure; vmap over a batch of (es, state, key))."""
+  radius = float(cfg.avatar_radius)
+  eye_h = float(cfg.eye_height)
+  reach = float(cfg.reach)
+  hold_lo, hold_hi = (float(v) for v in cfg.hold_dist)
+  dt, max_speed, max_turn = float(cfg.dt), float(cfg.max_speed), float(cfg.max_turn)
+  max_pitch = float(cfg.max_pitch)
+  push_speed = float(_cfg_get(cfg, 'push_speed', 1.0))
+  react_lo, react_hi = (int(v) for v in _cfg_get(cfg, 'expert_react_steps', (3, 10)))
+  idle_prob = float(_cfg_get(cfg, 'expert_idle_prob', 0.0))
+  noise_prob = float(_cfg_get(cfg, 'expert_noise_prob', 0.0))
+  noise_lo, noise_hi = (int(v) for v in _cfg_get(cfg, 'expert_noise_steps', (3, 8)))
+  look_steps = int(_cfg_get(cfg, 'expert_look_steps', 10))
+  scan_steps = int(_cfg_get(cfg, 'expert_scan_steps', 40))
+  settle_steps = int(_cfg_get(cfg, 'expert_settle_steps', 45))
+
+  k_wait, k_idle, k_noise, k_nlen, k_nval, k_text = jax.random.split(key, 6)
+  house, objs, sv, g = state.house, state.objects, state.solver, state.game
+
+  # ---- new instruction: reset the per-instruction memory ----------------------------------
+  new = (g.prompt >= 0) & (g.n_instr != es.instr)
+  zero = jnp.zeros((), jnp.int32)
+  es = es.replace(
+      instr=jnp.where(new, g.n_instr, es.instr),
+      wait=jnp.where(new, jax.random.randint(k_wait, (), react_lo, react_hi + 1), es.wait),
+      released=jnp.where(new, False, es.released), settle=jnp.where(new, zero, es.settle),
+      looked=jnp.where(new, zero, es.looked), spoken=jnp.where(new, False, es.spoken),
+      retries=jnp.where(new, zero, es.retries), t_act=jnp.where(new, zero, es.t_act))
+
+  task = K.decode(state)
+  pos = sv.pos
+  eye = jnp.concatenate([pos, jnp.array([eye_h])])
+  held = sv.held
+  n_obj = objs.pos.shape[0]
+  mode = task.mode
+
+  # ---- what to do now ---------------------------------------------------------------------
+  obj = jnp.clip(task.obj, 0, n_obj - 1)
+  wants_obj = task.obj >= 0
+  holding_it = wants_obj & (held == task.obj)
+  # After a release wait for the judge; if the object settled and no success came, retry.
+  retry = es.released & objs.resting[obj] & (es.settle > settle_steps) & ~g.success
+  es = es.replace(released=es.released & ~retry)
+  fetching = wants_obj & ~holding_it & ~es.released & ~g.success
+  carrying = holding_it & ~g.success
+  finished = g.success | es.spoken | (mode == K.IDLE) | ((mode == K.CLEAR) & ~wants_obj & (held < 0))
+  holds_up = (mode == K.LIFT) | (mode == K.SHOW)
+
+  # Referent geometry.
+  ref_look = T.look_point(state, task.ref_kind, task.ref_idx, eye_h)
+  ref_furn = T.referent_furniture(state, task.ref_kind, task.ref_idx)
+
+  # Fetch: stand in front of the object's furniture (shifted sideways after failed grabs) and aim
+  # at one of its primitives (cycling through them while the ray keeps hitting something else).
+  o_pos = objs.pos[obj]
+  o_furn = T.furniture_under(house, o_pos)
+  o_stand, o_front = T.stand_and_front(house, o_pos, o_furn, radius, 0.3, 0.9)
+  side = jnp.where(es.retries % 2 == 1, 1.0, -1.0) * 0.3 * jnp.minimum((es.retries + 1) // 2, 2)
+  o_stand = G.clamp_to_room(house, G.room_of(house, o_pos),
+                            o_stand + side * jnp.array([-o_front[1], o_front[0]]), radius + 0.05)
+  prims = physics.object_prims(objs)
+  n_prim = jnp.maximum(jnp.sum(prims['mask'][obj]), 1)
+  k_prim = (es.t_act // 12) % n_prim
+  o_aim = jnp.where(prims['mask'][obj, k_prim], prims['centre'][obj, k_prim], o_pos)
+
+  # Carry: the drop point (3-D) and where to stand for it.
+  half_z = physics.object_world_half(objs)[obj, 2]
+  drop, drop_stand, drop_front = _drop_point(state, task, ref_look, ref_furn, half_z, radius, eye_h)
+
+  # Go / look at a referent: stand in front of it; rooms: their centre; show: before the setter.
+  ref_stand, ref_front = T.stand_and_front(house, ref_look, ref_furn, radius, 0.2, 1.0)
+  n_room = house.room_rect.shape[0]
+  look_stand = jnp.where(task.ref_kind == T.ROOM,
+                         G.room_centres(house)[jnp.clip(task.ref_idx, 0, n_room - 1)], ref_stand)
+  look_stand = jnp.where(task.ref_kind == T.NONE, pos, look_stand)
+  show_stand = _show_stand(state, radius)
+  look_stand = jnp.where(task.ref_kind == T.SETTER, show_stand, look_stand)
+
+  goal = jnp.where(fetching, o_stand, jnp.where(carrying, drop_stand, look_stand))
+  goal = jnp.where(carrying & (mode == K.LIFT), pos, goal)
+  front = jnp.where(fetching, o_front, jnp.where(carrying, drop_front, ref_front))
+  aim = jnp.where(fetching, o_aim, jnp.where(carrying, drop, ref_look))
+
+  # ---- navigation -------------------------------------------------------------------------
+  wp, same_room = G.route_waypoint(house, es.next_door, pos, goal)
+  fc, fh, fm = house.furn_center, house.furn_half, house.furn_mask
+  inflate = radius + 0.03
+  room_now = G.room_of(house, pos)
+  approach = G.clamp_to_room(house, room_now, goal + front * 0.7, radius + 0.05)
+  blocked = G.segment_hits_boxes(pos, wp, fc, fh, fm, inflate)
+  appr_ok = same_room & ~G.segment_hits_boxes(pos, approach, fc, fh, fm, inflate)
+  centre = G.room_centres(house)[room_now]
+  at_centre = jnp.linalg.norm(centre - pos) < 0.4
+  wp = jnp.where(blocked, jnp.where(appr_ok, approach, jnp.where(at_centre, wp, centre)), wp)
+  dist_goal = jnp.linalg.norm(goal - pos)
+  arrived = dist_goal < 0.2
+  mx, my = C.move_values(pos, sv.yaw, sv.vel, wp, max_speed, dt)
+
+  # ---- looking ----------------------------------------------------------------------------
+  want_yaw, want_pitch = C.aim_angles(eye, aim)
+  head = wp - pos
+  head_yaw = jnp.where(jnp.linalg.norm(head) > 0.05, jnp.arctan2(head[1], head[0]), sv.yaw)
+  close = same_room & (dist_goal < 2.5)
+  want_yaw = jnp.where(close, want_yaw, head_yaw)
+  want_pitch = jnp.where(close, want_pitch, -0.15)
+  # Holding up (lift/show): raise the object in front, towards the setter for show.
+  hold_up = carrying & holds_up
+  setter3 = jnp.concatenate([state.setter.pos, jnp.array([eye_h])])
+  s_yaw, _ = C.aim_angles(eye, setter3)
+  want_pitch = jnp.where(hold_up, 0.3, want_pitch)
+  want_yaw = jnp.where(hold_up & (mode == K.SHOW) & (dist_goal < 0.6), s_yaw, want_yaw)
+  want_yaw = jnp.where(hold_up & (mode == K.LIFT), sv.yaw, want_yaw)
+  # Scanning a room: turn on the spot once there.
+  scanning = task.scan & arrived & ~finished
+  lx, ly = C.look_values(sv.yaw, sv.pitch, want_yaw, want_pitch, max_turn, max_pitch, dt)
+  lx = jnp.where(scanning, 0.6 * C.LOOK_X_SIGN, lx)
+  ly = jnp.where(scanning, C.LOOK_Y_SIGN * jnp.clip((-0.25 - sv.pitch) / (max_turn * dt), -1, 1), ly)
+
+  # ---- grabbing / carrying / releasing ------------------------------------------------------
+  e_yaw = jnp.abs(C.wrap_angle(want_yaw - sv.yaw))
+  e_pitch = jnp.abs(jnp.clip(want_pitch, -max_pitch, max_pitch) - sv.pitch)
+  origin, direction = physics.view_ray(sv, cfg)
+  t_hit, kind, idx = physics.cast_ray(house, objs, origin, direction)
+  on_target = (kind == 2) & (idx == task.obj) & (t_hit <= reach - 0.05)
+  can_grab = fetching & on_target & (held < 0)
+  press = can_grab & ~sv.grab_prev
+  wrong = (held >= 0) & ~holding_it  # holding something else: drop it
+  held_pos = objs.pos[jnp.maximum(held, 0)]
+  err_xy = jnp.linalg.norm(held_pos[:2] - drop[:2])
+  near_drop = jnp.linalg.norm(drop_stand - pos) < 0.35
+  at_drop = (carrying & ~holds_up & near_drop & (err_xy < _drop_tol(task))
+             & (jnp.abs(held_pos[2] - drop[2]) < 0.1) & (e_yaw < 0.1) & (e_pitch < 0.1))
+  grab = jnp.where(holding_it & ~at_drop, 1, jnp.where(press, 1, 0))
+  grab = jnp.where(wrong, 0, grab)
+  want_hd = jnp.clip(jnp.linalg.norm(drop - eye), hold_lo, hold_hi)
+  want_hd = jnp.where(holds_up, jnp.clip(1.0, hold_lo, hold_hi), want_hd)
+  push = jnp.where(holding_it, jnp.clip((want_hd - sv.hold_dist) / (push_speed * dt), -1, 1), 0.0)
+
+  # ---- answering --------------------------------------------------------------------------
+  is_q = mode == K.ANSWER
+  sees = (((e_yaw < 0.12) & (e_pitch < 0.12)) & close) | (task.ref_kind == T.NONE)
+  sees = jnp.where(task.scan, arrived, sees)
+  need = jnp.where(task.scan, scan_steps, look_steps)
+  looked = es.looked + (is_q & sees & ~es.spoken & (es.wait <= 0)).astype(jnp.int32)
+  say = is_q & ~es.spoken & (looked >= need) & (state.t % specs.MACRO == 0) & (es.wait <= 0)
+  text = jnp.where(say, _answer_tokens(g, k_text), jnp.zeros((specs.SOLVER_TEXT_LEN,), jnp.int32))
+
+  # ---- idling, reaction delay, noise --------------------------------------------------------
+  reacting = es.wait > 0
+  idle = (finished | reacting | (jax.random.uniform(k_idle) < idle_prob)) & ~say
+  idle = idle & ~wrong  # always put down a wrong object
+  # Lift/show: keep holding it up through the dwell (a no-op keeps the button as it is).
+  start_noise = (es.noise_left <= 0) & ~idle & (jax.random.uniform(k_noise) < noise_prob)
+  n_len = jax.random.randint(k_nlen, (), noise_lo, noise_hi + 1)
+  n_val = jax.random.uniform(k_nval, (4,), minval=-1.0, maxval=1.0)
+  noise_left = jnp.where(start_noise, n_len, jnp.maximum(es.noise_left - 1, 0))
+  noise_val = jnp.where(start_noise, n_val, es.noise_val)
+  noisy = (noise_left > 0) & ~idle
+  mx = jnp.where(noisy, noise_val[0], mx)
+  my = jnp.where(noisy, noise_val[1], my)
+  lx = jnp.where(noisy, noise_val[2], lx)
+  ly = jnp.where(noisy, noise_val[3], ly)
+  grab = jnp.where(noisy, jnp.where(holding_it, 1, 0), grab)
+
+  # A no-op step ignores every movement field and keeps the grab button as it was.
+  move_noop = idle
+  mx, my, lx, ly, push = (jnp.where(idle, 0.0, v) for v in (mx, my, lx, ly, push))
+  grab = jnp.where(idle, sv.grab_prev.astype(jnp.int32), grab)
+
+  action = C.encode(jnp.stack([mx, my]), jnp.stack([lx, ly]), push, grab, move_noop, text,
+                    ~say)
+  released_now = at_drop & ~idle & ~noisy
+  es = es.replace(
+      wait=jnp.maximum(es.wait - 1, 0),
+      released=es.released | released_now,
+      settle=jnp.where(released_now, 0, es.settle + 1),
+      looked=looked, spoken=es.spoken | say,
+      retries=es.retries + wrong.astype(jnp.int32),
+      noise_left=noise_left, noise_val=noise_val,
+      t_act=es.t_act + (~idle).astype(jnp.int32))
+  return action, es
+
+
+def _drop_tol(task: K.Task) -> jax.Array:
+  """How close (xy) the held object must be to the drop point before letting go."""
+  loose = (task.rel == T.NEAR) & (task.ref_kind != T.OBJECT)
+  return jnp.where(task.rel == T.NEAR_SETTER, 0.5, jnp.where(loose, 0.3, 0.08))
+
+
+def _near_setter(state: State, dist: float) -> jax.Array:
+  """A point `dist` metres from the setter, on the solver's side."""
+  d = state.solver.pos - state.setter.pos
+  n = jnp.linalg.norm(d)
+  u = jnp.where(n > 1e-3, d / (n + 1e-6), jnp.array([1.0, 0.0]))
+  return state.setter.pos + u * dist
+
+
+def _show_stand(state: State, radius: float) -> jax.Array:
+  """Where to stand to show something: 1.8 m in front of the setter, in the setter's room."""
+  se = state.setter
+  p = se.pos + 1.8 * jnp.stack([jnp.cos(se.yaw), jnp.sin(se.yaw)])
+  return G.clamp_to_room(state.house, G.room_of(state.house, se.pos), p, radius + 0.3)
+
+
+def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, eye_h):
+  """(drop point f32[3], stand point f32[2], front f32[2]) to release the carried object.
+
+  on / in: above the centre of the furniture's highest plain / container surface; under: just
+  above the floor below the furniture's centre, seen from far enough out that the view ray passes
+  under the top; near a furniture piece: on the floor in front of it; near an object: beside it
+  on the surface it rests on (so "near"/"together" hold however deep that surface is); near the
+  setter: in front of the setter.
+  """
+  house, objs = state.house, state.objects
+  up = lambda xy, z: jnp.concatenate([xy, jnp.reshape(z, (1,))])
+  f = jnp.maximum(ref_furn, 0)
+  s_on = T.surface_point(house, T.top_surface(house, f, False))
+  s_in = T.surface_point(house, T.top_surface(house, f, True))
+  top = top_of(house, ref_furn)
+  on_pt = s_on + jnp.array([0.0, 0.0, 1.0]) * (half_z + 0.1)
+  in_pt = up(s_in[:2], jnp.maximum(top, s_in[2]) + half_z + 0.1)
+  under_pt = up(house.furn_center[f, :2], half_z + 0.03)
+  front_f, u_f = T.stand_and_front(house, ref_look, ref_furn, radius, 0.05, 0.45)
+  near_f_pt = up(front_f, half_z + 0.1)
+  # Near an object: next to it on its own support surface.
+  o2 = jnp.clip(task.ref_idx, 0, objs.pos.shape[0] - 1)
+  s2 = R.support_surface(house, objs)[o2]
+  s2c = jnp.maximum(s2, 0)
+  f2 = jnp.where(s2 >= 0, house.surf_furn[s2c], -1)
+  p2 = objs.pos[o2]
+  away = T.stand_and_front(house, p2, f2, radius, 0.0, 1.0)[0] - p2[:2]
+  away = away / (jnp.linalg.norm(away) + 1e-6)
+  rect = house.surf_rect[s2c]
+  m = 0.04 + jnp.max(physics.object_world_half(objs)[o2, :2])
+  beside = p2[:2] + away * 0.3
+  beside = jnp.stack([jnp.clip(beside[0], rect[0] + m, jnp.maximum(rect[2] - m, rect[0] + m)),
+                      jnp.clip(beside[1], rect[1] + m, jnp.maximum(rect[3] - m, rect[1] + m))])
+  on_furn2 = (s2 >= 0) & (f2 >= 0)
+  s2_top = jnp.where(house.surf_container[s2c], top_of(house, f2), house.surf_z[s2c])
+  near_o_pt = jnp.where(on_furn2, up(beside, s2_top + half_z + 0.1),
+                        up(p2[:2] + away * 0.3, half_z + 0.1))
+  near_pt = jnp.where(task.ref_kind == T.OBJECT, near_o_pt, near_f_pt)
+  setter_pt = up(_near_setter(state, 0.6), half_z + 0.3)
+  pts = jnp.stack([on_pt, in_pt, near_pt, under_pt, near_pt, setter_pt])
+  rel = jnp.clip(task.rel, 0, 5)
+  drop = pts[rel]
+  # Stand in front of the furniture the drop point is over (or beside it on the floor), close
+  # enough that the object hangs within hold range in front of the eye.
+  drop_furn = jnp.where(rel == T.NEAR, jnp.where(task.ref_kind == T.OBJECT, f2, -1), ref_furn)
+  drop_furn = jnp.where(rel == T.NEAR_SETTER, -1, drop_furn)
+  stand, front = T.stand_and_front(house, drop, drop_furn, radius, 0.25, 0.75)
+  # Under: far enough out that the eye-to-drop ray passes below the furniture's lowest top.
+  u = T.front_dir(house, f)
+  depth = jnp.abs(jnp.dot(u, house.furn_half[f, :2]))
+  ub = R.under_height(house, f) - 0.06
+  hc = drop[2]
+  need = depth * (eye_h - hc) / jnp.maximum(ub - hc, 0.05) + 0.12
+  far = jnp.sqrt(jnp.maximum(1.58 ** 2 - (eye_h - hc) ** 2, 0.0))
+  d_under = jnp.clip(need, depth + radius + 0.05, jnp.maximum(far, depth + radius + 0.05))
+  under_stand = G.clamp_to_room(house, house.furn_room[f], house.furn_center[f, :2] + u * d_under,
+                                radius + 0.05)
+  stand = jnp.where(rel == T.UNDER, under_stand, stand)
+  front = jnp.where(rel == T.UNDER, u, front)
+  stand = jnp.where(rel == T.NEAR_SETTER, _near_setter(state, 1.2), stand)
+  return drop, stand, front
+
+
+def top_of(house, f):
+  """Height of the top of furniture f's bounding box (0 for -1)."""
+  fs = jnp.maximum(f, 0)
+  return jnp.where(f >= 0, house.furn_center[fs, 2] + house.furn_half[fs, 2], 0.0)
+
+
+def validate(cfg) -> None:
+  """Raise ValueError naming the field when an `expert_*` knob is out of range."""
+  def rng(name, lo_min):
+    v = _cfg_get(cfg, name, None)
+    if v is None:
+      return
+    if len(v) != 2 or int(v[0]) < lo_min or int(v[1]) < int(v[0]):
+      raise ValueError(f'config.{name} = {tuple(v)}: need an inclusive range (lo, hi) with '
+                       f'{lo_min} <= lo <= hi, e.g. (3, 10)')
+
+  def prob(name):
+    v = float(_cfg_get(cfg, name, 0.0))
+    if not 0.0 <= v < 1.0:
+      raise ValueError(f'config.{name} = {v}: must be a probability in [0, 1) '
+                       f'(1 would never act); use 0 to disable')
+
+  rng('expert_react_steps', 0)
+  rng('expert_noise_steps', 1)
+  prob('expert_idle_prob')
+  prob('expert_noise_prob')
+  for name in ('expert_look_steps', 'expert_scan_steps', 'expert_settle_steps'):
+    v = int(_cfg_get(cfg, name, 1))
+    if v < 1:
+      raise ValueError(f'config.{name} = {v}: must be >= 1 step')

@@ -1,0 +1,55 @@
+"""Correct, paraphrased answer utterances for the expert: `answer_tokens(game, key) -> i32[25]`.
+
+Picks one of `prompts.ANSWER_TEMPLATES` for the kind of `game.answer` and fills in the answer's
+canonical word (colour, number word, object, furniture kind or room); all zeros when
+`game.answer < 0` (no question active). jit/vmap-able.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from playhouse_mjx import specs
+from playhouse_mjx import types
+from playhouse_mjx.language import lexicon as lx
+from playhouse_mjx.language import names
+from playhouse_mjx.language import prompts
+
+
+def _group(a: int) -> str:
+  kind, v = prompts.ANSWERS[a]
+  if kind == 'yesno':
+    return 'yes' if v == 1 else 'no'
+  if kind == 'place':
+    return 'furniture' if v < len(names.FURNITURE_NAMES) else 'room'
+  return kind
+
+
+def _word(a: int) -> str:
+  kind, v = prompts.ANSWERS[a]
+  if kind == 'place' and v >= len(names.FURNITURE_NAMES):
+    return names.ROOM_WORDS[v - len(names.FURNITURE_NAMES)]
+  return prompts.answer_words(a)[0] if kind != 'yesno' else ''
+
+
+_N = len(prompts.ANSWERS)
+TPL_FIRST = jnp.asarray(np.array([lx.ANSWER_TPL_FIRST[_group(a)] for a in range(_N)], np.int32))
+TPL_COUNT = jnp.asarray(np.array([lx.ANSWER_TPL_COUNT[_group(a)] for a in range(_N)], np.int32))
+WORD = lx._table([_word(a) for a in range(_N)])  # pylint: disable=protected-access
+WORD_ART = lx._table([(prompts.article(_word(a)) + ' ' + _word(a)) if _word(a) else ''  # pylint: disable=protected-access
+                      for a in range(_N)])
+
+
+def answer_tokens_for(answer: jax.Array, key: jax.Array) -> jax.Array:
+  """Paraphrased utterance (i32[25]) saying answer id `answer` (zeros if answer < 0)."""
+  a = jnp.maximum(answer, 0)
+  tpl = TPL_FIRST[a] + jax.random.randint(key, (), 0, 1 << 20) % TPL_COUNT[a]
+  ids, _ = lx.assemble(tpl, {'a': lx.row(WORD, a), 'a_art': lx.row(WORD_ART, a)},
+                       specs.SOLVER_TEXT_LEN)
+  return jnp.where(answer >= 0, ids, 0)
+
+
+def answer_tokens(game: types.Game, key: jax.Array) -> jax.Array:
+  """A correct, paraphrased answer to the active question of `game` (i32[25]; zeros if none)."""
+  return answer_tokens_for(jnp.where(game.prompt >= 0, game.answer, -1), key)

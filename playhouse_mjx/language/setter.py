@@ -1,0 +1,319 @@
+"""The scripted setter: picks a feasible prompt variant, grounds it in the house, words it.
+
+`sample_instruction(key, state, cfg, probe)` returns a dict with prompt, args, answer, accept, tpl
+and the utterance ids (i32[32]); all variants are evaluated with fixed shapes and one is selected,
+so it runs under jit/vmap. Referring expressions are unique among the objects not held (category,
+then + colour, + room type, + supporting furniture kind), furniture likewise; colour questions
+never name the colour, where-questions never name the place. Existence questions ask about an
+absent thing half the time. Probes (`probe` = index into probes.PROBES-like variant masks) force
+the variant set, use the first template and no politeness wrapper.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from playhouse_mjx import specs
+from playhouse_mjx import types
+from playhouse_mjx.language import lexicon as lx
+from playhouse_mjx.language import names
+from playhouse_mjx.language import prompts
+from playhouse_mjx.language import relations as rel
+
+NV = len(prompts.VARIANT_NAMES)
+NO_CAT = len(names.OBJECT_NAMES)
+NO_COL = len(names.COLOUR_NAMES)
+GO_MIN_DIST = 3.0  # m: go/bring targets start at least this far (when the house allows)
+UNDER_KINDS = tuple(i for i, n in enumerate(names.FURNITURE_NAMES)
+                    if n in ('table', 'desk', 'stool', 'chair', 'coffee table', 'dining table'))
+V = prompts.VARIANT_ID
+_PROMPT_OF_VARIANT = np.array([prompts.PROMPT_ID[prompts.VARIANTS[v][0]] for v in prompts.VARIANT_NAMES])
+_VARIANTS_PER_PROMPT = np.bincount(_PROMPT_OF_VARIANT, minlength=len(prompts.PROMPTS))
+A_COL = prompts.ANSWER_OFFSET['colour']
+A_NUM = prompts.ANSWER_OFFSET['number']
+A_YES, A_NO = prompts.answer_id('yes', 1), prompts.answer_id('no', 0)
+A_OBJ = prompts.ANSWER_OFFSET['object']
+A_FURN = prompts.ANSWER_OFFSET['place']
+A_ROOM = prompts.ANSWER_OFFSET['place'] + len(names.FURNITURE_NAMES)
+
+
+def choice(key, mask):
+  """Uniform random index among True entries of mask (0 if none)."""
+  return jax.random.categorical(key, jnp.where(mask, 0.0, -1e9)).astype(jnp.int32)
+
+
+def _cat(pieces, n=lx.L):
+  return lx.concat(pieces, n)
+
+
+def _opt(piece, on):
+  return piece[0], jnp.where(on, piece[1], 0)
+
+
+def scene(state: types.State) -> dict:
+  """Per-object and per-furniture facts the setter grounds language in."""
+  h, ob = state.house, state.objects
+  held = jnp.arange(ob.mask.shape[0]) == state.solver.held
+  active = ob.mask & ~held
+  room = rel.room_of(h, ob.pos[:, :2])
+  rtype = jnp.where(room >= 0, h.room_type[jnp.maximum(room, 0)], -1)
+  furn, cont = rel.support_furniture(h, ob)
+  fkind = jnp.where(furn >= 0, h.furn_kind[jnp.maximum(furn, 0)], -1)
+  fr = h.furn_room
+  f_rtype = jnp.where(fr >= 0, h.room_type[jnp.maximum(fr, 0)], -1)
+  has_top = jax.vmap(lambda f: (h.surf_mask & (h.surf_furn == f) & ~h.surf_container).any())(
+      jnp.arange(h.furn_mask.shape[0])) & h.furn_mask
+  has_in = jax.vmap(lambda f: (h.surf_mask & (h.surf_furn == f) & h.surf_container).any())(
+      jnp.arange(h.furn_mask.shape[0])) & h.furn_mask
+  n_on = jax.vmap(lambda f: (active & (furn == f)).sum())(jnp.arange(h.furn_mask.shape[0]))
+  return dict(active=active, room=room, rtype=rtype, furn=furn, cont=cont, fkind=fkind,
+              f_rtype=f_rtype, has_top=has_top, has_in=has_in, n_on=n_on)
+
+
+def object_np(key, state, sc, o, allow_colour, allow_place):
+  """Unique referring expression for object slot o: ((ids[L], len), valid)."""
+  ob = state.objects
+  cat, col = ob.category[o], ob.colour[o]
+  same = sc['active'] & (ob.category == cat)
+  same_c = same & (ob.colour == col)
+  in_r = sc['rtype'] == sc['rtype'][o]
+  on_f = (sc['fkind'] == sc['fkind'][o]) & (sc['cont'] == sc['cont'][o])
+  has_r, has_f = sc['room'][o] >= 0, sc['furn'][o] >= 0
+  counts = jnp.stack([same.sum(), same_c.sum(), (same & in_r).sum(), (same_c & in_r).sum(),
+                      (same & on_f).sum(), (same_c & on_f).sum()])
+  allowed = jnp.stack([True, allow_colour, allow_place & has_r, allow_colour & allow_place & has_r,
+                       allow_place & has_f, allow_colour & allow_place & has_f])
+  ok = (counts == 1) & allowed & sc['active'][o]
+  logits = jnp.log(jnp.array([8., 4., 2., 1., 2., 1.])) + jnp.where(ok, 0.0, -1e9)
+  v = jax.random.categorical(key, logits)
+  with_col = (v == 1) | (v == 3) | (v == 5)
+  with_room = (v == 2) | (v == 3)
+  with_furn = (v == 4) | (v == 5)
+  prep = jax.tree.map(lambda a, b: jnp.where(sc['cont'][o], a, b), lx.word('in the'), lx.word('on the'))
+  ids = _cat([lx.word('the'), _opt(lx.row(lx.COL, col), with_col), lx.row(lx.OBJ, cat),
+              _opt(lx.word('in the'), with_room), _opt(lx.row(lx.ROOM, jnp.maximum(sc['rtype'][o], 0)), with_room),
+              _opt(prep, with_furn), _opt(lx.row(lx.FURN, jnp.maximum(sc['fkind'][o], 0)), with_furn)])
+  return ids, ok.any()
+
+
+def furn_np(key, state, sc, f):
+  """Unique referring expression for furniture slot f: ((ids[L], len), valid)."""
+  h = state.house
+  kind, col = h.furn_kind[f], h.furn_colour[f]
+  same = h.furn_mask & (h.furn_kind == kind)
+  same_c = same & (h.furn_colour == col)
+  in_r = sc['f_rtype'] == sc['f_rtype'][f]
+  counts = jnp.stack([same.sum(), same_c.sum(), (same & in_r).sum(), (same_c & in_r).sum()])
+  ok = (counts == 1) & h.furn_mask[f] & jnp.stack([True, True, sc['f_rtype'][f] >= 0, sc['f_rtype'][f] >= 0])
+  v = jax.random.categorical(key, jnp.log(jnp.array([8., 3., 3., 1.])) + jnp.where(ok, 0.0, -1e9))
+  with_col, with_room = (v == 1) | (v == 3), v >= 2
+  ids = _cat([lx.word('the'), _opt(lx.row(lx.COL, col), with_col), lx.row(lx.FURN, kind),
+              _opt(lx.word('in the'), with_room),
+              _opt(lx.row(lx.ROOM, jnp.maximum(sc['f_rtype'][f], 0)), with_room)])
+  return ids, ok.any()
+
+
+def _thing(cat, col, with_col, plural):
+  """'a red duck' / 'an apple' (plural: 'red ducks')."""
+  art = jax.tree.map(lambda a, b: jnp.where(with_col, a, b), lx.row(lx.COL_ART, col), lx.row(lx.OBJ_ART, cat))
+  noun = lx.row(lx.OBJ_PL if plural else lx.OBJ, cat)
+  return _cat([_opt(art, not plural), _opt(lx.row(lx.COL, col), with_col), noun])
+
+
+def _empty():
+  return lx.EMPTY
+
+
+def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mode=False,
+                       drum_only=False) -> dict:
+  """Sample one grounded instruction/question.
+
+  variant_mask: bool[NV] of allowed variants; probe_mode: first template, no wrapper (static);
+  drum_only: (may be traced) only drum objects may be the target object.
+  """
+  h, ob, so = state.house, state.objects, state.solver
+  sc = scene(state)
+  ks = jax.random.split(key, 32)
+  n_obj, n_furn, n_room = ob.mask.shape[0], h.furn_mask.shape[0], h.room_mask.shape[0]
+  oi, fi = jnp.arange(n_obj), jnp.arange(n_furn)
+  cat_ok = jnp.ones((NO_CAT,), bool)
+  if names.DRUM >= 0 and not cfg.get('enable_drum', False):
+    cat_ok = cat_ok.at[names.DRUM].set(False)
+  obj_ok = sc['active'] & jnp.where(drum_only, ob.category == names.DRUM, cat_ok[ob.category])
+
+  np_full = jax.vmap(lambda k, o: object_np(k, state, sc, o, True, True))(jax.random.split(ks[0], n_obj), oi)
+  np_nocol = jax.vmap(lambda k, o: object_np(k, state, sc, o, False, True))(jax.random.split(ks[1], n_obj), oi)
+  np_noplace = jax.vmap(lambda k, o: object_np(k, state, sc, o, True, False))(jax.random.split(ks[2], n_obj), oi)
+  fnp = jax.vmap(lambda k, f: furn_np(k, state, sc, f))(jax.random.split(ks[3], n_furn), fi)
+  ref = np_full[1] & obj_ok
+  fref = fnp[1]
+  d_solver = jnp.linalg.norm(ob.pos[:, :2] - so.pos, axis=-1)
+  d_setter = jnp.linalg.norm(ob.pos[:, :2] - state.setter.pos, axis=-1)
+  f_d_solver = jax.vmap(lambda f: rel.dist_to_rect(so.pos, rel.footprint(h, f)))(fi)
+
+  def far(mask, d, dmin):
+    far_ = mask & (d >= dmin)
+    return jnp.where(far_.any(), far_, mask & (d >= 1.5))
+
+  o_main = choice(ks[4], ref)
+  o_far = choice(ks[5], far(ref, d_solver, GO_MIN_DIST))
+  o_bring = choice(ks[6], far(ref, d_setter, GO_MIN_DIST))
+  npick = lambda t, o: (t[0][0][o], t[0][1][o])
+  fpick = lambda f: (fnp[0][0][f], fnp[0][1][f])
+  res = {}
+  empty = _empty()
+
+  def put(v, feasible, args, answer=-1, accept=(-1, -1, -1, -1), **fill):
+    res[v] = dict(feasible=jnp.asarray(feasible, bool), args=jnp.asarray(args, jnp.int32),
+                  answer=jnp.asarray(answer, jnp.int32), accept=jnp.stack([jnp.asarray(a, jnp.int32) for a in accept]),
+                  fill={s: fill.get(s, empty) for s in ('o', 'o2', 'f', 'r', 'x', 'xs')})
+
+  # go
+  put('go_obj', ref.any(), [o_far, -1, -1, -1], o=npick(np_full, o_far))
+  f_go = choice(ks[7], far(fref, f_d_solver, GO_MIN_DIST))
+  put('go_furn', fref.any(), [-1, -1, f_go, -1], f=fpick(f_go))
+  rtypes = h.room_type
+  room_unique = h.room_mask & (jax.vmap(lambda r: (h.room_mask & (rtypes == r)).sum())(rtypes) == 1)
+  solver_room = rel.room_of(h, so.pos)
+  r_go = choice(ks[8], room_unique & (jnp.arange(n_room) != solver_room))
+  put('go_room', (room_unique & (jnp.arange(n_room) != solver_room)).any(), [-1, -1, -1, r_go],
+      r=lx.row(lx.ROOM, jnp.maximum(rtypes[r_go], 0)))
+  # lift / bring / show
+  put('lift', ref.any(), [o_main, -1, -1, -1], o=npick(np_full, o_main))
+  put('bring', ref.any(), [o_bring, -1, -1, -1], o=npick(np_full, o_bring))
+  put('show', ref.any(), [o_main, -1, -1, -1], o=npick(np_full, o_main))
+  # position
+  on_now = sc['furn'][o_main]
+  f_on_ok = fref & sc['has_top'] & (fi != on_now)
+  f_on = choice(ks[9], f_on_ok)
+  put('position_on', ref.any() & f_on_ok.any(), [o_main, -1, f_on, rel.REL_ON],
+      o=npick(np_full, o_main), f=fpick(f_on))
+  f_in_ok = fref & sc['has_in'] & (fi != on_now)
+  f_in = choice(ks[10], f_in_ok)
+  put('position_in', ref.any() & f_in_ok.any(), [o_main, -1, f_in, rel.REL_IN],
+      o=npick(np_full, o_main), f=fpick(f_in))
+  d_oo = jnp.linalg.norm(ob.pos[:, :2] - ob.pos[o_main, :2], axis=-1)
+  o2_ok = ref & (oi != o_main) & (d_oo > rel.NEAR_DIST + 0.5)
+  o2 = choice(ks[11], o2_ok)
+  put('position_near_obj', ref.any() & o2_ok.any(), [o_main, o2, -1, rel.REL_NEAR],
+      o=npick(np_full, o_main), o2=npick(np_full, o2))
+  f_near_d = jax.vmap(lambda f: rel.dist_to_rect(ob.pos[o_main, :2], rel.footprint(h, f)))(fi)
+  f_near_ok = fref & (f_near_d > rel.NEAR_DIST + 0.5)
+  f_near = choice(ks[12], f_near_ok)
+  put('position_near_furn', ref.any() & f_near_ok.any(), [o_main, -1, f_near, rel.REL_NEAR],
+      o=npick(np_full, o_main), f=fpick(f_near))
+  under_ok = fref & jnp.isin(h.furn_kind, jnp.asarray(UNDER_KINDS or (-2,))) & jnp.isfinite(
+      jax.vmap(lambda f: rel.under_height(h, f))(fi))
+  f_under = choice(ks[13], under_ok)
+  put('position_under', ref.any() & under_ok.any(), [o_main, -1, f_under, rel.REL_UNDER],
+      o=npick(np_full, o_main), f=fpick(f_under))
+  # together
+  o2t_ok = ref & (oi != o_main) & (d_oo > 1.0)
+  o2t = choice(ks[14], o2t_ok)
+  put('together', ref.any() & o2t_ok.any(), [o_main, o2t, -1, -1],
+      o=npick(np_full, o_main), o2=npick(np_full, o2t))
+  # clear
+  clear_ok = fref & (sc['n_on'] >= 1) & (sc['n_on'] <= 3)
+  f_clear = choice(ks[15], clear_ok)
+  put('clear', clear_ok.any() & cfg.get('enable_clear', False), [-1, -1, f_clear, -1], f=fpick(f_clear))
+  # color (no colour in the expression)
+  col_ok = np_nocol[1] & obj_ok
+  o_col = choice(ks[16], col_ok)
+  put('color', col_ok.any(), [o_col, -1, -1, -1], A_COL + ob.colour[o_col],
+      (A_COL + ob.colour[o_col], -1, -1, -1), o=npick(np_nocol, o_col))
+  # count / exist: a category (and maybe a colour) counted among active objects
+  present = jax.vmap(lambda c: (sc['active'] & (ob.category == c)).any())(jnp.arange(NO_CAT)) & cat_ok
+  c_cnt = jnp.where(jax.random.uniform(ks[17]) < 0.8, choice(ks[18], present), choice(ks[19], cat_ok))
+  o_of_c = choice(ks[20], sc['active'] & (ob.category == c_cnt))
+  use_col = (jax.random.uniform(ks[21]) < 0.3) & (sc['active'] & (ob.category == c_cnt)).any()
+  col_cnt = jnp.where(use_col, ob.colour[o_of_c], -1)
+  match = sc['active'] & (ob.category == c_cnt) & ((col_cnt < 0) | (ob.colour == col_cnt))
+  xs = _thing(c_cnt, jnp.maximum(col_cnt, 0), col_cnt >= 0, True)
+  n_house = jnp.minimum(match.sum(), names.MAX_COUNT)
+  put('count_house', present.any(), [c_cnt, col_cnt, -1, -1], A_NUM + n_house,
+      (A_NUM + n_house, -1, -1, -1), xs=xs)
+  r_cnt = choice(ks[22], room_unique)
+  n_room_c = jnp.minimum((match & (sc['room'] == r_cnt)).sum(), names.MAX_COUNT)
+  put('count_room', present.any() & room_unique.any(), [c_cnt, col_cnt, -1, r_cnt], A_NUM + n_room_c,
+      (A_NUM + n_room_c, -1, -1, -1), xs=xs, r=lx.row(lx.ROOM, jnp.maximum(rtypes[r_cnt], 0)))
+
+  def exist(kk, where_mask, args_fn, v, feasible, **fill):
+    """Half the time a present (category[, colour]) in the place, else an absent one."""
+    k1, k2, k3, k4 = jax.random.split(kk, 4)
+    o_in = choice(k1, where_mask & obj_ok)
+    has_any = (where_mask & obj_ok).any()
+    want_yes = (jax.random.uniform(k2) < 0.5) & has_any
+    with_col = jax.random.uniform(k3) < 0.4
+    pc = jnp.zeros((NO_CAT, NO_COL), bool).at[ob.category, ob.colour].max(where_mask & sc['active'])
+    pcat = pc.any(-1)
+    absent = jnp.where(with_col, ~pc, ~pcat[:, None] & (jnp.arange(NO_COL) == 0)[None, :]) & cat_ok[:, None]
+    flat = choice(k4, absent.reshape(-1))
+    c = jnp.where(want_yes, ob.category[o_in], flat // NO_COL)
+    col = jnp.where(want_yes, ob.colour[o_in], flat % NO_COL)
+    col = jnp.where(with_col, col, -1)
+    ans = jnp.where(want_yes, A_YES, A_NO)
+    put(v, feasible & (want_yes | absent.any()), args_fn(c, col), ans, (ans, -1, -1, -1),
+        x=_thing(c, jnp.maximum(col, 0), col >= 0, False), **fill)
+
+  r_ex = choice(ks[23], room_unique)
+  exist(ks[24], sc['room'] == r_ex, lambda c, col: [c, col, -1, r_ex], 'exist_room', room_unique.any(),
+        r=lx.row(lx.ROOM, jnp.maximum(rtypes[r_ex], 0)))
+  f_ex_ok = fref & (sc['has_top'] | sc['has_in'])
+  f_ex = choice(ks[25], f_ex_ok)
+  exist(ks[26], sc['furn'] == f_ex, lambda c, col: [c, col, f_ex, -1], 'exist_surf', f_ex_ok.any(),
+        f=fpick(f_ex))
+  exist(ks[27], jnp.ones((n_obj,), bool), lambda c, col: [c, col, -1, -1], 'exist_house', True)
+  # where (no place in the expression)
+  wh_ok = np_noplace[1] & obj_ok & (sc['room'] >= 0)
+  o_wh = choice(ks[28], wh_ok)
+  a_f = jnp.where(sc['furn'][o_wh] >= 0, A_FURN + jnp.maximum(sc['fkind'][o_wh], 0), -1)
+  a_r = A_ROOM + jnp.maximum(sc['rtype'][o_wh], 0)
+  put('where', wh_ok.any(), [o_wh, -1, -1, -1], jnp.where(a_f >= 0, a_f, a_r), (a_f, a_r, -1, -1),
+      o=npick(np_noplace, o_wh))
+  # what_on: any category present on/in the furniture is accepted (first four slots)
+  wo_ok = fref & (sc['n_on'] >= 1)
+  f_wo = choice(ks[29], wo_ok)
+  on_f = sc['active'] & (sc['furn'] == f_wo)
+  order = jnp.argsort(~on_f, stable=True)[:4]
+  acc = jnp.where(on_f[order], A_OBJ + ob.category[order], -1)
+  put('what_on', wo_ok.any(), [-1, -1, f_wo, -1], acc[0], tuple(acc[i] for i in range(4)), f=fpick(f_wo))
+
+  # ---- choose a variant: uniform over feasible prompts, then over their feasible variants ----
+  feas = jnp.stack([res[v]['feasible'] for v in prompts.VARIANT_NAMES])
+  if variant_mask is not None:
+    feas = feas & variant_mask
+  if not cfg.get('enable_clear', False):
+    feas = feas & (jnp.asarray(_PROMPT_OF_VARIANT) != prompts.PROMPT_ID['clear'])
+  if cfg.get('prompts', None):
+    bad = [p for p in cfg.prompts if p not in prompts.PROMPTS]
+    if bad:
+      raise ValueError(f'cfg.prompts has unknown prompts {bad}; valid: {prompts.PROMPTS}')
+    feas = feas & jnp.asarray(np.isin(_PROMPT_OF_VARIANT, [prompts.PROMPT_ID[p] for p in cfg.prompts]))
+  n_feas_prompt = jnp.zeros((len(prompts.PROMPTS),), jnp.int32).at[_PROMPT_OF_VARIANT].add(feas)
+  w = feas / jnp.maximum(n_feas_prompt[_PROMPT_OF_VARIANT], 1)
+  v = jax.random.categorical(ks[30], jnp.where(feas, jnp.log(jnp.maximum(w, 1e-9)), -1e9)).astype(jnp.int32)
+  ok = feas.any()
+  pick = lambda f: jnp.stack([f(res[n]) for n in prompts.VARIANT_NAMES])[v]
+  args = pick(lambda r: r['args'])
+  answer = pick(lambda r: r['answer'])
+  accept = pick(lambda r: r['accept'])
+  fill = {s: (pick(lambda r: r['fill'][s][0]), pick(lambda r: r['fill'][s][1]))
+          for s in ('o', 'o2', 'f', 'r', 'x', 'xs')}
+  kt, kp, ks_ = jax.random.split(ks[31], 3)
+  first = jnp.asarray(lx.VARIANT_TPL_FIRST)[v]
+  count = jnp.asarray(lx.VARIANT_TPL_COUNT)[v]
+  tpl = first if probe_mode else first + jax.random.randint(kt, (), 0, 1 << 20) % count
+  prompt = jnp.asarray(_PROMPT_OF_VARIANT)[v]
+  is_q = prompt >= len(prompts.INSTRUCTIONS)
+  if probe_mode:
+    fill['pre'], fill['suf'] = empty, empty
+  else:
+    ip = lx.row(lx.INSTR_PRE, jax.random.randint(kp, (), 0, lx.INSTR_PRE[0].shape[0]))
+    qp = lx.row(lx.Q_PRE, jax.random.randint(kp, (), 0, lx.Q_PRE[0].shape[0]))
+    fill['pre'] = jax.tree.map(lambda a, b: jnp.where(is_q, a, b), qp, ip)
+    fill['suf'] = lx.row(lx.INSTR_SUF, jax.random.randint(ks_, (), 0, lx.INSTR_SUF[0].shape[0]))
+  text, _ = lx.assemble(tpl, fill, specs.SETTER_TEXT_LEN)
+  return dict(ok=ok, prompt=jnp.where(ok, prompt, -1), variant=jnp.where(ok, v, -1),
+              args=jnp.where(ok, args, -1), answer=jnp.where(ok & is_q, answer, -1),
+              accept=jnp.where(ok & is_q, accept, -1), tpl=tpl, text=jnp.where(ok, text, 0))

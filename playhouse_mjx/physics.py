@@ -1,0 +1,439 @@
+"""Playhouse physics in pure JAX: avatar movement, grab/hold/rotate/push-pull, falling and support.
+
+This is deliberately *not* MJX contact dynamics: MJX contacts ran at 16-357 env-steps/s at batch
+256 on the 2-core CPU even with all objects kinematic (DESIGN.md), far from the 500/s target.
+The model here is kinematic with exact support, which is what the language games need:
+
+- Time: one env step is `cfg.dt` = 1/15 s (the contract's 15 Hz). The avatar integrates its
+  velocity in `cfg.substeps` (default 2) sub-steps: at `max_speed` = 2 m/s a sub-step moves
+  6.7 cm, less than the avatar radius (25 cm), so the avatar never reaches a wall's face between
+  two collision resolutions and cannot tunnel through a 10 cm wall.
+- Avatar: a vertical capsule of `avatar_radius` (a circle in xy) that slides against the solid
+  static boxes (walls, furniture parts, container walls; floors are not solid). Each sub-step
+  pushes the circle out of every overlapping box along the shortest way out (`PUSH_ITERS`
+  iterations, which settles corners where two boxes push at once). The avatar walks through
+  objects (they are kinematic) and through the setter (so the setter never blocks a door).
+- Controls (all inputs are clipped to their bins first, see `specs.clip_action`):
+  move[0] > 0 strafes right, move[1] > 0 walks forward; the pair is clipped to unit length and
+  scaled by `max_speed`. look[0] > 0 turns right (yaw decreases) and look[1] > 0 looks up, at up
+  to `max_turn` rad/s; pitch is clipped to +-`max_pitch`. `move_noop == 1` ignores every movement
+  field for the step, including grab (the button keeps its previous state, so a held object stays
+  held through a no-op step).
+- Grab is a held button: on its rising edge the object whose geometry the view-centre ray hits
+  first within `reach` (walls and furniture occlude) is picked up; while held it sits on the view
+  ray at `hold_dist` (clamped so it stays in front of the first wall/furniture on the ray and above
+  the floor), `rotate` turns it about the view frame's x (roll), y (pitch) and z (yaw) axes at up
+  to `rot_speed` rad/s, and `push_pull` > 0 pushes it away (< 0 pulls it in) at up to
+  `push_speed` m/s within `cfg.hold_dist`. Releasing the button drops it.
+- Falling: a free object integrates z velocity under `gravity` once per step (semi-implicit
+  Euler) and lands exactly on the highest support under its footprint: the tops of static boxes
+  (floors, furniture tops, shelves, container floors and walls) and of other objects (stacking).
+  Landing clamps the object onto the support (no bounce, no penetration, so no tunnelling however
+  far it falls). Objects keep their orientation; support uses their world-axis bounding box.
+  Every step each free object also checks that its support is still there (an object under it
+  may have been picked up) and falls if not. Objects at rest are out of the dynamics.
+- On release, and while falling, an object's xy is pushed out of any solid box its bounding box
+  overlaps in 3D (`PUSH_ITERS` iterations); if that fails, or it would end outside every room, it
+  is moved to the avatar's own xy, which is free space. So a dropped object never rests inside a
+  wall or furniture.
+- Tolerances: `REST_EPS` = 1 mm between an object's bottom and its support counts as resting.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from playhouse_mjx import catalogue as cat
+from playhouse_mjx import specs
+from playhouse_mjx import types
+
+PUSH_ITERS = 3
+REST_EPS = 1e-3
+EPS = 1e-6
+BIG = 1e9
+
+
+# --- rotations -------------------------------------------------------------------------------
+def quat_mul(a, b):
+  aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+  bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+  return jnp.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                    aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
+def quat_conj(q):
+  return q * jnp.asarray([1, -1, -1, -1], q.dtype)
+
+
+def quat_normalize(q):
+  return q / jnp.maximum(jnp.linalg.norm(q, axis=-1, keepdims=True), EPS)
+
+
+def quat_from_rotvec(v):
+  """Rotation vector [..., 3] (axis * angle) -> quaternion (w, x, y, z)."""
+  ang = jnp.linalg.norm(v, axis=-1, keepdims=True)
+  k = jnp.where(ang > EPS, jnp.sin(ang / 2) / jnp.maximum(ang, EPS), 0.5)
+  return jnp.concatenate([jnp.cos(ang / 2), v * k], -1)
+
+
+def quat_to_mat(q):
+  """Quaternion [..., 4] -> rotation matrix [..., 3, 3] (columns = rotated axes)."""
+  w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+  return jnp.stack([
+      jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+      jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+      jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def view_quat(yaw, pitch):
+  """Orientation of the view frame (x forward, y left, z up): yaw about z, then pitch up."""
+  qy = jnp.stack([jnp.cos(yaw / 2), 0 * yaw, 0 * yaw, jnp.sin(yaw / 2)], -1)
+  qp = jnp.stack([jnp.cos(-pitch / 2), 0 * pitch, jnp.sin(-pitch / 2), 0 * pitch], -1)
+  return quat_mul(qy, qp)
+
+
+# --- avatar helpers --------------------------------------------------------------------------
+def view_dir(yaw, pitch):
+  cp = jnp.cos(pitch)
+  return jnp.stack([cp * jnp.cos(yaw), cp * jnp.sin(yaw), jnp.sin(pitch)], -1)
+
+
+def eye_pos(solver: types.Solver, cfg) -> jax.Array:
+  """World position f32[3] of the solver's eye (camera)."""
+  return jnp.concatenate([solver.pos, jnp.full(solver.pos.shape[:-1] + (1,), cfg.eye_height)], -1)
+
+
+def view_ray(solver: types.Solver, cfg):
+  """(origin f32[3], unit direction f32[3]) of the ray through the centre of the solver's view."""
+  return eye_pos(solver, cfg), view_dir(solver.yaw, solver.pitch)
+
+
+# --- object geometry -------------------------------------------------------------------------
+def object_world_half(objects: types.Objects) -> jax.Array:
+  """World-axis half extents f32[O, 3] of each object's (rotated) bounding box."""
+  r = quat_to_mat(objects.quat)
+  return jnp.einsum('...ij,...j->...i', jnp.abs(r), objects.half)
+
+
+def object_top(objects: types.Objects, i) -> jax.Array:
+  """Height of the top of object i's world bounding box."""
+  return objects.pos[i, 2] + object_world_half(objects)[i, 2]
+
+
+def object_bottom(objects: types.Objects, i) -> jax.Array:
+  """Height of the bottom of object i's world bounding box."""
+  return objects.pos[i, 2] - object_world_half(objects)[i, 2]
+
+
+_PERM = jnp.asarray([[[0, 0, 1], [1, 0, 0], [0, 1, 0]],  # long axis x -> prim-local z
+                     [[0, 1, 0], [0, 0, 1], [1, 0, 0]],  # long axis y
+                     [[1, 0, 0], [0, 1, 0], [0, 0, 1]]], jnp.float32)  # long axis z
+
+
+def object_prims(objects: types.Objects):
+  """World primitives of all objects: dict of [O, 4, ...] arrays.
+
+  `rot` maps prim-local coordinates (long axis of capsules/cylinders = local z) to world;
+  `rgb` resolves the colour mode; `mask` is False for padding and for masked objects.
+  """
+  c = objects.category
+  r_obj = quat_to_mat(objects.quat)  # [O, 3, 3]
+  lp = jnp.asarray(cat.OBJ_PRIM_POS)[c]
+  axis = jnp.asarray(cat.OBJ_PRIM_AXIS)[c]
+  rot = jnp.einsum('oij,okjl->okil', r_obj, _PERM[axis])
+  centre = objects.pos[:, None, :] + jnp.einsum('oij,okj->oki', r_obj, lp)
+  pc = jnp.asarray(cat.OBJ_PRIM_COLOUR)[c]
+  rgb_tab = jnp.asarray(cat.COLOUR_RGB)
+  rgb = jnp.where((pc >= 0)[..., None], rgb_tab[jnp.maximum(pc, 0)], rgb_tab[objects.colour][:, None, :])
+  return dict(type=jnp.asarray(cat.OBJ_PRIM_TYPE)[c], centre=centre, rot=rot,
+              size=jnp.asarray(cat.OBJ_PRIM_SIZE)[c], rgb=rgb,
+              mask=jnp.asarray(cat.OBJ_PRIM_MASK)[c] & objects.mask[:, None])
+
+
+# --- ray tests (shared with the camera) ------------------------------------------------------
+def _safe(d):
+  return jnp.where(jnp.abs(d) < 1e-9, jnp.where(d < 0, -1e-9, 1e-9), d)
+
+
+def ray_aabb(o, d, centre, half):
+  """Entry distance of ray (o, d) into axis-aligned boxes (broadcasting); BIG where missed."""
+  inv = 1.0 / _safe(d)
+  t1 = (centre - half - o) * inv
+  t2 = (centre + half - o) * inv
+  tn = jnp.max(jnp.minimum(t1, t2), -1)
+  tf = jnp.min(jnp.maximum(t1, t2), -1)
+  return jnp.where((tn <= tf) & (tn > EPS), tn, BIG)
+
+
+def ray_sphere_local(o, d, r):
+  b = jnp.sum(o * d, -1)
+  c = jnp.sum(o * o, -1) - r * r
+  disc = b * b - c
+  t = -b - jnp.sqrt(jnp.maximum(disc, 0.0))
+  return jnp.where((disc >= 0) & (t > EPS), t, BIG)
+
+
+def ray_cylinder_local(o, d, r, h, caps_flat):
+  """Ray vs z-axis cylinder (caps_flat) or capsule (not caps_flat) of radius r, half length h."""
+  a = d[..., 0] ** 2 + d[..., 1] ** 2
+  b = o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1]
+  c = o[..., 0] ** 2 + o[..., 1] ** 2 - r * r
+  disc = b * b - a * c
+  ts = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.maximum(a, 1e-12)
+  zs = o[..., 2] + ts * d[..., 2]
+  t_side = jnp.where((disc >= 0) & (a > 1e-12) & (ts > EPS) & (jnp.abs(zs) <= h), ts, BIG)
+  # flat caps
+  dz = _safe(d[..., 2])
+  tc = (-jnp.sign(dz) * h - o[..., 2]) / dz
+  px, py = o[..., 0] + tc * d[..., 0], o[..., 1] + tc * d[..., 1]
+  t_cap = jnp.where((tc > EPS) & (px * px + py * py <= r * r), tc, BIG)
+  # round caps
+  off = jnp.stack([jnp.zeros_like(h), jnp.zeros_like(h), h], -1)
+  t_s1 = ray_sphere_local(o - off, d, r)
+  t_s2 = ray_sphere_local(o + off, d, r)
+  return jnp.minimum(t_side, jnp.where(caps_flat, t_cap, jnp.minimum(t_s1, t_s2)))
+
+
+def ray_prim_local(o, d, ptype, size):
+  """Ray (in the primitive's frame) vs a primitive of any type; BIG where missed."""
+  r, h = size[..., 0], size[..., 1]
+  t_sph = ray_sphere_local(o, d, r)
+  t_box = ray_aabb(o, d, 0.0, size)
+  t_cyl = ray_cylinder_local(o, d, r, h, ptype == cat.CYLINDER)
+  return jnp.where(ptype == cat.SPHERE, t_sph, jnp.where(ptype == cat.BOX, t_box, t_cyl))
+
+
+def ray_prims(o, d, prims):
+  """One ray vs every object primitive: t f32[O, 4]."""
+  rel = o - prims['centre']
+  ol = jnp.einsum('okji,okj->oki', prims['rot'], rel)
+  dl = jnp.einsum('okji,j->oki', prims['rot'], d)
+  t = ray_prim_local(ol, dl, prims['type'], prims['size'])
+  return jnp.where(prims['mask'], t, BIG)
+
+
+def avatar_capsules(setter: types.Setter, cfg):
+  """Setter avatar shapes: (body centre [3], body radius, body half length, head centre [3], r)."""
+  body_r, head_r = cfg.avatar_radius, 0.16
+  body_h = (cfg.avatar_height - head_r * 2 - 2 * body_r) / 2
+  body_c = jnp.concatenate([setter.pos, jnp.asarray([body_r + body_h])])
+  head_c = jnp.concatenate([setter.pos, jnp.asarray([cfg.avatar_height - head_r])])
+  return body_c, body_r, jnp.maximum(body_h, 0.0), head_c, head_r
+
+
+def cast_ray(house: types.House, objects: types.Objects, origin, direction, setter=None, cfg=None,
+             skip_object=-1):
+  """First thing along a ray: (t f32, kind i32, index i32).
+
+  kind 0 = nothing (t = BIG), 1 = static box (index into house.box_*), 2 = object (slot),
+  3 = the setter avatar (needs `setter` and `cfg`). `skip_object` ignores one object slot.
+  """
+  tb = jnp.where(house.box_mask, ray_aabb(origin, direction, house.box_center, house.box_half), BIG)
+  to = jnp.min(ray_prims(origin, direction, object_prims(objects)), -1)
+  to = jnp.where(jnp.arange(to.shape[0]) == skip_object, BIG, to)
+  ib, io = jnp.argmin(tb), jnp.argmin(to)
+  t_set = jnp.asarray(BIG)
+  if setter is not None:
+    bc, br, bh, hc, hr = avatar_capsules(setter, cfg)
+    t_set = jnp.minimum(ray_cylinder_local(origin - bc, direction, br, bh, False),
+                        ray_sphere_local(origin - hc, direction, hr))
+  ts = jnp.stack([tb[ib], to[io], t_set])
+  k = jnp.argmin(ts)
+  t = ts[k]
+  kind = jnp.where(t >= BIG, 0, k + 1).astype(jnp.int32)
+  index = jnp.where(kind == 1, ib, jnp.where(kind == 2, io, 0)).astype(jnp.int32)
+  return t, kind, index
+
+
+# --- avatar movement -------------------------------------------------------------------------
+def _solid_for_avatar(house, cfg):
+  bot = house.box_center[:, 2] - house.box_half[:, 2]
+  top = house.box_center[:, 2] + house.box_half[:, 2]
+  return house.box_mask & house.box_solid & (bot < cfg.avatar_height) & (top > 0.02)
+
+
+def push_circle(p, r, house, solid):
+  """Push a circle (centre p [2], radius r) out of the solid boxes, PUSH_ITERS times."""
+  c, h = house.box_center[:, :2], house.box_half[:, :2]
+
+  def once(p, _):
+    q = jnp.clip(p, c - h, c + h)  # closest point on each rectangle
+    v = p - q
+    dist = jnp.linalg.norm(v, axis=-1)
+    outside = dist > EPS
+    push_out = jnp.where(outside[:, None], v / jnp.maximum(dist, EPS)[:, None] * (r - dist)[:, None], 0.0)
+    # centre inside a rectangle: leave along the axis of least penetration
+    pen = h + r - jnp.abs(p - c)
+    ax = jnp.argmin(pen, -1)
+    sgn = jnp.where(p - c >= 0, 1.0, -1.0)
+    push_in = jax.nn.one_hot(ax, 2) * (jnp.take_along_axis(pen, ax[:, None], 1) * sgn)
+    push = jnp.where(outside[:, None], push_out, push_in)
+    active = solid & (dist < r)
+    return p + jnp.sum(jnp.where(active[:, None], push, 0.0), 0), None
+
+  p, _ = jax.lax.scan(once, p, None, length=PUSH_ITERS)
+  return p
+
+
+def move_avatar(solver, move, look, enabled, house, cfg):
+  """Apply look and move for one step (with collision sub-steps)."""
+  mv = specs.bin_to_unit(move, specs.MOVE_BINS)
+  lk = specs.bin_to_unit(look, specs.LOOK_BINS)
+  mv = mv / jnp.maximum(jnp.linalg.norm(mv), 1.0)
+  mv, lk = jnp.where(enabled, mv, 0.0), jnp.where(enabled, lk, 0.0)
+  yaw = solver.yaw - lk[0] * cfg.max_turn * cfg.dt
+  yaw = jnp.mod(yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
+  pitch = jnp.clip(solver.pitch + lk[1] * cfg.max_turn * cfg.dt, -cfg.max_pitch, cfg.max_pitch)
+  fwd = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
+  right = jnp.stack([jnp.sin(yaw), -jnp.cos(yaw)])
+  vel = cfg.max_speed * (mv[1] * fwd + mv[0] * right)
+  solid = _solid_for_avatar(house, cfg)
+  h = cfg.dt / cfg.substeps
+
+  def sub(p, _):
+    return push_circle(p + vel * h, cfg.avatar_radius, house, solid), None
+
+  pos, _ = jax.lax.scan(sub, solver.pos, None, length=cfg.substeps)
+  real_vel = (pos - solver.pos) / cfg.dt
+  return solver.replace(pos=pos, yaw=yaw, pitch=pitch, vel=real_vel)
+
+
+# --- objects ---------------------------------------------------------------------------------
+def _boxes_overlap_3d(pos, whalf, house, solid):
+  """Overlap amounts [O, B, 3] of object world boxes with static boxes, and overlap flags [O, B]."""
+  d = jnp.abs(pos[:, None, :] - house.box_center[None])
+  ov = whalf[:, None, :] + house.box_half[None] - d
+  hit = jnp.all(ov > REST_EPS, -1) & solid[None]
+  return ov, hit
+
+
+def push_objects_out(pos, whalf, house, solid, active):
+  """Push the xy of `active` objects out of solid boxes they overlap in 3D."""
+
+  def once(pos, _):
+    ov, hit = _boxes_overlap_3d(pos, whalf, house, solid)
+    hit = hit & active[:, None]
+    ax = jnp.where(ov[..., 0] < ov[..., 1], 0, 1)  # shortest way out in xy
+    sgn = jnp.where(pos[:, None, :2] - house.box_center[None, :, :2] >= 0, 1.0, -1.0)
+    amt = jnp.where(ax == 0, ov[..., 0], ov[..., 1]) + 2 * REST_EPS
+    push = jax.nn.one_hot(ax, 2) * (amt[..., None] * jnp.take_along_axis(sgn, ax[..., None], -1))
+    dxy = jnp.sum(jnp.where(hit[..., None], push, 0.0), 1)
+    return pos.at[:, :2].add(dxy), None
+
+  pos, _ = jax.lax.scan(once, pos, None, length=PUSH_ITERS)
+  return pos
+
+
+def inside_rooms(xy, house, margin=0.0):
+  """bool[...]: xy lies inside some valid room rectangle shrunk by `margin`."""
+  r = house.room_rect
+  ins = ((xy[..., None, 0] >= r[:, 0] + margin) & (xy[..., None, 0] <= r[:, 2] - margin) &
+         (xy[..., None, 1] >= r[:, 1] + margin) & (xy[..., None, 1] <= r[:, 3] - margin))
+  return jnp.any(ins & house.room_mask, -1)
+
+
+def support_height(pos, whalf, house, objects_free, all_pos, all_whalf):
+  """Highest support top [O] under each object's footprint among boxes and other objects."""
+  lo, hi = pos[:, :2] - whalf[:, :2], pos[:, :2] + whalf[:, :2]
+  bottom = pos[:, 2] - whalf[:, 2]
+  # static boxes (floors included)
+  blo = house.box_center[:, :2] - house.box_half[:, :2]
+  bhi = house.box_center[:, :2] + house.box_half[:, :2]
+  btop = house.box_center[:, 2] + house.box_half[:, 2]
+  xy_b = jnp.all((lo[:, None] < bhi[None]) & (hi[:, None] > blo[None]), -1) & house.box_mask[None]
+  ok_b = xy_b & (btop[None] <= bottom[:, None] + REST_EPS)
+  sup_b = jnp.max(jnp.where(ok_b, btop[None], -BIG), -1)
+  # other objects
+  olo, ohi = all_pos[:, :2] - all_whalf[:, :2], all_pos[:, :2] + all_whalf[:, :2]
+  otop = all_pos[:, 2] + all_whalf[:, 2]
+  n = pos.shape[0]
+  xy_o = jnp.all((lo[:, None] < ohi[None]) & (hi[:, None] > olo[None]), -1)
+  ok_o = xy_o & objects_free[None] & ~jnp.eye(n, dtype=bool) & (otop[None] <= bottom[:, None] + REST_EPS)
+  sup_o = jnp.max(jnp.where(ok_o, otop[None], -BIG), -1)
+  return jnp.maximum(jnp.maximum(sup_b, sup_o), 0.0)
+
+
+def settle_objects(objects, solver, house, cfg, released):
+  """Falling, landing and support checks for every object not in the hand."""
+  held_mask = jnp.arange(objects.mask.shape[0]) == solver.held
+  free = objects.mask & ~held_mask
+  whalf = object_world_half(objects)
+  solid = house.box_mask & house.box_solid
+  moving = free & (~objects.resting | released)
+  pos = push_objects_out(objects.pos, whalf, house, solid, moving)
+  _, hit = _boxes_overlap_3d(pos, whalf, house, solid)
+  bad = moving & (jnp.any(hit, -1) | ~inside_rooms(pos[:, :2], house))
+  pos = jnp.where(bad[:, None], jnp.concatenate(
+      [jnp.broadcast_to(solver.pos, (pos.shape[0], 2)), pos[:, 2:]], -1), pos)
+  sup = support_height(pos, whalf, house, free, pos, whalf)
+  bottom = pos[:, 2] - whalf[:, 2]
+  airborne = free & (bottom > sup + REST_EPS)
+  vz = jnp.where(airborne, objects.vel[:, 2] - cfg.gravity * cfg.dt, 0.0)
+  z_new = pos[:, 2] + vz * cfg.dt
+  landed = airborne & (z_new - whalf[:, 2] <= sup)
+  z_new = jnp.where(landed | ~airborne, jnp.maximum(z_new, sup + whalf[:, 2]), z_new)
+  z_new = jnp.where(free & ~airborne, pos[:, 2], z_new)
+  vz = jnp.where(landed, 0.0, vz)
+  pos = jnp.where(free[:, None], pos.at[:, 2].set(z_new), objects.pos)
+  resting = jnp.where(free, ~airborne | landed, objects.resting)
+  vel = jnp.where(free[:, None], jnp.stack([jnp.zeros_like(vz), jnp.zeros_like(vz), vz], -1), objects.vel)
+  return objects.replace(pos=pos, vel=vel, resting=resting)
+
+
+def static_ray_dist(o, d, house):
+  """Distance along a ray to the first solid static box (walls, furniture) or floor."""
+  t = jnp.where(house.box_mask, ray_aabb(o, d, house.box_center, house.box_half), BIG)
+  return jnp.min(t)
+
+
+def step(house: types.House, objects: types.Objects, solver: types.Solver, setter: types.Setter,
+         action: dict, cfg):
+  """One physics step. Returns (objects, solver, metrics)."""
+  a = specs.clip_action(action)
+  enabled = a['move_noop'] == 0
+  solver = move_avatar(solver, a['move'], a['look'], enabled, house, cfg)
+  grab = jnp.where(enabled, a['grab'] == 1, solver.grab_prev)
+  o, d = view_ray(solver, cfg)
+  vq = view_quat(solver.yaw, solver.pitch)
+  # Grab on the rising edge.
+  t, kind, idx = cast_ray(house, objects, o, d, setter, cfg)
+  rising = grab & ~solver.grab_prev & (solver.held < 0)
+  got = rising & (kind == 2) & (t <= cfg.reach)
+  lo, hi = cfg.hold_dist
+  new_dist = jnp.clip(jnp.dot(objects.pos[idx] - o, d), lo, hi)
+  new_hq = quat_mul(quat_conj(vq), objects.quat[idx])
+  held = jnp.where(got, idx, solver.held)
+  hold_dist = jnp.where(got, new_dist, solver.hold_dist)
+  hold_quat = jnp.where(got, new_hq, solver.hold_quat)
+  # Release.
+  release = (held >= 0) & ~grab
+  released = (jnp.arange(objects.mask.shape[0]) == held) & release
+  held = jnp.where(release, -1, held)
+  holding = held >= 0
+  # Rotate / push-pull the held object (view frame).
+  rot = specs.ternary_to_unit(a['rotate']) * cfg.rot_speed * cfg.dt
+  pp = specs.ternary_to_unit(a['push_pull']) * cfg.push_speed * cfg.dt
+  rot, pp = jnp.where(enabled & holding, rot, 0.0), jnp.where(enabled & holding, pp, 0.0)
+  hold_quat = quat_normalize(quat_mul(quat_from_rotvec(rot), hold_quat))
+  hold_dist = jnp.clip(hold_dist + pp, lo, hi)
+  hi_idx = jnp.maximum(held, 0)
+  wq = quat_normalize(quat_mul(vq, hold_quat))
+  whalf = jnp.einsum('ij,j->i', jnp.abs(quat_to_mat(wq)), objects.half[hi_idx])
+  foot = jnp.max(whalf[:2])
+  t_wall = static_ray_dist(o, d, house)
+  dist = jnp.maximum(jnp.minimum(hold_dist, t_wall - foot - 0.02), 0.05)
+  hpos = o + dist * d
+  hpos = hpos.at[2].set(jnp.maximum(hpos[2], whalf[2] + REST_EPS))
+  is_held = (jnp.arange(objects.mask.shape[0]) == held) & holding
+  objects = objects.replace(
+      pos=jnp.where(is_held[:, None], hpos, objects.pos),
+      quat=jnp.where(is_held[:, None], wq, objects.quat),
+      vel=jnp.where((is_held | released)[:, None], 0.0, objects.vel),
+      resting=jnp.where(is_held | released, False, objects.resting))
+  solver = solver.replace(held=held.astype(jnp.int32), hold_dist=hold_dist, hold_quat=hold_quat,
+                          grab_prev=grab)
+  objects = settle_objects(objects, solver, house, cfg, released)
+  metrics = {'grabbed': got, 'released': jnp.any(released), 'holding': holding,
+             'n_falling': jnp.sum(objects.mask & ~objects.resting & ~is_held).astype(jnp.int32),
+             'speed': jnp.linalg.norm(solver.vel)}
+  return objects, solver, metrics

@@ -32,6 +32,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                  help="house config ('fake': the tests' stand-in env, no house)")
   p.add_argument('--mode', default='setter', choices=('setter', 'solver'),
                  help='setter: you instruct, the agent/expert solves; solver: you play')
+  p.add_argument('--episode-steps', type=int, default=None,
+                 help='episode length in steps (15 = 1 s); default: the env config (tiny 600, default 4500)')
   p.add_argument('--seed', type=int, default=0, help='seed of the houses (episode i uses fold_in(seed, i))')
   p.add_argument('--hz', type=float, default=15.0, help='steps per second (the contract: 15)')
   p.add_argument('--third-person-hz', type=float, default=4.0, help='max rate of the third-person view')
@@ -40,6 +42,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.error(f'--port {a.port}: must be in 0..65535')
   if not 0.5 <= a.hz <= 60:
     p.error(f'--hz {a.hz}: must be in [0.5, 60]')
+  if a.episode_steps is not None and a.episode_steps < 1:
+    p.error(f'--episode-steps {a.episode_steps}: must be >= 1')
+  if a.checkpoint and a.mode == 'solver':
+    p.error('--checkpoint is for --mode setter (the agent plays the solver); in solver mode you play it')
   if a.third_person_hz <= 0:
     p.error(f'--third-person-hz {a.third_person_hz}: must be > 0')
   return a
@@ -54,7 +60,7 @@ async def serve(args) -> None:
 
   solver = 'agent' if args.checkpoint else ('human' if args.mode == 'solver' else 'expert')
   try:
-    backend = backend_lib.Backend(args.env, solver, args.checkpoint)
+    backend = backend_lib.Backend(args.env, solver, args.checkpoint, args.episode_steps)
   except backend_lib.PlayError as e:
     raise SystemExit(f'error: {e}') from e
   os.makedirs(args.out, exist_ok=True)

@@ -30,7 +30,8 @@ def shard_map_step(step, mesh: Mesh, state, axis_name: str = 'data', donate: boo
 
   `state` is only used for its structure (which leaves are sharded)."""
   sspec = state_specs(state, axis_name)
-  f = jax.shard_map(step, mesh=mesh, in_specs=(sspec, P(axis_name)), out_specs=(sspec, P()))
+  f = jax.shard_map(step, mesh=mesh, in_specs=(sspec, P(axis_name)), out_specs=(sspec, P()),
+                    check_vma=False)  # grads are pmean-ed explicitly
   return jax.jit(f, donate_argnums=(0,) if donate else ())
 
 

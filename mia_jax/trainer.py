@@ -26,6 +26,17 @@ class NonFiniteLoss(RuntimeError):
   pass
 
 
+_COMPILED = {}  # (config json, device ids, kind) -> jitted fn: a resumed run in the same process
+                # (tests, notebooks) reuses the compiled step instead of tracing it again.
+
+
+def _cached(config, mesh, kind, build):
+  key = (config.to_json_best_effort(), tuple(d.id for d in mesh.devices.flat), kind)
+  if key not in _COMPILED:
+    _COMPILED[key] = build()
+  return _COMPILED[key]
+
+
 def _scalars(tree):
   return {k: float(v) for k, v in jax.device_get(tree).items()}
 
@@ -63,11 +74,13 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
   if ckpt.latest_step() is not None:
     state, meta = ckpt.restore(state)
     start = int(meta['step'])
-  step_fn = parallel.shard_map_step(make_train_step(config, 'data'), mesh, state, donate=True)
+  step_fn = _cached(config, mesh, 'train', lambda: parallel.shard_map_step(
+      make_train_step(config, 'data'), mesh, state, donate=True))
   eval_fn = None
   if make_val_batches is not None:
-    eval_fn = jax.jit(jax.shard_map(make_eval_step(config, 'data'), mesh=mesh,
-                                    in_specs=(P(), P('data')), out_specs=P()))
+    eval_fn = _cached(config, mesh, 'eval', lambda: jax.jit(jax.shard_map(
+        make_eval_step(config, 'data'), mesh=mesh, in_specs=(P(), P('data')), out_specs=P(),
+        check_vma=False)))
   sspec = parallel.state_specs(state)
   state = jax.tree.map(lambda x, s: jax.device_put(x, NamedSharding(mesh, s)), state, sspec)
   end = t.steps if stop_at is None else min(stop_at, t.steps)

@@ -260,7 +260,7 @@ def write_report(results: dict, out: str, title: str = '') -> dict:
   s = np.array([results[p]['success'] for p in names])
   lo = np.array([results[p]['ci95'][0] for p in names])
   hi = np.array([results[p]['ci95'][1] for p in names])
-  ax.bar(names, s, color='#4c72b0', yerr=[s - lo, hi - s], capsize=4)
+  ax.bar(names, s, color='#4c72b0', yerr=[np.maximum(s - lo, 0), np.maximum(hi - s, 0)], capsize=4)
   ax.set_ylim(0, 1)
   ax.set_ylabel('success rate')
   ax.set_title(title or 'scripted probe tasks (95% Wilson CI)')

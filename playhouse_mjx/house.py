@@ -48,6 +48,8 @@ CELL_WALL_EDGE = np.array([[-1, 0, 3, -1], [-1, -1, 1, 0], [1, -1, -1, 2], [3, 2
 CORNER_SIGN = np.array([(-1, -1), (1, -1), (1, 1), (-1, 1)], np.float32)
 CORNER_WALLS = np.array([(0, 3), (0, 1), (2, 1), (2, 3)], np.int32)
 N_SITES = 8
+# Along-wall sign of each site's corner for each wall (0 for middle sites): dot(corner, u).
+SITE_WALL_SIGN = np.concatenate([CORNER_SIGN @ WALL_U.T, np.zeros((4, 4), np.float32)]).astype(np.float32)
 FLOOR_GRID = np.array([-0.6, -0.2, 0.2, 0.6], np.float32)
 FLOOR_SPOTS = len(FLOOR_GRID) ** 2
 FLOOR_SPOT_R = 0.19  # footprint half extent that fits a floor spot
@@ -162,9 +164,7 @@ def _furniture(key, cfg, n, slot_cell, room_type, door):
   size = jnp.asarray(cat.FURN_SIZE)[kind]  # [R, 8, 3]
   wlen, dep = size[..., 0], size[..., 1]
   u, nrm = jnp.asarray(WALL_U)[wall], jnp.asarray(WALL_N)[wall]  # [R, 8, 2]
-  csign = jnp.concatenate([jnp.asarray(CORNER_SIGN)[None].repeat(R, 0),
-                           jnp.zeros((R, 4, 2))], axis=1)  # [R, 8, 2]
-  s_corner = jnp.sum(csign * u, -1)  # +-1 for corners, 0 for middles
+  s_corner = jnp.asarray(SITE_WALL_SIGN)[jnp.arange(N_SITES)[None, :], wall]  # +-1 / 0
   along = s_corner * (a - FURN_GAP - wlen / 2)
   centre2 = centre_room[:, None, :] + along[..., None] * u + (-a + FURN_GAP + dep / 2)[..., None] * nrm
   # Pack included (room, site) pairs into furniture slots, room-major.

@@ -437,3 +437,32 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
              'n_falling': jnp.sum(objects.mask & ~objects.resting & ~is_held).astype(jnp.int32),
              'speed': jnp.linalg.norm(solver.vel)}
   return objects, solver, metrics
+
+
+def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
+  """Counts of physically wrong things in one state (all should be 0): i32 scalars.
+
+  nan: non-finite positions/orientations; below_floor: free objects whose bottom is below z = 0;
+  outside_house: objects whose centre is outside every room; in_solid: free objects whose bounding
+  box overlaps a wall or furniture box by more than `tol`; avatar_escape: the solver outside every
+  room or overlapping a solid box by more than `tol`.
+  """
+  objs, house, solver = state.objects, state.house, state.solver
+  finite = (jnp.all(jnp.isfinite(objs.pos), -1) & jnp.all(jnp.isfinite(objs.quat), -1))
+  nan = jnp.sum(objs.mask & ~finite) + jnp.sum(~jnp.isfinite(solver.pos)) + (~jnp.isfinite(solver.yaw))
+  free = objs.mask & (jnp.arange(objs.mask.shape[0]) != solver.held)
+  whalf = object_world_half(objs)
+  below = jnp.sum(free & (objs.pos[:, 2] - whalf[:, 2] < -tol))
+  outside = jnp.sum(objs.mask & ~inside_rooms(objs.pos[:, :2], house))
+  solid = house.box_mask & house.box_solid
+  d = jnp.abs(objs.pos[:, None, :] - house.box_center[None])
+  ov = whalf[:, None, :] + house.box_half[None] - d
+  in_solid = jnp.sum(free & jnp.any(jnp.all(ov > tol, -1) & solid[None], -1))
+  c, h = house.box_center[:, :2], house.box_half[:, :2]
+  q = jnp.clip(solver.pos, c - h, c + h)
+  dist = jnp.linalg.norm(solver.pos - q, axis=-1)
+  sa = _solid_for_avatar(house, cfg)
+  esc = jnp.any(sa & (dist < cfg.avatar_radius - tol)) | ~inside_rooms(solver.pos, house)
+  return {'nan': nan.astype(jnp.int32), 'below_floor': below.astype(jnp.int32),
+          'outside_house': outside.astype(jnp.int32), 'in_solid': in_solid.astype(jnp.int32),
+          'avatar_escape': esc.astype(jnp.int32)}

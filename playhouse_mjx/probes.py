@@ -13,7 +13,7 @@ the probe's variants, uses the variant's first (canonical) template and no polit
   position    position_on, position_in, position_near_obj/_furn     60 s
   color       color                                                  20 s
   count       count_house                                            40 s
-  exist       exist_room, exist_surf, exist_house                    30 s
+  exist       exist_room, exist_on, exist_in, exist_house            30 s
   drum_color  color of the drum (enable_drum)                        20 s
   drum_lift   lift the drum (enable_drum)                            30 s
   clear       clear (enable_clear)                                   60 s
@@ -32,7 +32,7 @@ PROBES = {
                                'position_near_furn'), seconds=60),
     'color': dict(variants=('color',), seconds=20),
     'count': dict(variants=('count_house',), seconds=40),
-    'exist': dict(variants=('exist_room', 'exist_surf', 'exist_house'), seconds=30),
+    'exist': dict(variants=('exist_room', 'exist_on', 'exist_in', 'exist_house'), seconds=30),
     'drum_color': dict(variants=('color',), seconds=20, drum=True),
     'drum_lift': dict(variants=('lift',), seconds=30, drum=True),
     'clear': dict(variants=('clear',), seconds=60, clear=True),

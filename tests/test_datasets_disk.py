@@ -202,7 +202,7 @@ def test_cli(tmp_path, capsys):
   from playhouse_mjx.datasets import generate
   out = str(tmp_path / 'cli')
   argv = ['--out', out, '--episodes', '3', '--env', 'fake', '--shard-size', '2', '--batch', '2',
-          '--episode-steps', '40', '--seed', '3']
+          '--episode-steps', '40', '--seed', '3', '--jax-cache', '']
   assert generate.main(argv) == 0
   printed = capsys.readouterr().out
   assert 'Idling proportion' in printed and 'play-hours per wall-hour' in printed

@@ -131,3 +131,10 @@ def test_decoded_source_gives_same_batches(ds_dir):
   a = loader.Loader(ds_dir, batch_size=4, seq_len=K, seed=2)
   b = loader.Loader(src, batch_size=4, seq_len=K, seed=2)
   jax.tree.map(np.testing.assert_array_equal, next(a), next(b))
+
+
+def test_make_batches_interface(ds_dir):
+  make = loader.make_batches(ds_dir, batch_size=2, seq_len=3, seed=4)
+  it = make(0)
+  first = [next(it) for _ in range(3)]
+  jax.tree.map(np.testing.assert_array_equal, first[2], next(make(2)))

@@ -89,3 +89,10 @@ def test_bad_args():
     stream.Stream(fake.FakeEnv(cfg), fake.FakeExpert, batch_size=1, seq_len=1)
   with pytest.raises(ValueError, match='batch_size'):
     stream.Stream(fake.FakeEnv(fake.fake_config(40)), fake.FakeExpert, batch_size=0, seq_len=1)
+
+
+def test_make_batches_interface(st):
+  make = stream.make_batches(st, seed=1)
+  a, b = next(make(0)), next(make(0))
+  assert isinstance(a['mask'], np.ndarray)
+  jax.tree.map(np.testing.assert_array_equal, a, b)

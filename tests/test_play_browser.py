@@ -101,9 +101,21 @@ def test_setter_session_end_to_end(tmp_path):
     _wait(ok.is_enabled, 20, 'the judgement buttons')
     ok.click()
     _wait(lambda: 'marked success' in conv.text, 20, 'the judgement to be recorded')
+    # A second client takes the solver role of the same game and walks forward with W.
+    from selenium.webdriver.common.action_chains import ActionChains
+    setter_tab = driver.current_window_handle
+    driver.switch_to.new_window('tab')
+    driver.get(url + '?role=solver')
+    status = driver.find_element(By.ID, 'status')
+    _wait(lambda: 'solver: human' in status.text, 20, 'the human to take over the solver')
+    driver.find_element(By.ID, 'fp').click()
+    ActionChains(driver).key_down('w').pause(1.0).key_up('w').perform()
+    driver.close()
+    driver.switch_to.window(setter_tab)
+    box = driver.find_element(By.ID, 'text')
+    notice = driver.find_element(By.ID, 'notice')
     # Overlong input is cut with a notice, never an error.
     box.send_keys('go ' * 60, Keys.ENTER)
-    notice = driver.find_element(By.ID, 'notice')
     _wait(lambda: 'only the first 32' in notice.text, 20, 'the overlong-text notice')
     driver.find_element(By.ID, 'save').click()
     saved = driver.find_element(By.ID, 'saved')
@@ -142,3 +154,9 @@ def test_setter_session_end_to_end(tmp_path):
   texts = [steps[t]['observation']['text'] for t in range(len(steps))]
   assert any((t[:4] == lift).all() for t in texts), 'the typed instruction is in the observations'
   assert steps[0]['observation']['rgb'].shape == (72, 96, 3)
+  # The human solver's W key: forward at full speed, no strafe, no look (the fake expert moves at
+  # random, so this exact action is the human's).
+  acts = [steps[t]['action'] for t in range(len(steps))]
+  assert any(a['move'].tolist() == [50, 100] and a['look'].tolist() == [25, 25] and a['move_noop'] == 0
+             for a in acts), 'the human solver\'s forward steps are recorded'
+

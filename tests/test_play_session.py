@@ -58,6 +58,9 @@ def test_setter_flow_records_episode_and_judgement(fake_backend, tmp_path):
   from playhouse_mjx.datasets import writer
   ds = writer.open_dataset(os.path.join(rec.dir, recorder.EPISODES))
   assert len(ds) == 1 and len(ds[0]['steps']) == n == 24
+  from playhouse_mjx.datasets import loader  # the training loader reads human sessions too
+  batch = next(loader.Loader(os.path.join(rec.dir, recorder.EPISODES), batch_size=1, seq_len=2))
+  assert batch['mask'].shape == (1, 2) and batch['mask'].any()
   meta = ds[0]['episode_metadata']
   assert 'lift the red duck' in [str(u, 'utf-8') if isinstance(u, bytes) else str(u)
                                  for u in meta['setter_utterances']]
@@ -88,11 +91,13 @@ def test_two_roles_one_game(fake_backend, tmp_path):
   s.tick()
   assert rec.steps[-1]['action']['move_noop'] in (0, 1)  # the fake expert acted
   assert not s.human_solver
+  compiled = fake_backend.step_human_setter._cache_size()
   s.join('solver')  # a second client takes over the solver
   s.set_controls({'move': [1, 0]})
   s.say('setter', 'go to the kitchen')
   s.tick()
   assert s.human_solver and rec.steps[-1]['action']['move'][0] == specs.MOVE_BINS - 1
+  assert fake_backend.step_human_setter._cache_size() == compiled  # compiled once, at start
   s.leave('solver')
   s.tick()
   assert not s.human_solver

@@ -17,7 +17,6 @@ third-person view of the fake is the first-person view scaled up.
 """
 from __future__ import annotations
 
-import json
 import os
 
 import jax
@@ -30,21 +29,31 @@ ENVS = ('tiny', 'default', 'fake')
 SOLVERS = ('expert', 'agent', 'human')
 
 
+def as_action(a: dict) -> dict:
+  """Any contract action -> numpy int32 fields, so every solver feeds the jitted step the same
+  input types (a human taking over from the expert mid-game must not trigger a recompilation)."""
+  return {k: np.asarray(a[k], np.int32).reshape(shape) for k, (shape, _) in specs.ACTION_SPEC.items()}
+
+
 class PlayError(ValueError):
   """A bad command-line choice (names the option, its allowed values and how to fix it)."""
 
 
-def make_env(env_name: str):
-  """(env, cfg, is_fake) for --env."""
+def make_env(env_name: str, episode_steps: int | None = None):
+  """(env, cfg, is_fake) for --env (and --episode-steps, default: the config's)."""
   import playhouse_mjx as ph  # pylint: disable=g-import-not-at-top
   if env_name not in ENVS:
     raise PlayError(f'--env {env_name!r}: choose one of {", ".join(ENVS)}')
   if env_name == 'fake':
     from playhouse_mjx.datasets import fake  # pylint: disable=g-import-not-at-top
-    cfg = fake.fake_config(episode_steps=600)
+    cfg = fake.fake_config(episode_steps=episode_steps or 600)
     return fake.FakeEnv(cfg, fail_prob=0.0, instr_every=150), cfg, True
   from playhouse_mjx.env import Playhouse  # pylint: disable=g-import-not-at-top
   cfg = ph.tiny_config() if env_name == 'tiny' else ph.default_config()
+  if episode_steps is not None:
+    if episode_steps < 1:
+      raise PlayError(f'--episode-steps {episode_steps}: must be >= 1 (15 steps = 1 s)')
+    cfg.episode_steps = int(episode_steps)
   return Playhouse(cfg), cfg, False
 
 
@@ -70,76 +79,61 @@ class ExpertSolver:
     return a
 
 
-def _find(module, names):
-  for n in names:
-    fn = getattr(module, n, None)
-    if callable(fn):
-      return fn
-  return None
-
-
 class AgentSolver:
   """A MIA checkpoint acting at 15 Hz: one observation every 8 steps, 8 movement actions each.
 
-  Built against `mia_jax`'s actor interface: `make_actor(config) -> (init_carry(batch), act(params,
-  carry, obs, key) -> (actions, carry))`, movement fields with a leading axis of 8, and the
-  params restored from the run workdir's checkpoints (`mia_jax.checkpoint`).
+  `checkpoint_dir` is a run workdir: `config.json` (the experiment config, experiments/common.py)
+  and Orbax checkpoints in `ckpt/` (mia_jax.checkpoint; the latest step is used). The actor is
+  `mia_jax.make_actor(config)` for one environment; its utterance is emitted on the high-level
+  step (the first of the 8).
   """
   name = 'agent'
 
-  def __init__(self, checkpoint_dir: str):
+  def __init__(self, checkpoint_dir: str, greedy: bool = False):
     if not checkpoint_dir or not os.path.isdir(checkpoint_dir):
       raise PlayError(f'--checkpoint {checkpoint_dir!r} is not a directory; give a run workdir '
-                      '(the folder holding config.json and the checkpoints)')
+                      '(the folder holding config.json and ckpt/)')
     path = os.path.join(checkpoint_dir, 'config.json')
     if not os.path.exists(path):
       raise PlayError(f'--checkpoint {checkpoint_dir!r} holds no config.json: not a run workdir')
+    ckpt_dir = os.path.join(checkpoint_dir, 'ckpt')
+    if not os.path.isdir(ckpt_dir):
+      raise PlayError(f'--checkpoint {checkpoint_dir!r} holds no ckpt/ folder: train it first')
     from experiments import common  # pylint: disable=g-import-not-at-top
+    import mia_jax  # pylint: disable=g-import-not-at-top
+    from mia_jax import checkpoint as ckpt_lib  # pylint: disable=g-import-not-at-top
     with open(path) as f:
       self.config = common._from_json(f.read())  # pylint: disable=protected-access
+    template = mia_jax.create_train_state(self.config, jax.random.PRNGKey(0))
+    ck = ckpt_lib.Checkpointer(ckpt_dir, every=1, keep=1 << 30, use_async=False)
     try:
-      import mia_jax  # pylint: disable=g-import-not-at-top
-      from mia_jax import checkpoint as ckpt  # pylint: disable=g-import-not-at-top
-    except ImportError as e:
-      raise PlayError(f'--checkpoint needs mia_jax.checkpoint, which is not importable ({e})') from e
-    make_actor = getattr(mia_jax, 'make_actor', None)
-    if make_actor is None:
-      try:
-        from mia_jax import actor as actor_mod  # pylint: disable=g-import-not-at-top
-        make_actor = actor_mod.make_actor
-      except (ImportError, AttributeError) as e:
-        raise PlayError(f'--checkpoint needs mia_jax.make_actor (or mia_jax.actor.make_actor): {e}') from e
-    restore = _find(ckpt, ('restore_params', 'load_params', 'restore_latest', 'restore'))
-    if restore is None:
-      raise PlayError('mia_jax.checkpoint has no restore_params/load_params/restore function')
-    params = restore(checkpoint_dir)
-    if isinstance(params, tuple):
-      params = params[0]
-    self.params = getattr(params, 'params', params)
-    self.init_carry, act = make_actor(self.config)
-    self._act = jax.jit(act)
-    self.carry, self.queue = None, None
+      if ck.latest_step() is None:
+        raise PlayError(f'--checkpoint {checkpoint_dir!r}: ckpt/ holds no checkpoint yet')
+      self.step = int(ck.latest_step())
+      state, _ = ck.restore(template)
+    finally:
+      ck.close()
+    self.params = state.params
+    self.init_carry, act = mia_jax.make_actor(self.config)
+    self._act = jax.jit(lambda p, c, o, k: act(p, c, o, k, greedy))
+    self.carry, self.queue, self.first = None, None, False
 
   def reset(self, state) -> None:
     del state
-    self.carry, self.queue = self.init_carry(1), None
+    self.carry = jax.tree.map(lambda x: x[0], self.init_carry(1))
+    self.queue = None
 
   def act(self, state, key) -> dict:
     i = int(state.t) % specs.MACRO
     if self.queue is None or i == 0:
-      obs = {k: jnp.asarray(state.obs[k])[None] for k in ('rgb', 'text')}
+      obs = {'rgb': state.obs['rgb'], 'text': state.obs['text']}
       acts, self.carry = self._act(self.params, self.carry, obs, key)
-      self.queue = jax.device_get(acts)
-      self.first = True
-    a = {}
-    for k, (shape, _) in specs.ACTION_SPEC.items():
-      v = np.asarray(self.queue[k])
-      v = v[0] if v.ndim > len(shape) and v.shape[0] == 1 else v  # drop the batch axis
-      if k in specs.MOVEMENT_KEYS and v.ndim > len(shape):
-        v = v[i]
-      a[k] = v.astype(np.int32)
+      self.queue, self.first, i = jax.device_get(acts), True, 0 if self.queue is None else i
+    a = {k: np.asarray(self.queue[k][i] if k in specs.MOVEMENT_KEYS else self.queue[k], np.int32)
+         for k in specs.ACTION_SPEC}
     if not self.first:  # the agent speaks on its high-level step only
       a['text_noop'] = np.asarray(1, np.int32)
+      a['text'] = np.zeros_like(a['text'])
     self.first = False
     return a
 
@@ -147,11 +141,12 @@ class AgentSolver:
 class Backend:
   """Env + solver for one server (see module doc)."""
 
-  def __init__(self, env_name: str = 'tiny', solver: str = 'expert', checkpoint: str | None = None):
+  def __init__(self, env_name: str = 'tiny', solver: str = 'expert', checkpoint: str | None = None,
+               episode_steps: int | None = None):
     if solver not in SOLVERS:
       raise PlayError(f'solver {solver!r}: choose one of {", ".join(SOLVERS)}')
     self.env_name = env_name
-    self.env, self.cfg, self.is_fake = make_env(env_name)
+    self.env, self.cfg, self.is_fake = make_env(env_name, episode_steps)
     self.reset = jax.jit(self.env.reset)
     self.step = jax.jit(self.env.step)
     self.step_human_setter = jax.jit(self._step_human_setter)
@@ -159,7 +154,7 @@ class Backend:
       self.third_person = lambda s: np.kron(np.asarray(s.obs['rgb']), np.ones((3, 3, 1), np.uint8))
     else:
       self.third_person = jax.jit(self.env.render_human)
-    if solver == 'agent' or checkpoint:
+    if solver == 'agent':
       self.solver = AgentSolver(checkpoint)
     elif solver == 'expert':
       self.solver = ExpertSolver(self.cfg, self.is_fake)
@@ -201,15 +196,20 @@ class Backend:
                        obs={'rgb': nxt.obs['rgb'], 'text': g0.setter_text})
 
   @staticmethod
-  def set_instruction(state, ids: np.ndarray, grounded):
-    """The human's utterance becomes the active instruction (host side, fixed shapes/dtypes)."""
+  def set_instruction(state, ids: np.ndarray, grounded, new: bool = True):
+    """The human's utterance becomes the active instruction (host side, fixed shapes/dtypes).
+
+    `new=False` (the start of a human-setter episode) clears the scripted setter's first
+    instruction without counting one.
+    """
     g = state.game
     i32 = lambda x: jnp.asarray(np.asarray(x, np.int32))
     extra = g.extra
     if isinstance(extra, dict) and 'accept' in extra:
       extra = dict(extra, accept=i32(grounded.accept))
     game = g.replace(prompt=i32(grounded.prompt), args=i32(grounded.args), answer=i32(grounded.answer),
-                     setter_text=i32(ids), t_instr=i32(0), dwell=i32(0), n_instr=g.n_instr + 1,
+                     setter_text=i32(ids), t_instr=i32(0), dwell=i32(0),
+                     n_instr=g.n_instr + 1 if new else g.n_instr,
                      success=jnp.asarray(np.asarray(False)), extra=extra)
     return state.replace(game=game, obs={'rgb': state.obs['rgb'], 'text': i32(ids)})
 
@@ -227,13 +227,14 @@ class Backend:
     if self.solver is not None:
       self.solver.reset(state)
       a = self.solver.act(state, key)
-      jax.block_until_ready(a)
+    a = as_action(a)
     times['solver'] = time.time() - t
     t = time.time()
     if human_setter:
       from experiments.play_app import grounding  # pylint: disable=g-import-not-at-top
       g = grounding.Grounded(-1, [-1] * 4, -1, [-1] * 4, 'other', '')
-      s1 = self.set_instruction(state, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), g)
+      s1 = self.set_instruction(state, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), g, new=False)
+      s1 = self.set_instruction(s1, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), g)
       jax.block_until_ready(self.step_human_setter(s1, a))
       if not self.is_fake:
         grounding.scene_facts(state)
@@ -244,8 +245,3 @@ class Backend:
     np.asarray(self.third_person(state))
     times['third_person'] = time.time() - t
     return times
-
-
-def read_json(path: str) -> dict:
-  with open(path) as f:
-    return json.load(f)

@@ -218,9 +218,25 @@ def ground(text: str, facts: dict | None) -> Grounded:
   if facts is None:
     return none('this environment has no house facts to ground words in')
   try:
-    return _ground(kind, words, facts) or none('could not ground it')
+    g = _ground(kind, words, facts) or none('could not ground it')
   except Exception as e:  # pylint: disable=broad-except  (bad input must never break a session)
-    return none(f'could not ground it ({type(e).__name__})')
+    g = none(f'could not ground it ({type(e).__name__})')
+  if g.prompt < 0:
+    g.note = f'{g.note}; in this house: {describe(facts)}'
+  return g
+
+
+def describe(facts: dict, limit: int = 8) -> str:
+  """A short list of what the house holds ('red duck, blue cup, ...; table, sofa; kitchen')."""
+  objs = []
+  for i in np.flatnonzero(facts['active']):
+    w = f"{names.COLOUR_NAMES[facts['col'][i]]} {names.OBJECT_NAMES[facts['cat'][i]]}"
+    if w not in objs:
+      objs.append(w)
+  furn = sorted({names.FURNITURE_NAMES[k] for k in facts['furn_kind'][facts['furn_mask']]})
+  rooms = sorted({names.ROOM_WORDS[k] for k in facts['room_type'][facts['room_mask']]})
+  more = ' ...' if len(objs) > limit else ''
+  return f"{', '.join(objs[:limit])}{more}; {', '.join(furn)}; {', '.join(rooms)}"
 
 
 def _ground(kind: str, words: list[str], f: dict) -> Grounded | None:

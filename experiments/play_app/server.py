@@ -50,6 +50,7 @@ class App:
     self.view_pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix='play-view')
     self.view_busy = False
     self.last_view = 0.0
+    self.view_cost = 0.0
     self.rate = 0.0
     self.compile_times: dict = {}
     self.error = ''
@@ -121,13 +122,19 @@ class App:
       await asyncio.sleep(max(0.0, delay))
 
   def maybe_third_person(self, loop):
-    if self.view_busy or time.time() - self.last_view < 1.0 / self.third_person_hz or not self.clients:
+    """Render the third-person view in its own thread, at most `third_person_hz` and at most a
+    third of the time (on a CPU one frame takes about a second; it must not starve the steps)."""
+    gap = max(1.0 / self.third_person_hz, 2.0 * self.view_cost)
+    if self.view_busy or time.time() - self.last_view < gap or not self.clients:
       return
     self.view_busy, self.last_view = True, time.time()
     state = self.session.state
 
     def render():
-      return jpeg(np.asarray(self.session.backend.third_person(state)), 85)
+      t = time.time()
+      out = jpeg(np.asarray(self.session.backend.third_person(state)), 85)
+      self.view_cost = time.time() - t
+      return out
 
     fut = loop.run_in_executor(self.view_pool, render)
 

@@ -19,6 +19,7 @@ import time
 import jax
 import numpy as np
 
+from experiments.play_app import backend as backend_lib
 from experiments.play_app import controls as controls_lib
 from experiments.play_app import grounding
 from experiments.play_app import textio
@@ -138,10 +139,13 @@ class Session:
     self.key, k = jax.random.split(self.key)
     self.episode_key = k
     self.state = self.backend.reset(jax.random.fold_in(jax.random.PRNGKey(self.seed), self.episode))
+    if self.human_setter:  # the human speaks first: silence the scripted setter's opening line
+      none = grounding.Grounded(-1, [-1] * 4, -1, [-1] * 4, 'other', '')
+      self.state = self.backend.set_instruction(
+          self.state, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), none, new=False)
     if self.backend.solver is not None:
       self.backend.solver.reset(self.state)
     self.prev_setter_text = np.zeros((specs.SETTER_TEXT_LEN,), np.int32)
-    self.prev_success = False
     self._line('system', f'episode {self.episode} starts', '')
 
   def _save_episode(self, why: str) -> None:
@@ -159,9 +163,9 @@ class Session:
     g = grounding.ground(enc.kept, facts)
     self.state = self.backend.set_instruction(self.state, enc.ids, g)
     self.prev_setter_text = enc.ids
-    self.prev_success = False
     note = '; '.join(x for x in (enc.notice, g.note if self.backend.solver_name == 'expert' else '') if x)
-    self.interactions.append({'id': len(self.interactions), 'episode': self.episode, 'text': enc.kept,
+    self.interactions.append({'id': len(self.interactions), 'episode': self.episode,
+                              'episode_id': self.rec.episode_index, 'text': enc.kept,
                               'typed': text[:textio.MAX_CHARS], 'kind': g.kind, 'prompt': g.prompt,
                               'args': g.args, 'note': note, 'step': self._t(), 'solver_said': [],
                               'scripted_success': False, 'human': None})
@@ -217,9 +221,9 @@ class Session:
       action = controls_lib.action_from_controls(ctrl, ids)
     else:
       action = self.backend.solver.act(state, k)
+    action = backend_lib.as_action(action)
     step = self.backend.step_human_setter if self.human_setter else self.backend.step
     nxt = step(state, action)
-    action = jax.device_get(action)
     self.rec.add_step(state, action, nxt)
     self.state = nxt
     self.steps_done += 1
@@ -233,19 +237,16 @@ class Session:
     if int(np.asarray(action['text_noop'])) == 0 and np.any(np.asarray(action['text']) != 0):
       said = _decode(action['text'])
       self._line('solver', said)
-      for x in self.interactions:
-        if x['human'] is None and x['episode'] == self.episode:
-          x['solver_said'].append(said)
+      if self.interactions and self.interactions[-1]['episode'] == self.episode:
+        self.interactions[-1]['solver_said'].append(said)
     text = np.asarray(nxt.obs['text'])
     if not self.human_setter and np.any(text != self.prev_setter_text) and np.any(text != 0):
       self._line('setter', _decode(text), 'scripted setter')
     self.prev_setter_text = text
-    success = bool(np.asarray(nxt.game.success))
-    if success and not self.prev_success and int(np.asarray(nxt.game.prompt)) >= 0:
+    if float(np.asarray(nxt.reward)) > 0:  # the scripted judge's success step (both modes)
       self._line('system', 'scripted judge: success', '')
-      if self.interactions and self.interactions[-1]['episode'] == self.episode:
+      if self.human_setter and self.interactions and self.interactions[-1]['episode'] == self.episode:
         self.interactions[-1]['scripted_success'] = True
-    self.prev_success = success
 
   def status(self) -> dict:
     s = self.state

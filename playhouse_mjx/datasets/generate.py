@@ -9,6 +9,7 @@ Rerunning the same command after a crash or Ctrl-C continues from the last finis
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -52,11 +53,17 @@ def parse_args(argv=None):
   p.add_argument('--batch', type=int, default=8, help='episodes rolled out in parallel')
   p.add_argument('--chunk', type=int, default=150, help='env steps per jitted scan chunk')
   p.add_argument('--episode-steps', type=int, default=None, help='override cfg.episode_steps')
+  p.add_argument('--jax-cache', default=os.path.expanduser('~/.cache/playhouse_mjx/jax'),
+                 help="persistent XLA compilation cache (a resumed run skips the compile); '' = off")
   return p.parse_args(argv)
 
 
 def main(argv=None) -> int:
   a = parse_args(argv)
+  if a.jax_cache:
+    import jax
+    jax.config.update('jax_compilation_cache_dir', a.jax_cache)
+    jax.config.update('jax_persistent_cache_min_compile_time_secs', 10.0)
   from tqdm import tqdm
   from playhouse_mjx.datasets import rollout, stats, writer
   try:

@@ -175,3 +175,14 @@ def split_for_devices(batch: dict, n_devices: int | None = None) -> dict:
 def to_global(batch: dict, sharding: jax.sharding.Sharding) -> dict:
   """This process's rows -> global jax.Arrays laid out by `sharding` (batch axis sharded)."""
   return jax.tree.map(lambda x: jax.make_array_from_process_local_data(sharding, x), batch)
+
+
+def make_batches(path_or_source, *, batch_size: int, seq_len: int, seed: int = 0, **kw):
+  """`make(start_step)` -> iterator of batches from disk (the `mia_jax.trainer` data interface).
+
+  Batch i is the same whatever `start_step` the iterator was made with: resume is exact.
+  """
+  def make(start_step: int = 0):
+    return Loader(path_or_source, batch_size=batch_size, seq_len=seq_len, seed=seed,
+                  start_step=start_step, **kw)
+  return make

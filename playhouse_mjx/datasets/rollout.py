@@ -123,11 +123,13 @@ def to_episode(raw: dict, *, seed: int, episode_id: int, env_name: str, has_drum
   starts = np.array([int(np.argmax(n_instr >= i + 1)) for i in range(total)], np.int64)
   ends = np.append(starts[1:], L)
   inc = np.diff(np.concatenate([[st['privileged']['n_success'][0]], n_succ])) > 0
+  # A success on step u belongs to the instruction current before that step.
+  pre_instr = st['privileged']['n_instr']
   succ, took = [], []
-  for s, e in zip(starts, ends):
-    hits = np.flatnonzero(inc[s:e])
+  for i, (s, e) in enumerate(zip(starts, ends)):
+    hits = np.flatnonzero(inc & (pre_instr == i + 1))
     succ.append(hits.size > 0)
-    took.append(int(hits[0]) if hits.size else int(e - s))
+    took.append(int(hits[0] - s) if hits.size else int(e - s))
   prompt_ids = post['prompt'][starts].astype(np.int32) if total else np.zeros((0,), np.int32)
   # Utterances: the setter's text changes (it is sticky); the solver speaks when text_noop == 0.
   txt = st['observation']['text']

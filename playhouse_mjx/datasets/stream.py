@@ -114,3 +114,17 @@ class Stream:
     batch = {'obs': {'rgb': out['rgb'], 'text': out['text']}, 'action': action,
              'is_first': out['is_first'], 'mask': out['mask']}
     return batch, ss.replace(calls=ss.calls + 1)
+
+
+def make_batches(st: Stream, seed: int = 0, as_numpy: bool = True):
+  """`make(start_step)` -> endless iterator of stream batches (the `mia_jax.trainer` interface).
+
+  The stream restarted at `start_step` uses key fold_in(PRNGKey(seed), start_step): fresh,
+  deterministic data, not a bit-exact continuation (checkpoint the StreamState for that).
+  """
+  def make(start_step: int = 0):
+    ss = st.init(jax.random.fold_in(jax.random.PRNGKey(seed), start_step))
+    while True:
+      batch, ss = st.next(ss)
+      yield jax.device_get(batch) if as_numpy else batch
+  return make

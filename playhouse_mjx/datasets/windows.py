@@ -6,6 +6,8 @@ during those 8 steps (`text_noop = 1` when it said nothing). Works with numpy an
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from playhouse_mjx import specs
@@ -35,10 +37,15 @@ def batch_spec(batch_size: int, seq_len: int) -> dict:
           'action': act, 'is_first': ((B, K), np.bool_), 'mask': ((B, K), np.bool_)}
 
 
+@functools.lru_cache(maxsize=None)
+def _noop_values() -> dict:
+  return {k: int(np.asarray(v).reshape(-1)[0]) for k, v in specs.noop_action().items()}
+
+
 def empty_batch(batch_size: int, seq_len: int) -> dict:
   """A padding batch: zero observations, no-op actions, mask False."""
   spec = batch_spec(batch_size, seq_len)
-  noop = {k: int(np.asarray(v).reshape(-1)[0]) for k, v in specs.noop_action().items()}
+  noop = _noop_values()
 
   def fill(path, sd):
     shape, dt = sd

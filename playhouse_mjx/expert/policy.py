@@ -36,6 +36,7 @@ class ExpertState:
   looked: jax.Array  # i32[]  steps the answer's referent has been in view
   spoken: jax.Array  # bool[] answered this instruction
   retries: jax.Array  # i32[]  wrong/failed grabs (shifts the stand point sideways)
+  stuck: jax.Array  # i32[]  steps at the stand point without the view ray on the target
   noise_left: jax.Array  # i32[] steps of injected mistake left
   noise_val: jax.Array  # f32[4] (move x, move y, look x, look y) of that mistake
   t_act: jax.Array  # i32[]  steps spent acting on this instruction
@@ -53,7 +54,7 @@ def init(state: State, cfg) -> ExpertState:
       instr=jnp.full((), -1, jnp.int32), wait=jnp.zeros((), jnp.int32),
       released=jnp.zeros((), bool), settle=jnp.zeros((), jnp.int32),
       looked=jnp.zeros((), jnp.int32), spoken=jnp.zeros((), bool),
-      retries=jnp.zeros((), jnp.int32), noise_left=jnp.zeros((), jnp.int32),
+      retries=jnp.zeros((), jnp.int32), stuck=jnp.zeros((), jnp.int32), noise_left=jnp.zeros((), jnp.int32),
       noise_val=jnp.zeros((4,), jnp.float32), t_act=jnp.zeros((), jnp.int32))
 
 
@@ -95,7 +96,7 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
       wait=jnp.where(new, jax.random.randint(k_wait, (), react_lo, react_hi + 1), es.wait),
       released=jnp.where(new, False, es.released), settle=jnp.where(new, zero, es.settle),
       looked=jnp.where(new, zero, es.looked), spoken=jnp.where(new, False, es.spoken),
-      retries=jnp.where(new, zero, es.retries), t_act=jnp.where(new, zero, es.t_act))
+      retries=jnp.where(new, zero, es.retries), stuck=jnp.where(new, zero, es.stuck), t_act=jnp.where(new, zero, es.t_act))
 
   task = K.decode(state)
   pos = sv.pos
@@ -195,6 +196,9 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   can_grab = fetching & on_target & (held < 0)
   press = can_grab & ~sv.grab_prev
   wrong = (held >= 0) & ~holding_it  # holding something else: drop it
+  # At the stand point, aimed, but something else is in the way: try another stand point.
+  blocked_view = fetching & arrived & (e_yaw < 0.1) & (e_pitch < 0.1) & ~on_target
+  give_up = blocked_view & (es.stuck >= 36)
   held_pos = objs.pos[jnp.maximum(held, 0)]
   err_xy = jnp.linalg.norm(held_pos[:2] - drop[:2])
   near_drop = jnp.linalg.norm(drop_stand - pos) < 0.35
@@ -245,7 +249,8 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
       released=es.released | released_now,
       settle=jnp.where(released_now, 0, es.settle + 1),
       looked=looked, spoken=es.spoken | say,
-      retries=es.retries + wrong.astype(jnp.int32),
+      retries=es.retries + (wrong | give_up).astype(jnp.int32),
+      stuck=jnp.where(give_up | ~blocked_view, 0, es.stuck + 1),
       noise_left=noise_left, noise_val=noise_val,
       t_act=es.t_act + (~idle).astype(jnp.int32))
   return action, es
@@ -284,8 +289,11 @@ def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, 
   house, objs = state.house, state.objects
   up = lambda xy, z: jnp.concatenate([xy, jnp.reshape(z, (1,))])
   f = jnp.maximum(ref_furn, 0)
-  s_on = T.surface_point(house, T.top_surface(house, f, False))
-  s_in = T.surface_point(house, T.top_surface(house, f, True))
+  held_slot = jnp.clip(task.obj, 0, objs.pos.shape[0] - 1)
+  foot = jnp.max(physics.object_world_half(objs)[held_slot, :2])
+  surf_on, surf_in = T.top_surface(house, f, False), T.top_surface(house, f, True)
+  s_on = up(T.free_spot(house, objs, surf_on, foot, task.obj), house.surf_z[surf_on])
+  s_in = up(T.free_spot(house, objs, surf_in, foot, task.obj), house.surf_z[surf_in])
   top = top_of(house, ref_furn)
   on_pt = s_on + jnp.array([0.0, 0.0, 1.0]) * (half_z + 0.1)
   in_pt = up(s_in[:2], jnp.maximum(top, s_in[2]) + half_z + 0.1)

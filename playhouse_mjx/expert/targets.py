@@ -125,3 +125,22 @@ def referent_furniture(state: State, kind: jax.Array, idx: jax.Array) -> jax.Arr
   minus = jnp.int32(-1)
   table = jnp.stack([minus, obj_f, i.astype(jnp.int32), surf_f.astype(jnp.int32), minus, minus])
   return table[jnp.clip(kind, 0, 5)]
+
+
+def free_spot(house: House, objects, s: jax.Array, foot: jax.Array, skip: jax.Array) -> jax.Array:
+  """The point (x, y) of surface s, among a 3x3 grid shrunk by the object's footprint `foot`,
+  with the most room from the objects already there (so a drop lands on the surface, not on top
+  of another object). `skip` = the slot being placed (ignored)."""
+  r = house.surf_rect[s]
+  m = foot + 0.02
+  lo = jnp.stack([r[0] + m, r[1] + m])
+  hi = jnp.maximum(jnp.stack([r[2] - m, r[3] - m]), lo)
+  f = jnp.array([0.5, 0.0, 1.0])  # centre first, so ties keep the middle
+  cand = lo[None, :] + (hi - lo)[None, :] * jnp.stack(
+      jnp.meshgrid(f, f, indexing='ij'), -1).reshape(9, 2)
+  o_foot = jnp.max(objects.half[:, :2], axis=-1)
+  other = objects.mask & (jnp.arange(objects.pos.shape[0]) != skip)
+  gap = (jnp.linalg.norm(cand[:, None, :] - objects.pos[None, :, :2], axis=-1)
+         - o_foot[None, :] - foot)
+  gap = jnp.where(other[None, :], gap, BIG)
+  return cand[jnp.argmax(jnp.min(gap, axis=1))]

@@ -7,7 +7,7 @@ when `DWELL[prompt]` is reached. Criteria and tolerances (JUDGE_VERSION below; b
 
   go        solver within GO_DIST (1.5 m) of the target object's centre, or GO_FURN_DIST (1.0 m)
             of the furniture's footprint, and facing it (|yaw - bearing| <= GO_FACING 0.6 rad);
-            a room target: the solver stands inside the room. Dwell 3 steps.
+            a room target: the solver stands inside the room. Dwell 8 steps (stop there, ~0.5 s).
   lift      the object is held and its centre is >= LIFT_Z (0.8 m) above the floor. Dwell 8.
   position  relation (relations.py: on / in / near 1.0 m / under) holds, object not held and at
             rest (`Objects.resting`). Dwell 4.
@@ -42,7 +42,7 @@ LIFT_Z = 0.8
 BRING_DIST = 1.5
 TOGETHER_DIST = 0.6
 SHOW_DIST, SHOW_FACING = 3.5, 0.7
-DWELL = np.array([{'go': 3, 'lift': 8, 'position': 4, 'bring': 4, 'together': 4, 'show': 8,
+DWELL = np.array([{'go': 8, 'lift': 8, 'position': 4, 'bring': 4, 'together': 4, 'show': 8,
                    'clear': 4}.get(p, 1) for p in prompts.PROMPTS], np.int32)
 P = prompts.PROMPT_ID
 N_ANS = len(prompts.ANSWERS)
@@ -84,9 +84,10 @@ def answer_correct(text: jax.Array, accept: jax.Array) -> jax.Array:
   """bool[]: text mentions one of `accept` (i32[k], -1 unused) and no other answer of that kind."""
   m = mentioned(text)
   acc = jnp.zeros((N_ANS,), bool).at[jnp.maximum(accept, 0)].max(accept >= 0)
-  kind = jnp.asarray(ANS_KIND)[jnp.maximum(accept[0], 0)]
+  first = accept[jnp.argmax(accept >= 0)]
+  kind = jnp.asarray(ANS_KIND)[jnp.maximum(first, 0)]
   wrong = m & ~acc & (jnp.asarray(ANS_KIND) == kind)
-  return (m & acc).any() & ~wrong.any() & (accept[0] >= 0)
+  return (m & acc).any() & ~wrong.any() & (accept >= 0).any()
 
 
 def _bearing_ok(from_xy, yaw, to_xy, tol):

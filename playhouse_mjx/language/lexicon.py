@@ -116,15 +116,21 @@ def slot_code(name: str) -> int:
 
 
 def concat(pieces, out_len: int) -> tuple[jax.Array, jax.Array]:
-  """Concatenate padded pieces [(ids[L_i], len_i), ...] into (ids[out_len], len); truncates."""
-  out = jnp.zeros((out_len + 1,), jnp.int32)
-  off = jnp.zeros((), jnp.int32)
-  for ids, n in pieces:
-    ar = jnp.arange(ids.shape[0])
-    idx = jnp.where(ar < n, jnp.minimum(off + ar, out_len), out_len)
-    out = out.at[idx].set(jnp.where(ar < n, ids, 0))
-    off = off + n
-  return out[:out_len], jnp.minimum(off, out_len)
+  """Concatenate padded pieces [(ids[L_i], len_i), ...] into (ids[out_len], len); truncates.
+
+  One gather: output position j takes piece p(j) = #pieces ending at or before j, at offset
+  j - start(p(j)).
+  """
+  width = max(ids.shape[0] for ids, _ in pieces)
+  stacked = jnp.stack([jnp.pad(ids, (0, width - ids.shape[0])) for ids, _ in pieces])
+  lens = jnp.stack([jnp.asarray(n, jnp.int32) for _, n in pieces])
+  ends = jnp.cumsum(lens)
+  starts = ends - lens
+  j = jnp.arange(out_len)
+  p = jnp.minimum((j[:, None] >= ends[None, :]).sum(-1), len(pieces) - 1)
+  local = jnp.clip(j - starts[p], 0, width - 1)
+  out = jnp.where(j < ends[-1], stacked[p, local], 0)
+  return out.astype(jnp.int32), jnp.minimum(ends[-1], out_len)
 
 
 def assemble(tpl: jax.Array, fillers: dict, out_len: int = specs.SETTER_TEXT_LEN):

@@ -24,7 +24,7 @@ from playhouse_mjx.language import relations as rel
 NV = len(prompts.VARIANT_NAMES)
 NO_CAT = len(names.OBJECT_NAMES)
 NO_COL = len(names.COLOUR_NAMES)
-GO_MIN_DIST = 3.0  # m: go/bring targets start at least this far (when the house allows)
+GO_MIN_DIST = 4.0  # m: go/bring targets start this far, or 0.7 x the farthest candidate
 UNDER_KINDS = tuple(i for i, n in enumerate(names.FURNITURE_NAMES)
                     if n in ('table', 'desk', 'stool', 'chair', 'coffee table', 'dining table'))
 V = prompts.VARIANT_ID
@@ -38,9 +38,32 @@ A_FURN = prompts.ANSWER_OFFSET['place']
 A_ROOM = prompts.ANSWER_OFFSET['place'] + len(names.FURNITURE_NAMES)
 
 
-def choice(key, mask):
-  """Uniform random index among True entries of mask (0 if none)."""
-  return jax.random.categorical(key, jnp.where(mask, 0.0, -1e9)).astype(jnp.int32)
+def choice(u, mask):
+  """Uniform random index among True entries of mask (0 if none); u: uniforms, len(u) >= len(mask).
+
+  Randomness comes from one block of uniforms drawn per call of `sample_instruction` (one
+  threefry call instead of dozens keeps the compiled graph small).
+  """
+  return jnp.argmax(jnp.where(mask, u[:mask.shape[0]], -1.0)).astype(jnp.int32)
+
+
+def categorical(u, logits):
+  """Sample from softmax(logits) with the Gumbel trick on uniforms u."""
+  return jnp.argmax(logits - jnp.log(-jnp.log(u[:logits.shape[0]]))).astype(jnp.int32)
+
+
+class _Draws:
+  """Rows of one uniform block, handed out in a fixed (static) order."""
+
+  def __init__(self, key, rows, width):
+    self.u = jax.random.uniform(key, (rows, width), minval=1e-6, maxval=1 - 1e-6)
+    self.i = 0
+
+  def __call__(self):
+    self.i += 1
+    if self.i > self.u.shape[0]:
+      raise RuntimeError('setter drew more random rows than it reserved')
+    return self.u[self.i - 1]
 
 
 def _cat(pieces, n=lx.L):
@@ -71,7 +94,7 @@ def scene(state: types.State) -> dict:
               f_rtype=f_rtype, has_top=has_top, has_in=has_in, n_on=n_on)
 
 
-def object_np(key, state, sc, o, allow_colour, allow_place):
+def object_np(u, state, sc, o, allow_colour, allow_place):
   """Unique referring expression for object slot o: ((ids[L], len), valid)."""
   ob = state.objects
   cat, col = ob.category[o], ob.colour[o]
@@ -86,7 +109,7 @@ def object_np(key, state, sc, o, allow_colour, allow_place):
                        allow_place & has_f, allow_colour & allow_place & has_f])
   ok = (counts == 1) & allowed & sc['active'][o]
   logits = jnp.log(jnp.array([8., 4., 2., 1., 2., 1.])) + jnp.where(ok, 0.0, -1e9)
-  v = jax.random.categorical(key, logits)
+  v = categorical(u, logits)
   with_col = (v == 1) | (v == 3) | (v == 5)
   with_room = (v == 2) | (v == 3)
   with_furn = (v == 4) | (v == 5)
@@ -97,7 +120,7 @@ def object_np(key, state, sc, o, allow_colour, allow_place):
   return ids, ok.any()
 
 
-def furn_np(key, state, sc, f):
+def furn_np(u, state, sc, f):
   """Unique referring expression for furniture slot f: ((ids[L], len), valid)."""
   h = state.house
   kind, col = h.furn_kind[f], h.furn_colour[f]
@@ -106,7 +129,7 @@ def furn_np(key, state, sc, f):
   in_r = sc['f_rtype'] == sc['f_rtype'][f]
   counts = jnp.stack([same.sum(), same_c.sum(), (same & in_r).sum(), (same_c & in_r).sum()])
   ok = (counts == 1) & h.furn_mask[f] & jnp.stack([True, True, sc['f_rtype'][f] >= 0, sc['f_rtype'][f] >= 0])
-  v = jax.random.categorical(key, jnp.log(jnp.array([8., 3., 3., 1.])) + jnp.where(ok, 0.0, -1e9))
+  v = categorical(u, jnp.log(jnp.array([8., 3., 3., 1.])) + jnp.where(ok, 0.0, -1e9))
   with_col, with_room = (v == 1) | (v == 3), v >= 2
   ids = _cat([lx.word('the'), _opt(lx.row(lx.COL, col), with_col), lx.row(lx.FURN, kind),
               _opt(lx.word('in the'), with_room),
@@ -134,18 +157,20 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   """
   h, ob, so = state.house, state.objects, state.solver
   sc = scene(state)
-  ks = jax.random.split(key, 32)
   n_obj, n_furn, n_room = ob.mask.shape[0], h.furn_mask.shape[0], h.room_mask.shape[0]
+  k_draw, k_np = jax.random.split(key)
+  D = _Draws(k_draw, 48, max(n_obj, n_furn, n_room, NV, NO_CAT * NO_COL))
+  u_np = jax.random.uniform(k_np, (4, max(n_obj, n_furn), 6), minval=1e-6, maxval=1 - 1e-6)
   oi, fi = jnp.arange(n_obj), jnp.arange(n_furn)
   cat_ok = jnp.ones((NO_CAT,), bool)
   if names.DRUM >= 0 and not cfg.get('enable_drum', False):
     cat_ok = cat_ok.at[names.DRUM].set(False)
   obj_ok = sc['active'] & jnp.where(drum_only, ob.category == names.DRUM, cat_ok[ob.category])
 
-  np_full = jax.vmap(lambda k, o: object_np(k, state, sc, o, True, True))(jax.random.split(ks[0], n_obj), oi)
-  np_nocol = jax.vmap(lambda k, o: object_np(k, state, sc, o, False, True))(jax.random.split(ks[1], n_obj), oi)
-  np_noplace = jax.vmap(lambda k, o: object_np(k, state, sc, o, True, False))(jax.random.split(ks[2], n_obj), oi)
-  fnp = jax.vmap(lambda k, f: furn_np(k, state, sc, f))(jax.random.split(ks[3], n_furn), fi)
+  np_full = jax.vmap(lambda u, o: object_np(u, state, sc, o, True, True))(u_np[0, :n_obj], oi)
+  np_nocol = jax.vmap(lambda u, o: object_np(u, state, sc, o, False, True))(u_np[1, :n_obj], oi)
+  np_noplace = jax.vmap(lambda u, o: object_np(u, state, sc, o, True, False))(u_np[2, :n_obj], oi)
+  fnp = jax.vmap(lambda u, f: furn_np(u, state, sc, f))(u_np[3, :n_furn], fi)
   ref = np_full[1] & obj_ok
   fref = fnp[1]
   d_solver = jnp.linalg.norm(ob.pos[:, :2] - so.pos, axis=-1)
@@ -153,12 +178,13 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   f_d_solver = jax.vmap(lambda f: rel.dist_to_rect(so.pos, rel.footprint(h, f)))(fi)
 
   def far(mask, d, dmin):
-    far_ = mask & (d >= dmin)
-    return jnp.where(far_.any(), far_, mask & (d >= 1.5))
+    """Candidates at least min(dmin, 0.7 * farthest candidate) away (go/bring start far)."""
+    dmax = jnp.max(jnp.where(mask, d, 0.0))
+    return mask & (d >= jnp.minimum(dmin, 0.7 * dmax))
 
-  o_main = choice(ks[4], ref)
-  o_far = choice(ks[5], far(ref, d_solver, GO_MIN_DIST))
-  o_bring = choice(ks[6], far(ref, d_setter, GO_MIN_DIST))
+  o_main = choice(D(), ref)
+  o_far = choice(D(), far(ref, d_solver, GO_MIN_DIST))
+  o_bring = choice(D(), far(ref, d_setter, GO_MIN_DIST))
   npick = lambda t, o: (t[0][0][o], t[0][1][o])
   fpick = lambda f: (fnp[0][0][f], fnp[0][1][f])
   res = {}
@@ -171,12 +197,12 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
 
   # go
   put('go_obj', ref.any(), [o_far, -1, -1, -1], o=npick(np_full, o_far))
-  f_go = choice(ks[7], far(fref, f_d_solver, GO_MIN_DIST))
+  f_go = choice(D(), far(fref, f_d_solver, GO_MIN_DIST))
   put('go_furn', fref.any(), [-1, -1, f_go, -1], f=fpick(f_go))
   rtypes = h.room_type
   room_unique = h.room_mask & (jax.vmap(lambda r: (h.room_mask & (rtypes == r)).sum())(rtypes) == 1)
   solver_room = rel.room_of(h, so.pos)
-  r_go = choice(ks[8], room_unique & (jnp.arange(n_room) != solver_room))
+  r_go = choice(D(), room_unique & (jnp.arange(n_room) != solver_room))
   put('go_room', (room_unique & (jnp.arange(n_room) != solver_room)).any(), [-1, -1, -1, r_go],
       r=lx.row(lx.ROOM, jnp.maximum(rtypes[r_go], 0)))
   # lift / bring / show
@@ -186,69 +212,68 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   # position
   on_now = sc['furn'][o_main]
   f_on_ok = fref & sc['has_top'] & (fi != on_now)
-  f_on = choice(ks[9], f_on_ok)
+  f_on = choice(D(), f_on_ok)
   put('position_on', ref.any() & f_on_ok.any(), [o_main, -1, f_on, rel.REL_ON],
       o=npick(np_full, o_main), f=fpick(f_on))
   f_in_ok = fref & sc['has_in'] & (fi != on_now)
-  f_in = choice(ks[10], f_in_ok)
+  f_in = choice(D(), f_in_ok)
   put('position_in', ref.any() & f_in_ok.any(), [o_main, -1, f_in, rel.REL_IN],
       o=npick(np_full, o_main), f=fpick(f_in))
   d_oo = jnp.linalg.norm(ob.pos[:, :2] - ob.pos[o_main, :2], axis=-1)
   o2_ok = ref & (oi != o_main) & (d_oo > rel.NEAR_DIST + 0.5)
-  o2 = choice(ks[11], o2_ok)
+  o2 = choice(D(), o2_ok)
   put('position_near_obj', ref.any() & o2_ok.any(), [o_main, o2, -1, rel.REL_NEAR],
       o=npick(np_full, o_main), o2=npick(np_full, o2))
   f_near_d = jax.vmap(lambda f: rel.dist_to_rect(ob.pos[o_main, :2], rel.footprint(h, f)))(fi)
   f_near_ok = fref & (f_near_d > rel.NEAR_DIST + 0.5)
-  f_near = choice(ks[12], f_near_ok)
+  f_near = choice(D(), f_near_ok)
   put('position_near_furn', ref.any() & f_near_ok.any(), [o_main, -1, f_near, rel.REL_NEAR],
       o=npick(np_full, o_main), f=fpick(f_near))
   under_ok = fref & jnp.isin(h.furn_kind, jnp.asarray(UNDER_KINDS or (-2,))) & jnp.isfinite(
       jax.vmap(lambda f: rel.under_height(h, f))(fi))
-  f_under = choice(ks[13], under_ok)
+  f_under = choice(D(), under_ok)
   put('position_under', ref.any() & under_ok.any(), [o_main, -1, f_under, rel.REL_UNDER],
       o=npick(np_full, o_main), f=fpick(f_under))
   # together
   o2t_ok = ref & (oi != o_main) & (d_oo > 1.0)
-  o2t = choice(ks[14], o2t_ok)
+  o2t = choice(D(), o2t_ok)
   put('together', ref.any() & o2t_ok.any(), [o_main, o2t, -1, -1],
       o=npick(np_full, o_main), o2=npick(np_full, o2t))
   # clear
   clear_ok = fref & (sc['n_on'] >= 1) & (sc['n_on'] <= 3)
-  f_clear = choice(ks[15], clear_ok)
+  f_clear = choice(D(), clear_ok)
   put('clear', clear_ok.any() & cfg.get('enable_clear', False), [-1, -1, f_clear, -1], f=fpick(f_clear))
   # color (no colour in the expression)
   col_ok = np_nocol[1] & obj_ok
-  o_col = choice(ks[16], col_ok)
+  o_col = choice(D(), col_ok)
   put('color', col_ok.any(), [o_col, -1, -1, -1], A_COL + ob.colour[o_col],
       (A_COL + ob.colour[o_col], -1, -1, -1), o=npick(np_nocol, o_col))
   # count / exist: a category (and maybe a colour) counted among active objects
   present = jax.vmap(lambda c: (sc['active'] & (ob.category == c)).any())(jnp.arange(NO_CAT)) & cat_ok
-  c_cnt = jnp.where(jax.random.uniform(ks[17]) < 0.8, choice(ks[18], present), choice(ks[19], cat_ok))
-  o_of_c = choice(ks[20], sc['active'] & (ob.category == c_cnt))
-  use_col = (jax.random.uniform(ks[21]) < 0.3) & (sc['active'] & (ob.category == c_cnt)).any()
+  c_cnt = jnp.where(D()[0] < 0.8, choice(D(), present), choice(D(), cat_ok))
+  o_of_c = choice(D(), sc['active'] & (ob.category == c_cnt))
+  use_col = (D()[0] < 0.3) & (sc['active'] & (ob.category == c_cnt)).any()
   col_cnt = jnp.where(use_col, ob.colour[o_of_c], -1)
   match = sc['active'] & (ob.category == c_cnt) & ((col_cnt < 0) | (ob.colour == col_cnt))
   xs = _thing(c_cnt, jnp.maximum(col_cnt, 0), col_cnt >= 0, True)
   n_house = jnp.minimum(match.sum(), names.MAX_COUNT)
   put('count_house', present.any(), [c_cnt, col_cnt, -1, -1], A_NUM + n_house,
       (A_NUM + n_house, -1, -1, -1), xs=xs)
-  r_cnt = choice(ks[22], room_unique)
+  r_cnt = choice(D(), room_unique)
   n_room_c = jnp.minimum((match & (sc['room'] == r_cnt)).sum(), names.MAX_COUNT)
   put('count_room', present.any() & room_unique.any(), [c_cnt, col_cnt, -1, r_cnt], A_NUM + n_room_c,
       (A_NUM + n_room_c, -1, -1, -1), xs=xs, r=lx.row(lx.ROOM, jnp.maximum(rtypes[r_cnt], 0)))
 
-  def exist(kk, where_mask, args_fn, v, feasible, **fill):
+  def exist(where_mask, args_fn, v, feasible, **fill):
     """Half the time a present (category[, colour]) in the place, else an absent one."""
-    k1, k2, k3, k4 = jax.random.split(kk, 4)
-    o_in = choice(k1, where_mask & obj_ok)
+    o_in = choice(D(), where_mask & obj_ok)
     has_any = (where_mask & obj_ok).any()
-    want_yes = (jax.random.uniform(k2) < 0.5) & has_any
-    with_col = jax.random.uniform(k3) < 0.4
+    want_yes = (D()[0] < 0.5) & has_any
+    with_col = D()[0] < 0.4
     pc = jnp.zeros((NO_CAT, NO_COL), bool).at[ob.category, ob.colour].max(where_mask & sc['active'])
     pcat = pc.any(-1)
     absent = jnp.where(with_col, ~pc, ~pcat[:, None] & (jnp.arange(NO_COL) == 0)[None, :]) & cat_ok[:, None]
-    flat = choice(k4, absent.reshape(-1))
+    flat = choice(D(), absent.reshape(-1))
     c = jnp.where(want_yes, ob.category[o_in], flat // NO_COL)
     col = jnp.where(want_yes, ob.colour[o_in], flat % NO_COL)
     col = jnp.where(with_col, col, -1)
@@ -256,28 +281,32 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
     put(v, feasible & (want_yes | absent.any()), args_fn(c, col), ans, (ans, -1, -1, -1),
         x=_thing(c, jnp.maximum(col, 0), col >= 0, False), **fill)
 
-  r_ex = choice(ks[23], room_unique)
-  exist(ks[24], sc['room'] == r_ex, lambda c, col: [c, col, -1, r_ex], 'exist_room', room_unique.any(),
+  r_ex = choice(D(), room_unique)
+  exist(sc['room'] == r_ex, lambda c, col: [c, col, -1, r_ex], 'exist_room', room_unique.any(),
         r=lx.row(lx.ROOM, jnp.maximum(rtypes[r_ex], 0)))
-  f_ex_ok = fref & (sc['has_top'] | sc['has_in'])
-  f_ex = choice(ks[25], f_ex_ok)
-  exist(ks[26], sc['furn'] == f_ex, lambda c, col: [c, col, f_ex, -1], 'exist_surf', f_ex_ok.any(),
-        f=fpick(f_ex))
-  exist(ks[27], jnp.ones((n_obj,), bool), lambda c, col: [c, col, -1, -1], 'exist_house', True)
+  for v, has in (('exist_on', sc['has_top'] & ~sc['has_in']), ('exist_in', sc['has_in'])):
+    f_ex_ok = fref & has
+    f_ex = choice(D(), f_ex_ok)
+    exist(sc['furn'] == f_ex, lambda c, col, f_ex=f_ex: [c, col, f_ex, -1], v, f_ex_ok.any(),
+          f=fpick(f_ex))
+  exist(jnp.ones((n_obj,), bool), lambda c, col: [c, col, -1, -1], 'exist_house', True)
   # where (no place in the expression)
   wh_ok = np_noplace[1] & obj_ok & (sc['room'] >= 0)
-  o_wh = choice(ks[28], wh_ok)
+  o_wh = choice(D(), wh_ok)
   a_f = jnp.where(sc['furn'][o_wh] >= 0, A_FURN + jnp.maximum(sc['fkind'][o_wh], 0), -1)
   a_r = A_ROOM + jnp.maximum(sc['rtype'][o_wh], 0)
-  put('where', wh_ok.any(), [o_wh, -1, -1, -1], jnp.where(a_f >= 0, a_f, a_r), (a_f, a_r, -1, -1),
-      o=npick(np_noplace, o_wh))
+  put('where', wh_ok.any(), [o_wh, -1, -1, -1], jnp.where(a_f >= 0, a_f, a_r),
+      (jnp.where(a_f >= 0, a_f, a_r), jnp.where(a_f >= 0, a_r, -1), -1, -1), o=npick(np_noplace, o_wh))
   # what_on: any category present on/in the furniture is accepted (first four slots)
-  wo_ok = fref & (sc['n_on'] >= 1)
-  f_wo = choice(ks[29], wo_ok)
-  on_f = sc['active'] & (sc['furn'] == f_wo)
-  order = jnp.argsort(~on_f, stable=True)[:4]
-  acc = jnp.where(on_f[order], A_OBJ + ob.category[order], -1)
-  put('what_on', wo_ok.any(), [-1, -1, f_wo, -1], acc[0], tuple(acc[i] for i in range(4)), f=fpick(f_wo))
+  for v, has in (('what_on', sc['has_top'] & ~sc['has_in']), ('what_in', sc['has_in'])):
+    wo_ok = fref & (sc['n_on'] >= 1) & has
+    f_wo = choice(D(), wo_ok)
+    on_f = sc['active'] & (sc['furn'] == f_wo)
+    # the first four objects on it (slot order); cumsum ranks avoid a sort
+    rank = jnp.cumsum(on_f) - 1
+    acc = jnp.full((4,), -1, jnp.int32).at[jnp.where(on_f & (rank < 4), rank, 4)].set(
+        A_OBJ + ob.category, mode='drop')
+    put(v, wo_ok.any(), [-1, -1, f_wo, -1], acc[0], tuple(acc[i] for i in range(4)), f=fpick(f_wo))
 
   # ---- choose a variant: uniform over feasible prompts, then over their feasible variants ----
   feas = jnp.stack([res[v]['feasible'] for v in prompts.VARIANT_NAMES])
@@ -292,7 +321,7 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
     feas = feas & jnp.asarray(np.isin(_PROMPT_OF_VARIANT, [prompts.PROMPT_ID[p] for p in cfg.prompts]))
   n_feas_prompt = jnp.zeros((len(prompts.PROMPTS),), jnp.int32).at[_PROMPT_OF_VARIANT].add(feas)
   w = feas / jnp.maximum(n_feas_prompt[_PROMPT_OF_VARIANT], 1)
-  v = jax.random.categorical(ks[30], jnp.where(feas, jnp.log(jnp.maximum(w, 1e-9)), -1e9)).astype(jnp.int32)
+  v = categorical(D(), jnp.where(feas, jnp.log(jnp.maximum(w, 1e-9)), -1e9))
   ok = feas.any()
   pick = lambda f: jnp.stack([f(res[n]) for n in prompts.VARIANT_NAMES])[v]
   args = pick(lambda r: r['args'])
@@ -300,19 +329,20 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   accept = pick(lambda r: r['accept'])
   fill = {s: (pick(lambda r: r['fill'][s][0]), pick(lambda r: r['fill'][s][1]))
           for s in ('o', 'o2', 'f', 'r', 'x', 'xs')}
-  kt, kp, ks_ = jax.random.split(ks[31], 3)
+  u_t, u_p, u_s = D()[0], D()[0], D()[0]
+  pick_int = lambda u, n: jnp.minimum((u * n).astype(jnp.int32), n - 1)
   first = jnp.asarray(lx.VARIANT_TPL_FIRST)[v]
   count = jnp.asarray(lx.VARIANT_TPL_COUNT)[v]
-  tpl = first if probe_mode else first + jax.random.randint(kt, (), 0, 1 << 20) % count
+  tpl = first if probe_mode else first + pick_int(u_t, count)
   prompt = jnp.asarray(_PROMPT_OF_VARIANT)[v]
   is_q = prompt >= len(prompts.INSTRUCTIONS)
   if probe_mode:
     fill['pre'], fill['suf'] = empty, empty
   else:
-    ip = lx.row(lx.INSTR_PRE, jax.random.randint(kp, (), 0, lx.INSTR_PRE[0].shape[0]))
-    qp = lx.row(lx.Q_PRE, jax.random.randint(kp, (), 0, lx.Q_PRE[0].shape[0]))
+    ip = lx.row(lx.INSTR_PRE, pick_int(u_p, lx.INSTR_PRE[0].shape[0]))
+    qp = lx.row(lx.Q_PRE, pick_int(u_p, lx.Q_PRE[0].shape[0]))
     fill['pre'] = jax.tree.map(lambda a, b: jnp.where(is_q, a, b), qp, ip)
-    fill['suf'] = lx.row(lx.INSTR_SUF, jax.random.randint(ks_, (), 0, lx.INSTR_SUF[0].shape[0]))
+    fill['suf'] = lx.row(lx.INSTR_SUF, pick_int(u_s, lx.INSTR_SUF[0].shape[0]))
   text, _ = lx.assemble(tpl, fill, specs.SETTER_TEXT_LEN)
   return dict(ok=ok, prompt=jnp.where(ok, prompt, -1), variant=jnp.where(ok, v, -1),
               args=jnp.where(ok, args, -1), answer=jnp.where(ok & is_q, answer, -1),

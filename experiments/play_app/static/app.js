@@ -49,6 +49,7 @@
       $('help').textContent = role === 'solver'
         ? 'Click the view, then: W/S forward/back · A/D strafe · arrows or drag the mouse: look · Space: grab/release · I/K U/O J/L: rotate held object · R/F or wheel: push/pull · Enter: type an answer'
         : (role === 'setter' ? 'Type an instruction or a question; after the solver is done, mark the interaction.' : 'Watching.');
+      $('other-role').classList.toggle('hidden', !(m.mode === 'setter' && role === 'setter'));
       const canSay = role === 'setter' ? m.mode === 'setter' : role === 'solver';
       $('text').disabled = !canSay; $('send').disabled = !canSay;
     } else if (m.type === 'status') {

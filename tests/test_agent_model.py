@@ -1,0 +1,159 @@
+"""MIA model: parameter counts, output shapes (eval_shape, no compile), losses' masks, actor."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mia_jax
+from experiments.configs import mia as mia_configs
+from mia_jax import losses as L
+from mia_jax.train_step import shift_batch
+from playhouse_mjx import specs
+
+PAPER_M = {'baseline': 57, 'no_language': 56, 'no_vision': 52, 'no_cr': 56, 'flat': 66,
+           'low_res': 57, 'size_5m': 5, 'size_16m': 16, 'size_56m': 56, 'size_121m': 121}
+
+
+def tiny(**model):
+  c = mia_configs.get_config('tiny')
+  c.train.update(batch_size=2, unroll=3)
+  c.model.update(**model)
+  return c
+
+
+@pytest.mark.parametrize('variant', sorted(PAPER_M))
+def test_parameter_counts_match_paper(variant):
+  n = mia_jax.count_parameters(mia_configs.get_config(variant)) / 1e6
+  assert abs(n - PAPER_M[variant]) <= 0.1 * PAPER_M[variant], (variant, n)
+
+
+def test_ablations_remove_the_right_parts():
+  by = lambda v: mia_jax.count_parameters(mia_configs.get_config(v), by_module=True)
+  base = by('baseline')
+  assert 'vision' in base and 'vision' not in by('no_vision')
+  assert 'text_embed' in base and 'text_embed' not in by('no_language')
+  assert 'discriminator' in base and 'discriminator' not in by('no_cr')
+  assert 'move_core' in base and 'move_core' not in by('flat')
+
+
+def test_unknown_variant_and_bad_config_raise():
+  with pytest.raises(ValueError, match='valid variants'):
+    mia_configs.get_config('huge')
+  c = mia_configs.get_config('tiny')
+  c.model.mmt_heads = 3
+  with pytest.raises(ValueError, match='model.width'):
+    mia_jax.build_model(c)
+
+
+@pytest.mark.parametrize('model', [{}, {'hierarchical': False}, {'use_vision': False},
+                                   {'use_language': False}, {'use_cr': False},
+                                   {'vision_strides': (1, 1, 2, 2)}])
+def test_forward_output_shapes(model):
+  c = tiny(**model)
+  b, k = 2, 3
+  net = mia_jax.build_model(c)
+  batch = mia_jax.data_spec(c)
+  carry = jax.eval_shape(lambda: mia_jax.initial_carry(c, b))
+  params = jax.eval_shape(lambda: mia_jax.create_train_state(c, jax.random.key(0)).params)
+  out, new_carry = jax.eval_shape(
+      lambda p, x, cc: net.apply({'params': p}, x, cc, x['obs']['text']), params, batch, carry)
+  mv = out['movement']
+  assert mv['move'].shape == (b, k, 8, 2, specs.MOVE_BINS)
+  assert mv['look'].shape == (b, k, 8, 2, specs.LOOK_BINS)
+  assert mv['rotate'].shape == (b, k, 8, 3, 3, 3)
+  assert mv['push_pull'].shape == (b, k, 8, 3, 3)
+  assert mv['grab'].shape == mv['move_noop'].shape == (b, k, 8, 2)
+  assert out['text'].shape == (b, k, specs.SOLVER_TEXT_LEN, specs.VOCAB_SIZE)
+  assert out['text_noop'].shape == (b, k, 2)
+  assert ('cr_match' in out) == c.model.use_cr
+  if c.model.use_cr:
+    assert out['cr_match'].shape == out['cr_mismatch'].shape == (b, k)
+  assert jax.tree.map(lambda x: x.shape, new_carry) == jax.tree.map(lambda x: x.shape, carry)
+
+
+def test_text_token_mask_stops_after_first_pad():
+  tok = jnp.array([[5, 7, 0, 0, 3], [0, 0, 0, 0, 0], [1, 2, 3, 4, 5]])
+  m = np.asarray(L.text_token_mask(tok))
+  np.testing.assert_array_equal(m, [[1, 1, 1, 0, 0], [1, 0, 0, 0, 0], [1, 1, 1, 1, 1]])
+
+
+def test_cr_mismatch_is_a_modular_shift():
+  x = jnp.arange(5)[:, None] * jnp.ones((5, 3), jnp.int32)
+  np.testing.assert_array_equal(np.asarray(shift_batch(x, None))[:, 0], [1, 2, 3, 4, 0])
+  text = jnp.array([[1, 0], [1, 0], [2, 0], [0, 0]])
+  mm, mx = L.cr_masks(text, shift_batch(text, None), jnp.ones((4,), bool))
+  np.testing.assert_array_equal(np.asarray(mm), [1, 1, 1, 0])  # row 3: setter silent
+  # row 0 shifted = row 1 (same words: not a mismatch); row 2 -> row 3 (silent): excluded.
+  np.testing.assert_array_equal(np.asarray(mx), [0, 1, 0, 0])
+
+
+@pytest.fixture(scope='module')
+def loss_fn():
+  c = tiny()
+  net = mia_jax.build_model(c)
+  params = mia_jax.create_train_state(c, jax.random.key(0)).params
+
+  @jax.jit
+  def f(batch):
+    cr = shift_batch(batch['obs']['text'], None)
+    out, _ = net.apply({'params': params}, batch, mia_jax.initial_carry(c, 2), cr)
+    return L.losses(out, batch, c.loss, 0, cr)[1]
+  return c, f
+
+
+def test_padding_steps_contribute_nothing(loss_fn):
+  c, f = loss_fn
+  a = mia_jax.fake_batch(c, jax.random.key(1), pad_tail=1)
+  b = mia_jax.fake_batch(c, jax.random.key(2), pad_tail=1)
+  pad = ~a['mask']
+  mix = jax.tree.map(lambda x, y: jnp.where(pad.reshape(pad.shape + (1,) * (x.ndim - 2)), y, x), a, b)
+  mix['mask'], mix['is_first'] = a['mask'], a['is_first']
+  ma, mm = f(a), f(mix)
+  for k in ma:
+    if k.startswith('loss/'):
+      np.testing.assert_allclose(ma[k], mm[k], rtol=1e-5, atol=1e-6, err_msg=k)
+  # ...while changing a valid step does change the losses (the test can fail).
+  valid = jax.tree.map(lambda x, y: jnp.where(pad.reshape(pad.shape + (1,) * (x.ndim - 2)), x, y), a, b)
+  valid['mask'], valid['is_first'] = a['mask'], a['is_first']
+  assert abs(float(f(valid)['loss/total']) - float(ma['loss/total'])) > 1e-3
+  assert all(np.isfinite(float(v)) for v in ma.values())
+
+
+def test_noop_gates_movement_losses(loss_fn):
+  c, f = loss_fn
+  a = mia_jax.fake_batch(c, jax.random.key(3))
+  a['action']['move_noop'] = jnp.ones_like(a['action']['move_noop'])
+  a['action']['text_noop'] = jnp.ones_like(a['action']['text_noop'])
+  m = f(a)
+  for h in ('move', 'look', 'rotate', 'push_pull', 'grab', 'text'):
+    assert float(m[f'loss/{h}']) == 0.0, h
+  assert float(m['loss/move_noop']) > 0 and float(m['loss/text_noop']) > 0
+
+
+def test_actor_shapes_ranges_under_vmap_and_jit():
+  c = tiny()
+  init_carry, act = mia_jax.make_actor(c)
+  params = mia_jax.create_train_state(c, jax.random.key(0)).params
+  n = 3
+  obs = {'rgb': jax.random.randint(jax.random.key(1), (n, 72, 96, 3), 0, 256).astype(jnp.uint8),
+         'text': jnp.tile(jnp.arange(32)[None] % 7, (n, 1)).astype(jnp.int32)}
+  f = jax.jit(jax.vmap(act, in_axes=(None, 0, 0, 0)))
+  keys = jax.random.split(jax.random.key(2), n)
+  a, carry = f(params, init_carry(n), obs, keys)
+  a2, carry2 = f(params, init_carry(n), obs, keys)
+  for k, (shape, nvals) in specs.ACTION_SPEC.items():
+    want = (n,) + ((specs.MACRO,) + shape if k in specs.MOVEMENT_KEYS else shape)
+    assert a[k].shape == want and a[k].dtype == jnp.int32, k
+    assert int(a[k].min()) >= 0 and int(a[k].max()) < nvals, k
+    np.testing.assert_array_equal(a[k], a2[k])  # same key -> same actions
+  t = np.asarray(a['text'])
+  for row, noop in zip(t, np.asarray(a['text_noop'])):
+    if noop:
+      assert not row.any()
+    pads = np.flatnonzero(row == 0)
+    if len(pads):
+      assert not row[pads[0]:].any()  # all pad after the first pad
+  assert jax.tree.map(lambda x: x.shape, carry) == jax.tree.map(lambda x: x.shape, init_carry(n))
+  assert float(jnp.abs(carry[0][1]).sum()) > 0  # memory moved
+  a3, _ = f(params, carry, obs, keys)  # a new carry gives a different distribution
+  assert any(not np.array_equal(a3[k], a[k]) for k in a)

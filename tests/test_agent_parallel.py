@@ -1,0 +1,57 @@
+"""1-device jit, shard_map and pmap train steps give the same parameters (4 fake CPU devices).
+
+Runs in a subprocess: XLA_FLAGS must be set before jax initialises.
+"""
+import os
+import subprocess
+import sys
+import textwrap
+
+SCRIPT = textwrap.dedent('''
+  import jax, numpy as np
+  import mia_jax
+  from mia_jax import parallel
+  from experiments.configs import mia
+  assert jax.device_count() == 4, jax.devices()
+  c = mia.get_config('tiny')
+  c.train.update(batch_size=8, unroll=2, lr=3e-3, warmup=1, steps=10)
+  state = mia_jax.create_train_state(c, jax.random.key(0))
+  batches = [mia_jax.fake_batch(c, jax.random.key(i)) for i in range(2)]
+
+  single = jax.jit(mia_jax.make_train_step(c, axis_name=None))
+  s1 = state
+  for b in batches:
+    s1, m1 = single(s1, b)
+
+  mesh = parallel.make_mesh()
+  sm = parallel.shard_map_step(mia_jax.make_train_step(c, 'data'), mesh, state)
+  s2 = state
+  for b in batches:
+    s2, b2 = parallel.place(s2, b, mesh)
+    s2, m2 = sm(s2, b2)
+
+  pm = parallel.pmap_step(mia_jax.make_train_step(c, 'data'))
+  s3 = parallel.replicate(state, 4)
+  for b in batches:
+    s3, m3 = pm(s3, parallel.split_batch(b, 4))
+  s3 = parallel.unreplicate(s3)
+
+  def close(a, b):
+    return all(jax.tree.leaves(jax.tree.map(
+        lambda x, y: np.allclose(np.asarray(x), np.asarray(y), rtol=2e-4, atol=2e-6), a, b)))
+  moved = not close(state.params, s1.params)
+  print('RESULT', moved, close(s1.params, s2.params), close(s1.params, s3.params),
+        float(m1['loss/total']), float(m2['loss/total']), float(m3['loss/total'][0]))
+''')
+
+
+def test_single_shard_map_pmap_agree():
+  env = dict(os.environ, XLA_FLAGS='--xla_force_host_platform_device_count=4',
+             JAX_PLATFORMS='cpu')
+  out = subprocess.run([sys.executable, '-c', SCRIPT], env=env, capture_output=True, text=True,
+                       timeout=900)
+  assert out.returncode == 0, out.stderr[-4000:]
+  line = [l for l in out.stdout.splitlines() if l.startswith('RESULT')][0].split()
+  assert line[1:4] == ['True', 'True', 'True'], line
+  l1, l2, l3 = map(float, line[4:7])
+  assert abs(l1 - l2) < 1e-3 * abs(l1) and abs(l1 - l3) < 1e-3 * abs(l1)

@@ -1,0 +1,81 @@
+"""Train step: loss decreases on a fixed batch, non-finite steps change nothing, exact resume."""
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mia_jax
+from experiments.configs import mia as mia_configs
+from mia_jax import trainer
+
+
+def tiny():
+  c = mia_configs.get_config('tiny')
+  c.train.update(batch_size=2, unroll=3, lr=3e-3, warmup=1, steps=50)
+  return c
+
+
+@pytest.fixture(scope='module')
+def stepper():
+  c = tiny()
+  return c, jax.jit(mia_jax.make_train_step(c, axis_name=None))
+
+
+def test_loss_decreases_on_a_fixed_batch(stepper):
+  c, step = stepper
+  state = mia_jax.create_train_state(c, jax.random.key(0))
+  batch = mia_jax.fake_batch(c, jax.random.key(1))
+  first = None
+  for _ in range(8):
+    state, m = step(state, batch)
+    first = float(m['loss/total']) if first is None else first
+    assert np.isfinite(float(m['loss/total'])) and float(m['finite']) == 1.0
+  assert float(m['loss/total']) < 0.9 * first, (first, float(m['loss/total']))
+  assert int(state.step) == 8
+  for k in ('loss/move', 'loss/look', 'loss/rotate', 'loss/push_pull', 'loss/grab', 'loss/text',
+            'loss/cr', 'acc/cr', 'grad_norm', 'lr'):
+    assert k in m
+
+
+def test_non_finite_step_leaves_state_unchanged(stepper):
+  c, step = stepper
+  state = mia_jax.create_train_state(c, jax.random.key(0))
+  leaf = state.params['cls']
+  bad = state.replace(params={**state.params, 'cls': jnp.full_like(leaf, jnp.nan)})
+  new, m = step(bad, mia_jax.fake_batch(c, jax.random.key(1)))
+  assert float(m['finite']) == 0.0
+  assert int(new.step) == 0
+  same = jax.tree.map(lambda a, b: bool(jnp.array_equal(a, b, equal_nan=True)), new.params, bad.params)
+  assert all(jax.tree.leaves(same))
+
+
+def test_resume_is_exact(tmp_path):
+  c = tiny()
+  c.train.update(steps=4, ckpt_every=2, keep=2, log_every=2)
+  seen = {'a': [], 'b': []}
+
+  def batches(tag):
+    make = mia_jax.fake_batches(c, seed=7)
+    def f(start):
+      for i, b in enumerate(make(start)):
+        seen[tag].append(start + i)
+        yield b
+    return f
+
+  straight, _ = trainer.train(c, str(tmp_path / 'a'), batches('a'), progress=False)
+  _, s1 = trainer.train(c, str(tmp_path / 'b'), batches('b'), stop_at=2, progress=False)
+  assert s1['end_step'] == 2 and s1['last_checkpoint'] == 2
+  resumed, s2 = trainer.train(c, str(tmp_path / 'b'), batches('b'), progress=False)
+  assert s2['start_step'] == 2
+  assert seen['a'][:4] == [0, 1, 2, 3] and seen['b'][:2] == [0, 1] and seen['b'][-2:] == [2, 3]
+  eq = jax.tree.map(lambda x, y: bool(np.array_equal(np.asarray(x), np.asarray(y))),
+                    straight.params, resumed.params)
+  assert all(jax.tree.leaves(eq))
+  assert int(resumed.step) == 4
+  rows = [json.loads(l) for l in open(tmp_path / 'b' / 'metrics.jsonl')]
+  assert [r['step'] for r in rows] == [2, 4]
+  assert all(np.isfinite(r['loss/total']) and r['steps_per_s'] > 0 for r in rows)
+  assert os.listdir(tmp_path / 'b' / 'tb')

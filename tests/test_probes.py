@@ -1,0 +1,109 @@
+"""Probe definitions, Wilson intervals, argument errors, and the evaluate pipeline on a stand-in env."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from playhouse_mjx import config
+from playhouse_mjx import evaluate as ev
+from playhouse_mjx import probes
+from playhouse_mjx import specs
+from playhouse_mjx.language import answers
+from playhouse_mjx.language import fake_state
+from playhouse_mjx.language import game as game_lib
+from playhouse_mjx.language import prompts
+
+
+class StillEnv:
+  """Objects and avatars never move; the language game runs as in the real env."""
+
+  def __init__(self, cfg):
+    self.cfg = cfg
+    self._st = fake_state.fake_state(3, n_rooms=2, n_furn=6, n_obj=10)
+
+  def reset(self, key):
+    g = game_lib.init_game(key, self._st, self.cfg)
+    return self._st.replace(game=g, obs={**self._st.obs, 'text': g.setter_text}, key=key)
+
+  def _step(self, state, action):
+    key, k = jax.random.split(state.key)
+    g, r = game_lib.step_game(state.game, state, specs.clip_action(action), k, self.cfg)
+    return state.replace(game=g, reward=r, t=state.t + 1, key=key,
+                         obs={**state.obs, 'text': g.setter_text})
+
+  def step(self, state, action):
+    return self._step(state, action)
+
+  def macro_step(self, state, actions):
+    return jax.lax.scan(lambda s, a: (self._step(s, a), None), state, actions)[0]
+
+  def render(self, state):
+    return state.obs['rgb']
+
+
+class Answerer:
+  """Says the right answer on the first step (a stand-in for a perfect question answerer)."""
+  needs_pixels = False
+
+  def init(self, key, batch_size, states=None):
+    return jnp.zeros((batch_size,), jnp.int32)
+
+  def advance(self, env, states, carry, key):
+    b = states.t.shape[0]
+    a = specs.noop_action((b,))
+    a['text'] = jax.vmap(answers.answer_tokens)(states.game, jax.random.split(key, b))
+    a['text_noop'] = (carry > 0).astype(jnp.int32)
+    states = jax.vmap(env.step)(states, a)
+    a = {**a, 'text_noop': jnp.ones((b,), jnp.int32)}
+    states = jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, a), None), states, None,
+                          length=specs.MACRO - 1)[0]
+    return states, carry + 1
+
+
+def test_wilson():
+  lo, hi = ev.wilson(0, 10)
+  assert lo == 0.0 and 0.25 < hi < 0.35
+  lo, hi = ev.wilson(95, 100)
+  assert 0.88 < lo < 0.9 and 0.97 < hi < 0.99
+  lo, hi = ev.wilson(50, 100)
+  assert abs((lo + hi) / 2 - 0.5) < 1e-9
+
+
+def test_probe_config_and_masks():
+  cfg = probes.probe_config('drum_lift', config.tiny_config())
+  assert cfg.probe == 'drum_lift' and cfg.enable_drum and cfg.instr_per_episode == 1
+  assert cfg.episode_steps == probes.probe_steps('drum_lift') == 450
+  assert probes.probe_config('clear').enable_clear
+  m = probes.variant_mask('position')
+  assert {prompts.VARIANT_NAMES[i] for i in np.nonzero(m)[0]} == set(probes.PROBES['position']['variants'])
+  assert probes.variant_mask('').all()
+  g = probes.group_config(['go', 'drum_color'])
+  assert g.enable_drum and g.episode_steps == max(probes.probe_steps('go'), probes.probe_steps('drum_color'))
+
+
+def test_bad_arguments_list_valid_values():
+  with pytest.raises(ValueError, match='valid probes: go, lift'):
+    ev.evaluate(ev.random_policy(), probes=('go', 'jump'), episodes=2)
+  with pytest.raises(ValueError, match='episodes must be an integer >= 1'):
+    ev.evaluate(ev.random_policy(), probes=('go',), episodes=0)
+  with pytest.raises(ValueError, match='valid probes'):
+    probes.probe_config('fly')
+  with pytest.raises(ValueError, match='batch_size'):
+    ev.evaluate(ev.random_policy(), probes='go', episodes=3, batch_size=-1)
+
+
+def test_evaluate_pipeline_scores_and_reports(tmp_path):
+  cfg = config.tiny_config()
+  res = ev.evaluate(Answerer(), probes=('color', 'count', 'exist', 'lift'), episodes=6, batch_size=4,
+                    env_config=cfg, progress=False, env_factory=StillEnv, key=jax.random.key(1))
+  assert list(res) == ['color', 'count', 'exist', 'lift']
+  for p in ('color', 'count', 'exist'):
+    assert res[p]['success'] == 1.0 and res[p]['n'] == 6, (p, res[p])
+  assert res['lift']['success'] == 0.0  # nothing moves: nothing is lifted
+  lo, hi = res['lift']['ci95']
+  assert lo == 0.0 and 0.3 < hi < 0.5
+  paths = ev.write_report(res, str(tmp_path), 'stand-in')
+  text = open(paths['csv']).read().splitlines()
+  assert text[0] == 'probe,success,ci95_lo,ci95_hi,n' and text[1].startswith('color,1.0000')
+  assert '| lift | 0.0% |' in open(paths['md']).read()
+  assert open(paths['png'], 'rb').read(4) == b'\x89PNG'

@@ -17,6 +17,7 @@ import datetime
 import logging
 import os
 import secrets
+import shutil
 import signal
 import sys
 
@@ -70,10 +71,18 @@ async def serve(args) -> None:
       'checkpoint': args.checkpoint, 'argv': sys.argv})
   sess = session_lib.Session(backend, args.mode, rec, seed=args.seed)
   app = server.make_app(sess, os.path.abspath(args.out), args.hz, args.third_person_hz)
+  app['play_autostart'] = False  # compile only once the port is ours
   runner = web.AppRunner(app, handle_signals=False)
   await runner.setup()
   site = web.TCPSite(runner, args.host, args.port)
-  await site.start()
+  try:
+    await site.start()
+  except OSError as e:
+    await runner.cleanup()
+    shutil.rmtree(rec.dir, ignore_errors=True)  # nothing was recorded
+    raise SystemExit(f'error: cannot listen on {args.host}:{args.port} ({e.strerror}); pick another '
+                     '--port (0 = any free one) or --host') from e
+  app['play'].launch()
   port = site._server.sockets[0].getsockname()[1]  # pylint: disable=protected-access
   host = f'[{args.host}]' if ':' in args.host else args.host
   if args.host not in ('127.0.0.1', 'localhost', '::1'):

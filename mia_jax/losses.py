@@ -87,7 +87,7 @@ def losses(out, batch, loss_cfg, burn_in: int = 0, cr_text=None):
   total = sum(loss_cfg[h] * v for h, v in terms.items())
   if 'cr_match' in out:
     text = batch['obs']['text']
-    shifted = text if cr_text is None else cr_text
+    shifted = jnp.roll(text, -1, axis=0) if cr_text is None else cr_text
     mm, mx = cr_masks(text, shifted, m)
     pos = -jax.nn.log_sigmoid(out['cr_match'].astype(jnp.float32))
     neg = -jax.nn.log_sigmoid(-out['cr_mismatch'].astype(jnp.float32))

@@ -138,7 +138,9 @@ class MIA(nn.Module):
     emb = self.fuse(vis, text)
     out = {}
     if self.cfg.use_cr:
-      shifted = text if cr_text is None else cr_text.reshape(b * k, -1)
+      if cr_text is None:  # local modular shift n -> n+1 of the batch (train_step's is global)
+        cr_text = jnp.roll(obs['text'], -1, axis=0)
+      shifted = cr_text.reshape(b * k, -1)
       out['cr_match'] = self.discriminate(emb).reshape(b, k)
       out['cr_mismatch'] = self.discriminate(self.fuse(vis, shifted)).reshape(b, k)
     carry, mem, feats = self.core(carry, emb.reshape(b, k, -1), batch['is_first'])

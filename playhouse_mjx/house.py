@@ -56,6 +56,20 @@ FLOOR_SPOT_R = 0.19  # footprint half extent that fits a floor spot
 FURN_GAP = 0.03  # gap between furniture and walls
 
 
+def _randint(key, shape, lo, hi):
+  """Uniform integers in [lo, hi) (hi may be traced). Cheaper to compile than jax.random.randint."""
+  u = jax.random.uniform(key, shape)
+  return jnp.clip(lo + jnp.floor(u * (hi - lo)).astype(jnp.int32), lo, hi - 1).astype(jnp.int32)
+
+
+def _categorical(key, weights, shape):
+  """Draw indices by non-negative weights [..., K] (broadcast to shape + (K,)) by inverse CDF."""
+  w = jnp.broadcast_to(weights, tuple(shape) + weights.shape[-1:])
+  cdf = jnp.cumsum(w, -1)
+  u = jax.random.uniform(key, tuple(shape))[..., None] * cdf[..., -1:]
+  return jnp.clip(jnp.sum(u >= cdf, -1), 0, weights.shape[-1] - 1).astype(jnp.int32)
+
+
 def sizes(cfg) -> dict:
   """Static slot counts of a house for this config."""
   R, F = cfg.max_rooms, cfg.max_furniture
@@ -76,8 +90,8 @@ def _rooms(key, cfg):
   """Number of rooms, start cell, room slots of cells, doors."""
   R = cfg.max_rooms
   k1, k2, k3, k4 = jax.random.split(key, 4)
-  n = jax.random.randint(k1, (), cfg.min_rooms, cfg.max_rooms + 1)
-  s = jax.random.randint(k2, (), 0, 4)
+  n = _randint(k1, (), cfg.min_rooms, cfg.max_rooms + 1)
+  s = _randint(k2, (), 0, 4)
   cell_slot = (jnp.arange(4) - s) % 4  # room slot of each chain cell
   cell_valid = cell_slot < n
   cell_room = jnp.where(cell_valid, cell_slot, -1)
@@ -142,22 +156,22 @@ def _furniture(key, cfg, n, slot_cell, room_type, door):
   a = g['a']
   k1, k2, k3, k4, k5 = jax.random.split(key, 5)
   lo, hi = cfg.furniture_per_room
-  count = jax.random.randint(k1, (R,), lo, hi + 1)
+  count = _randint(k1, (R,), lo, hi + 1)
   # Sites usable: middles of walls with a door are not.
   wall_edge = jnp.asarray(CELL_WALL_EDGE)[slot_cell]  # [R, 4]
   wall_door = jnp.where(wall_edge >= 0, door[jnp.maximum(wall_edge, 0)], False)
   usable = jnp.concatenate([jnp.ones((R, 4), bool), ~wall_door], axis=1)  # [R, 8]
   rnd = jax.random.uniform(k2, (R, N_SITES))
-  rank = jnp.argsort(jnp.argsort(jnp.where(usable, rnd, 2.0), axis=1), axis=1)
+  v = jnp.where(usable, rnd, 2.0)
+  rank = jnp.sum(v[:, None, :] < v[:, :, None], -1)  # rank of each site's draw within its room
   include = usable & (rank < count[:, None]) & (jnp.arange(R) < n)[:, None]
-  kind_logits = jnp.log(jnp.asarray(cat.ROOM_FURN_W)[room_type] + 1e-9)  # [R, K]
-  kind = jax.random.categorical(k3, kind_logits[:, None, :], axis=-1, shape=(R, N_SITES))
-  corner_pick = jax.random.randint(k4, (R, 4), 0, 2)
+  kind = _categorical(k3, jnp.asarray(cat.ROOM_FURN_W)[room_type][:, None, :], (R, N_SITES))
+  corner_pick = _randint(k4, (R, 4), 0, 2)
   corner_wall = jnp.take_along_axis(jnp.asarray(CORNER_WALLS)[None].repeat(R, 0),
                                     corner_pick[..., None], axis=2)[..., 0]
   wall = jnp.concatenate([corner_wall, jnp.broadcast_to(jnp.arange(4), (R, 4))], axis=1)
   colour = jnp.asarray(cat.FURNITURE_COLOURS)[
-      jax.random.randint(k5, (R, N_SITES), 0, len(cat.FURNITURE_COLOURS))]
+      _randint(k5, (R, N_SITES), 0, len(cat.FURNITURE_COLOURS))]
   # Placement in world coordinates per (room, site).
   cells = jnp.asarray(CELLS)[slot_cell].astype(jnp.float32)  # [R, 2]
   centre_room = (cells + 0.5) * cfg.room_size  # [R, 2]
@@ -218,9 +232,9 @@ def _place_objects(key, cfg, spot_pos, spot_r, spot_h, spot_surf, spot_mask):
   O = cfg.max_objects
   n_cat = len(cat.OBJECT_NAMES) if cfg.enable_drum else len(cat.OBJECT_NAMES) - 1
   k1, k2, k3, k4, k5 = jax.random.split(key, 5)
-  category = jax.random.randint(k1, (O,), 0, n_cat)
-  colour = jnp.asarray(cat.OBJECT_COLOURS)[jax.random.randint(k2, (O,), 0, len(cat.OBJECT_COLOURS))]
-  turn = jax.random.randint(k3, (O,), 0, 4)
+  category = _randint(k1, (O,), 0, n_cat)
+  colour = jnp.asarray(cat.OBJECT_COLOURS)[_randint(k2, (O,), 0, len(cat.OBJECT_COLOURS))]
+  turn = _randint(k3, (O,), 0, 4)
   half = jnp.asarray(cat.OBJ_HALF)[category]
   foot = jnp.asarray(cat.OBJ_FOOT)[category]
   pick_rnd = jax.random.uniform(k4, (O, spot_pos.shape[0]))
@@ -256,7 +270,7 @@ def generate(key: jax.Array, cfg):
   k_room, k_type, k_furn, k_obj, k_av, k_yaw = jax.random.split(key, 6)
   n, s, cell_valid, cell_room, door, door_off, slot_cell = _rooms(k_room, cfg)
   room_mask = jnp.arange(R) < n
-  room_type = jax.random.randint(k_type, (R,), 0, len(cat.ROOM_NAMES))
+  room_type = _randint(k_type, (R,), 0, len(cat.ROOM_NAMES))
   cells = jnp.asarray(CELLS)[slot_cell].astype(jnp.float32)
   room_rect = jnp.concatenate([cells * L, (cells + 1) * L], -1)
   centre_room = (cells + 0.5) * L
@@ -321,7 +335,7 @@ def generate(key: jax.Array, cfg):
   spot_mask = jnp.concatenate([jnp.repeat(room_mask, FLOOR_SPOTS), fspot['mask'].reshape(-1)])
   objects, obj_surf = _place_objects(k_obj, cfg, spot_pos, spot_r, spot_h, spot_surf, spot_mask)
   # Avatars: solver and setter on opposite arms of the free plus in room 0.
-  arm = jax.random.randint(k_av, (), 0, 4)
+  arm = _randint(k_av, (), 0, 4)
   dirs = jnp.asarray([(1, 0), (0, 1), (-1, 0), (0, -1)], jnp.float32)
   solver_xy = centre_room[0] + g['arm'] * dirs[arm]
   setter_xy = centre_room[0] - g['arm'] * dirs[arm]

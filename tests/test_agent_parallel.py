@@ -36,11 +36,13 @@ SCRIPT = textwrap.dedent('''
     s3, m3 = pm(s3, parallel.split_batch(b, 4))
   s3 = parallel.unreplicate(s3)
 
-  def close(a, b):
-    return all(jax.tree.leaves(jax.tree.map(
-        lambda x, y: np.allclose(np.asarray(x), np.asarray(y), rtol=2e-4, atol=2e-6), a, b)))
-  moved = not close(state.params, s1.params)
-  print('RESULT', moved, close(s1.params, s2.params), close(s1.params, s3.params),
+  flat = lambda p: np.concatenate([np.asarray(x, np.float64).ravel() for x in jax.tree.leaves(p)])
+  p0, p1, p2, p3 = (flat(s.params) for s in (state, s1, s2, s3))
+  # Difference between the runs relative to the size of the update they made (float32
+  # reduction order differs between the layouts, so bitwise equality is not expected).
+  rel = lambda p: float(np.linalg.norm(p - p1) / np.linalg.norm(p1 - p0))
+  worst = lambda p: float(np.abs(p - p1).max())
+  print('RESULT', float(np.linalg.norm(p1 - p0)), rel(p2), rel(p3), worst(p2), worst(p3),
         float(m1['loss/total']), float(m2['loss/total']), float(m3['loss/total'][0]))
 ''')
 
@@ -52,6 +54,8 @@ def test_single_shard_map_pmap_agree():
                        timeout=900)
   assert out.returncode == 0, out.stderr[-4000:]
   line = [l for l in out.stdout.splitlines() if l.startswith('RESULT')][0].split()
-  assert line[1:4] == ['True', 'True', 'True'], line
-  l1, l2, l3 = map(float, line[4:7])
-  assert abs(l1 - l2) < 1e-3 * abs(l1) and abs(l1 - l3) < 1e-3 * abs(l1)
+  moved, rel2, rel3, worst2, worst3, l1, l2, l3 = map(float, line[1:])
+  assert moved > 1e-3, line  # the steps did update the parameters
+  assert rel2 < 1e-3 and rel3 < 1e-3, line  # shard_map / pmap == single device
+  assert worst2 < 1e-3 and worst3 < 1e-3, line
+  assert abs(l1 - l2) < 1e-4 * abs(l1) and abs(l1 - l3) < 1e-4 * abs(l1), line

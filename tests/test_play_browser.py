@@ -20,8 +20,10 @@ import time
 import pytest
 
 CHROMIUM, DRIVER = shutil.which('chromium') or '/usr/bin/chromium', shutil.which('chromedriver') or '/usr/bin/chromedriver'
-pytestmark = pytest.mark.skipif(not (os.path.exists(CHROMIUM) and os.path.exists(DRIVER)),
-                                reason='needs Debian chromium and chromium-driver')
+# CI (.ci/run) installs the browser and sets MIA_REQUIRE_BROWSER=1, so there a missing browser fails.
+pytestmark = pytest.mark.skipif(
+    not (os.path.exists(CHROMIUM) and os.path.exists(DRIVER)) and not os.environ.get('MIA_REQUIRE_BROWSER'),
+    reason='needs Debian chromium and chromium-driver (apt-get install -y chromium chromium-driver)')
 ENV = os.environ.get('PLAY_E2E_ENV', 'fake')
 START_TIMEOUT = 60 if ENV == 'fake' else 900
 
@@ -124,6 +126,10 @@ def test_setter_session_end_to_end(tmp_path):
     driver.get(url + 'summary')
     table = driver.find_element(By.ID, 'summary').text
     assert 'lift' in table and '%' in table, table
+  except Exception:
+    if driver is not None:
+      print('page conversation at failure:\n' + driver.find_element(By.ID, 'conv').text)
+    raise
   finally:
     if driver is not None:
       driver.quit()
@@ -133,6 +139,7 @@ def test_setter_session_end_to_end(tmp_path):
     except subprocess.TimeoutExpired:
       proc.kill()
   # Files: the judgements file and the episode in the dataset format.
+  print(proc.stdout.read()[-3000:])  # the server's log, shown when an assertion below fails
   sessions = os.listdir(out)
   assert len(sessions) == 1
   sdir = os.path.join(out, sessions[0])
@@ -146,7 +153,8 @@ def test_setter_session_end_to_end(tmp_path):
   from playhouse_mjx.language import tokenizer
   ds = writer.open_dataset(os.path.join(sdir, 'episodes'))
   assert len(ds) >= 1
-  ep = ds[0]
+  ep = ds[rows[0]['episode_id']]  # the episode the judged interaction happened in
+  assert int(ep['episode_metadata']['episode_id']) == rows[0]['episode_id']
   steps = ep['steps']
   assert len(steps) > 10
   assert steps[0]['is_first'] and steps[len(steps) - 1]['is_last']

@@ -75,7 +75,7 @@ def _checks(key, cfg):
   out['obj_floating'] = jnp.sum(om & (objs.pos[:, 2] - whalf[:, 2] > sup + 1e-3))
   # reachable: some free avatar position within reach with a clear line of sight to the centre
   ang = jnp.linspace(0, 2 * jnp.pi, 16, endpoint=False)
-  rad = jnp.asarray([0.5, 0.9, 1.3])
+  rad = jnp.linspace(0.4, 1.6, 7)
   cand = (jnp.stack([jnp.cos(ang), jnp.sin(ang)], -1)[None] * rad[:, None, None]).reshape(-1, 2)
 
   def reachable(p_obj, h_obj, valid):

@@ -12,6 +12,7 @@ from playhouse_mjx.language import answers
 from playhouse_mjx.language import fake_state
 from playhouse_mjx.language import game as game_lib
 from playhouse_mjx.language import prompts
+from playhouse_mjx.language import tokenizer as tk
 
 
 class StillEnv:
@@ -22,8 +23,8 @@ class StillEnv:
     self._st = fake_state.fake_state(3, n_rooms=2, n_furn=6, n_obj=10)
 
   def reset(self, key):
-    g = game_lib.init_game(key, self._st, self.cfg)
-    return self._st.replace(game=g, obs={**self._st.obs, 'text': g.setter_text}, key=key)
+    # probes.reset_probe gives the instruction (the real env also calls init_game here).
+    return self._st.replace(key=key)
 
   def _step(self, state, action):
     key, k = jax.random.split(state.key)
@@ -52,11 +53,10 @@ class Answerer:
     b = states.t.shape[0]
     a = specs.noop_action((b,))
     a['text'] = jax.vmap(answers.answer_tokens)(states.game, jax.random.split(key, b))
-    a['text_noop'] = (carry > 0).astype(jnp.int32)
-    states = jax.vmap(env.step)(states, a)
-    a = {**a, 'text_noop': jnp.ones((b,), jnp.int32)}
-    states = jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, a), None), states, None,
-                          length=specs.MACRO - 1)[0]
+    def body(s, i):
+      quiet = ((carry > 0) | (i > 0)).astype(jnp.int32)
+      return jax.vmap(env.step)(s, {**a, 'text_noop': quiet}), None
+    states = jax.lax.scan(body, states, jnp.arange(specs.MACRO))[0]
     return states, carry + 1
 
 
@@ -107,3 +107,30 @@ def test_evaluate_pipeline_scores_and_reports(tmp_path):
   assert text[0] == 'probe,success,ci95_lo,ci95_hi,n' and text[1].startswith('color,1.0000')
   assert '| lift | 0.0% |' in open(paths['md']).read()
   assert open(paths['png'], 'rb').read(4) == b'\x89PNG'
+
+
+def test_agent_policy_speaks_on_first_step_and_carries_state():
+  yes = jnp.asarray(tk.encode('yes', 25))
+
+  def act_fn(params, carry, obs, key):
+    b = obs['text'].shape[0]
+    a = {k: v for k, v in specs.noop_action((b, specs.MACRO)).items() if k not in ('text', 'text_noop')}
+    a['text'] = jnp.broadcast_to(yes, (b, 25))
+    a['text_noop'] = jnp.zeros((b,), jnp.int32)
+    assert obs['rgb'].shape == (b, specs.IMG_H, specs.IMG_W, 3)
+    return a, carry + params
+
+  pol = ev.agent_policy(act_fn, jnp.int32(1), lambda batch_size: jnp.zeros((batch_size,), jnp.int32))
+  cfg = probes.group_config(['exist'], config.tiny_config())
+  env = StillEnv(cfg)
+  reset = jax.jit(jax.vmap(lambda k: probes.reset_probe(env, k, probes.PROBE_NAMES.index('exist'))))
+  st = reset(jax.random.split(jax.random.key(2), 8))
+  carry = pol.init(jax.random.key(0), 8)
+  st, carry = jax.jit(lambda s, c, k: pol.advance(env, s, c, k))(st, carry, jax.random.key(1))
+  assert (np.asarray(carry) == 1).all()
+  assert (np.asarray(st.game.solver_text) == np.asarray(yes)).all()
+  assert (np.asarray(st.t) == specs.MACRO).all()
+  won = np.asarray(st.game.n_success) > 0
+  want = np.asarray(st.game.answer) == prompts.answer_id('yes', 1)
+  assert (won == want).all() and (won == np.asarray(st.game.success)).all()
+  assert 0 < won.sum() < 8

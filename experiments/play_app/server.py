@@ -57,9 +57,14 @@ class App:
     self.task = None
 
   # --- lifecycle --------------------------------------------------------------------------------
+  def launch(self):
+    """Start compiling and then the game loop (call once the socket is bound)."""
+    if self.task is None:
+      self.task = asyncio.get_running_loop().create_task(self.run())
+
   async def on_startup(self, app):
-    del app
-    self.task = asyncio.get_running_loop().create_task(self.run())
+    if app.get('play_autostart', True):
+      self.launch()
 
   async def on_shutdown(self, app):
     del app

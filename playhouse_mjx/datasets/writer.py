@@ -51,6 +51,11 @@ def _write_records(path: str, records: Sequence[bytes]) -> None:
   for r in records:
     w.write(r)
   w.close()
+  fd = os.open(tmp, os.O_RDONLY)
+  try:
+    os.fsync(fd)  # on disk before the rename makes it count
+  finally:
+    os.close(fd)
   os.replace(tmp, path)
 
 
@@ -202,10 +207,6 @@ def open_dataset(path: str, decoders=None, raw: bool = False):
     return builder.as_data_source(split=feat.SPLIT,
                                   deserialize_method=tfds.decode.DeserializeMethod.RAW_BYTES)
   return builder.as_data_source(split=feat.SPLIT, decoders=decoders)
-
-
-def summary_of(ep: dict) -> dict:
-  return stats_lib.episode_summary(ep['episode_metadata'])
 
 
 __all__ = ['DatasetError', 'write_dataset', 'open_dataset', 'finalize', 'episode_table',

@@ -236,6 +236,8 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   ly = jnp.where(noisy, noise_val[3], ly)
   grab = jnp.where(noisy, jnp.where(holding_it, 1, 0), grab)
 
+  # Physics moves the avatar before it casts the grab ray: keep still on the step we press.
+  mx, my, lx, ly = (jnp.where(press & ~noisy, 0.0, v) for v in (mx, my, lx, ly))
   # A no-op step ignores every movement field and keeps the grab button as it was.
   move_noop = idle
   mx, my, lx, ly, push = (jnp.where(idle, 0.0, v) for v in (mx, my, lx, ly, push))
@@ -297,7 +299,10 @@ def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, 
   top = top_of(house, ref_furn)
   on_pt = s_on + jnp.array([0.0, 0.0, 1.0]) * (half_z + 0.1)
   in_pt = up(s_in[:2], jnp.maximum(top, s_in[2]) + half_z + 0.1)
-  under_pt = up(house.furn_center[f, :2], half_z + 0.03)
+  # Under: just inside the footprint's open side, so the view ray can pass below the top.
+  u_under = T.front_dir(house, f)
+  depth = jnp.abs(jnp.dot(u_under, house.furn_half[f, :2]))
+  under_pt = up(house.furn_center[f, :2] + u_under * jnp.maximum(depth - 0.1, 0.0), half_z + 0.03)
   front_f, u_f = T.stand_and_front(house, ref_look, ref_furn, radius, 0.05, 0.45)
   near_f_pt = up(front_f, half_z + 0.1)
   # Near an object: next to it on its own support surface.
@@ -327,18 +332,18 @@ def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, 
   drop_furn = jnp.where(rel == T.NEAR, jnp.where(task.ref_kind == T.OBJECT, f2, -1), ref_furn)
   drop_furn = jnp.where(rel == T.NEAR_SETTER, -1, drop_furn)
   stand, front = T.stand_and_front(house, drop, drop_furn, radius, 0.25, 0.75)
-  # Under: far enough out that the eye-to-drop ray passes below the furniture's lowest top.
-  u = T.front_dir(house, f)
-  depth = jnp.abs(jnp.dot(u, house.furn_half[f, :2]))
-  ub = R.under_height(house, f) - 0.06
+  # Under: far enough out that the eye-to-drop ray passes below the furniture's lowest top at
+  # its front edge (0.1 m before the drop point), near enough to hold the object there.
+  ub = R.under_height(house, f) - 0.09
   hc = drop[2]
-  need = depth * (eye_h - hc) / jnp.maximum(ub - hc, 0.05) + 0.12
-  far = jnp.sqrt(jnp.maximum(1.58 ** 2 - (eye_h - hc) ** 2, 0.0))
-  d_under = jnp.clip(need, depth + radius + 0.05, jnp.maximum(far, depth + radius + 0.05))
-  under_stand = G.clamp_to_room(house, house.furn_room[f], house.furn_center[f, :2] + u * d_under,
+  need = (eye_h - hc) * 0.1 / jnp.maximum(ub - hc, 0.02) + 0.15
+  far = jnp.sqrt(jnp.maximum(1.55 ** 2 - (eye_h - hc) ** 2, 0.0))
+  d_min = 0.1 + radius + 0.08
+  d_under = jnp.clip(jnp.maximum(need, 0.8), d_min, jnp.maximum(far, d_min))
+  under_stand = G.clamp_to_room(house, house.furn_room[f], drop[:2] + u_under * d_under,
                                 radius + 0.05)
   stand = jnp.where(rel == T.UNDER, under_stand, stand)
-  front = jnp.where(rel == T.UNDER, u, front)
+  front = jnp.where(rel == T.UNDER, u_under, front)
   stand = jnp.where(rel == T.NEAR_SETTER, _near_setter(state, 1.2), stand)
   return drop, stand, front
 

@@ -1,0 +1,123 @@
+"""Benchmark the MIA train step: steps/s, frames/s and model FLOPs utilisation (MFU).
+
+  python benchmarks/bench_train.py --config baseline            # GPU, bf16 (config default)
+  python benchmarks/bench_train.py --config tiny --steps 3      # CPU smoke test
+
+Runs the data-parallel (shard_map) step over all local devices on a fixed fake batch already on
+device (so it measures the model, not the input pipeline). FLOPs per step are counted two ways:
+`flops_xla` = XLA cost analysis of the compiled step (its while-loop bodies are counted once, so
+the LSTM scans are undercounted) and `flops_analytic` = matmul+conv FLOPs from the jaxpr with
+scan trip counts (mia_jax.flops). MFU uses the analytic count over the devices' dense bf16 peak
+(H100/H200 SXM: 989e12 FLOP/s each). frames/s counts env steps (B * K * 8 per train step).
+Prints one JSON line (and appends it to --out if given).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import mia_jax  # noqa: E402
+from experiments.configs import mia as mia_configs  # noqa: E402
+from mia_jax import parallel  # noqa: E402
+from mia_jax.flops import count_flops  # noqa: E402
+from playhouse_mjx import specs  # noqa: E402
+
+PEAK_BF16 = {'H100': 989e12, 'H200': 989e12, 'A100': 312e12}
+
+
+def peak_flops(device) -> float | None:
+  kind = device.device_kind
+  for k, v in PEAK_BF16.items():
+    if k in kind:
+      return v
+  return None
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  p.add_argument('--config', default='baseline', help=f'one of {mia_configs.VARIANTS}')
+  p.add_argument('--batch_size', type=int, default=None, help='global batch (default: config)')
+  p.add_argument('--unroll', type=int, default=None, help='K (default: config)')
+  p.add_argument('--bf16', type=int, default=None, help='1/0 to override train.bf16')
+  p.add_argument('--grad_accum', type=int, default=None)
+  p.add_argument('--steps', type=int, default=20, help='timed steps')
+  p.add_argument('--warmup', type=int, default=3, help='untimed steps after compile')
+  p.add_argument('--profile', default=None, help='write a jax.profiler trace of 3 steps here')
+  p.add_argument('--out', default=None, help='append the JSON line to this file')
+  a = p.parse_args(argv)
+
+  c = mia_configs.get_config(a.config)
+  if a.batch_size:
+    c.train.batch_size = a.batch_size
+  if a.unroll:
+    c.train.unroll = a.unroll
+  if a.bf16 is not None:
+    c.train.bf16 = bool(a.bf16)
+  if a.grad_accum:
+    c.train.grad_accum = a.grad_accum
+  devices = jax.local_devices()
+  mesh = parallel.make_mesh(devices)
+  n = len(devices)
+  b, k = c.train.batch_size, c.train.unroll
+
+  state = mia_jax.create_train_state(c, jax.random.key(0))
+  batch = mia_jax.fake_batch(c, jax.random.key(1))
+  per_device_step = mia_jax.make_train_step(c, axis_name=None)
+  local = jax.tree.map(lambda x: jax.ShapeDtypeStruct((x.shape[0] // n,) + x.shape[1:], x.dtype), batch)
+  flops_analytic = count_flops(per_device_step, state, local) * n
+
+  step = parallel.shard_map_step(mia_jax.make_train_step(c, 'data'), mesh, state, donate=True)
+  state, batch = parallel.place(state, batch, mesh)
+  t0 = time.time()
+  compiled = step.lower(state, batch).compile()
+  compile_s = time.time() - t0
+  cost = compiled.cost_analysis()
+  cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+  flops_xla = float(cost.get('flops', float('nan'))) * n if cost else float('nan')
+
+  for _ in range(a.warmup):
+    state, m = compiled(state, batch)
+  jax.block_until_ready(m)
+  t0 = time.time()
+  for _ in range(a.steps):
+    state, m = compiled(state, batch)
+  jax.block_until_ready(m)
+  dt = (time.time() - t0) / a.steps
+  if a.profile:
+    with jax.profiler.trace(a.profile):
+      for _ in range(3):
+        state, m = compiled(state, batch)
+      jax.block_until_ready(m)
+
+  peak = peak_flops(devices[0])
+  res = {
+      'bench': 'train_step', 'config': a.config, 'device': devices[0].device_kind,
+      'platform': devices[0].platform, 'n_devices': n, 'global_batch': b, 'unroll': k,
+      'bf16': bool(c.train.bf16), 'grad_accum': int(c.train.grad_accum),
+      'params': mia_jax.count_parameters(c), 'compile_s': round(compile_s, 2),
+      'step_s': dt, 'steps_per_s': 1.0 / dt, 'frames_per_s': b * k * specs.MACRO / dt,
+      'observations_per_s': b * k / dt,
+      'flops_analytic_per_step': flops_analytic, 'flops_xla_per_step': flops_xla,
+      'mfu_analytic': (flops_analytic / dt / (peak * n)) if peak else None,
+      'mfu_xla': (flops_xla / dt / (peak * n)) if peak else None,
+      'peak_flops_per_device': peak, 'loss': float(np.asarray(m['loss/total'])),
+      'jax': jax.__version__,
+  }
+  line = json.dumps(res)
+  print(line, flush=True)
+  if a.out:
+    with open(a.out, 'a') as f:
+      f.write(line + '\n')
+  return res
+
+
+if __name__ == '__main__':
+  main()

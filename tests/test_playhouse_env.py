@@ -1,0 +1,179 @@
+"""Playhouse API: jit/vmap shapes and dtypes, determinism, macro steps, configs, clipping."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import playhouse_mjx as phx
+from playhouse_mjx import config
+from playhouse_mjx import specs
+
+B = 4
+
+
+@pytest.fixture(scope='module')
+def env():
+  return phx.Playhouse(config.tiny_config())
+
+
+@pytest.fixture(scope='module')
+def fns(env):
+  return dict(reset=jax.jit(jax.vmap(env.reset)), step=jax.jit(jax.vmap(env.step)),
+              macro=jax.jit(jax.vmap(env.macro_step)))
+
+
+def _random_actions(key, batch_shape):
+  out = {}
+  for i, (k, (shape, n)) in enumerate(specs.ACTION_SPEC.items()):
+    out[k] = jax.random.randint(jax.random.fold_in(key, i), batch_shape + shape, 0, n)
+  out['move_noop'] = jnp.zeros(batch_shape, jnp.int32)
+  return out
+
+
+def test_reset_step_shapes_and_dtypes(env, fns):
+  keys = jax.random.split(jax.random.PRNGKey(0), B)
+  s = fns['reset'](keys)
+  assert s.obs['rgb'].shape == (B, 72, 96, 3) and s.obs['rgb'].dtype == jnp.uint8
+  assert s.obs['text'].shape == (B, 32) and s.obs['text'].dtype == jnp.int32
+  assert s.reward.dtype == jnp.float32 and s.done.dtype == jnp.bool_ and s.t.dtype == jnp.int32
+  for k, (shape, dtype) in env.observation_spec.items():
+    assert s.obs[k].shape[1:] == shape and s.obs[k].dtype == dtype
+  s2 = fns['step'](s, _random_actions(jax.random.PRNGKey(1), (B,)))
+  assert jax.tree.structure(s2) == jax.tree.structure(s)
+  for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(s2)):
+    assert a.shape == b.shape and a.dtype == b.dtype
+  assert np.all(np.asarray(s2.t) == 1)
+  # the camera shows something (not a flat image)
+  assert np.asarray(s.obs['rgb']).reshape(B, -1).std(-1).min() > 5
+
+
+def test_different_keys_give_different_houses(fns):
+  s = fns['reset'](jax.random.split(jax.random.PRNGKey(1), B))
+  boxes = np.asarray(s.house.box_center)
+  objs = np.asarray(s.objects.pos)
+  for i in range(B):
+    for j in range(i + 1, B):
+      assert not np.array_equal(boxes[i], boxes[j]) or not np.array_equal(objs[i], objs[j])
+      assert not np.array_equal(np.asarray(s.obs['rgb'][i]), np.asarray(s.obs['rgb'][j]))
+
+
+def test_same_key_same_episode_bitwise(env, fns):
+  keys = jax.random.split(jax.random.PRNGKey(7), B)
+  acts = _random_actions(jax.random.PRNGKey(8), (20, B))
+
+  def run():
+    s = fns['reset'](keys)
+    for t in range(20):
+      s = fns['step'](s, jax.tree.map(lambda x: x[t], acts))
+    return s
+
+  s1, s2 = run(), run()
+  for a, b in zip(jax.tree.leaves(s1), jax.tree.leaves(s2)):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  # an unbatched reset of one key gives the same house as the batched one
+  one = jax.jit(env.reset)(keys[2])
+  np.testing.assert_array_equal(np.asarray(one.house.box_center), np.asarray(s1.house.box_center[2]))
+  np.testing.assert_array_equal(np.asarray(one.obs['rgb']),
+                                np.asarray(fns['reset'](keys).obs['rgb'][2]))
+
+
+def test_macro_step_equals_8_steps_and_renders_once(env, fns):
+  keys = jax.random.split(jax.random.PRNGKey(3), B)
+  s0 = fns['reset'](keys)
+  acts = _random_actions(jax.random.PRNGKey(4), (specs.MACRO, B))
+  sm = fns['macro'](s0, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), acts))
+  s = s0
+  for t in range(specs.MACRO):
+    s = fns['step'](s, jax.tree.map(lambda x: x[t], acts))
+  np.testing.assert_array_equal(np.asarray(sm.t), np.full(B, 8))
+  np.testing.assert_allclose(np.asarray(sm.objects.pos), np.asarray(s.objects.pos), atol=1e-5)
+  np.testing.assert_allclose(np.asarray(sm.solver.pos), np.asarray(s.solver.pos), atol=1e-5)
+  assert np.mean(np.asarray(sm.obs['rgb']) != np.asarray(s.obs['rgb'])) < 0.01
+
+
+def test_render_every_step_false_keeps_rgb():
+  cfg = config.tiny_config()
+  cfg.render_every_step = False
+  env = phx.Playhouse(cfg)
+  s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+  a = env.noop_action()
+  a['move_noop'] = jnp.asarray(0)
+  a['look'] = jnp.asarray([50, 25])  # turn right hard
+  s2 = jax.jit(env.step)(s, a)
+  np.testing.assert_array_equal(np.asarray(s2.obs['rgb']), np.asarray(s.obs['rgb']))
+  assert float(s2.solver.yaw) != float(s.solver.yaw)
+  assert not np.array_equal(np.asarray(env.render(s2)), np.asarray(s.obs['rgb']))
+
+
+def test_out_of_range_actions_clipped_no_nan(env, fns):
+  s = fns['reset'](jax.random.split(jax.random.PRNGKey(5), B))
+  wild = {k: jnp.full((B,) + shape, v, jnp.int32) for v in (-10**6, 10**6)
+          for k, (shape, _) in specs.ACTION_SPEC.items()}
+  for v in (-10**6, 10**6, 7):
+    a = {k: jnp.full((B,) + shape, v, jnp.int32) for k, (shape, _) in specs.ACTION_SPEC.items()}
+    for _ in range(3):
+      s = fns['step'](s, a)
+    for leaf in jax.tree.leaves((s.objects, s.solver)):
+      assert np.all(np.isfinite(np.asarray(leaf, np.float64)))
+  assert np.all(np.abs(np.asarray(s.solver.pitch)) <= config.tiny_config().max_pitch + 1e-6)
+  del wild
+
+
+def test_specs_and_noop(env):
+  assert set(env.action_spec) == set(specs.ACTION_SPEC)
+  a = env.noop_action((3,))
+  assert a['move'].shape == (3, 2) and int(a['move_noop'][0]) == 1
+  s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+  s2 = jax.jit(env.step)(s, env.noop_action())
+  np.testing.assert_array_equal(np.asarray(s2.solver.pos), np.asarray(s.solver.pos))
+  assert env.render_human(s).shape == tuple(env.cfg.human_view) + (3,)
+
+
+@pytest.mark.parametrize('field,value,match', [
+    ('max_rooms', 0, 'max_rooms'),
+    ('min_rooms', 0, 'min_rooms'),
+    ('num_objects', 30, 'num_objects'),
+    ('room_size', 3.0, 'room_size'),
+    ('furniture_per_room', (3, 9), 'furniture_per_room'),
+    ('substeps', 0, 'substeps'),
+    ('hold_dist', (1.0, 0.5), 'hold_dist'),
+    ('max_pitch', 2.0, 'max_pitch'),
+    ('door_width', 0.3, 'door_width'),
+])
+def test_bad_configs_raise_helpful_errors(field, value, match):
+  cfg = config.default_config()
+  cfg[field] = value
+  with pytest.raises(ValueError, match=match) as e:
+    phx.Playhouse(cfg)
+  assert 'config.' in str(e.value)
+
+
+def test_num_objects_above_floor_spots_raises():
+  cfg = config.default_config()
+  cfg.max_objects, cfg.num_objects, cfg.min_rooms = 40, 17, 1
+  with pytest.raises(ValueError, match='num_objects'):
+    phx.Playhouse(cfg)
+
+
+def test_local_game_stand_in_reward_flows():
+  """The env passes actions to the game module and returns its reward."""
+
+  class Game:
+    from playhouse_mjx.language import game as _g
+    empty_game = staticmethod(_g.empty_game)
+
+    @staticmethod
+    def init_game(key, state, cfg):
+      return Game._g.empty_game()
+
+    @staticmethod
+    def step_game(game, state, action, key, cfg):
+      return game.replace(solver_text=action['text']), (state.t % 2).astype(jnp.float32)
+
+  env = phx.Playhouse(config.tiny_config(), game=Game)
+  s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+  a = env.noop_action()
+  a['text'] = jnp.arange(25, dtype=jnp.int32)
+  s = jax.jit(env.step)(s, a)
+  assert float(s.reward) == 1.0
+  np.testing.assert_array_equal(np.asarray(s.game.solver_text), np.arange(25))

@@ -6,6 +6,7 @@ and a summary line with the gate (>= 0.98 on every prompt type).
 
 Usage: python benchmarks/bench_expert_gate.py --games 1000 [--config default|tiny] [--batch 256]
        [--prompts go,lift,...] [--seed 0] [--steps N]
+       python benchmarks/bench_expert_gate.py --speed 256   # ms per expert.act vs env.step
 A failing game is reproduced by its prompt, id and seed (`gate.game_keys(seed, prompt, [id])`).
 """
 from __future__ import annotations
@@ -22,6 +23,35 @@ import playhouse_mjx as ph
 from playhouse_mjx.expert import gate
 
 
+def speed(cfg, batch: int, reps: int = 20) -> dict:
+  """Seconds per batched call of expert.act vs env.step (no rendering), to show the expert's
+  share of a data-stream step."""
+  from playhouse_mjx.env import Playhouse  # pylint: disable=g-import-not-at-top
+  from playhouse_mjx import expert as expert_lib  # pylint: disable=g-import-not-at-top
+  cfg = gate.gate_config(cfg)
+  env, ex = Playhouse(cfg), expert_lib.Expert(cfg)
+  keys = jax.random.split(jax.random.PRNGKey(0), batch)
+  st = jax.jit(jax.vmap(env.reset))(keys)
+  es = jax.jit(jax.vmap(ex.init))(st)
+  act = jax.jit(jax.vmap(ex.act))
+  step = jax.jit(jax.vmap(env.step))
+  a, _ = act(es, st, keys)
+  jax.block_until_ready(step(st, a))
+  t0 = time.time()
+  for _ in range(reps):
+    a, es2 = act(es, st, keys)
+  jax.block_until_ready(a)
+  t_act = (time.time() - t0) / reps
+  t0 = time.time()
+  for _ in range(reps):
+    s2 = step(st, a)
+  jax.block_until_ready(s2.t)
+  t_step = (time.time() - t0) / reps
+  return {'speed': True, 'batch': batch, 'act_ms': round(t_act * 1e3, 2),
+          'env_step_ms': round(t_step * 1e3, 2), 'act_per_s': round(batch / t_act, 1),
+          'backend': jax.default_backend()}
+
+
 def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
   ap.add_argument('--games', type=int, default=1000, help='games per prompt type')
@@ -30,8 +60,13 @@ def main(argv=None):
   ap.add_argument('--prompts', default='', help='comma list (default: every enabled prompt)')
   ap.add_argument('--seed', type=int, default=0)
   ap.add_argument('--steps', type=int, default=0, help='steps per game (default instr_timeout)')
+  ap.add_argument('--speed', type=int, default=0,
+                  help='only time expert.act vs env.step at this batch size')
   args = ap.parse_args(argv)
   cfg = ph.default_config() if args.config == 'default' else ph.tiny_config()
+  if args.speed:
+    print(json.dumps(speed(cfg, args.speed)), flush=True)
+    return 0
   names = [p for p in args.prompts.split(',') if p] or None
   t0 = time.time()
   try:

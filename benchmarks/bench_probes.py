@@ -4,7 +4,7 @@
     python benchmarks/bench_probes.py --policy random --episodes 100 --config tiny
 
 Prints one JSON line per probe (success, 95% CI, n, seconds) and a summary line with the wall
-time (compile included and also reported apart), backend and device. Target (issue 4): expert
+time (compile included: it lands in the first probe of each group), backend and device. Target (issue 4): expert
 6 x 100 on the 2-core CPU in <= 15 minutes, >= 95% on every probe; random <= 10%.
 """
 from __future__ import annotations
@@ -43,7 +43,8 @@ def main(argv=None):
   print(json.dumps({
       'bench': 'probes_summary', 'policy': a.policy, 'config': a.config, 'episodes': a.episodes,
       'batch_size': a.batch_size, 'probes': list(res), 'wall_s': round(wall, 1),
-      'rollout_s': round(run_s, 1), 'compile_and_setup_s': round(wall - run_s, 1),
+      'probe_s_sum': round(run_s, 1), 'setup_s': round(wall - run_s, 1),
+      'note': 'each probe group compiles on its first probe, so that probe\'s seconds include compile',
       'min_success': min(r['success'] for r in res.values()),
       'max_success': max(r['success'] for r in res.values()),
       'backend': jax.default_backend(), 'device': str(jax.devices()[0]),

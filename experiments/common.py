@@ -15,7 +15,7 @@ import time
 from typing import Any
 
 import ml_collections
-from absl import flags
+from absl import flags, logging
 from ml_collections import config_flags
 
 CONFIG_FILE = 'config.json'
@@ -60,6 +60,7 @@ def _diff(a: dict, b: dict, prefix: str = '') -> list[str]:
 def resolve_config(cfg: ml_collections.ConfigDict | None, workdir: str,
                    overwrite: bool = False) -> ml_collections.ConfigDict:
   """The run's config: the given one (recorded in the workdir) or the workdir's own (resume)."""
+  logging.set_verbosity(logging.WARNING)  # keep Orbax/TFDS INFO lines off the progress bars
   path = os.path.join(workdir, CONFIG_FILE)
   saved = None
   if os.path.exists(path):

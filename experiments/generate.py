@@ -34,6 +34,7 @@ def run(cfg, workdir: str) -> dict:
     common_args.append('--clear')
   if d.get('episode_steps', 0):
     common_args += ['--episode-steps', str(d.episode_steps)]
+  os.makedirs(os.path.dirname(train_dir), exist_ok=True)
   for out, n, seed in ((train_dir, d.episodes, d.seed), (val_dir, d.val_episodes, d.seed + 10_007)):
     rc = gen.main(['--out', out, '--episodes', str(n), '--seed', str(seed)] + common_args)
     if rc:

@@ -25,11 +25,13 @@ def state_specs(state, axis_name: str = 'data'):
   return specs
 
 
-def shard_map_step(step, mesh: Mesh, state, axis_name: str = 'data', donate: bool = False):
+def shard_map_step(step, mesh: Mesh, state=None, axis_name: str = 'data', donate: bool = False):
   """jit(shard_map(step)): `(state, global_batch) -> (state, metrics)` with replicated params.
 
-  `state` is only used for its structure (which leaves are sharded)."""
-  sspec = state_specs(state, axis_name)
+  `state` (an example TrainState) is only used for its structure: pass it when
+  train.carry_state is on so the carried memory state is sharded over rows; without it the
+  whole state is replicated."""
+  sspec = P() if state is None or state.carry is None else state_specs(state, axis_name)
   f = jax.shard_map(step, mesh=mesh, in_specs=(sspec, P(axis_name)), out_specs=(sspec, P()),
                     check_vma=False)  # grads are pmean-ed explicitly
   return jax.jit(f, donate_argnums=(0,) if donate else ())

@@ -12,7 +12,6 @@ import os
 import time
 
 import jax
-import numpy as np
 import tqdm
 from jax.sharding import NamedSharding, PartitionSpec as P
 

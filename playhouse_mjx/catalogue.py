@@ -279,3 +279,46 @@ ROOM_WALL_RGB = np.array([r['wall'] for _, r in _ROOMS], np.float32)
 SETTER_BODY_RGB = np.array((0.20, 0.45, 0.95), np.float32)
 SETTER_HEAD_RGB = np.array((0.92, 0.92, 0.95), np.float32)
 SOLVER_BODY_RGB = np.array((0.98, 0.55, 0.10), np.float32)
+
+
+# ---------------------------------------------------------------------------------------------
+# The camera's view of objects: primitives regrouped by type so each ray test is one kind only.
+# A capsule becomes a flat-capped cylinder plus two end spheres (the same solid).
+MAX_SPH, MAX_BOXP, MAX_CYL = 4, 3, 3
+
+
+def _build_render_prims():
+  n = len(_OBJECTS)
+  sph = dict(pos=np.zeros((n, MAX_SPH, 3), np.float32), r=np.zeros((n, MAX_SPH), np.float32),
+             col=np.full((n, MAX_SPH), -1, np.int32), mask=np.zeros((n, MAX_SPH), bool))
+  box = dict(pos=np.zeros((n, MAX_BOXP, 3), np.float32), half=np.zeros((n, MAX_BOXP, 3), np.float32),
+             col=np.full((n, MAX_BOXP), -1, np.int32), mask=np.zeros((n, MAX_BOXP), bool))
+  cyl = dict(pos=np.zeros((n, MAX_CYL, 3), np.float32), axis=np.full((n, MAX_CYL), 2, np.int32),
+             r=np.zeros((n, MAX_CYL), np.float32), h=np.zeros((n, MAX_CYL), np.float32),
+             col=np.full((n, MAX_CYL), -1, np.int32), mask=np.zeros((n, MAX_CYL), bool))
+  for i in range(n):
+    ns = nb = nc = 0
+    for k in np.nonzero(OBJ_PRIM_MASK[i])[0]:
+      t, p, s, a, c = (OBJ_PRIM_TYPE[i, k], OBJ_PRIM_POS[i, k], OBJ_PRIM_SIZE[i, k],
+                       OBJ_PRIM_AXIS[i, k], OBJ_PRIM_COLOUR[i, k])
+      if t == SPHERE:
+        sph['pos'][i, ns], sph['r'][i, ns], sph['col'][i, ns], sph['mask'][i, ns] = p, s[0], c, True
+        ns += 1
+      elif t == BOX:
+        box['pos'][i, nb], box['half'][i, nb], box['col'][i, nb], box['mask'][i, nb] = p, s, c, True
+        nb += 1
+      else:
+        cyl['pos'][i, nc], cyl['axis'][i, nc], cyl['r'][i, nc] = p, a, s[0]
+        cyl['h'][i, nc], cyl['col'][i, nc], cyl['mask'][i, nc] = s[1], c, True
+        nc += 1
+        if t == CAPSULE:
+          for sgn in (-1, 1):
+            e = np.zeros(3, np.float32)
+            e[a] = sgn * s[1]
+            sph['pos'][i, ns], sph['r'][i, ns], sph['col'][i, ns], sph['mask'][i, ns] = p + e, s[0], c, True
+            ns += 1
+    assert ns <= MAX_SPH and nb <= MAX_BOXP and nc <= MAX_CYL, OBJECT_NAMES[i]
+  return sph, box, cyl
+
+
+RENDER_SPH, RENDER_BOX, RENDER_CYL = _build_render_prims()

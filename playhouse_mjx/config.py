@@ -45,6 +45,9 @@ def default_config() -> ml_collections.ConfigDict:
   c.render_max_boxes = 40  # static boxes (walls, furniture parts) the solver camera draws: the
   #                          nearest ones inside the view frustum
   c.render_max_objects = 8  # objects the solver camera draws: the nearest ones in the frustum
+  c.render_max_spheres = 10  # primitives of those objects tested per type (nearest objects first;
+  c.render_max_obj_boxes = 10  # a capsule counts as a cylinder plus two spheres)
+  c.render_max_cylinders = 10
   # --- episodes and language games ----------------------------------------------------------
   c.episode_steps = 4500  # 5 minutes at 15 Hz
   c.instr_timeout = 1200  # steps an instruction may take before the setter moves on
@@ -54,9 +57,10 @@ def default_config() -> ml_collections.ConfigDict:
   c.instr_gap = 8  # steps with no active prompt between one instruction's end and the next
   c.probe = ''  # '' = normal language games; a name from playhouse_mjx.probes.PROBES = probe episodes
   # --- scripted expert (playhouse_mjx.expert) ----------------------------------------------
-  # Idling: a reaction delay after each new instruction, no-ops once it is done, and optional
-  # random pauses while acting. Default keeps episodes efficient; `expert_idle_prob = 0.6` gets
-  # near the paper's idling proportion (0.69, Table 1) together with the waits between prompts.
+  # Idling (move_noop steps): a reaction delay after each new instruction, no-ops once it is done
+  # and between instructions, and optional random pauses while acting (`expert_idle_prob`).
+  # Default 0 keeps episodes efficient; raise it to approach the paper's idling proportion (0.69,
+  # Table 1) -- measure the result with the dataset statistics, it depends on the episode length.
   c.expert_react_steps = (3, 10)  # inclusive range of steps before acting on a new instruction
   c.expert_idle_prob = 0.0  # per-step probability of a pause (no-op) while acting
   # Noise injection for BC robustness: short random move/look bursts, then the policy corrects.
@@ -168,6 +172,8 @@ def validate(cfg) -> None:
   num('fog_dist', 0.1, None)
   num('render_max_boxes', 1, None, True)
   num('render_max_objects', 1, None, True)
+  for f in ('render_max_spheres', 'render_max_obj_boxes', 'render_max_cylinders'):
+    num(f, 1, None, True)
   hv = cfg.human_view
   if not (isinstance(hv, (tuple, list)) and len(hv) == 2 and all(isinstance(x, int) and x >= 8
                                                                   for x in hv)):

@@ -9,7 +9,8 @@ CLI: `python -m playhouse_mjx.evaluate --policy random|expert --probes go,lift -
 bars, like the paper's Figure 3C).
 
 A policy is an object with
-  `init(key, batch_size, states) -> carry`           (states: the batch just reset; may be ignored)
+  `init(key, batch_size[, states][, env]) -> carry`  (states: the batch just reset, env: the env;
+                                                      passed only if the signature takes them)
   `advance(env, states, carry, key) -> (states, carry)`  advancing the batch by one macro step (8 steps)
   `needs_pixels` (bool)                                  False lets env steps skip rendering.
 Episodes are vmapped in batches; each batch's rollout is a jitted `lax.scan` over macro steps, run
@@ -64,8 +65,8 @@ class RandomPolicy:
   """Uniformly random actions every step (movement and utterance; speaks half the time)."""
   needs_pixels = False
 
-  def init(self, key, batch_size, states=None):
-    del key, states
+  def init(self, key, batch_size, states=None, env=None):
+    del key, states, env
     return jnp.zeros((batch_size,), jnp.int32)
 
   def advance(self, env, states, carry, key):
@@ -87,11 +88,12 @@ class ExpertPolicy:
     self.expert = expert
     self.cfg = cfg
 
-  def init(self, key, batch_size, states=None):
+  def init(self, key, batch_size, states=None, env=None):
     del key, batch_size
     if states is None:
       raise ValueError('ExpertPolicy.init needs the reset states (evaluate passes them)')
-    return jax.vmap(lambda s: self.expert.init(s, self.cfg))(states)
+    cfg = self.cfg if self.cfg is not None else (env.cfg if env is not None else None)
+    return jax.vmap(lambda s: self.expert.init(s, cfg))(states)
 
   def advance(self, env, states, carry, key):
     cfg = self.cfg if self.cfg is not None else env.cfg
@@ -113,8 +115,8 @@ class AgentPolicy:
   def __init__(self, act_fn, params, init_carry_fn):
     self.act_fn, self.params, self.init_carry_fn = act_fn, params, init_carry_fn
 
-  def init(self, key, batch_size, states=None):
-    del states
+  def init(self, key, batch_size, states=None, env=None):
+    del states, env
     n = len(inspect.signature(self.init_carry_fn).parameters)
     return self.init_carry_fn(key, batch_size) if n >= 2 else self.init_carry_fn(batch_size)
 
@@ -159,6 +161,13 @@ def _check(probes, episodes, batch_size):
   if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
     raise ValueError(f'batch_size must be an integer >= 1 or None, got {batch_size!r}')
   return tuple(probes)
+
+
+def call_init(policy, key, batch_size, states, env):
+  """policy.init with the optional states/env arguments its signature accepts."""
+  params = inspect.signature(policy.init).parameters
+  kw = {k: v for k, v in (('states', states), ('env', env)) if k in params}
+  return policy.init(key, batch_size, **kw)
 
 
 def make_rollout(env, policy, n_chunk: int):
@@ -209,7 +218,7 @@ def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=No
     env = env_factory(cfg)
     rollout = make_rollout(env, policy, CHUNK)
     reset = jax.jit(jax.vmap(lambda k, pid: probes_lib.reset_probe(env, k, pid), in_axes=(0, None)))
-    init = jax.jit(lambda k, s: policy.init(k, batch_size, s))
+    init = jax.jit(lambda k, s: call_init(policy, k, batch_size, s, env))
     for name in group:
       pid = jnp.int32(probes_lib.PROBE_NAMES.index(name))
       n_chunks = -(-probes_lib.probe_steps(name) // (specs.MACRO * CHUNK))

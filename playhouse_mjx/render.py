@@ -20,7 +20,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from playhouse_mjx import catalogue as cat
-from playhouse_mjx import house as house_lib
 from playhouse_mjx import physics as ph
 from playhouse_mjx import specs
 from playhouse_mjx import types
@@ -118,8 +117,74 @@ def _prim_normal_local(p, ptype, size):
   return n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-6)
 
 
+def _object_pools(objects, obj_idx, obj_ok, eye, pools=None):
+  """Per-frame pools of the chosen objects' spheres, boxes and cylinders (nearest objects first).
+
+  pools = (Ms, Mb, Mc) caps the primitives tested per type (default: all of the chosen objects').
+  Each pool carries its frame constants (ray origin in the primitive's frame) so the per-ray
+  work is one small matrix-vector product and the test itself.
+  """
+  k = obj_idx.shape[0]
+  c = objects.category[obj_idx]
+  pos = objects.pos[obj_idx]
+  rot = ph.quat_to_mat(objects.quat[obj_idx])  # [K, 3, 3]
+  rgb_tab = jnp.asarray(cat.COLOUR_RGB)
+  own = rgb_tab[objects.colour[obj_idx]]
+  ms, mb, mc = pools or (k * cat.MAX_SPH, k * cat.MAX_BOXP, k * cat.MAX_CYL)
+
+  def take(tab, n_per, m):
+    loc = jnp.asarray(tab['pos'])[c]  # [K, n, 3]
+    centre = (pos[:, None] + jnp.einsum('kij,knj->kni', rot, loc)).reshape(k * n_per, 3)
+    col = jnp.asarray(tab['col'])[c]
+    rgb = jnp.where((col >= 0)[..., None], rgb_tab[jnp.maximum(col, 0)], own[:, None]).reshape(-1, 3)
+    ok = (jnp.asarray(tab['mask'])[c] & obj_ok[:, None]).reshape(-1)
+    m = min(m, k * n_per)
+    _, sel = jax.lax.top_k(jnp.where(ok, -jnp.arange(k * n_per), -(10 ** 6)), m)
+    extra = {kk: jnp.asarray(tab[kk])[c].reshape((k * n_per,) + tab[kk].shape[2:])[sel]
+             for kk in tab if kk not in ('pos', 'col', 'mask')}
+    objr = jnp.repeat(rot, n_per, 0)[sel]
+    return dict(centre=centre[sel], rgb=rgb[sel], ok=ok[sel], objrot=objr, **extra)
+
+  sp = take(cat.RENDER_SPH, cat.MAX_SPH, ms)
+  sp['oc'] = eye[None] - sp['centre']
+  sp['c'] = jnp.sum(sp['oc'] ** 2, -1) - sp['r'] ** 2
+  bx = take(cat.RENDER_BOX, cat.MAX_BOXP, mb)
+  bx['rot'] = bx['objrot']
+  bx['ol'] = jnp.einsum('mji,mj->mi', bx['rot'], eye[None] - bx['centre'])
+  cy = take(cat.RENDER_CYL, cat.MAX_CYL, mc)
+  cy['rot'] = jnp.einsum('mij,mjl->mil', cy['objrot'], ph._PERM[cy['axis']])
+  cy['ol'] = jnp.einsum('mji,mj->mi', cy['rot'], eye[None] - cy['centre'])
+  return sp, bx, cy
+
+
+def _pool_normal_colour(sp, bx, cy, ip, p):
+  """World normal and colour [N, 3] at hit points p of pool primitive ip (concatenated index)."""
+  ns, nb = sp['ok'].shape[0], bx['ok'].shape[0]
+  i_s = jnp.clip(ip, 0, ns - 1)
+  i_b = jnp.clip(ip - ns, 0, nb - 1)
+  i_c = jnp.clip(ip - ns - nb, 0, cy['ok'].shape[0] - 1)
+  n_s = (p - sp['centre'][i_s]) / jnp.maximum(sp['r'][i_s], 1e-6)[:, None]
+  rb = bx['rot'][i_b]
+  pl = jnp.einsum('nji,nj->ni', rb, p - bx['centre'][i_b])
+  q = pl / jnp.maximum(bx['half'][i_b], 1e-6)
+  ax = jnp.argmax(jnp.abs(q), -1)
+  n_bl = jax.nn.one_hot(ax, 3) * jnp.sign(jnp.take_along_axis(q, ax[:, None], -1))
+  n_b = jnp.einsum('nij,nj->ni', rb, n_bl)
+  rc = cy['rot'][i_c]
+  pc = jnp.einsum('nji,nj->ni', rc, p - cy['centre'][i_c])
+  cap = jnp.abs(pc[:, 2]) >= cy['h'][i_c] - 1e-4
+  n_cl = jnp.where(cap[:, None], jnp.stack([0 * pc[:, 0], 0 * pc[:, 0], jnp.sign(pc[:, 2])], -1),
+                   pc.at[:, 2].set(0.0))
+  n_c = jnp.einsum('nij,nj->ni', rc, n_cl)
+  kind = jnp.where(ip < ns, 0, jnp.where(ip < ns + nb, 1, 2))[:, None]
+  n = jnp.where(kind == 0, n_s, jnp.where(kind == 1, n_b, n_c))
+  n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-6)
+  rgb = jnp.where(kind == 0, sp['rgb'][i_s], jnp.where(kind == 1, bx['rgb'][i_b], cy['rgb'][i_c]))
+  return n, rgb
+
+
 def trace(house: types.House, objects: types.Objects, setter: types.Setter, eye, dirs, cfg,
-          box_idx, box_ok, obj_idx, obj_ok, ceiling=True, solver=None):
+          box_idx, box_ok, obj_idx, obj_ok, ceiling=True, solver=None, pools=None):
   """Shade rays (eye [3], dirs [N, 3]) against the chosen boxes and objects: rgb f32[N, 3]."""
   n = dirs.shape[0]
   # floor / ceiling planes
@@ -129,21 +194,39 @@ def trace(house: types.House, objects: types.Objects, setter: types.Setter, eye,
                      (cfg.wall_height - eye[2]) / dz, BIG)
   # boxes
   bc, bh = house.box_center[box_idx], house.box_half[box_idx]
-  tb = ph.ray_aabb(eye[None, None], dirs[:, None, :], bc[None], bh[None])
-  tb = jnp.where(box_ok[None], tb, BIG)
-  ib = jnp.argmin(tb, -1)
-  tb_min = jnp.take_along_axis(tb, ib[:, None], -1)[:, 0]
-  # object primitives
-  prims = ph.object_prims(objects)
-  P = cat.MAX_PRIMS
-  sel = {k: v[obj_idx].reshape((-1,) + v.shape[2:]) for k, v in prims.items()}
-  sel['mask'] = sel['mask'] & jnp.repeat(obj_ok, P)
-  ol = jnp.einsum('kji,kj->ki', sel['rot'], eye[None] - sel['centre'])  # per frame
-  dl = jnp.einsum('kji,nj->nki', sel['rot'], dirs)
-  tp = ph.ray_prim_local(ol[None], dl, sel['type'][None], sel['size'][None])
-  tp = jnp.where(sel['mask'][None], tp, BIG)
-  ip = jnp.argmin(tp, -1)
-  tp_min = jnp.take_along_axis(tp, ip[:, None], -1)[:, 0]
+  inv = (1.0 / ph._safe(dirs)).T  # [3, N]
+  lo_o, hi_o = (bc - bh - eye)[:, :, None], (bc + bh - eye)[:, :, None]  # per frame [K, 3, 1]
+  t1, t2 = lo_o * inv[None], hi_o * inv[None]  # [K, 3, N]
+  tn = jnp.max(jnp.minimum(t1, t2), 1)
+  tf = jnp.min(jnp.maximum(t1, t2), 1)
+  tb = jnp.where((tn <= tf) & (tn > ph.EPS) & box_ok[:, None], tn, BIG)  # [K, N]
+  ib = jnp.argmin(tb, 0)
+  tb_min = jnp.min(tb, 0)
+  # object primitives, one pool per type (see _object_pools)
+  sp, bx, cy = _object_pools(objects, obj_idx, obj_ok, eye, pools)
+  dT = dirs.T  # [3, N]
+  # spheres (world frame): |oc + t d|^2 = r^2
+  b_s = jnp.einsum('mj,jn->mn', sp['oc'], dT)
+  disc_s = b_s * b_s - sp['c'][:, None]
+  t_s = -b_s - jnp.sqrt(jnp.maximum(disc_s, 0.0))
+  t_s = jnp.where((disc_s >= 0) & (t_s > ph.EPS) & sp['ok'][:, None], t_s, BIG)
+  # boxes (object frame)
+  dl_b = jnp.einsum('mji,jn->min', bx['rot'], dT)  # [M, 3, N]
+  inv_b = 1.0 / ph._safe(dl_b)
+  t1 = (-bx['half'][:, :, None] - bx['ol'][:, :, None]) * inv_b
+  t2 = (bx['half'][:, :, None] - bx['ol'][:, :, None]) * inv_b
+  tn = jnp.max(jnp.minimum(t1, t2), 1)
+  tf = jnp.min(jnp.maximum(t1, t2), 1)
+  t_b = jnp.where((tn <= tf) & (tn > ph.EPS) & bx['ok'][:, None], tn, BIG)
+  # cylinders (prim frame, axis = local z)
+  dl_c = jnp.einsum('mji,jn->min', cy['rot'], dT)
+  ol_c = cy['ol'][:, :, None]
+  t_c = ph.ray_cylinder_local(jnp.moveaxis(jnp.broadcast_to(ol_c, dl_c.shape), 1, 2),
+                              jnp.moveaxis(dl_c, 1, 2), cy['r'][:, None], cy['h'][:, None], True)
+  t_c = jnp.where(cy['ok'][:, None], t_c, BIG)
+  t_all = jnp.concatenate([t_s, t_b, t_c], 0)  # [Ms + Mb + Mc, N]
+  ip = jnp.argmin(t_all, 0)
+  tp_min = jnp.min(t_all, 0)
   # avatars: setter always, the solver only in views from outside it
   avatars = [(setter, cat.SETTER_BODY_RGB)]
   if solver is not None:
@@ -180,10 +263,7 @@ def trace(house: types.House, objects: types.Objects, setter: types.Setter, eye,
   is_wall = house.box_furn[gbox] < 0
   wall_rgb = _room_colour((p + 0.06 * n_box)[:, :2], house, cat.ROOM_WALL_RGB, DEFAULT_WALL_RGB)
   box_rgb = jnp.where(is_wall[:, None], wall_rgb, house.box_rgb[gbox])
-  rot_p, c_p = sel['rot'][ip], sel['centre'][ip]
-  pl = jnp.einsum('nji,nj->ni', rot_p, p - c_p)
-  n_prim = jnp.einsum('nij,nj->ni', rot_p, _prim_normal_local(pl, sel['type'][ip], sel['size'][ip]))
-  prim_rgb = sel['rgb'][ip]
+  n_prim, prim_rgb = _pool_normal_colour(sp, bx, cy, ip, p)
   floor_rgb = _room_colour(p[:, :2], house, cat.ROOM_FLOOR_RGB, DEFAULT_WALL_RGB)
   checker = ((jnp.floor(p[:, 0] * 2) + jnp.floor(p[:, 1] * 2)) % 2)[:, None]
   floor_rgb = floor_rgb * (0.94 + 0.06 * checker)
@@ -216,7 +296,8 @@ def render_solver(house, objects, solver, setter, cfg) -> jax.Array:
   planes = _frustum_planes(solver.yaw, solver.pitch, h, w, cfg.fov_y)
   bi, bok = _select_boxes(house, eye, planes, cfg.render_max_boxes)
   oi, ook = _select_objects(objects, eye, planes, cfg.render_max_objects)
-  return _to_u8(trace(house, objects, setter, eye, dirs, cfg, bi, bok, oi, ook), h, w)
+  pools = (cfg.render_max_spheres, cfg.render_max_obj_boxes, cfg.render_max_cylinders)
+  return _to_u8(trace(house, objects, setter, eye, dirs, cfg, bi, bok, oi, ook, pools=pools), h, w)
 
 
 def render(state: types.State, cfg) -> jax.Array:

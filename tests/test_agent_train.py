@@ -79,3 +79,20 @@ def test_resume_is_exact(tmp_path):
   assert [r['step'] for r in rows] == [2, 4]
   assert all(np.isfinite(r['loss/total']) and r['steps_per_s'] > 0 for r in rows)
   assert os.listdir(tmp_path / 'b' / 'tb')
+
+
+def test_carried_state_and_grad_accum():
+  c = tiny()
+  c.train.update(batch_size=4, carry_state=True, grad_accum=2)
+  step = jax.jit(mia_jax.make_train_step(c, axis_name=None))
+  state = mia_jax.create_train_state(c, jax.random.key(0))
+  assert state.carry[0][0].shape == (4, c.model.memory_sizes[0])
+  state, m = step(state, mia_jax.fake_batch(c, jax.random.key(1)))
+  assert np.isfinite(float(m['loss/total'])) and float(jnp.abs(state.carry[-1][1]).sum()) > 0
+  zero = state.replace(carry=jax.tree.map(jnp.zeros_like, state.carry))
+  cont = mia_jax.fake_batch(c, jax.random.key(2))
+  cont['is_first'] = jnp.zeros_like(cont['is_first'])  # continues the previous windows
+  loss = lambda s, b: float(step(s, b)[1]['loss/total'])
+  assert abs(loss(state, cont) - loss(zero, cont)) > 1e-4  # the carried state is used
+  fresh = mia_jax.fake_batch(c, jax.random.key(2))  # is_first at t=0: state reset
+  np.testing.assert_allclose(loss(state, fresh), loss(zero, fresh), rtol=1e-6)

@@ -1,24 +1,19 @@
-"""Expert planning and control on a tiny kinematic mock house (tests/expert_mock.py).
+"""Expert planning and control on a tiny kinematic mock house (playhouse_mjx/expert/mock.py).
 
 The mock has no judge, so success is checked here with the language module's relations. One
 vmapped, jitted rollout covers every task, so the file runs in well under a minute on CPU.
 """
-import sys
-import os
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.dirname(__file__))
-import expert_mock as M  # noqa: E402
-
-import playhouse_mjx as ph  # noqa: E402
-from playhouse_mjx import expert, specs  # noqa: E402
-from playhouse_mjx.expert import geometry  # noqa: E402
-from playhouse_mjx.language import prompts as P  # noqa: E402
-from playhouse_mjx.language import relations as R  # noqa: E402
+import playhouse_mjx as ph
+from playhouse_mjx import expert, specs
+from playhouse_mjx.expert import geometry
+from playhouse_mjx.expert import mock as M
+from playhouse_mjx.language import prompts as P
+from playhouse_mjx.language import relations as R
 
 CFG = ph.tiny_config()
 CASES = [  # (prompt, args)
@@ -33,18 +28,18 @@ CASES = [  # (prompt, args)
 STEPS = 260
 
 
-def _rollout(cases, key=0):
+def _rollout(cases, key=0, cfg=CFG):
   """(final (state, estate), per-step (action, held slot, object positions)) for every case."""
-  states = [M.make_state(CFG, P.PROMPT_ID[p], a) for p, a in cases]
+  states = [M.make_state(cfg, P.PROMPT_ID[p], a) for p, a in cases]
   st = jax.tree.map(lambda *x: jnp.stack(x), *states)
 
   def one(st, key):
-    es = expert.init(st, CFG)
+    es = expert.init(st, cfg)
 
     def body(c, k):
       st, es = c
-      a, es = expert.act(es, st, k, CFG)
-      nxt = M.step(st, a, CFG)
+      a, es = expert.act(es, st, k, cfg)
+      nxt = M.step(st, a, cfg)
       return (nxt, es), (a, nxt.solver.held, nxt.objects.pos)
 
     return jax.lax.scan(body, (st, es), jax.random.split(key, STEPS))
@@ -135,3 +130,18 @@ def test_bad_config_is_named():
   cfg.expert_react_steps = (5, 2)
   with pytest.raises(ValueError, match='expert_react_steps'):
     expert.Expert(cfg)
+
+
+def test_noise_and_pauses_still_solve():
+  """Noise injection and random pauses change the actions but the expert still recovers."""
+  cfg = ph.tiny_config()
+  cfg.expert_noise_prob = 0.05
+  cfg.expert_idle_prob = 0.3
+  cases = [CASES[1], CASES[5]]  # lift, color
+  (st, _), (acts, _, _) = _rollout(cases, cfg=cfg)
+  (_, _), (acts0, _, _) = _rollout(cases)
+  assert not np.array_equal(np.asarray(acts['move']), np.asarray(acts0['move']))
+  noop, noop0 = np.asarray(acts['move_noop']).mean(), np.asarray(acts0['move_noop']).mean()
+  assert noop > noop0  # more idling
+  assert int(st.solver.held[0]) == 1 and float(st.objects.pos[0, 1, 2]) > 1.0
+  assert (np.asarray(acts['text_noop'][1]) == 0).sum() == 1

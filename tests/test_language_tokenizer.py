@@ -37,6 +37,10 @@ def test_generator_words_are_single_pieces_or_known():
   for w in ('duck', 'table', 'kitchen', 'red', 'how', 'many', 'put'):
     assert len(tk.word_ids(w)) == 1, (w, [sp.id_to_piece(i) for i in tk.word_ids(w)])
   assert all(i != tk.UNK_ID for s in corpus.corpus(200, 3) for i in tk.encode_list(s))
+  from playhouse_mjx.language import names
+  words = names.OBJECT_NAMES + names.COLOUR_NAMES + names.FURNITURE_NAMES + names.ROOM_WORDS
+  multi = [w for w in words if any(len(tk.word_ids(x)) > 1 for x in w.split())]
+  assert not multi, f'catalogue words {multi} are not single pieces: retrain the tokenizer'
 
 
 def test_assemble_equals_encode_for_many_templates():

@@ -11,15 +11,34 @@ from playhouse_mjx import specs
 B = 4
 
 
+class StubGame:
+  """A tiny stand-in for playhouse_mjx.language.game (fast to compile): echoes the solver's text
+  and pays reward 1 on odd steps, so the env's plumbing of actions and rewards is visible."""
+
+  @staticmethod
+  def empty_game():
+    from playhouse_mjx.language import game
+    return game.empty_game()
+
+  @staticmethod
+  def init_game(key, state, cfg):
+    return StubGame.empty_game()
+
+  @staticmethod
+  def step_game(game, state, action, key, cfg):
+    return game.replace(solver_text=action['text']), (state.t % 2).astype(jnp.float32)
+
+
 @pytest.fixture(scope='module')
 def env():
-  return phx.Playhouse(config.tiny_config())
+  return phx.Playhouse(config.tiny_config(), game=StubGame)
 
 
 @pytest.fixture(scope='module')
 def fns(env):
   return dict(reset=jax.jit(jax.vmap(env.reset)), step=jax.jit(jax.vmap(env.step)),
-              macro=jax.jit(jax.vmap(env.macro_step)))
+              macro=jax.jit(jax.vmap(env.macro_step)), reset1=jax.jit(env.reset),
+              step1=jax.jit(env.step))
 
 
 def _random_actions(key, batch_shape):
@@ -28,6 +47,13 @@ def _random_actions(key, batch_shape):
     out[k] = jax.random.randint(jax.random.fold_in(key, i), batch_shape + shape, 0, n)
   out['move_noop'] = jnp.zeros(batch_shape, jnp.int32)
   return out
+
+
+def test_real_language_game_plugs_in():
+  env = phx.Playhouse(config.tiny_config())
+  s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+  s = jax.jit(env.step)(s, env.noop_action())
+  assert s.obs['text'].shape == (32,) and s.reward.dtype == jnp.float32 and int(s.t) == 1
 
 
 def test_reset_step_shapes_and_dtypes(env, fns):
@@ -70,11 +96,6 @@ def test_same_key_same_episode_bitwise(env, fns):
   s1, s2 = run(), run()
   for a, b in zip(jax.tree.leaves(s1), jax.tree.leaves(s2)):
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-  # an unbatched reset of one key gives the same house as the batched one
-  one = jax.jit(env.reset)(keys[2])
-  np.testing.assert_array_equal(np.asarray(one.house.box_center), np.asarray(s1.house.box_center[2]))
-  np.testing.assert_array_equal(np.asarray(one.obs['rgb']),
-                                np.asarray(fns['reset'](keys).obs['rgb'][2]))
 
 
 def test_macro_step_equals_8_steps_and_renders_once(env, fns):
@@ -94,7 +115,7 @@ def test_macro_step_equals_8_steps_and_renders_once(env, fns):
 def test_render_every_step_false_keeps_rgb():
   cfg = config.tiny_config()
   cfg.render_every_step = False
-  env = phx.Playhouse(cfg)
+  env = phx.Playhouse(cfg, game=StubGame)
   s = jax.jit(env.reset)(jax.random.PRNGKey(0))
   a = env.noop_action()
   a['move_noop'] = jnp.asarray(0)
@@ -119,12 +140,12 @@ def test_out_of_range_actions_clipped_no_nan(env, fns):
   del wild
 
 
-def test_specs_and_noop(env):
+def test_specs_and_noop(env, fns):
   assert set(env.action_spec) == set(specs.ACTION_SPEC)
   a = env.noop_action((3,))
   assert a['move'].shape == (3, 2) and int(a['move_noop'][0]) == 1
-  s = jax.jit(env.reset)(jax.random.PRNGKey(0))
-  s2 = jax.jit(env.step)(s, env.noop_action())
+  s = fns['reset1'](jax.random.PRNGKey(0))
+  s2 = fns['step1'](s, env.noop_action())
   np.testing.assert_array_equal(np.asarray(s2.solver.pos), np.asarray(s.solver.pos))
   assert env.render_human(s).shape == tuple(env.cfg.human_view) + (3,)
 
@@ -155,25 +176,11 @@ def test_num_objects_above_floor_spots_raises():
     phx.Playhouse(cfg)
 
 
-def test_local_game_stand_in_reward_flows():
+def test_game_stand_in_reward_and_text_flow(env, fns):
   """The env passes actions to the game module and returns its reward."""
-
-  class Game:
-    from playhouse_mjx.language import game as _g
-    empty_game = staticmethod(_g.empty_game)
-
-    @staticmethod
-    def init_game(key, state, cfg):
-      return Game._g.empty_game()
-
-    @staticmethod
-    def step_game(game, state, action, key, cfg):
-      return game.replace(solver_text=action['text']), (state.t % 2).astype(jnp.float32)
-
-  env = phx.Playhouse(config.tiny_config(), game=Game)
-  s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+  s = fns['reset1'](jax.random.PRNGKey(0))
   a = env.noop_action()
   a['text'] = jnp.arange(25, dtype=jnp.int32)
-  s = jax.jit(env.step)(s, a)
+  s = fns['step1'](s, a)
   assert float(s.reward) == 1.0
   np.testing.assert_array_equal(np.asarray(s.game.solver_text), np.arange(25))

@@ -134,3 +134,17 @@ def test_agent_policy_speaks_on_first_step_and_carries_state():
   want = np.asarray(st.game.answer) == prompts.answer_id('yes', 1)
   assert (won == want).all() and (won == np.asarray(st.game.success)).all()
   assert 0 < won.sum() < 8
+
+
+def test_ensure_drum_swaps_one_object_and_keeps_its_support():
+  from playhouse_mjx.language import names
+  st = fake_state.fake_state(4, n_obj=6)
+  assert not (np.asarray(st.objects.category) == names.DRUM).any()
+  out = probes.ensure_drum(None, st)
+  cat = np.asarray(out.objects.category)
+  assert (cat == names.DRUM).sum() == 1
+  o = int(np.argmax(cat == names.DRUM))
+  bottom = lambda s: float(s.objects.pos[o, 2] - s.objects.half[o, 2])
+  assert abs(bottom(out) - bottom(st)) < 1e-6
+  again = probes.ensure_drum(None, out)
+  assert (np.asarray(again.objects.category) == cat).all()

@@ -150,6 +150,8 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   goal = jnp.where(fetching, o_stand, jnp.where(carrying, drop_stand, look_stand))
   goal = jnp.where(carrying & (mode == K.LIFT), pos, goal)
   front = jnp.where(fetching, o_front, jnp.where(carrying, drop_front, ref_front))
+  # Never stand inside the setter (its body blocks the view ray): step sideways along the front.
+  goal = _avoid_setter(state, goal, front, task.ref_kind == T.SETTER)
   aim = jnp.where(fetching, o_aim, jnp.where(carrying, drop, ref_look))
 
   # ---- navigation -------------------------------------------------------------------------
@@ -162,7 +164,8 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   appr_ok = same_room & ~G.segment_hits_boxes(pos, approach, fc, fh, fm, inflate)
   centre = G.room_centres(house)[room_now]
   at_centre = jnp.linalg.norm(centre - pos) < 0.4
-  wp = jnp.where(blocked, jnp.where(appr_ok, approach, jnp.where(at_centre, wp, centre)), wp)
+  centre_ok = ~at_centre & ~G.segment_hits_boxes(centre, goal, fc, fh, fm, inflate)
+  wp = jnp.where(blocked, jnp.where(appr_ok, approach, jnp.where(centre_ok, centre, wp)), wp)
   dist_goal = jnp.linalg.norm(goal - pos)
   arrived = dist_goal < 0.2
   mx, my = C.move_values(pos, sv.yaw, sv.vel, wp, max_speed, dt)
@@ -191,7 +194,7 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   e_yaw = jnp.abs(C.wrap_angle(want_yaw - sv.yaw))
   e_pitch = jnp.abs(jnp.clip(want_pitch, -max_pitch, max_pitch) - sv.pitch)
   origin, direction = physics.view_ray(sv, cfg)
-  t_hit, kind, idx = physics.cast_ray(house, objs, origin, direction)
+  t_hit, kind, idx = physics.cast_ray(house, objs, origin, direction, state.setter, cfg)
   on_target = (kind == 2) & (idx == task.obj) & (t_hit <= reach - 0.05)
   can_grab = fetching & on_target & (held < 0)
   press = can_grab & ~sv.grab_prev
@@ -201,8 +204,10 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   give_up = blocked_view & (es.stuck >= 36)
   held_pos = objs.pos[jnp.maximum(held, 0)]
   err_xy = jnp.linalg.norm(held_pos[:2] - drop[:2])
-  near_drop = jnp.linalg.norm(drop_stand - pos) < 0.35
-  at_drop = (carrying & ~holds_up & near_drop & (err_xy < _drop_tol(task))
+  near_drop = jnp.linalg.norm(goal - pos) < 0.35  # goal = drop stand (moved off the setter)
+  held_top = held_pos[2] + physics.object_world_half(objs)[jnp.maximum(held, 0), 2]
+  under_ok = (task.rel != T.UNDER) | (held_top < R.under_height(house, jnp.maximum(ref_furn, 0)) - 0.05)
+  at_drop = (carrying & ~holds_up & near_drop & (err_xy < _drop_tol(task, house, objs, ref_furn)) & under_ok
              & (jnp.abs(held_pos[2] - drop[2]) < 0.1) & (e_yaw < 0.1) & (e_pitch < 0.1))
   grab = jnp.where(holding_it & ~at_drop, 1, jnp.where(press, 1, 0))
   grab = jnp.where(wrong, 0, grab)
@@ -258,10 +263,18 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   return action, es
 
 
-def _drop_tol(task: K.Task) -> jax.Array:
-  """How close (xy) the held object must be to the drop point before letting go."""
+def _drop_tol(task: K.Task, house, objs, ref_furn) -> jax.Array:
+  """How close (xy) the held object must be to the drop point before letting go: loose for
+  "near", tight for on/under, and for "in" the slack between the object and the container's
+  inside (a big toy in a small box must come down centred or it lands on the walls)."""
   loose = (task.rel == T.NEAR) & (task.ref_kind != T.OBJECT)
-  return jnp.where(task.rel == T.NEAR_SETTER, 0.5, jnp.where(loose, 0.3, 0.08))
+  f = jnp.maximum(ref_furn, 0)
+  r = house.surf_rect[T.top_surface(house, f, True)]
+  foot = jnp.max(physics.object_world_half(objs)[jnp.clip(task.obj, 0, objs.pos.shape[0] - 1), :2])
+  slack = jnp.minimum(r[2] - r[0], r[3] - r[1]) / 2 - foot
+  tol_in = jnp.clip(slack * 0.6, 0.012, 0.08)
+  tight = jnp.where(task.rel == T.IN, tol_in, 0.08)
+  return jnp.where(task.rel == T.NEAR_SETTER, 0.5, jnp.where(loose, 0.3, tight))
 
 
 def _near_setter(state: State, dist: float) -> jax.Array:
@@ -270,6 +283,20 @@ def _near_setter(state: State, dist: float) -> jax.Array:
   n = jnp.linalg.norm(d)
   u = jnp.where(n > 1e-3, d / (n + 1e-6), jnp.array([1.0, 0.0]))
   return state.setter.pos + u * dist
+
+
+def _avoid_setter(state: State, goal: jax.Array, front: jax.Array, exempt: jax.Array,
+                  clear: float = 0.7) -> jax.Array:
+  """Move a stand point sideways (along the furniture front) out of the setter's body."""
+  d = goal - state.setter.pos
+  tangent = jnp.array([-front[1], front[0]])
+  side = jnp.where(jnp.dot(d, tangent) >= 0, 1.0, -1.0)
+  along = jnp.dot(d, tangent)
+  shifted = goal + tangent * side * (clear - jnp.abs(along))
+  room = G.room_of(state.house, goal)
+  shifted = G.clamp_to_room(state.house, room, shifted, 0.3)
+  too_close = (jnp.linalg.norm(d) < clear) & ~exempt
+  return jnp.where(too_close, shifted, goal)
 
 
 def _show_stand(state: State, radius: float) -> jax.Array:
@@ -299,9 +326,10 @@ def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, 
   top = top_of(house, ref_furn)
   on_pt = s_on + jnp.array([0.0, 0.0, 1.0]) * (half_z + 0.1)
   in_pt = up(s_in[:2], jnp.maximum(top, s_in[2]) + half_z + 0.1)
-  # Under: just inside the footprint's open side, so the view ray can pass below the top.
-  u_under = T.front_dir(house, f)
-  depth = jnp.abs(jnp.dot(u_under, house.furn_half[f, :2]))
+  # Under: just inside the footprint on a side the avatar can stand at (front first, then the
+  # other sides; chairs and tables are open underneath on every side), so the view ray can pass
+  # below the top.
+  u_under, depth = _under_side(house, f, radius)
   under_pt = up(house.furn_center[f, :2] + u_under * jnp.maximum(depth - 0.1, 0.0), half_z + 0.03)
   front_f, u_f = T.stand_and_front(house, ref_look, ref_furn, radius, 0.05, 0.45)
   near_f_pt = up(front_f, half_z + 0.1)
@@ -346,6 +374,26 @@ def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, 
   front = jnp.where(rel == T.UNDER, u_under, front)
   stand = jnp.where(rel == T.NEAR_SETTER, _near_setter(state, 1.2), stand)
   return drop, stand, front
+
+
+def _under_side(house, f, radius):
+  """(unit axis direction, half depth along it) of the side of furniture f to reach under from:
+  the first of (front, left, right, back) whose stand spot is free of furniture and in the room."""
+  u0 = T.front_dir(house, f)
+  dirs = jnp.stack([u0, jnp.array([-u0[1], u0[0]]), jnp.array([u0[1], -u0[0]]), -u0])
+  c, h = house.furn_center[f, :2], house.furn_half[f, :2]
+  depth = jnp.abs(dirs @ h)
+  spot = c[None, :] + dirs * (depth + 0.75)[:, None]
+  r = house.room_rect[jnp.maximum(house.furn_room[f], 0)]
+  m = radius + 0.05
+  in_room = ((spot[:, 0] > r[0] + m) & (spot[:, 0] < r[2] - m) & (spot[:, 1] > r[1] + m)
+             & (spot[:, 1] < r[3] - m))
+  lo = house.furn_center[None, :, :2] - house.furn_half[None, :, :2] - m
+  hi = house.furn_center[None, :, :2] + house.furn_half[None, :, :2] + m
+  inside = jnp.all((spot[:, None, :] > lo) & (spot[:, None, :] < hi), -1) & house.furn_mask[None]
+  ok = in_room & ~jnp.any(inside, -1)
+  k = jnp.where(jnp.any(ok), jnp.argmax(ok), 0)
+  return dirs[k], depth[k]
 
 
 def top_of(house, f):

@@ -1,4 +1,5 @@
-"""A tiny kinematic stand-in for the Playhouse, used only by the expert's unit tests.
+"""A tiny kinematic stand-in for the Playhouse, used only by the expert's unit tests
+(tests/test_expert_policy.py).
 
 Two rooms (x 0..5 and 5..10, y 0..5) joined by a door at (5, 2.5); a table against room 0's north
 wall, a box (container) against room 1's east wall, three objects. Motion follows the conventions

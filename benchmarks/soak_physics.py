@@ -1,0 +1,98 @@
+"""Physics soak: many houses, many random-action steps; counts everything physically wrong.
+
+    python benchmarks/soak_physics.py --houses 256 --steps 1000 --out benchmarks/results/soak_gpu.json
+    python benchmarks/soak_physics.py --houses 8 --steps 200 --out /tmp/soak_cpu.json   # CPU
+
+Counts (all must be 0): NaNs, objects below the floor, objects outside the house, objects inside
+walls/furniture, avatar escapes (see physics.violations), summed over houses and steps; plus how
+many grabs happened (random play must actually carry things around). Writes JSON to --out.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import playhouse_mjx as phx
+from playhouse_mjx import physics, specs
+
+
+def main():
+  p = argparse.ArgumentParser()
+  p.add_argument('--houses', type=int, default=8)
+  p.add_argument('--steps', type=int, default=200)
+  p.add_argument('--chunk', type=int, default=100, help='steps per jitted scan')
+  p.add_argument('--seed', type=int, default=0)
+  p.add_argument('--config', default='default', choices=['default', 'tiny'])
+  p.add_argument('--out', default='/tmp/soak_physics.json')
+  args = p.parse_args()
+  cfg = phx.default_config() if args.config == 'default' else phx.tiny_config()
+  cfg.render_every_step = False
+  env = phx.Playhouse(cfg)
+  n = args.houses
+  state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(args.seed), n))
+
+  def seek(s, target):
+    """Look/move bins that steer towards object `target` (so random play does grab things)."""
+    o, _ = physics.view_ray(s.solver, cfg)
+    d = s.objects.pos[target] - o
+    yaw_err = jnp.mod(jnp.arctan2(d[1], d[0]) - s.solver.yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
+    pitch_err = jnp.arctan2(d[2], jnp.linalg.norm(d[:2])) - s.solver.pitch
+    look = jnp.stack([specs.unit_to_bin(-yaw_err * 3, specs.LOOK_BINS),
+                      specs.unit_to_bin(pitch_err * 3, specs.LOOK_BINS)])
+    fwd = jnp.where(jnp.linalg.norm(d[:2]) > 1.0, 0.6, 0.0)
+    move = jnp.stack([specs.MOVE_STILL, specs.unit_to_bin(fwd, specs.MOVE_BINS)])
+    return look.astype(jnp.int32), move.astype(jnp.int32)
+
+  @jax.jit
+  def run(state, key):
+    def body(s, k):
+      ks = jax.random.split(k, 11)
+      a = {name: jax.random.randint(ks[i], (n,) + shape, 0, nv)
+           for i, (name, (shape, nv)) in enumerate(specs.ACTION_SPEC.items())}
+      # phases of 40 steps: seek an object and grab it (hold the button) / carry it around
+      # randomly / release it; plus 10% no-op steps.
+      phase = (s.t[0] // 40) % 3
+      target = (s.t[0] // 120 + jnp.arange(n)) % cfg.num_objects
+      look_s, move_s = jax.vmap(seek)(s, target)
+      seeking = (phase == 0) & ~(s.solver.held >= 0)
+      a['look'] = jnp.where(seeking[:, None], look_s, a['look'])
+      a['move'] = jnp.where(seeking[:, None], move_s, a['move'])
+      a['grab'] = jnp.where(phase == 2, 0, jnp.where(seeking, (jax.random.uniform(ks[10], (n,)) < 0.5), 1)).astype(jnp.int32)
+      a['move_noop'] = (jax.random.uniform(ks[9], (n,)) < 0.1).astype(jnp.int32)
+      s = jax.vmap(env.step)(s, a)
+      v = jax.vmap(lambda st: physics.violations(st, cfg))(s)
+      v = {k: jnp.sum(x) for k, x in v.items()}
+      v['grabs'] = jnp.sum(s.metrics['grabbed'])
+      v['releases'] = jnp.sum(s.metrics['released'])
+      return s, v
+    return jax.lax.scan(body, state, jax.random.split(key, args.chunk))
+
+  totals = {}
+  t0 = time.perf_counter()
+  done = 0
+  key = jax.random.PRNGKey(args.seed + 1)
+  while done < args.steps:
+    key, k = jax.random.split(key)
+    state, v = run(state, k)
+    for name, x in v.items():
+      totals[name] = totals.get(name, 0) + int(np.sum(np.asarray(x)))
+    done += args.chunk
+  dt = time.perf_counter() - t0
+  res = dict(houses=n, steps=done, config=args.config, seconds=dt,
+             device=jax.devices()[0].device_kind, **totals,
+             all_zero=all(totals[k] == 0 for k in
+                          ('nan', 'below_floor', 'outside_house', 'in_solid', 'avatar_escape')))
+  print(json.dumps(res))
+  os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+  with open(args.out, 'w') as f:
+    json.dump(res, f, indent=1)
+
+
+if __name__ == '__main__':
+  main()

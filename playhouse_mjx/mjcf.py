@@ -1,0 +1,96 @@
+"""Export one generated house to native MuJoCo (MJCF XML / MjModel).
+
+Used (1) by a test as an *independent* interpenetration check at reset — MuJoCo's own collision
+detection must find no contact deeper than a small tolerance — and (2) by people who want to look
+at a house in MuJoCo's viewer (`python -m mujoco.viewer --mjcf house.xml`).
+
+Floors and walls are static geoms of the world body; every furniture piece and every object is its
+own body with a free joint (so MuJoCo checks all pairs between them and against the walls). The
+export is plain numpy on one (unbatched) state: not for jit.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from playhouse_mjx import catalogue as cat
+
+_AXIS_QUAT = {0: (0.70710678, 0, 0.70710678, 0),  # local z -> x
+              1: (0.70710678, -0.70710678, 0, 0),  # local z -> y
+              2: (1, 0, 0, 0)}
+
+
+def _f(v):
+  return ' '.join(f'{float(x):.6g}' for x in np.ravel(v))
+
+
+def _rgba(rgb):
+  return _f(list(np.asarray(rgb)[:3]) + [1.0])
+
+
+def house_xml(house, objects, cfg=None) -> str:
+  """MJCF text for one house (House and Objects of a single key, numpy or jax arrays)."""
+  h = {k: np.asarray(v) for k, v in vars(house).items()}
+  o = {k: np.asarray(v) for k, v in vars(objects).items() if v is not None}
+  R = h['room_rect'].shape[0]
+  out = ['<mujoco model="playhouse">', '<option gravity="0 0 -9.81"/>',
+         '<asset><material name="m" rgba="1 1 1 1"/></asset>', '<worldbody>',
+         '<light pos="5 5 8" dir="0 0 -1"/>']
+  furn_geoms = {}
+  for b in np.nonzero(h['box_mask'])[0]:
+    c, hf, rgb, f = h['box_center'][b], h['box_half'][b], h['box_rgb'][b], int(h['box_furn'][b])
+    if f >= 0:
+      furn_geoms.setdefault(f, []).append((c, hf, rgb))
+      continue
+    kind = 'floor' if b < R else 'wall'
+    out.append(f'<geom name="{kind}{b}" type="box" pos="{_f(c)}" size="{_f(hf)}" '
+               f'rgba="{_rgba(rgb)}" material="m"/>')
+  for f, geoms in sorted(furn_geoms.items()):
+    fc = h['furn_center'][f]
+    name = cat.FURNITURE_NAMES[int(h['furn_kind'][f])]
+    out.append(f'<body name="furn{f}_{name}" pos="{_f(fc)}"><freejoint/>')
+    for j, (c, hf, rgb) in enumerate(geoms):
+      out.append(f'<geom name="furn{f}_part{j}" type="box" pos="{_f(c - fc)}" size="{_f(hf)}" '
+                 f'rgba="{_rgba(rgb)}"/>')
+    out.append('</body>')
+  for i in np.nonzero(o['mask'])[0]:
+    c = int(o['category'][i])
+    out.append(f'<body name="obj{i}_{cat.OBJECT_NAMES[c]}" pos="{_f(o["pos"][i])}" '
+               f'quat="{_f(o["quat"][i])}"><freejoint/>')
+    for k in np.nonzero(cat.OBJ_PRIM_MASK[c])[0]:
+      t, p, s = cat.OBJ_PRIM_TYPE[c, k], cat.OBJ_PRIM_POS[c, k], cat.OBJ_PRIM_SIZE[c, k]
+      q = _AXIS_QUAT[int(cat.OBJ_PRIM_AXIS[c, k])]
+      pc = cat.OBJ_PRIM_COLOUR[c, k]
+      rgb = cat.COLOUR_RGB[pc if pc >= 0 else int(o['colour'][i])]
+      if t == cat.SPHERE:
+        geom = f'type="sphere" size="{_f(s[:1])}"'
+      elif t == cat.BOX:
+        geom = f'type="box" size="{_f(s)}"'
+      elif t == cat.CAPSULE:
+        geom = f'type="capsule" size="{_f(s[:2])}" quat="{_f(q)}"'
+      else:
+        geom = f'type="cylinder" size="{_f(s[:2])}" quat="{_f(q)}"'
+      out.append(f'<geom name="obj{i}_p{k}" {geom} pos="{_f(p)}" rgba="{_rgba(rgb)}" mass="0.1"/>')
+    out.append('</body>')
+  out += ['</worldbody>', '</mujoco>']
+  return '\n'.join(out)
+
+
+def house_model(house, objects, cfg=None):
+  """A `mujoco.MjModel` of one house."""
+  import mujoco
+  return mujoco.MjModel.from_xml_string(house_xml(house, objects, cfg))
+
+
+def max_penetration(house, objects, cfg=None):
+  """Run mj_forward on the exported house; return (deepest penetration >= 0, name pair or None)."""
+  import mujoco
+  m = house_model(house, objects, cfg)
+  d = mujoco.MjData(m)
+  mujoco.mj_forward(m, d)
+  worst, pair = 0.0, None
+  for c in d.contact[:d.ncon]:
+    if -c.dist > worst:
+      worst = -float(c.dist)
+      pair = (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom1),
+              mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom2))
+  return worst, pair

@@ -4,7 +4,7 @@
 
 Loads the latest checkpoint of WORKDIR, runs `eval.episodes` episodes of each of `eval.probes`
 (vmapped batches of `eval.batch_size`) for the agent, the scripted expert and a random policy,
-writes WORKDIR/eval/{results.json,results.md,results.csv,probes.png} and GIFs of one agent and one
+writes WORKDIR/eval/results.json (all policies) and WORKDIR/eval/POLICY/results.{md,csv,png} and GIFs of one agent and one
 expert episode per probe (the first `eval.videos` probes) under WORKDIR/videos.
 """
 from __future__ import annotations
@@ -67,9 +67,10 @@ def run(cfg, workdir: str, baselines: bool = True) -> dict:
   results['info'] = {'step': step, 'params': int(mia_jax.count_parameters(cfg)),
                      'variant': cfg.variant, 'episodes': int(e.episodes),
                      'device': str(jax.devices()[0].device_kind)}
+  for name in policies:  # per-policy csv/md/png tables
+    ev.write_report(results[name], os.path.join(out, name), title=f'{name} ({cfg.variant}, step {step})')
   with open(os.path.join(out, 'results.json'), 'w') as f:
     json.dump(results, f, indent=2)
-  ev.write_report(results['agent'], out, title=f'agent {cfg.variant} step {step}')
   vids = []
   for probe in probes[:int(e.get('videos', 2))]:
     for name in ('agent', 'expert'):

@@ -141,6 +141,7 @@ def report_run(workdir: str) -> str:
         lines.append(f'| {k} | {last[k]:.4g} |')
     lines.append('')
     del keys
+  results = {k: v for k, v in results.items() if k in ('agent', 'expert', 'random')}
   if results:
     plot_probes(results, os.path.join(out, 'probes.png'))
     pols = [p for p in ('agent', 'expert', 'random') if p in results]

@@ -97,5 +97,6 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     # Baseline-sized, bf16, sized to train well within ~30 min on one H100.
     c.train.update(steps=3_000, batch_size=32, unroll=16, warmup=200, ckpt_every=1_000,
                    log_every=50, val_every=500)
-    c.data.update(env='tiny', episodes=2_000, val_episodes=50)
+    # Streamed from the expert on the device (issue 7): no disk, unlimited data.
+    c.data.update(source='stream', env='tiny', episodes=2_000, val_episodes=50)
   return c

@@ -15,7 +15,7 @@ import time
 from typing import Any
 
 import ml_collections
-from absl import flags, logging
+from absl import app, flags, logging
 from ml_collections import config_flags
 
 CONFIG_FILE = 'config.json'
@@ -30,6 +30,33 @@ def define_flags():
   flags.DEFINE_string('workdir', None, 'Directory of this run (data, checkpoints, results).')
   flags.DEFINE_bool('overwrite', False, 'Allow a different config to take over an existing workdir.')
   flags.mark_flag_as_required('workdir')
+
+
+def launch(run_fn, extra_flags=None):
+  """`python -m experiments.X` entry: define the flags, resolve the config, call run_fn(cfg, workdir, **kw).
+
+  `extra_flags` maps run_fn keyword names to flag names defined by the caller beforehand.
+  """
+  define_flags()
+
+  def main(argv):
+    del argv
+    f = flags.FLAGS
+    cfg = resolve_config(f.config, f.workdir, f.overwrite)
+    kw = {k: f[v].value for k, v in (extra_flags or {}).items()}
+    out = run_fn(cfg, f.workdir, **kw)
+    if isinstance(out, dict):
+      print({k: v for k, v in out.items() if k != 'metrics'})
+
+  def parse(argv):
+    try:
+      return flags.FLAGS(argv)
+    except Exception as e:  # noqa: BLE001  a bad --config key/value: say which, no traceback
+      msg = str(e.args[0] if isinstance(e, KeyError) and e.args else e)
+      msg = msg.replace('\\n', ' ').replace("\\'", "'").strip("'\" ")
+      raise SystemExit(f'error: bad command-line flag: {msg}\n(config fields are those of the file '
+                       'given to --config; other flags: --helpshort)') from None
+  app.run(main, flags_parser=parse)
 
 
 def _to_json(cfg: ml_collections.ConfigDict) -> str:

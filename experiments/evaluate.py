@@ -13,7 +13,7 @@ import json
 import os
 
 import jax
-from absl import app, flags
+
 
 from experiments import common
 from experiments.train import env_config
@@ -81,12 +81,5 @@ def run(cfg, workdir: str, baselines: bool = True) -> dict:
           'videos': len(vids)}
 
 
-def main(argv):
-  del argv
-  cfg = common.resolve_config(flags.FLAGS.config, flags.FLAGS.workdir, flags.FLAGS.overwrite)
-  print(run(cfg, flags.FLAGS.workdir))
-
-
 if __name__ == '__main__':
-  common.define_flags()
-  app.run(main)
+  common.launch(run)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import sys
 
-from absl import app, flags
+
 
 from experiments import common
 
@@ -42,12 +42,5 @@ def run(cfg, workdir: str) -> dict:
   return {'train': train_dir, 'val': val_dir, 'episodes': int(d.episodes)}
 
 
-def main(argv):
-  del argv
-  cfg = common.resolve_config(flags.FLAGS.config, flags.FLAGS.workdir, flags.FLAGS.overwrite)
-  print(run(cfg, flags.FLAGS.workdir))
-
-
 if __name__ == '__main__':
-  common.define_flags()
-  app.run(main)
+  common.launch(run)

@@ -54,10 +54,15 @@ def _series(rows, key):
   return xs, ys
 
 
+def _train_loss_keys(rows):
+  """Loss keys of the training rows: `loss/...` as the trainer logs them (or `train/loss...`)."""
+  return sorted({k for r in rows for k in r
+                 if (k.startswith('loss/') or k.startswith('train/')) and 'loss' in k})
+
+
 def plot_losses(rows: list[dict], path: str) -> list[str]:
-  """Train (and validation, where logged as `val/...`) curves of every loss, one panel each."""
-  keys = sorted({k for r in rows for k in r
-                 if k.startswith('train/') and ('loss' in k)})
+  """Train (and validation, logged as `val/<key>`) curves of every loss, one panel each."""
+  keys = _train_loss_keys(rows)
   if not keys:
     return []
   n = len(keys)
@@ -65,12 +70,12 @@ def plot_losses(rows: list[dict], path: str) -> list[str]:
   rws = math.ceil(n / cols)
   fig, axes = plt.subplots(rws, cols, figsize=(3.4 * cols, 2.6 * rws), squeeze=False)
   for ax, k in zip(axes.flat, keys):
+    name = k.removeprefix('train/')
     ax.plot(*_series(rows, k), label='train', lw=1)
-    vk = 'val/' + k[len('train/'):]
-    vx, vy = _series(rows, vk)
+    vx, vy = _series(rows, 'val/' + name)
     if vx:
       ax.plot(vx, vy, 'o-', label='validation', lw=1, ms=3)
-    ax.set_title(k[len('train/'):], fontsize=9)
+    ax.set_title(name, fontsize=9)
     ax.set_xlabel('step', fontsize=8)
     ax.tick_params(labelsize=7)
     ax.legend(fontsize=7)

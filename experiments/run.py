@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 
-from absl import app, flags
+
 
 from experiments import common, evaluate, generate, report, train
 
@@ -30,12 +30,5 @@ def run(cfg, workdir: str) -> str:
   return path
 
 
-def main(argv):
-  del argv
-  cfg = common.resolve_config(flags.FLAGS.config, flags.FLAGS.workdir, flags.FLAGS.overwrite)
-  run(cfg, flags.FLAGS.workdir)
-
-
 if __name__ == '__main__':
-  common.define_flags()
-  app.run(main)
+  common.launch(run)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 
 import jax
-from absl import app, flags
+from absl import flags
 
 from experiments import common
 from experiments.generate import data_dirs
@@ -78,14 +78,6 @@ def run(cfg, workdir: str, stop_at: int | None = None) -> dict:
   return summary
 
 
-def main(argv):
-  del argv
-  cfg = common.resolve_config(flags.FLAGS.config, flags.FLAGS.workdir, flags.FLAGS.overwrite)
-  s = run(cfg, flags.FLAGS.workdir, flags.FLAGS.stop_at)
-  print({k: v for k, v in s.items() if k != 'metrics'})
-
-
 if __name__ == '__main__':
-  common.define_flags()
   flags.DEFINE_integer('stop_at', None, 'Stop (and checkpoint) at this step.')
-  app.run(main)
+  common.launch(run, {'stop_at': 'stop_at'})

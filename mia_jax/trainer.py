@@ -12,6 +12,7 @@ import os
 import time
 
 import jax
+import jax.numpy as jnp
 import tqdm
 from jax.sharding import NamedSharding, PartitionSpec as P
 
@@ -89,6 +90,7 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
   bar = tqdm.tqdm(total=end, initial=start, disable=not progress, desc='train')
   batches = make_batches(start)
   pending, last_good, last, t0, s0 = [], start, {}, time.time(), start
+  acc, n_acc = None, 0
   summary = {'start_step': start, 'stopped': 'done'}
 
   def check(step):
@@ -109,6 +111,9 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
       batch = jax.device_put(batch, NamedSharding(mesh, P('data')))
       state, metrics = step_fn(state, batch)
       pending.append((step, metrics['finite']))
+      # Sum on the device (async); the log row is the mean over the log interval, not one batch.
+      acc = metrics if acc is None else jax.tree.map(jnp.add, acc, metrics)
+      n_acc += 1
       done = step + 1
       bar.update(1)
       is_log = done % t.log_every == 0 or done == end
@@ -117,7 +122,8 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
       if is_log or is_ckpt or is_val:
         check(done)
       if is_log:
-        last = _scalars(metrics)
+        last = {k: v / n_acc for k, v in _scalars(acc).items()}
+        acc, n_acc = None, 0
         el = time.time() - t0
         last['steps_per_s'] = (done - s0) / max(el, 1e-9)
         last['frames_per_s'] = last['steps_per_s'] * frames_per_step

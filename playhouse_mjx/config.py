@@ -82,7 +82,7 @@ def tiny_config() -> ml_collections.ConfigDict:
   c.num_objects = 6
   c.episode_steps = 600
   c.instr_timeout = 300
-  c.instr_per_episode = 2
+  c.instr_per_episode = 6  # instructions take seconds here; fewer would leave episodes mostly idle
   return c
 
 

@@ -1,0 +1,91 @@
+"""The launchers' plumbing: config files, workdir safety, flag errors, reports (no training here;
+the README's first command exercises the whole chain)."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from experiments import common, report
+from experiments.configs import mia, scaling, transfer
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_every_config_validates_and_bad_names_are_refused():
+  for v in mia.VARIANTS:
+    common.validate(mia.get_config(v))
+  common.validate(scaling.get_config('size_5m,frac_0.25'))
+  common.validate(transfer.get_config('clear_2h'))
+  for bad, fn in (('tinyy', mia.get_config), ('size_7m,frac_1', scaling.get_config),
+                  ('drum_3h', transfer.get_config)):
+    with pytest.raises(ValueError, match='valid|want|unknown'):
+      fn(bad)
+
+
+def test_bad_value_is_named():
+  c = mia.get_config('tiny')
+  c.data.fraction = 1.5
+  with pytest.raises(SystemExit, match='data.fraction'):
+    common.validate(c)
+
+
+def test_workdir_keeps_its_config_and_refuses_another(tmp_path):
+  w = str(tmp_path / 'run')
+  a = common.resolve_config(mia.get_config('tiny'), w)
+  assert common.resolve_config(None, w).train.steps == a.train.steps  # resume with --workdir alone
+  b = mia.get_config('tiny')
+  b.train.steps = 7
+  with pytest.raises(SystemExit, match='train.steps: 200 -> 7'):
+    common.resolve_config(b, w)
+  assert common.resolve_config(b, w, overwrite=True).train.steps == 7
+  with pytest.raises(SystemExit, match='holds no run'):
+    common.resolve_config(None, str(tmp_path / 'empty'))
+
+
+def test_misspelt_key_fails_before_any_work(tmp_path):
+  w = tmp_path / 'w'
+  p = subprocess.run([sys.executable, '-m', 'experiments.run', '--workdir', str(w), '--config',
+                      'experiments/configs/mia.py:tiny', '--config.train.stepz=3'],
+                     cwd=ROOT, capture_output=True, text=True, timeout=120)
+  assert p.returncode != 0
+  assert 'stepz' in p.stderr and 'Traceback' not in p.stderr
+  assert not w.exists()
+
+
+def test_stages_resume(tmp_path):
+  s = common.Stages(str(tmp_path))
+  s.mark('generate', seconds=1.0)
+  assert common.Stages(str(tmp_path)).is_done('generate')
+  assert not common.Stages(str(tmp_path)).is_done('train')
+
+
+def _fake_run(w, frac, success):
+  os.makedirs(os.path.join(w, 'eval'), exist_ok=True)
+  with open(os.path.join(w, 'metrics.jsonl'), 'w') as f:
+    for step in (10, 20, 30):
+      f.write(json.dumps({'step': step, 'loss/total': 3.0 / step, 'val/loss/total': 4.0 / step}) + '\n')
+    f.write('{"step": 40, "train/lo')  # a line cut by a crash is skipped
+  res = {pol: {p: {'success': s, 'ci95': [max(0, s - .1), min(1, s + .1)], 'n': 10}
+               for p in ('go', 'lift')} for pol, s in (('agent', success), ('expert', 1.0), ('random', 0.0))}
+  res['info'] = {'params': int(1e6 / frac)}
+  with open(os.path.join(w, 'eval', 'results.json'), 'w') as f:
+    json.dump(res, f)
+  with open(os.path.join(w, 'config.json'), 'w') as f:
+    json.dump({'data': {'fraction': frac}}, f)
+
+
+def test_report_and_compare(tmp_path):
+  runs = []
+  for i, frac in enumerate((0.25, 0.5, 1.0)):
+    w = str(tmp_path / f'r{i}')
+    _fake_run(w, frac, 0.2 * (i + 1))
+    runs.append(w)
+  md = open(report.report_run(runs[0])).read()
+  assert 'losses.png' in md and 'probes.png' in md
+  assert os.path.getsize(os.path.join(runs[0], 'report', 'losses.png')) > 1000
+  assert 'Agent / expert success averaged over probes: 0.200' in md
+  assert os.path.getsize(os.path.join(runs[0], 'report', 'probes.png')) > 1000
+  cmp_md = open(report.report_compare(runs, str(tmp_path / 'cmp'))).read()
+  assert cmp_md.count('| ') >= 3 and os.path.exists(tmp_path / 'cmp' / 'scaling.png')

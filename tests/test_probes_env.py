@@ -3,7 +3,6 @@
 Slow-marked: each compiles the env's reset and a rollout chunk on the CPU (about a minute or two
 of CPU each); the full counts are in benchmarks/bench_probes.py.
 """
-import importlib.util
 
 import jax
 import pytest
@@ -15,7 +14,6 @@ from playhouse_mjx import probes
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.skipif(importlib.util.find_spec('playhouse_mjx.env') is None, reason='no env yet')
 def test_random_policy_at_most_10_percent():
   res = ev.evaluate(ev.random_policy(), probes.PAPER_PROBES, episodes=12, batch_size=12,
                     env_config=config.tiny_config(), progress=False, key=jax.random.key(0))
@@ -23,7 +21,6 @@ def test_random_policy_at_most_10_percent():
     assert r['success'] <= 0.10, (name, r)
 
 
-@pytest.mark.skipif(importlib.util.find_spec('playhouse_mjx.expert') is None, reason='no expert yet')
 def test_expert_at_least_95_percent():
   # default house: on the tiny one the expert's position success was 11/12 and 13/16 in our runs
   # (misses of drops into containers), 97/100 on the default house (benchmarks/results).

@@ -14,6 +14,7 @@ from playhouse_mjx.language import relations as rel
 from playhouse_mjx.language import tokenizer as tk
 
 CFG = config.tiny_config()
+CFG.instr_per_episode = 2  # the chaining test below spends this budget
 P = prompts.PROMPT_ID
 _cond = jax.jit(judge.condition)
 ST = fake_state.fake_state(0, n_rooms=2, n_furn=6, n_obj=8)
@@ -163,7 +164,7 @@ def test_game_chains_success_gap_and_next_instruction():
     assert int(g.prompt) == -1 and (np.asarray(g.setter_text) == text).all()  # sticky
   g, _ = step(g, ST, NOOP, jax.random.key(7))
   assert int(g.prompt) >= 0 and int(g.n_instr) == 2 and not bool(g.success)
-  # episode budget spent (tiny: 2 instructions): a time-out ends it, nothing new comes
+  # episode budget spent (CFG: 2 instructions): a time-out ends it, nothing new comes
   g = g.replace(t_instr=jnp.int32(CFG.instr_timeout - 1), extra={**g.extra, 'timeout': jnp.int32(CFG.instr_timeout)})
   g, r = step(g, ST, NOOP, jax.random.key(8))
   assert int(g.prompt) == -1 and not bool(g.success) and float(r) == 0.0

@@ -133,6 +133,21 @@ def validate(cfg: ml_collections.ConfigDict):
   _check(int(e.episodes) >= 1, 'eval.episodes', e.episodes, 'an integer >= 1')
 
 
+def read_jsonl(path: str) -> list[dict]:
+  """Rows of a JSON-lines log; a last line cut by a crash is skipped, the rest kept."""
+  rows = []
+  if os.path.exists(path):
+    with open(path) as f:
+      for line in f:
+        line = line.strip()
+        if line:
+          try:
+            rows.append(json.loads(line))
+          except json.JSONDecodeError:
+            continue
+  return rows
+
+
 class Stages:
   """Which stages of a run are done (`stages.json`), so `run` resumes where it stopped."""
 

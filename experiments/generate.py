@@ -9,7 +9,6 @@ Data go to `data.dir` when set (share one set between runs, e.g. the scaling gri
 from __future__ import annotations
 
 import os
-import sys
 
 
 

@@ -20,20 +20,11 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
+from experiments.common import read_jsonl  # noqa: E402
+
 
 def read_metrics(workdir: str) -> list[dict]:
-  path = os.path.join(workdir, 'metrics.jsonl')
-  rows = []
-  if os.path.exists(path):
-    with open(path) as f:
-      for line in f:
-        line = line.strip()
-        if line:
-          try:
-            rows.append(json.loads(line))
-          except json.JSONDecodeError:  # a line cut by a crash: skip it, keep the rest
-            continue
-  return rows
+  return read_jsonl(os.path.join(workdir, 'metrics.jsonl'))
 
 
 def read_eval(workdir: str) -> dict:
@@ -137,7 +128,7 @@ def report_run(workdir: str) -> str:
       lines.append(f'| {k} | ' + ', '.join(f'{a}={b}' for a, b in v.items()) + ' |')
     lines.append('')
   if rows:
-    keys = plot_losses(rows, os.path.join(out, 'losses.png'))
+    plot_losses(rows, os.path.join(out, 'losses.png'))
     last = rows[-1]
     lines += ['## Training', '', f'{len(rows)} log rows; last step {last.get("step")}.', '',
               '![losses](losses.png)', '', '| metric | last |', '|---|---|']
@@ -145,7 +136,6 @@ def report_run(workdir: str) -> str:
       if isinstance(last[k], (int, float)):
         lines.append(f'| {k} | {last[k]:.4g} |')
     lines.append('')
-    del keys
   results = {k: v for k, v in results.items() if k in ('agent', 'expert', 'random')}
   if results:
     plot_probes(results, os.path.join(out, 'probes.png'))

@@ -126,16 +126,10 @@ def _stack(rows):
 
 
 def read_judgements(out_dir: str) -> list[dict]:
+  from experiments.common import read_jsonl  # pylint: disable=g-import-not-at-top
   rows = []
   for path in sorted(glob.glob(os.path.join(out_dir, '*', JUDGEMENTS))):
-    with open(path) as f:
-      for line in f:
-        line = line.strip()
-        if line:
-          try:
-            rows.append(json.loads(line))
-          except json.JSONDecodeError:
-            continue  # a line cut by a crash: skip it, keep the rest
+    rows += read_jsonl(path)
   return rows
 
 

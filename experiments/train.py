@@ -4,7 +4,8 @@
   python -m experiments.train --workdir runs/tiny          # resume a killed run
 
 Checkpoints go to WORKDIR/ckpt, metrics to WORKDIR/metrics.jsonl and TensorBoard WORKDIR/tb.
-`--stop_at N` trains up to step N only and checkpoints there (chained device calls).
+`--stop_at N` trains up to step N only and checkpoints there; `--time_limit S` stops and
+checkpoints after S seconds of wall time (chained device calls of fixed length: rerun to go on).
 """
 from __future__ import annotations
 
@@ -61,7 +62,7 @@ def _stream_batches(cfg, seed: int):
   return make
 
 
-def run(cfg, workdir: str, stop_at: int | None = None) -> dict:
+def run(cfg, workdir: str, stop_at: int | None = None, time_limit: float | None = None) -> dict:
   from mia_jax import trainer
   if cfg.data.source == 'disk':
     train_dir, val_dir = data_dirs(cfg, workdir)
@@ -73,11 +74,15 @@ def run(cfg, workdir: str, stop_at: int | None = None) -> dict:
     make_val = _disk_batches(cfg, val_dir, cfg.data.seed + 1)
   else:
     make = _stream_batches(cfg, cfg.data.seed)
-    make_val = None
-  _, summary = trainer.train(cfg, workdir, make, make_val, stop_at=stop_at)
+    # Validation: a second stream with its own seed, restarted at the same key every time, so each
+    # validation scores the same held-out episodes (never seen in training: the train seeds differ).
+    make_val = _stream_batches(cfg, cfg.data.seed + 1_000_003)
+  _, summary = trainer.train(cfg, workdir, make, make_val, stop_at=stop_at,
+                             time_limit_s=time_limit)
   return summary
 
 
 if __name__ == '__main__':
   flags.DEFINE_integer('stop_at', None, 'Stop (and checkpoint) at this step.')
-  common.launch(run, {'stop_at': 'stop_at'})
+  flags.DEFINE_float('time_limit', None, 'Stop (and checkpoint) after this many seconds.')
+  common.launch(run, {'stop_at': 'stop_at', 'time_limit': 'time_limit'})

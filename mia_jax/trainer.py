@@ -54,8 +54,11 @@ def _validate(eval_fn, params, make_val_batches, n, mesh):
 
 
 def train(config, workdir: str, make_batches, make_val_batches=None, devices=None,
-          stop_at: int | None = None, progress: bool = True):
+          stop_at: int | None = None, progress: bool = True, time_limit_s: float | None = None):
   """Train to config.train.steps (or stop early at `stop_at`, saving a checkpoint there).
+
+  `time_limit_s` stops (checkpoint, clean exit) at the first step after that many seconds of wall
+  time, so a chained run fits a fixed-length device call without losing work.
 
   Resumes from the latest checkpoint in `workdir/ckpt` if there is one. Logs to
   `workdir/metrics.jsonl` and TensorBoard `workdir/tb`. Returns (state, summary dict). Raises
@@ -90,6 +93,7 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
   bar = tqdm.tqdm(total=end, initial=start, disable=not progress, desc='train')
   batches = make_batches(start)
   pending, last_good, last, t0, s0 = [], start, {}, time.time(), start
+  wall0 = time.time()
   acc, n_acc = None, 0
   summary = {'start_step': start, 'stopped': 'done'}
 
@@ -107,6 +111,8 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
 
   try:
     for step in range(start, end):
+      if step >= end:
+        break
       batch = next(batches)
       batch = jax.device_put(batch, NamedSharding(mesh, P('data')))
       state, metrics = step_fn(state, batch)
@@ -116,6 +122,9 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
       n_acc += 1
       done = step + 1
       bar.update(1)
+      if time_limit_s is not None and done < end and time.time() - wall0 > time_limit_s:
+        end = done  # out of wall time: log, validate and checkpoint here, then stop
+        summary['stopped'] = f'time limit ({time_limit_s:.0f} s) at step {done}'
       is_log = done % t.log_every == 0 or done == end
       is_ckpt = done % t.ckpt_every == 0 or done == end
       is_val = eval_fn is not None and (done % t.val_every == 0 or done == end)

@@ -96,3 +96,17 @@ def test_carried_state_and_grad_accum():
   assert abs(loss(state, cont) - loss(zero, cont)) > 1e-4  # the carried state is used
   fresh = mia_jax.fake_batch(c, jax.random.key(2))  # is_first at t=0: state reset
   np.testing.assert_allclose(loss(state, fresh), loss(zero, fresh), rtol=1e-6)
+
+
+def test_time_limit_stops_with_a_checkpoint(tmp_path):
+  """A wall-clock limit ends the run early but cleanly: checkpointed, logged, resumable."""
+  c = tiny()
+  c.train.update(steps=50, ckpt_every=100, keep=2, log_every=100)
+  _, s = trainer.train(c, str(tmp_path), mia_jax.fake_batches(c, seed=1), progress=False,
+                       time_limit_s=0.0)
+  assert s['end_step'] == 1 and s['last_checkpoint'] == 1 and 'time limit' in s['stopped']
+  rows = [json.loads(l) for l in open(tmp_path / 'metrics.jsonl')]
+  assert [r['step'] for r in rows] == [1]
+  _, s2 = trainer.train(c, str(tmp_path), mia_jax.fake_batches(c, seed=1), progress=False,
+                        stop_at=3)
+  assert s2['start_step'] == 1 and s2['end_step'] == 3

@@ -99,4 +99,6 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
                    log_every=50, val_every=500)
     # Streamed from the expert on the device (issue 7): no disk, unlimited data.
     c.data.update(source='stream', env='tiny', episodes=2_000, val_episodes=50)
+    c.train.val_batches = 4
+    c.eval.update(episodes=128, batch_size=128)  # one vmapped batch per probe on the GPU
   return c

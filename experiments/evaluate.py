@@ -19,16 +19,30 @@ from experiments import common
 from experiments.train import env_config
 
 
-def load_params(cfg, workdir: str):
+def _checkpointer(cfg, workdir: str):
   from mia_jax.checkpoint import Checkpointer
-  from mia_jax.train_step import create_train_state
   ckpt = Checkpointer(os.path.join(workdir, 'ckpt'), 1, cfg.train.keep, use_async=False)
-  step = ckpt.latest_step()
-  if step is None:
+  if ckpt.latest_step() is None:
+    ckpt.close()
     raise SystemExit(f'error: no checkpoint in {workdir}/ckpt; train first '
                      f'(python -m experiments.train --workdir {workdir})')
+  return ckpt
+
+
+def checkpoint_steps(cfg, workdir: str) -> list[int]:
+  """The steps of the checkpoints kept in WORKDIR/ckpt, ascending."""
+  ckpt = _checkpointer(cfg, workdir)
+  steps = sorted(int(s) for s in ckpt.all_steps())
+  ckpt.close()
+  return steps
+
+
+def load_params(cfg, workdir: str, step: int | None = None):
+  """-> (params, step) of the checkpoint at `step` (default: the latest)."""
+  from mia_jax.train_step import create_train_state
+  ckpt = _checkpointer(cfg, workdir)
   template = create_train_state(cfg, jax.random.key(0))
-  state, meta = ckpt.restore(template)
+  state, meta = ckpt.restore(template, step)
   ckpt.close()
   return state.params, int(meta['step'])
 
@@ -45,7 +59,25 @@ def agent_policy(cfg, params):
   return ev.agent_policy(act_fn, params, init_carry)
 
 
-def run(cfg, workdir: str, baselines: bool = True) -> dict:
+def learning_curve(cfg, workdir: str, key, ecfg) -> list[dict]:
+  """Agent success per probe at every kept checkpoint: probe success against data seen."""
+  from playhouse_mjx import evaluate as ev
+  from playhouse_mjx import specs
+  e, rows = cfg.eval, []
+  frames_per_step = cfg.train.batch_size * cfg.train.unroll * specs.MACRO
+  for step in checkpoint_steps(cfg, workdir):
+    params, _ = load_params(cfg, workdir, step)
+    print(f'learning curve: agent at step {step}')
+    res = ev.evaluate(agent_policy(cfg, params), tuple(e.probes), e.episodes, key, e.batch_size,
+                      ecfg)
+    frames = step * frames_per_step
+    rows.append({'step': step, 'frames': frames, 'hours': frames / specs.STEP_HZ / 3600,
+                 'mean': sum(r['success'] for r in res.values()) / len(res),
+                 'probes': {p: r['success'] for p, r in res.items()}})
+  return rows
+
+
+def run(cfg, workdir: str, baselines: bool = True, curve: bool = False) -> dict:
   import mia_jax
   from playhouse_mjx import evaluate as ev
   from experiments import videos
@@ -71,6 +103,9 @@ def run(cfg, workdir: str, baselines: bool = True) -> dict:
     ev.write_report(results[name], os.path.join(out, name), title=f'{name} ({cfg.variant}, step {step})')
   with open(os.path.join(out, 'results.json'), 'w') as f:
     json.dump(results, f, indent=2)
+  if curve:  # after the main results, so a slow curve never costs them
+    with open(os.path.join(out, 'curve.json'), 'w') as f:
+      json.dump(learning_curve(cfg, workdir, key, ecfg), f, indent=2)
   vids = []
   for probe in probes[:int(e.get('videos', 2))]:
     for name in ('agent', 'expert'):
@@ -82,4 +117,8 @@ def run(cfg, workdir: str, baselines: bool = True) -> dict:
 
 
 if __name__ == '__main__':
-  common.launch(run)
+  from absl import flags
+  flags.DEFINE_bool('curve', False, 'Also score the agent at every kept checkpoint '
+                    '(WORKDIR/eval/curve.json: probe success against frames seen).')
+  flags.DEFINE_bool('baselines', True, 'Also score the expert and a random policy.')
+  common.launch(run, {'curve': 'curve', 'baselines': 'baselines'})

@@ -73,10 +73,10 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
     raise ValueError(f'train.batch_size={t.batch_size} must be divisible by the {n_dev} devices')
   state = create_train_state(config, jax.random.key(t.seed))
   ckpt = Checkpointer(os.path.join(workdir, 'ckpt'), t.ckpt_every, t.keep, t.async_ckpt)
-  start = 0
+  start, wall_before = 0, 0.0
   if ckpt.latest_step() is not None:
     state, meta = ckpt.restore(state)
-    start = int(meta['step'])
+    start, wall_before = int(meta['step']), float(meta.get('wall_s', 0.0))
   step_fn = _cached(config, mesh, 'train', lambda: parallel.shard_map_step(
       make_train_step(config, 'data'), mesh, state, donate=True))
   eval_fn = None
@@ -137,6 +137,9 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
         last['steps_per_s'] = (done - s0) / max(el, 1e-9)
         last['frames_per_s'] = last['steps_per_s'] * frames_per_step
         t0, s0 = time.time(), done
+        # Cumulative over resumed runs (from the checkpoint): wall time and data seen so far.
+        last['wall_s'] = wall_before + time.time() - wall0
+        last['frames'] = done * frames_per_step
       if is_val:
         last.update(_validate(eval_fn, state.params, make_val_batches, t.val_batches, mesh))
       if is_log or is_val:
@@ -146,7 +149,8 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
         log.flush()
         bar.set_postfix(loss=f"{last.get('loss/total', math.nan):.3f}")
       if is_ckpt:
-        ckpt.maybe_save(done, state, {'data_step': done}, force=(done == end))
+        ckpt.maybe_save(done, state, {'data_step': done, 'wall_s': wall_before + time.time() - wall0},
+                        force=(done == end))
   except NonFiniteLoss as e:
     summary['stopped'] = str(e)
     bar.close(); writer.close(); log.close(); ckpt.close()
@@ -156,5 +160,6 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
   log.close()
   ckpt.close()
   summary.update({'end_step': end, 'last_checkpoint': ckpt.latest_step(), 'metrics': last,
+                  'wall_s': wall_before + time.time() - wall0,
                   'devices': n_dev})
   return state, summary

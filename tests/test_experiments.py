@@ -89,3 +89,40 @@ def test_report_and_compare(tmp_path):
   assert os.path.getsize(os.path.join(runs[0], 'report', 'probes.png')) > 1000
   cmp_md = open(report.report_compare(runs, str(tmp_path / 'cmp'))).read()
   assert cmp_md.count('| ') >= 3 and os.path.exists(tmp_path / 'cmp' / 'scaling.png')
+
+
+def test_publish_run_and_ablation(tmp_path):
+  """publish turns evaluated workdirs into a committable folder with the numbers the issue asks."""
+  from experiments import publish
+  runs = {}
+  for name, s in (('baseline', 0.6), ('no_cr', 0.45), ('flat', 0.3)):
+    w = str(tmp_path / name)
+    _fake_run(w, 1.0, s)
+    cfg = {'variant': name, 'train': {'batch_size': 32, 'unroll': 16},
+           'data': {'source': 'stream', 'env': 'tiny'}}
+    json.dump(cfg, open(os.path.join(w, 'config.json'), 'w'))
+    res = json.load(open(os.path.join(w, 'eval', 'results.json')))
+    res['info'].update(step=100, device='FakeGPU', episodes=10)
+    json.dump(res, open(os.path.join(w, 'eval', 'results.json'), 'w'))
+    runs[name] = w
+  with open(os.path.join(runs['baseline'], 'metrics.jsonl'), 'a') as f:
+    f.write('\n' + json.dumps({'step': 100, 'loss/total': 0.1, 'wall_s': 120.0}) + '\n')
+  json.dump([{'step': s, 'frames': s * 4096, 'hours': s * 4096 / 54000, 'mean': s / 200,
+              'probes': {'go': s / 100, 'lift': 0.0}} for s in (50, 100)],
+            open(os.path.join(runs['baseline'], 'eval', 'curve.json'), 'w'))
+  out = tmp_path / 'results'
+  publish.main(['--workdir', runs['baseline'], '--name', 'b', '--root', str(out)])
+  s = json.load(open(out / 'b' / 'summary.json'))
+  # 100 steps x 32 x 16 x 8 frames; 15 Hz -> hours
+  assert s['frames'] == 100 * 32 * 16 * 8 and abs(s['hours_of_play'] - s['frames'] / 54000) < 1e-9
+  assert s['device'] == 'FakeGPU' and s['train_wall_s'] == 120.0
+  assert abs(s['agent_over_expert'] - 0.6) < 1e-9 and s['probes_above_random'] == 2
+  md = open(out / 'b' / 'README.md').read()
+  assert '0.600' in md and 'curve.png' in md and (out / 'b' / 'curve.png').stat().st_size > 1000
+  publish.main(['--ablation', *(f'{k}={w}' for k, w in runs.items()), '--name', 'abl',
+                '--root', str(out)])
+  table = {r['variant']: r for r in json.load(open(out / 'abl' / 'ablations.json'))}
+  assert abs(table['flat']['drop'] - 0.3) < 1e-9 and abs(table['no_cr']['drop'] - 0.15) < 1e-9
+  assert (out / 'abl' / 'ablations.png').stat().st_size > 1000
+  with pytest.raises(SystemExit, match='baseline'):
+    publish.publish_ablation({'flat': runs['flat']}, str(out / 'x'))

@@ -1,0 +1,220 @@
+"""Copy a finished run (or a set of ablation runs) into `experiments/results/NAME/`, for committing.
+
+  python -m experiments.publish --workdir runs/gpu --name gpu_baseline
+  python -m experiments.publish --ablation baseline=runs/gpu no_cr=runs/gpu_no_cr \
+      flat=runs/gpu_flat --name gpu_ablations
+
+One run: `summary.json` (device, variant, parameters, steps, frames and hours of play seen,
+training wall time, probe success of agent / expert / random), `README.md` with the table, the
+loss curves, the probe bar chart, the learning curve if `evaluate --curve` wrote one, the config,
+the metrics and up to three GIFs. Several runs: a table and a chart of each variant's mean probe
+success and its drop against the baseline (the paper's Figure 3B). Everything small enough to
+commit; checkpoints are never copied.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import sys
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+
+from experiments import report  # noqa: E402
+
+STEP_HZ, MACRO = 15, 8  # playhouse_mjx.specs; repeated here so publishing needs no JAX import
+POLICIES = ('agent', 'expert', 'random')
+
+
+def _load(path, default=None):
+  if not os.path.exists(path):
+    return default
+  with open(path) as f:
+    return json.load(f)
+
+
+def summarize(workdir: str) -> dict:
+  """What a reader needs to know about one run, from its files (config, metrics, eval)."""
+  cfg = _load(os.path.join(workdir, 'config.json'), {})
+  rows = report.read_metrics(workdir)
+  res = report.read_eval(workdir)
+  if not res:
+    raise SystemExit(f'error: {workdir}/eval/results.json not found; run '
+                     f'`python -m experiments.evaluate --workdir {workdir}` first')
+  info = res.get('info', {})
+  t = cfg.get('train', {})
+  step = int(info.get('step', rows[-1]['step'] if rows else 0))
+  frames = step * int(t.get('batch_size', 0)) * int(t.get('unroll', 0)) * MACRO
+  walls = [r['wall_s'] for r in rows if 'wall_s' in r and r.get('step', 0) <= step]
+  out = {'workdir': os.path.abspath(workdir), 'variant': cfg.get('variant'),
+         'device': info.get('device'), 'params': info.get('params'), 'step': step,
+         'frames': frames, 'observations': frames // MACRO,
+         'hours_of_play': frames / STEP_HZ / 3600, 'train_wall_s': walls[-1] if walls else None,
+         'data_source': cfg.get('data', {}).get('source'), 'env': cfg.get('data', {}).get('env'),
+         'eval_episodes': info.get('episodes'), 'probes': {}}
+  for pol in POLICIES:
+    if pol in res:
+      out['probes'][pol] = res[pol]
+      out[f'mean_{pol}'] = sum(r['success'] for r in res[pol].values()) / len(res[pol])
+  if 'mean_agent' in out and out.get('mean_expert'):
+    out['agent_over_expert'] = out['mean_agent'] / out['mean_expert']
+  if 'agent' in res and 'random' in res:
+    out['probes_above_random'] = sum(
+        res['agent'][p]['ci95'][0] > res['random'][p]['success'] for p in res['agent'])
+  return out
+
+
+def plot_curve(curve: list[dict], path: str, expert: dict | None = None):
+  """Probe success of the agent at each checkpoint against hours of play seen."""
+  fig, ax = plt.subplots(figsize=(5.5, 3.2))
+  xs = [c['hours'] for c in curve]
+  for probe in curve[0]['probes']:
+    ax.plot(xs, [c['probes'][probe] for c in curve], 'o-', lw=1, ms=3, label=probe)
+  ax.plot(xs, [c['mean'] for c in curve], 'k-', lw=2.5, label='mean')
+  if expert:
+    ax.axhline(sum(r['success'] for r in expert.values()) / len(expert), color='grey', ls='--',
+               label='expert mean')
+  ax.set_xlabel('hours of play seen')
+  ax.set_ylabel('success rate')
+  ax.set_ylim(0, 1.05)
+  ax.legend(fontsize=7, ncol=2)
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+
+
+def _fmt(r):
+  return f"{r['success']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
+
+
+def publish_run(workdir: str, out: str, command: str = '') -> dict:
+  os.makedirs(out, exist_ok=True)
+  s = summarize(workdir)
+  rows = report.read_metrics(workdir)
+  for name in ('config.json', 'metrics.jsonl'):
+    if os.path.exists(os.path.join(workdir, name)):
+      shutil.copy(os.path.join(workdir, name), os.path.join(out, name))
+  shutil.copy(os.path.join(workdir, 'eval', 'results.json'), os.path.join(out, 'eval.json'))
+  figs = []
+  if rows and report.plot_losses(rows, os.path.join(out, 'losses.png')):
+    figs.append(('Training and validation losses', 'losses.png'))
+  report.plot_probes({p: s['probes'][p] for p in s['probes']}, os.path.join(out, 'probes.png'))
+  figs.insert(0, ('Probe success, 95% Wilson intervals', 'probes.png'))
+  curve = _load(os.path.join(workdir, 'eval', 'curve.json'))
+  if curve:
+    shutil.copy(os.path.join(workdir, 'eval', 'curve.json'), os.path.join(out, 'curve.json'))
+    plot_curve(curve, os.path.join(out, 'curve.png'), s['probes'].get('expert'))
+    figs.append(('Learning curve: agent success against hours of play seen', 'curve.png'))
+  gifs = []
+  vids = os.path.join(workdir, 'videos')
+  if os.path.isdir(vids):
+    os.makedirs(os.path.join(out, 'videos'), exist_ok=True)
+    for g in sorted(f for f in os.listdir(vids) if f.endswith('.gif'))[:3]:
+      shutil.copy(os.path.join(vids, g), os.path.join(out, 'videos', g))
+      gifs.append(g)
+  with open(os.path.join(out, 'summary.json'), 'w') as f:
+    json.dump(s, f, indent=2)
+  wall = s['train_wall_s']
+  lines = [f"# {s['variant']} on {s['device']}", '',
+           f"- parameters: {s['params']:,}" if s['params'] else '- parameters: ?',
+           f"- data: {s['data_source']} (env `{s['env']}`)",
+           f"- training: {s['step']:,} steps, {s['frames']:,} frames "
+           f"({s['observations']:,} observations), {s['hours_of_play']:.1f} hours of play seen, "
+           + (f'{wall / 60:.1f} min of training wall time' if wall else 'wall time not logged'),
+           f"- evaluation: {s['eval_episodes']} episodes per probe"]
+  if command:
+    lines.append(f'- reproduce: `{command}`')
+  lines += ['', '| probe | ' + ' | '.join(p for p in POLICIES if p in s['probes']) + ' |',
+            '|---' * (1 + len(s['probes'])) + '|']
+  probes = list(s['probes'].get('agent', next(iter(s['probes'].values()))))
+  for probe in probes:
+    lines.append(f'| {probe} | ' + ' | '.join(_fmt(s['probes'][p][probe])
+                                              for p in POLICIES if p in s['probes']) + ' |')
+  lines.append('| **mean** | ' + ' | '.join(f"{s[f'mean_{p}']:.3f}" for p in POLICIES
+                                            if p in s['probes']) + ' |')
+  if 'agent_over_expert' in s:
+    lines += ['', f"Agent / expert, averaged over probes: **{s['agent_over_expert']:.3f}** "
+              f"(target 0.75). Probes where the agent's lower 95% bound is above the random "
+              f"policy: {s.get('probes_above_random', '?')} / {len(probes)}."]
+  for title, fig in figs:
+    lines += ['', f'## {title}', '', f'![{title}]({fig})']
+  if gifs:
+    lines += ['', '## Videos', ''] + [f'![{g}](videos/{g})' for g in gifs]
+  with open(os.path.join(out, 'README.md'), 'w') as f:
+    f.write('\n'.join(lines) + '\n')
+  return s
+
+
+def publish_ablation(runs: dict[str, str], out: str, command: str = '') -> list[dict]:
+  """Figure 3B: mean probe success of each variant and its drop against `baseline`."""
+  if 'baseline' not in runs:
+    raise SystemExit('error: --ablation needs a baseline=DIR entry to compare against')
+  os.makedirs(out, exist_ok=True)
+  sums = {k: summarize(w) for k, w in runs.items()}
+  base = sums['baseline']['mean_agent']
+  table = []
+  for k, s in sums.items():
+    table.append({'variant': k, 'step': s['step'], 'hours_of_play': s['hours_of_play'],
+                  'mean_agent': s['mean_agent'], 'drop': base - s['mean_agent'],
+                  'relative_drop': (base - s['mean_agent']) / base if base > 0 else math.nan,
+                  'probes': {p: r['success'] for p, r in s['probes']['agent'].items()}})
+  with open(os.path.join(out, 'ablations.json'), 'w') as f:
+    json.dump(table, f, indent=2)
+  others = [r for r in table if r['variant'] != 'baseline']
+  fig, ax = plt.subplots(figsize=(1.5 + 1.0 * max(len(others), 1), 3.0))
+  ax.bar([r['variant'] for r in others], [r['drop'] for r in others], color='#cc5544')
+  ax.axhline(0, color='k', lw=0.8)
+  ax.set_ylabel('drop in mean probe success\nagainst the baseline')
+  fig.tight_layout()
+  fig.savefig(os.path.join(out, 'ablations.png'), dpi=110)
+  plt.close(fig)
+  probes = list(table[0]['probes'])
+  lines = ['# Ablations (Figure 3B)', '', f'Baseline mean probe success: {base:.3f}.', '',
+           '| variant | steps | hours of play | ' + ' | '.join(probes) +
+           ' | mean | drop vs baseline |', '|---' * (len(probes) + 5) + '|']
+  for r in table:
+    lines.append(f"| {r['variant']} | {r['step']:,} | {r['hours_of_play']:.1f} | " +
+                 ' | '.join(f"{r['probes'][p]:.2f}" for p in probes) +
+                 f" | {r['mean_agent']:.3f} | {r['drop']:+.3f} |")
+  if command:
+    lines += ['', f'Reproduce: `{command}`']
+  lines += ['', '![ablations](ablations.png)']
+  with open(os.path.join(out, 'README.md'), 'w') as f:
+    f.write('\n'.join(lines) + '\n')
+  return table
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+  p.add_argument('--workdir', help='one evaluated run to publish')
+  p.add_argument('--ablation', nargs='+', metavar='VARIANT=DIR',
+                 help='evaluated runs to compare; one must be baseline=DIR')
+  p.add_argument('--name', required=True, help='folder name under --root')
+  p.add_argument('--root', default='experiments/results')
+  p.add_argument('--command', default='', help='the command that reproduces it (for the README)')
+  a = p.parse_args(argv)
+  out = os.path.join(a.root, a.name)
+  if a.ablation:
+    runs = {}
+    for item in a.ablation:
+      if '=' not in item:
+        p.error(f'--ablation entries are VARIANT=DIR, got {item!r}')
+      k, w = item.split('=', 1)
+      runs[k] = w
+    publish_ablation(runs, out, a.command)
+  elif a.workdir:
+    if not os.path.isdir(a.workdir):
+      p.error(f'--workdir {a.workdir} does not exist')
+    publish_run(a.workdir, out, a.command)
+  else:
+    p.error('give --workdir DIR or --ablation baseline=DIR VARIANT=DIR ...')
+  print(os.path.join(out, 'README.md'))
+
+
+if __name__ == '__main__':
+  sys.exit(main())

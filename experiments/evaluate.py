@@ -59,21 +59,31 @@ def agent_policy(cfg, params):
   return ev.agent_policy(act_fn, params, init_carry)
 
 
-def learning_curve(cfg, workdir: str, key, ecfg) -> list[dict]:
-  """Agent success per probe at every kept checkpoint: probe success against data seen."""
+def learning_curve(cfg, workdir: str, key, ecfg, known: dict | None = None,
+                   path: str | None = None) -> list[dict]:
+  """Agent success per probe at every kept checkpoint: probe success against data seen.
+
+  `known` maps steps already scored (the main evaluation) to their results, to skip them;
+  `path` gets the rows so far after each checkpoint (a killed run keeps what it scored).
+  """
   from playhouse_mjx import evaluate as ev
   from playhouse_mjx import specs
   e, rows = cfg.eval, []
   frames_per_step = cfg.train.batch_size * cfg.train.unroll * specs.MACRO
   for step in checkpoint_steps(cfg, workdir):
-    params, _ = load_params(cfg, workdir, step)
-    print(f'learning curve: agent at step {step}')
-    res = ev.evaluate(agent_policy(cfg, params), tuple(e.probes), e.episodes, key, e.batch_size,
-                      ecfg)
+    res = (known or {}).get(step)
+    if res is None:
+      params, _ = load_params(cfg, workdir, step)
+      print(f'learning curve: agent at step {step}')
+      res = ev.evaluate(agent_policy(cfg, params), tuple(e.probes), e.episodes, key,
+                        e.batch_size, ecfg)
     frames = step * frames_per_step
     rows.append({'step': step, 'frames': frames, 'hours': frames / specs.STEP_HZ / 3600,
                  'mean': sum(r['success'] for r in res.values()) / len(res),
                  'probes': {p: r['success'] for p, r in res.items()}})
+    if path:
+      with open(path, 'w') as f:
+        json.dump(rows, f, indent=2)
   return rows
 
 
@@ -103,15 +113,15 @@ def run(cfg, workdir: str, baselines: bool = True, curve: bool = False) -> dict:
     ev.write_report(results[name], os.path.join(out, name), title=f'{name} ({cfg.variant}, step {step})')
   with open(os.path.join(out, 'results.json'), 'w') as f:
     json.dump(results, f, indent=2)
-  if curve:  # after the main results, so a slow curve never costs them
-    with open(os.path.join(out, 'curve.json'), 'w') as f:
-      json.dump(learning_curve(cfg, workdir, key, ecfg), f, indent=2)
   vids = []
   for probe in probes[:int(e.get('videos', 2))]:
     for name in ('agent', 'expert'):
       if name in policies:
         vids.append(videos.record_probe(policies[name], probe, ecfg,
                                         os.path.join(workdir, 'videos', f'{name}_{probe}.gif')))
+  if curve:  # last, so a slow curve never costs the main results or the videos
+    learning_curve(cfg, workdir, key, ecfg, {step: results['agent']},
+                   os.path.join(out, 'curve.json'))
   return {'step': step, 'mean_agent': sum(r['success'] for r in results['agent'].values()) / len(probes),
           'videos': len(vids)}
 

@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import ml_collections
 
-VARIANTS = ('baseline', 'no_vision', 'no_language', 'no_cr', 'flat', 'low_res', 'size_5m',
-            'size_16m', 'size_56m', 'size_121m', 'tiny', 'gpu')
+ABLATIONS = ('no_vision', 'no_language', 'no_cr', 'flat')
+VARIANTS = ('baseline', *ABLATIONS, 'low_res', 'size_5m', 'size_16m', 'size_56m', 'size_121m',
+            'tiny', 'gpu', *(f'gpu_{a}' for a in ABLATIONS))
 
 
 def _model():
@@ -66,7 +67,11 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
   c = _base()
   c.variant = arg
   m = c.model
-  if arg == 'no_vision':
+  if arg.startswith('gpu_'):  # an ablation under the one-GPU budget of `gpu` (Figure 3B)
+    ablation = get_config(arg[len('gpu_'):])
+    c.model = ablation.model
+    _gpu(c)
+  elif arg == 'no_vision':
     m.use_vision = False
   elif arg == 'no_language':
     m.use_language = False
@@ -94,11 +99,14 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.data.update(env='tiny', episodes=16, val_episodes=4)
     c.eval.update(episodes=4, batch_size=4)
   elif arg == 'gpu':
-    # Baseline-sized, bf16, sized to train well within ~30 min on one H100.
-    c.train.update(steps=3_000, batch_size=32, unroll=16, warmup=200, ckpt_every=1_000,
-                   log_every=50, val_every=500)
-    # Streamed from the expert on the device (issue 7): no disk, unlimited data.
-    c.data.update(source='stream', env='tiny', episodes=2_000, val_episodes=50)
-    c.train.val_batches = 4
-    c.eval.update(episodes=128, batch_size=128)  # one vmapped batch per probe on the GPU
+    _gpu(c)
   return c
+
+
+def _gpu(c):
+  """Baseline-sized, bf16, streamed from the expert on the device (issue 7): one GPU, chained
+  <=10-minute calls (`scripts/gpu_issue7.sh`); `steps` is an upper bound, calls stop on time."""
+  c.train.update(steps=3_000, batch_size=32, unroll=16, warmup=200, ckpt_every=500, keep=4,
+                 log_every=50, val_every=500, val_batches=4)
+  c.data.update(source='stream', env='tiny', episodes=2_000, val_episodes=50)
+  c.eval.update(episodes=128, batch_size=128)  # one vmapped batch per probe on the GPU

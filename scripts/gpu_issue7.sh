@@ -19,7 +19,7 @@ case "$1" in
       --out "$OUT/bench/soak.json" > "$OUT/bench/soak.log" 2>&1
     tail -n 3 "$OUT"/bench/*.jsonl "$OUT"/bench/*.log "$OUT/bench/soak.json" ;;
   train)
-    run=$1; run=$2; variant=$3; secs=$4
+    run=$2; variant=$3; secs=$4
     timeout $((secs + 150)) python3 -m experiments.train --config "experiments/configs/mia.py:$variant" \
       --workdir "runs/$run" --time_limit "$secs" > "$OUT/train_$run.log" 2>&1
     echo "train rc=$?"; tail -c 1200 "$OUT/train_$run.log"
@@ -31,6 +31,6 @@ case "$1" in
       > "$OUT/eval_$run.log" 2>&1
     echo "eval rc=$?"; tail -c 1500 "$OUT/eval_$run.log"
     python3 -m experiments.publish --workdir "runs/$run" --name "$name" --root "$OUT" \
-      --command "bash scripts/gpu_issue7.sh train $run gpu 1200 && bash scripts/gpu_issue7.sh eval $run $name" ;;
+      --command "bash scripts/gpu_issue7.sh train $run VARIANT SECONDS (one or more calls of one lease), then bash scripts/gpu_issue7.sh eval $run $name" ;;
   *) echo "usage: $0 bench | train RUN VARIANT SECONDS | eval RUN NAME"; exit 2 ;;
 esac

@@ -19,7 +19,6 @@ import tempfile
 import time
 
 import jax
-import numpy as np
 
 HZ = 15.0
 

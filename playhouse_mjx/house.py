@@ -266,7 +266,6 @@ def generate(key: jax.Array, cfg):
   R, F = cfg.max_rooms, cfg.max_furniture
   L = cfg.room_size
   g = geometry(cfg)
-  a = g['a']
   k_room, k_type, k_furn, k_obj, k_av, k_yaw = jax.random.split(key, 6)
   n, s, cell_valid, cell_room, door, door_off, slot_cell = _rooms(k_room, cfg)
   room_mask = jnp.arange(R) < n

@@ -30,7 +30,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from playhouse_mjx import specs
 from playhouse_mjx import types
 from playhouse_mjx.language import prompts
 from playhouse_mjx.language import relations as rel

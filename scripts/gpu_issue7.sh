@@ -2,7 +2,8 @@
 # One device call of the issue-7 chain (run from the repo root on the GPU machine; carry .whl):
 #   bash scripts/gpu_issue7.sh bench               # GPU benchmarks of issues 3, 5, 6 -> $OUT/bench
 #   bash scripts/gpu_issue7.sh train RUN VARIANT S # train mia.py:VARIANT in runs/RUN for S seconds
-#   bash scripts/gpu_issue7.sh eval RUN NAME       # probes (+ learning curve), publish -> $OUT/NAME
+#   bash scripts/gpu_issue7.sh eval RUN NAME [S]   # probes (+ learning curve), publish -> $OUT/NAME
+#   bash scripts/gpu_issue7.sh traineval RUN VARIANT S NAME S2  # both, in one call
 # Calls of one lease share runs/ (git-ignored, kept between calls), so `train` resumes there.
 source scripts/device_setup.sh || exit 1
 nvidia-smi --query-gpu=name --format=csv,noheader > "$OUT/gpu.txt"
@@ -25,12 +26,15 @@ case "$1" in
     echo "train rc=$?"; tail -c 1200 "$OUT/train_$run.log"
     mkdir -p "$OUT/$run"; cp "runs/$run"/{metrics.jsonl,config.json} "$OUT/$run/" 2>/dev/null
     ls "runs/$run/ckpt" ;;
+  traineval)  # both in one call: RUN VARIANT TRAIN_SECONDS NAME EVAL_SECONDS
+    bash "$0" train "$2" "$3" "$4"; bash "$0" eval "$2" "$5" "${6:-540}" ;;
   eval)
     run=$2; name=$3
-    timeout 540 python3 -m experiments.evaluate --workdir "runs/$run" --curve \
+    timeout "${4:-540}" python3 -m experiments.evaluate --workdir "runs/$run" --curve \
       > "$OUT/eval_$run.log" 2>&1
     echo "eval rc=$?"; tail -c 1500 "$OUT/eval_$run.log"
     python3 -m experiments.publish --workdir "runs/$run" --name "$name" --root "$OUT" \
       --command "bash scripts/gpu_issue7.sh train $run VARIANT SECONDS (one or more calls of one lease), then bash scripts/gpu_issue7.sh eval $run $name" ;;
-  *) echo "usage: $0 bench | train RUN VARIANT SECONDS | eval RUN NAME"; exit 2 ;;
+  *) echo "usage: $0 bench | train RUN VARIANT SECONDS | eval RUN NAME [SECONDS] | traineval ..."
+     exit 2 ;;
 esac

@@ -4,11 +4,19 @@ Prints one JSON line per (measure, batch size) with the device name. Works on CP
     python benchmarks/bench_env.py --batch-sizes 64,256 --steps 20
     python benchmarks/bench_env.py --batch-sizes 1024,4096,16384 --steps 100   # on a GPU
 --device-agnostic only uses jax.default_backend() and never asks for a specific platform.
+--render-baseline REV also times `playhouse_mjx/render.py` as it was at git revision REV, in the
+same run and on the same states (interleaved repeats, so load on a shared machine hits both alike),
+and reports how many pixels the two renderers disagree on:
+    python benchmarks/bench_env.py --batch-sizes 64,256 --render-baseline 8540301  # pre-rewrite
 """
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import os
+import subprocess
+import tempfile
 import time
 
 import jax
@@ -26,6 +34,38 @@ def _actions(key, n):
   return a
 
 
+def _render_at(rev):
+  """`render` of playhouse_mjx/render.py at git revision rev, loaded as a separate module."""
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  src = subprocess.run(['git', 'show', f'{rev}:playhouse_mjx/render.py'], cwd=root, check=True,
+                       capture_output=True, text=True).stdout
+  with tempfile.NamedTemporaryFile('w', suffix='.py', delete=False) as f:
+    f.write(src)
+  spec = importlib.util.spec_from_file_location(f'render_at_{rev}', f.name)
+  module = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(module)
+  os.unlink(f.name)
+  return module.render
+
+
+def _time_renders(renders, state, n, frames, repeats):
+  """frames/s of each jitted render (`repeats` rounds, interleaved), first-call s and images."""
+  images, first = {}, {}
+  for k, r in renders.items():
+    t0 = time.perf_counter()
+    images[k] = jax.block_until_ready(r(state))
+    first[k] = time.perf_counter() - t0
+  fps = {k: [] for k in renders}
+  for _ in range(repeats):
+    for k, r in renders.items():
+      t0 = time.perf_counter()
+      for _ in range(frames):
+        rgb = r(state)
+      jax.block_until_ready(rgb)
+      fps[k].append(n * frames / (time.perf_counter() - t0))
+  return fps, first, images
+
+
 def main():
   p = argparse.ArgumentParser()
   p.add_argument('--batch-sizes', default='64,256')
@@ -35,6 +75,9 @@ def main():
   p.add_argument('--device-agnostic', action='store_true',
                  help='run on whatever jax.default_backend() is (CPU or GPU)')
   p.add_argument('--skip-render', action='store_true')
+  p.add_argument('--repeats', type=int, default=3, help='timed render rounds (best and median)')
+  p.add_argument('--render-baseline', default='',
+                 help='git revision whose render.py is timed alongside the current one')
   args = p.parse_args()
   cfg = phx.default_config() if args.config == 'default' else phx.tiny_config()
   cfg.render_every_step = False
@@ -42,6 +85,7 @@ def main():
   dev = jax.devices()[0]
   info = dict(device=dev.device_kind, platform=dev.platform, backend=jax.default_backend(),
               config=args.config, jax=jax.__version__)
+  base = _render_at(args.render_baseline) if args.render_baseline else None
   for n in [int(x) for x in args.batch_sizes.split(',')]:
     keys = jax.random.split(jax.random.PRNGKey(0), n)
     t0 = time.perf_counter()
@@ -66,15 +110,21 @@ def main():
                           reset_first_call_s=t_reset, **info)), flush=True)
     if args.skip_render:
       continue
-    render = jax.jit(jax.vmap(env.render))
-    jax.block_until_ready(render(state))
-    t0 = time.perf_counter()
-    for _ in range(args.frames):
-      rgb = render(state)
-    jax.block_until_ready(rgb)
-    dt = time.perf_counter() - t0
-    print(json.dumps(dict(measure='frames_per_s', batch=n, value=n * args.frames / dt,
-                          frames=args.frames, seconds=dt, **info)), flush=True)
+    renders = {'current': jax.jit(jax.vmap(env.render))}
+    if base is not None:
+      renders[args.render_baseline] = jax.jit(jax.vmap(lambda s: base(s, cfg)))
+    fps, first, images = _time_renders(renders, state, n, args.frames, args.repeats)
+    for k, v in fps.items():
+      extra = {}
+      if k != 'current':
+        diff = jnp.max(jnp.abs(images[k].astype(jnp.int32) - images['current'].astype(jnp.int32)),
+                       -1)
+        extra = dict(pixels_differing=float(jnp.mean(diff > 0)),
+                     pixels_differing_gt8=float(jnp.mean(diff > 8)))
+      print(json.dumps(dict(measure='frames_per_s', batch=n, renderer=k, value=max(v),
+                            median=sorted(v)[len(v) // 2], all=[round(x, 1) for x in v],
+                            frames=args.frames, first_call_s=first[k], **extra, **info)),
+            flush=True)
 
 
 if __name__ == '__main__':

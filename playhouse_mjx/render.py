@@ -12,6 +12,20 @@ Speed: every ray is tested against a fixed, small set chosen once per frame: the
 bounding volumes intersect the view frustum (4 side planes). Shading is computed once per pixel
 for the nearest hit only: lambert from a fixed light + a head-light term + ambient, then a mild
 distance fog.
+
+How it runs fast on XLA CPU (the layout matters more than the arithmetic):
+- Ray quantities are separate [N] arrays (x, y, z), never [N, 3] or [K, 3, N] temporaries.
+- Every thing a ray can hit in a frame has an id (floor, ceiling, boxes, primitives, avatars).
+  The nearest hit and its id travel as one int32 key (`_key`), so "nearest so far" is one
+  integer min per test.
+- The tests run in a `lax.scan` over groups of primitives with each group's tests unrolled: each
+  group is one fused, vectorized loop over rays. (A reduction over a primitive axis does not
+  vectorize, and without the loop XLA would fuse the tests into, and repeat them in, every
+  consumer of the result.)
+- Shading gathers one row of a per-frame hit table (`_rows`) per pixel and finds the normal and
+  colour with one formula for all kinds; per-pixel work is arranged so that XLA does it once per
+  pixel, not once per colour channel (see `_shade`).
+Measured with benchmarks/bench_env.py (--render-baseline compares against an older version).
 """
 from __future__ import annotations
 
@@ -25,11 +39,18 @@ from playhouse_mjx import specs
 from playhouse_mjx import types
 
 BIG = ph.BIG
+EPS = ph.EPS
 LIGHT = np.array([0.45, 0.30, 0.84], np.float32) / np.linalg.norm([0.45, 0.30, 0.84])
 CEILING_RGB = np.array([0.93, 0.93, 0.90], np.float32)
 FOG_RGB = np.array([0.75, 0.76, 0.80], np.float32)
 SKY_RGB = np.array([0.55, 0.70, 0.90], np.float32)
 DEFAULT_WALL_RGB = np.array([0.80, 0.80, 0.80], np.float32)
+# Shapes of hit-table rows (how the normal is found) and colour modes (where the colour comes from).
+K_SPHERE, K_BOX, K_CYLINDER, K_CAPSULE, K_PLANE = range(5)
+M_FIXED, M_WALL, M_FLOOR = range(3)
+# Hit-table columns, in order: centre (3), shape-to-world rotation (9, row-major), 1/half extents
+# (3, boxes), half length (1, capsules and cylinders), shape (1), colour mode (1), rgb (3).
+_COLS = ('centre', 'rot', 'inv_size', 'h', 'kind', 'mode', 'rgb')
 
 
 def camera_basis(yaw, pitch):
@@ -41,15 +62,15 @@ def camera_basis(yaw, pitch):
 
 
 def camera_rays(yaw, pitch, h, w, fov_y):
-  """Unit ray directions [h*w, 3] of a pinhole camera (row-major, top row first)."""
+  """Unit ray directions [3, h*w] of a pinhole camera (pixels row-major, top row first)."""
   f, left, up = camera_basis(yaw, pitch)
   ty = np.tan(fov_y / 2)
   tx = ty * w / h
-  u = (np.arange(w) + 0.5) / w * 2 - 1
-  v = 1 - (np.arange(h) + 0.5) / h * 2
-  uu, vv = np.meshgrid(u * tx, v * ty)
-  d = f[None] - jnp.asarray(uu.reshape(-1, 1)) * left[None] + jnp.asarray(vv.reshape(-1, 1)) * up[None]
-  return d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+  u = ((np.arange(w) + 0.5) / w * 2 - 1) * tx
+  v = (1 - (np.arange(h) + 0.5) / h * 2) * ty
+  uu, vv = (jnp.asarray(a.reshape(1, -1), jnp.float32) for a in np.meshgrid(u, v))
+  d = f[:, None] - uu * left[:, None] + vv * up[:, None]
+  return d / jnp.sqrt(_dot(d, d))
 
 
 def _frustum_planes(yaw, pitch, h, w, fov_y):
@@ -61,18 +82,9 @@ def _frustum_planes(yaw, pitch, h, w, fov_y):
   return ns / jnp.linalg.norm(ns, axis=-1, keepdims=True)
 
 
-def _room_at(xy, house):
-  """Room slot containing xy [..., 2], -1 if none."""
-  r = house.room_rect
-  ins = ((xy[..., None, 0] >= r[:, 0]) & (xy[..., None, 0] < r[:, 2]) &
-         (xy[..., None, 1] >= r[:, 1]) & (xy[..., None, 1] < r[:, 3]) & house.room_mask)
-  return jnp.where(jnp.any(ins, -1), jnp.argmax(ins, -1), -1)
-
-
-def _room_colour(xy, house, table, default):
-  room = _room_at(xy, house)
-  rgb = jnp.asarray(table)[house.room_type[jnp.maximum(room, 0)]]
-  return jnp.where((room >= 0)[..., None], rgb, jnp.asarray(default))
+def _dot(a, b):
+  """Dot product over the leading axis (length 3) of arrays or sequences, broadcasting the rest."""
+  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def _select_boxes(house, eye, planes, k):
@@ -101,28 +113,92 @@ def _select_objects(objects, eye, planes, k):
   return idx, score > -BIG / 2
 
 
-def _prim_normal_local(p, ptype, size):
-  r, h = size[..., 0:1], size[..., 1:2]
-  n_sph = p
-  q = p / jnp.maximum(size, 1e-6)
-  ax = jnp.argmax(jnp.abs(q), -1)
-  n_box = jax.nn.one_hot(ax, 3) * jnp.sign(jnp.take_along_axis(q, ax[..., None], -1))
-  cap = jnp.abs(p[..., 2:3]) >= h - 1e-4
-  n_cyl = jnp.where(cap, jnp.concatenate([0 * p[..., :2], jnp.sign(p[..., 2:3])], -1),
-                    jnp.concatenate([p[..., :2], 0 * p[..., 2:3]], -1))
-  n_cap = p - jnp.concatenate([0 * p[..., :2], jnp.clip(p[..., 2:3], -h, h)], -1)
-  t = ptype[..., None]
-  n = jnp.where(t == cat.SPHERE, n_sph, jnp.where(t == cat.BOX, n_box,
-                                                  jnp.where(t == cat.CYLINDER, n_cyl, n_cap)))
-  return n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-6)
+# --- ray tests (d: 3 arrays [N]; per-primitive constants: scalars) ---------------------------
+def _slab(lo, hi, inv, ok=True):
+  """Entry distance of rays into a box (slab test), BIG where missed: lo, hi (3 values) corners
+  relative to the ray origin, inv (3 arrays) reciprocal ray directions."""
+  tn = tf = None
+  for j in range(3):
+    a, b = lo[j] * inv[j], hi[j] * inv[j]
+    n_, f_ = jnp.minimum(a, b), jnp.maximum(a, b)
+    tn = n_ if tn is None else jnp.maximum(tn, n_)
+    tf = f_ if tf is None else jnp.minimum(tf, f_)
+  return jnp.where((tn <= tf) & (tn > EPS) & ok, tn, BIG)
 
 
-def _object_pools(objects, obj_idx, obj_ok, eye, pools=None):
-  """Per-frame pools of the chosen objects' spheres, boxes and cylinders (nearest objects first).
+def _sphere(o, c, d, ok=True):
+  """Entry distance of rays d from o (3 values, relative to the centre) into a sphere with
+  c = |o|^2 - r^2; BIG where missed."""
+  b = _dot(o, d)
+  disc = b * b - c
+  t = -b - jnp.sqrt(jnp.maximum(disc, 0.0))
+  return jnp.where((disc >= 0) & (t > EPS) & ok, t, BIG)
 
-  pools = (Ms, Mb, Mc) caps the primitives tested per type (default: all of the chosen objects').
-  Each pool carries its frame constants (ray origin in the primitive's frame) so the per-ray
-  work is one small matrix-vector product and the test itself.
+
+def _cylinder(o, d, r, h, flat, ok=True):
+  """Entry distance into a z-axis cylinder (flat caps) or capsule (round caps) of radius r and
+  half length h; o (3 values) and d (3 arrays) in the shape's frame; BIG where missed."""
+  a = d[0] * d[0] + d[1] * d[1]
+  b = o[0] * d[0] + o[1] * d[1]
+  c = o[0] * o[0] + o[1] * o[1] - r * r
+  disc = b * b - a * c
+  ts = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.maximum(a, 1e-12)
+  zs = o[2] + ts * d[2]
+  t = jnp.where((disc >= 0) & (a > 1e-12) & (ts > EPS) & (jnp.abs(zs) <= h), ts, BIG)
+  if flat:
+    dz = ph._safe(d[2])
+    tc = (-jnp.sign(dz) * h - o[2]) / dz
+    px, py = o[0] + tc * d[0], o[1] + tc * d[1]
+    t = jnp.minimum(t, jnp.where((tc > EPS) & (px * px + py * py <= r * r), tc, BIG))
+  else:
+    for s in (1.0, -1.0):
+      oc = (o[0], o[1], o[2] + s * h)
+      t = jnp.minimum(t, _sphere(oc, _dot(oc, oc) - r * r, d))
+  return jnp.where(ok, t, BIG)
+
+
+def _key_bits(n):
+  return max(1, int(np.ceil(np.log2(max(n, 2)))))
+
+
+def _key(t, idx, bits):
+  """A hit distance t >= 0 and its id as one int32 whose integer order is that of t.
+
+  Non-negative floats order like their bit patterns, so the id replaces the low `bits` mantissa
+  bits: an integer min then keeps the nearest hit and its id (distances lose < 2**(bits-23) of
+  their value; ties go to the lowest id). Unpack with `_unpack_key`.
+  """
+  mask = (1 << bits) - 1
+  return (jax.lax.bitcast_convert_type(t, jnp.int32) & ~mask) | idx
+
+
+def _unpack_key(key, bits):
+  mask = (1 << bits) - 1
+  return jax.lax.bitcast_convert_type(key & ~mask, jnp.float32), key & mask
+
+
+# --- the per-frame scene ---------------------------------------------------------------------
+def _rows(m, centre=0.0, rot=np.eye(3, dtype=np.float32), inv_size=0.0, h=0.0, kind=K_SPHERE,
+          mode=M_FIXED, rgb=0.0):
+  """m hit-table rows [m, 21]; each field is given per row ([m, ...]) or once for all rows."""
+  fields = dict(centre=centre, rot=rot, inv_size=inv_size, h=h, kind=kind, mode=mode, rgb=rgb)
+  shapes = dict(centre=(3,), rot=(3, 3), inv_size=(3,), h=(), kind=(), mode=(), rgb=(3,))
+  return jnp.concatenate([
+      jnp.broadcast_to(jnp.asarray(fields[f], jnp.float32), (m,) + shapes[f]).reshape(m, -1)
+      for f in _COLS], -1)
+
+
+def _pad(x, m):
+  """Pads axis 0 to length m (padding is never hit: its `ok` is False)."""
+  return jnp.pad(x, [(0, m - x.shape[0])] + [(0, 0)] * (x.ndim - 1))
+
+
+def _object_pools(objects, obj_idx, obj_ok, eye, caps, multiple):
+  """Pools of the chosen objects' spheres, boxes and cylinders (nearest objects first).
+
+  caps = (Ms, Mb, Mc) primitives per type; each pool is padded to a multiple of `multiple`.
+  Returns per-type test constants as [F, M] arrays (the eye moved into each primitive's frame:
+  'o' [3, M]; world-to-primitive rotation 'rt' [3, 3, M]) and the pools' hit-table rows.
   """
   k = obj_idx.shape[0]
   c = objects.category[obj_idx]
@@ -130,161 +206,198 @@ def _object_pools(objects, obj_idx, obj_ok, eye, pools=None):
   rot = ph.quat_to_mat(objects.quat[obj_idx])  # [K, 3, 3]
   rgb_tab = jnp.asarray(cat.COLOUR_RGB)
   own = rgb_tab[objects.colour[obj_idx]]
-  ms, mb, mc = pools or (k * cat.MAX_SPH, k * cat.MAX_BOXP, k * cat.MAX_CYL)
 
   def take(tab, n_per, m):
     loc = jnp.asarray(tab['pos'])[c]  # [K, n, 3]
     centre = (pos[:, None] + jnp.einsum('kij,knj->kni', rot, loc)).reshape(k * n_per, 3)
     col = jnp.asarray(tab['col'])[c]
-    rgb = jnp.where((col >= 0)[..., None], rgb_tab[jnp.maximum(col, 0)], own[:, None]).reshape(-1, 3)
+    rgb = jnp.where((col >= 0)[..., None], rgb_tab[jnp.maximum(col, 0)], own[:, None])
+    rgb = rgb.reshape(-1, 3)
     ok = (jnp.asarray(tab['mask'])[c] & obj_ok[:, None]).reshape(-1)
     m = min(m, k * n_per)
     _, sel = jax.lax.top_k(jnp.where(ok, -jnp.arange(k * n_per), -(10 ** 6)), m)
     extra = {kk: jnp.asarray(tab[kk])[c].reshape((k * n_per,) + tab[kk].shape[2:])[sel]
              for kk in tab if kk not in ('pos', 'col', 'mask')}
-    objr = jnp.repeat(rot, n_per, 0)[sel]
-    return dict(centre=centre[sel], rgb=rgb[sel], ok=ok[sel], objrot=objr, **extra)
+    out = dict(centre=centre[sel], rgb=rgb[sel], ok=ok[sel], rot=jnp.repeat(rot, n_per, 0)[sel],
+               **extra)
+    return {kk: _pad(v, -(-m // multiple) * multiple) for kk, v in out.items()}
 
-  sp = take(cat.RENDER_SPH, cat.MAX_SPH, ms)
-  sp['oc'] = eye[None] - sp['centre']
-  sp['c'] = jnp.sum(sp['oc'] ** 2, -1) - sp['r'] ** 2
-  bx = take(cat.RENDER_BOX, cat.MAX_BOXP, mb)
-  bx['rot'] = bx['objrot']
-  bx['ol'] = jnp.einsum('mji,mj->mi', bx['rot'], eye[None] - bx['centre'])
-  cy = take(cat.RENDER_CYL, cat.MAX_CYL, mc)
-  cy['rot'] = jnp.einsum('mij,mjl->mil', cy['objrot'], ph._PERM[cy['axis']])
-  cy['ol'] = jnp.einsum('mji,mj->mi', cy['rot'], eye[None] - cy['centre'])
-  return sp, bx, cy
+  sp = take(cat.RENDER_SPH, cat.MAX_SPH, caps[0])
+  bx = take(cat.RENDER_BOX, cat.MAX_BOXP, caps[1])
+  cy = take(cat.RENDER_CYL, cat.MAX_CYL, caps[2])
+  cy['rot'] = jnp.einsum('mij,mjl->mil', cy['rot'], ph._PERM[cy['axis']])
+  sp['o'] = (eye[None] - sp['centre']).T  # spheres: world frame
+  sp['c'] = jnp.sum(sp['o'] ** 2, 0) - sp['r'] ** 2
+  for p in (bx, cy):
+    p['o'] = jnp.einsum('mji,mj->im', p['rot'], eye[None] - p['centre'])
+    p['rt'] = jnp.transpose(p['rot'], (2, 1, 0))  # rt[i, j] = rot[j, i]
+  bx['lo'], bx['hi'] = -bx['half'].T - bx['o'], bx['half'].T - bx['o']
+  inv = lambda x: 1.0 / jnp.maximum(x, 1e-6)
+  rows = jnp.concatenate([
+      _rows(sp['ok'].shape[0], sp['centre'], sp['rot'], kind=K_SPHERE, rgb=sp['rgb']),
+      _rows(bx['ok'].shape[0], bx['centre'], bx['rot'], inv(bx['half']), kind=K_BOX,
+            rgb=bx['rgb']),
+      _rows(cy['ok'].shape[0], cy['centre'], cy['rot'], h=cy['h'], kind=K_CYLINDER,
+            rgb=cy['rgb'])], 0)
+  return sp, bx, cy, rows
 
 
-def _pool_normal_colour(sp, bx, cy, ip, p):
-  """World normal and colour [N, 3] at hit points p of pool primitive ip (concatenated index)."""
-  ns, nb = sp['ok'].shape[0], bx['ok'].shape[0]
-  i_s = jnp.clip(ip, 0, ns - 1)
-  i_b = jnp.clip(ip - ns, 0, nb - 1)
-  i_c = jnp.clip(ip - ns - nb, 0, cy['ok'].shape[0] - 1)
-  n_s = (p - sp['centre'][i_s]) / jnp.maximum(sp['r'][i_s], 1e-6)[:, None]
-  rb = bx['rot'][i_b]
-  pl = jnp.einsum('nji,nj->ni', rb, p - bx['centre'][i_b])
-  q = pl / jnp.maximum(bx['half'][i_b], 1e-6)
-  ax = jnp.argmax(jnp.abs(q), -1)
-  n_bl = jax.nn.one_hot(ax, 3) * jnp.sign(jnp.take_along_axis(q, ax[:, None], -1))
-  n_b = jnp.einsum('nij,nj->ni', rb, n_bl)
-  rc = cy['rot'][i_c]
-  pc = jnp.einsum('nji,nj->ni', rc, p - cy['centre'][i_c])
-  cap = jnp.abs(pc[:, 2]) >= cy['h'][i_c] - 1e-4
-  n_cl = jnp.where(cap[:, None], jnp.stack([0 * pc[:, 0], 0 * pc[:, 0], jnp.sign(pc[:, 2])], -1),
-                   pc.at[:, 2].set(0.0))
-  n_c = jnp.einsum('nij,nj->ni', rc, n_cl)
-  kind = jnp.where(ip < ns, 0, jnp.where(ip < ns + nb, 1, 2))[:, None]
-  n = jnp.where(kind == 0, n_s, jnp.where(kind == 1, n_b, n_c))
-  n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-6)
-  rgb = jnp.where(kind == 0, sp['rgb'][i_s], jnp.where(kind == 1, bx['rgb'][i_b], cy['rgb'][i_c]))
-  return n, rgb
+def _groups(n):
+  """Groups the tests of a frame run in: at least 2 (a one-trip loop would be inlined)."""
+  return max(2, -(-n // 24))
+
+
+def _split(x, g):
+  """[..., M] -> [g, ..., M / g] (M padded up to a multiple of g with zeros / False)."""
+  m = -(-x.shape[-1] // g) * g
+  x = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, m - x.shape[-1])])
+  return jnp.moveaxis(x.reshape(x.shape[:-1] + (g, m // g)), -2, 0)
+
+
+def _nearest(init, d, g, boxes, prims, bits):
+  """Key [N] (see `_key`) of the nearest hit along rays d, starting from the keys `init`.
+
+  boxes = (first id, lo [3, Kb], hi [3, Kb], ok [Kb]): world axis-aligned boxes, corners relative
+  to the eye. prims = (first id, spheres, boxes, cylinders) pools of `_object_pools` (sizes
+  multiples of g). The tests run in g groups (see the module docstring).
+  """
+  inv = tuple(1.0 / ph._safe(x) for x in d)
+  b0, lo, hi, bok = boxes
+  p0, sp, bx, cy = prims
+  counts = (lo.shape[1], sp['ok'].shape[0], bx['ok'].shape[0], cy['ok'].shape[0])
+  assert all(c % g == 0 for c in counts[1:]), counts
+  per = [-(-c // g) for c in counts]
+  first = (b0, p0, p0 + counts[1], p0 + counts[1] + counts[2])
+  xs = (jnp.arange(g), _split(lo, g), _split(hi, g), _split(bok, g),
+        _split(sp['o'], g), _split(sp['c'], g), _split(sp['ok'], g),
+        _split(bx['rt'], g), _split(bx['lo'], g), _split(bx['hi'], g), _split(bx['ok'], g),
+        _split(cy['rt'], g), _split(cy['o'], g), _split(cy['r'], g), _split(cy['h'], g),
+        _split(cy['ok'], g))
+
+  def local(rt, m):  # ray directions in primitive m's frame
+    return tuple(rt[i, 0, m] * d[0] + rt[i, 1, m] * d[1] + rt[i, 2, m] * d[2] for i in range(3))
+
+  def body(key, x):
+    gi, blo, bhi, bok, so, sc, sok, brt, bblo, bbhi, bbok, crt, co, cr, ch, cok = x
+    ids = [first[i] + gi * per[i] for i in range(4)]
+    for j in range(per[0]):
+      key = jnp.minimum(key, _key(_slab(blo[:, j], bhi[:, j], inv, bok[j]), ids[0] + j, bits))
+    for j in range(per[1]):
+      key = jnp.minimum(key, _key(_sphere(so[:, j], sc[j], d, sok[j]), ids[1] + j, bits))
+    for j in range(per[2]):
+      il = tuple(1.0 / ph._safe(v) for v in local(brt, j))
+      key = jnp.minimum(key, _key(_slab(bblo[:, j], bbhi[:, j], il, bbok[j]), ids[2] + j, bits))
+    for j in range(per[3]):
+      t = _cylinder(co[:, j], local(crt, j), cr[j], ch[j], True, cok[j])
+      key = jnp.minimum(key, _key(t, ids[3] + j, bits))
+    return key, None
+
+  return jax.lax.scan(body, init, xs)[0]
+
+
+def _room_index(x, y, house):
+  """Room slot containing each point (x, y) [N], R (one past the last) if none."""
+  r = house.room_rect
+  room = jnp.full(x.shape, r.shape[0], jnp.int32)
+  for i in reversed(range(r.shape[0])):  # the first room containing the point wins
+    ins = (x >= r[i, 0]) & (x < r[i, 2]) & (y >= r[i, 1]) & (y < r[i, 3]) & house.room_mask[i]
+    room = jnp.where(ins, i, room)
+  return room
+
+
+def _shade(row, p, d, tt, hit, house, cfg):
+  """Colours rgb f32[N, 3] in [0, 1] of hits at points p (3 arrays [N]); row [N, 21] = hit-table
+  rows of the hits."""
+  col = lambda j: row[:, j]
+  rot = [[col(3 + 3 * i + j) for j in range(3)] for i in range(3)]
+  inv_size, h, kind, mode = [col(12 + j) for j in range(3)], col(15), col(16), col(17)
+  rel = [p[j] - col(j) for j in range(3)]
+  pl = [rot[0][i] * rel[0] + rot[1][i] * rel[1] + rot[2][i] * rel[2] for i in range(3)]
+  q = [jnp.abs(pl[j]) * inv_size[j] for j in range(3)]
+  ax = jnp.where((q[0] >= q[1]) & (q[0] >= q[2]), 0, jnp.where(q[1] >= q[2], 1, 2))
+  cap = jnp.abs(pl[2]) >= h - 1e-4
+  n_box = [jnp.where(ax == i, jnp.sign(pl[i]), 0.0) for i in range(3)]
+  n_cyl = [jnp.where(cap, 0.0, pl[0]), jnp.where(cap, 0.0, pl[1]),
+           jnp.where(cap, jnp.sign(pl[2]), 0.0)]
+  n_capsule = pl[:2] + [pl[2] - jnp.clip(pl[2], -h, h)]
+  n_plane = [0.0, 0.0, 1.0]
+  nl = [jnp.select([kind == K_SPHERE, kind == K_BOX, kind == K_CYLINDER, kind == K_CAPSULE],
+                   [pl[i], n_box[i], n_cyl[i], n_capsule[i]], n_plane[i]) for i in range(3)]
+  n = [rot[i][0] * nl[0] + rot[i][1] * nl[1] + rot[i][2] * nl[2] for i in range(3)]
+  # light: ambient + lambert + head light, dimmed by fog. One expression ending in a division:
+  # XLA then computes it once per pixel, not once per colour channel.
+  length = jnp.maximum(jnp.sqrt(_dot(n, n)), 1e-6)
+  fog = 0.35 * jnp.clip(tt / cfg.fog_dist, 0.0, 1.0)
+  light = ((0.38 * length + 0.42 * jnp.maximum(_dot(n, LIGHT), 0.0)
+            + 0.25 * jnp.maximum(-_dot(n, d), 0.0)) * (1 - fog)) / length
+  # colour: the row's, or the room's (walls: the room on the side seen from, one step along the
+  # face normal, n_box: walls are world axis-aligned boxes; floor: checkered). Channels are the
+  # last axis from here on.
+  wall = mode == M_WALL
+  room = _room_index(p[0] + jnp.where(wall, 0.06 * n_box[0], 0.0),
+                     p[1] + jnp.where(wall, 0.06 * n_box[1], 0.0), house)[:, None]
+  c_wall = c_floor = jnp.asarray(DEFAULT_WALL_RGB)
+  for i in range(house.room_rect.shape[0]):
+    t = house.room_type[i]
+    c_wall = jnp.where(room == i, jnp.asarray(cat.ROOM_WALL_RGB)[t], c_wall)
+    c_floor = jnp.where(room == i, jnp.asarray(cat.ROOM_FLOOR_RGB)[t], c_floor)
+  checker = (jnp.floor(p[0] * 2) + jnp.floor(p[1] * 2)) % 2
+  c_floor = c_floor * (0.94 + 0.06 * checker)[:, None]
+  c = jnp.where((mode == M_FIXED)[:, None], row[:, 18:21],
+                jnp.where(wall[:, None], c_wall, c_floor))
+  rgb = jnp.where(hit[:, None], c * light[:, None] + FOG_RGB * fog[:, None], SKY_RGB)
+  return jnp.clip(rgb, 0.0, 1.0)
 
 
 def trace(house: types.House, objects: types.Objects, setter: types.Setter, eye, dirs, cfg,
           box_idx, box_ok, obj_idx, obj_ok, ceiling=True, solver=None, pools=None):
-  """Shade rays (eye [3], dirs [N, 3]) against the chosen boxes and objects: rgb f32[N, 3]."""
-  n = dirs.shape[0]
-  # floor / ceiling planes
-  dz = ph._safe(dirs[:, 2])
-  t_floor = jnp.where(dirs[:, 2] < -1e-6, -eye[2] / dz, BIG)
-  t_ceil = jnp.where((dirs[:, 2] > 1e-6) & ceiling & (eye[2] < cfg.wall_height),
-                     (cfg.wall_height - eye[2]) / dz, BIG)
-  # boxes
+  """Shade rays (eye [3], dirs [3, N]) against the chosen boxes and objects: rgb f32[N, 3]."""
+  d = (dirs[0], dirs[1], dirs[2])
+  # hit ids: floor 0, ceiling 1, static boxes, object primitives, avatars (also the tie order)
+  k_o = obj_idx.shape[0]
+  caps = [k_o * n if pools is None else min(p, k_o * n)
+          for p, n in zip(pools or (0, 0, 0), (cat.MAX_SPH, cat.MAX_BOXP, cat.MAX_CYL))]
+  g = _groups(max(box_idx.shape[0], *caps))
+  kb = -(-box_idx.shape[0] // g) * g
+  sp, bx, cy, prim_rows = _object_pools(objects, obj_idx, obj_ok, eye, caps, g)
   bc, bh = house.box_center[box_idx], house.box_half[box_idx]
-  inv = (1.0 / ph._safe(dirs)).T  # [3, N]
-  lo_o, hi_o = (bc - bh - eye)[:, :, None], (bc + bh - eye)[:, :, None]  # per frame [K, 3, 1]
-  t1, t2 = lo_o * inv[None], hi_o * inv[None]  # [K, 3, N]
-  tn = jnp.max(jnp.minimum(t1, t2), 1)
-  tf = jnp.min(jnp.maximum(t1, t2), 1)
-  tb = jnp.where((tn <= tf) & (tn > ph.EPS) & box_ok[:, None], tn, BIG)  # [K, N]
-  ib = jnp.argmin(tb, 0)
-  tb_min = jnp.min(tb, 0)
-  # object primitives, one pool per type (see _object_pools)
-  sp, bx, cy = _object_pools(objects, obj_idx, obj_ok, eye, pools)
-  dT = dirs.T  # [3, N]
-  # spheres (world frame): |oc + t d|^2 = r^2
-  b_s = jnp.einsum('mj,jn->mn', sp['oc'], dT)
-  disc_s = b_s * b_s - sp['c'][:, None]
-  t_s = -b_s - jnp.sqrt(jnp.maximum(disc_s, 0.0))
-  t_s = jnp.where((disc_s >= 0) & (t_s > ph.EPS) & sp['ok'][:, None], t_s, BIG)
-  # boxes (object frame)
-  dl_b = jnp.einsum('mji,jn->min', bx['rot'], dT)  # [M, 3, N]
-  inv_b = 1.0 / ph._safe(dl_b)
-  t1 = (-bx['half'][:, :, None] - bx['ol'][:, :, None]) * inv_b
-  t2 = (bx['half'][:, :, None] - bx['ol'][:, :, None]) * inv_b
-  tn = jnp.max(jnp.minimum(t1, t2), 1)
-  tf = jnp.min(jnp.maximum(t1, t2), 1)
-  t_b = jnp.where((tn <= tf) & (tn > ph.EPS) & bx['ok'][:, None], tn, BIG)
-  # cylinders (prim frame, axis = local z)
-  dl_c = jnp.einsum('mji,jn->min', cy['rot'], dT)
-  ol_c = cy['ol'][:, :, None]
-  t_c = ph.ray_cylinder_local(jnp.moveaxis(jnp.broadcast_to(ol_c, dl_c.shape), 1, 2),
-                              jnp.moveaxis(dl_c, 1, 2), cy['r'][:, None], cy['h'][:, None], True)
-  t_c = jnp.where(cy['ok'][:, None], t_c, BIG)
-  t_all = jnp.concatenate([t_s, t_b, t_c], 0)  # [Ms + Mb + Mc, N]
-  ip = jnp.argmin(t_all, 0)
-  tp_min = jnp.min(t_all, 0)
-  # avatars: setter always, the solver only in views from outside it
   avatars = [(setter, cat.SETTER_BODY_RGB)]
   if solver is not None:
     avatars.append((types.Setter(pos=solver.pos, yaw=solver.yaw), cat.SOLVER_BODY_RGB))
-  t_av, av_rgb, av_n = jnp.full((n,), BIG), jnp.zeros((n, 3)), jnp.zeros((n, 3))
-  for av, body_rgb in avatars:
+  p0 = 2 + kb
+  a0 = p0 + prim_rows.shape[0]
+  bits = _key_bits(a0 + 2 * len(avatars))
+  # floor, ceiling and avatars: the starting keys
+  dz = ph._safe(d[2])
+  t_floor = jnp.where(d[2] < -1e-6, -eye[2] / dz, BIG)
+  t_ceil = jnp.where((d[2] > 1e-6) & ceiling & (eye[2] < cfg.wall_height),
+                     (cfg.wall_height - eye[2]) / dz, BIG)
+  init = jnp.minimum(_key(t_floor, 0, bits), _key(t_ceil, 1, bits))
+  rows = [_rows(1, kind=K_PLANE, mode=M_FLOOR),
+          _rows(1, rot=np.diag([1.0, -1.0, -1.0]), kind=K_PLANE, rgb=CEILING_RGB),
+          _rows(kb, _pad(bc, kb), inv_size=1.0 / jnp.maximum(_pad(bh, kb), 1e-6), kind=K_BOX,
+                mode=jnp.where(_pad(house.box_furn[box_idx], kb) < 0, M_WALL, M_FIXED),
+                rgb=_pad(house.box_rgb[box_idx], kb)),
+          prim_rows]
+  for i, (av, body_rgb) in enumerate(avatars):
     c_b, r_b, h_b, c_h, r_h = ph.avatar_capsules(av, cfg)
-    t_body = ph.ray_cylinder_local((eye - c_b)[None], dirs, r_b, h_b, False)
-    t_head = ph.ray_sphere_local((eye - c_h)[None], dirs, r_h)
-    t_this = jnp.minimum(t_body, t_head)
-    p = eye[None] + t_this[:, None] * dirs
-    rel_b = p - c_b
-    n_body = rel_b - jnp.stack([0 * p[:, 0], 0 * p[:, 0], jnp.clip(rel_b[:, 2], -h_b, h_b)], -1)
-    n_this = jnp.where((t_head < t_body)[:, None], p - c_h, n_body)
-    rgb_this = jnp.where((t_head < t_body)[:, None], jnp.asarray(cat.SETTER_HEAD_RGB),
-                         jnp.asarray(body_rgb))
-    closer = t_this < t_av
-    t_av = jnp.where(closer, t_this, t_av)
-    av_rgb = jnp.where(closer[:, None], rgb_this, av_rgb)
-    av_n = jnp.where(closer[:, None], n_this, av_n)
-  # nearest of everything
-  ts = jnp.stack([t_floor, t_ceil, tb_min, tp_min, t_av], -1)
-  which = jnp.argmin(ts, -1)
-  t = jnp.min(ts, -1)
+    ob, oh = eye - c_b, eye - c_h
+    init = jnp.minimum(init, _key(_cylinder(ob, d, r_b, h_b, False), a0 + 2 * i, bits))
+    init = jnp.minimum(init, _key(_sphere(oh, jnp.sum(oh * oh) - r_h * r_h, d), a0 + 2 * i + 1,
+                                  bits))
+    rows += [_rows(1, c_b, h=h_b, kind=K_CAPSULE, rgb=body_rgb),
+             _rows(1, c_h, kind=K_SPHERE, rgb=cat.SETTER_HEAD_RGB)]
+  key = _nearest(init, d, g, (2, (bc - bh - eye).T, (bc + bh - eye).T, box_ok),
+                 (p0, sp, bx, cy), bits)
+  t, hit_id = _unpack_key(key, bits)
   hit = t < BIG / 2
   tt = jnp.where(hit, t, 0.0)
-  p = eye[None] + tt[:, None] * dirs
-  # normals and colours per kind
-  bci, bhi = bc[ib], bh[ib]
-  qb = (p - bci) / jnp.maximum(bhi, 1e-6)
-  axb = jnp.argmax(jnp.abs(qb), -1)
-  n_box = jax.nn.one_hot(axb, 3) * jnp.sign(jnp.take_along_axis(qb, axb[:, None], -1))
-  gbox = box_idx[ib]
-  is_wall = house.box_furn[gbox] < 0
-  wall_rgb = _room_colour((p + 0.06 * n_box)[:, :2], house, cat.ROOM_WALL_RGB, DEFAULT_WALL_RGB)
-  box_rgb = jnp.where(is_wall[:, None], wall_rgb, house.box_rgb[gbox])
-  n_prim, prim_rgb = _pool_normal_colour(sp, bx, cy, ip, p)
-  floor_rgb = _room_colour(p[:, :2], house, cat.ROOM_FLOOR_RGB, DEFAULT_WALL_RGB)
-  checker = ((jnp.floor(p[:, 0] * 2) + jnp.floor(p[:, 1] * 2)) % 2)[:, None]
-  floor_rgb = floor_rgb * (0.94 + 0.06 * checker)
-  av_n = av_n / jnp.maximum(jnp.linalg.norm(av_n, axis=-1, keepdims=True), 1e-6)
-  up = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 1.0]), (n, 3))
-  normals = jnp.stack([up, -up, n_box, n_prim, av_n], 1)
-  colours = jnp.stack([floor_rgb, jnp.broadcast_to(jnp.asarray(CEILING_RGB), (n, 3)), box_rgb,
-                       prim_rgb, av_rgb], 1)
-  nrm = jnp.take_along_axis(normals, which[:, None, None], 1)[:, 0]
-  col = jnp.take_along_axis(colours, which[:, None, None], 1)[:, 0]
-  lam = jnp.maximum(jnp.sum(nrm * jnp.asarray(LIGHT), -1), 0.0)
-  head = jnp.maximum(-jnp.sum(nrm * dirs, -1), 0.0)
-  shade = 0.38 + 0.42 * lam + 0.25 * head
-  rgb = col * shade[:, None]
-  fog = 0.35 * jnp.clip(tt / cfg.fog_dist, 0.0, 1.0)[:, None]
-  rgb = rgb * (1 - fog) + jnp.asarray(FOG_RGB) * fog
-  rgb = jnp.where(hit[:, None], rgb, jnp.asarray(SKY_RGB))
-  return jnp.clip(rgb, 0.0, 1.0)
+  p = [eye[j] + tt * d[j] for j in range(3)]
+  return _shade(jnp.concatenate(rows, 0)[hit_id], p, d, tt, hit, house, cfg)
 
 
 def _to_u8(rgb, h, w):
+  """rgb f32[h*w, 3] in [0, 1] -> u8[h, w, 3]."""
   return (rgb.reshape(h, w, 3) * 255.0 + 0.5).astype(jnp.uint8)
 
 

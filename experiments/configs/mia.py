@@ -109,4 +109,4 @@ def _gpu(c):
   c.train.update(steps=3_000, batch_size=32, unroll=16, warmup=200, ckpt_every=500, keep=4,
                  log_every=50, val_every=500, val_batches=4)
   c.data.update(source='stream', env='tiny', episodes=2_000, val_episodes=50)
-  c.eval.update(episodes=128, batch_size=128)  # one vmapped batch per probe on the GPU
+  c.eval.update(episodes=100, batch_size=100)  # one vmapped batch per probe on the GPU

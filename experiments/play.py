@@ -8,6 +8,8 @@
 Serves on loopback by default and prints the address. Sessions go to --out DIR/<session id>/
 (episodes as a TFDS/RLDS dataset, judgements.jsonl); /summary shows success rates by prompt kind
 with Wilson 95% intervals. Everything is compiled once at start (the page says 'compiling...').
+The page shows the loop's achieved rate and warns when it falls below real time (15 Hz);
+`python benchmarks/play_loop.py` measures where a step's time goes on this machine.
 """
 from __future__ import annotations
 
@@ -38,6 +40,13 @@ def parse_args(argv=None) -> argparse.Namespace:
   p.add_argument('--seed', type=int, default=0, help='seed of the houses (episode i uses fold_in(seed, i))')
   p.add_argument('--hz', type=float, default=15.0, help='steps per second (the contract: 15)')
   p.add_argument('--third-person-hz', type=float, default=4.0, help='max rate of the third-person view')
+  p.add_argument('--third-person-size', default=None,
+                 help="HxW of the third-person view, e.g. 120x160 (default: the env config's "
+                 'human_view, 240x320; the page shows it at 240x320). Its CPU cost grows with the '
+                 'pixel count: a smaller one leaves more CPU to the game on a slow machine')
+  p.add_argument('--third-person-worker', default='auto', choices=('auto', 'process', 'thread'),
+                 help='where the third-person view renders: a low-priority child process (auto on a '
+                 'CPU: it then cannot slow the game loop) or a thread of the server')
   a = p.parse_args(argv)
   if not 0 <= a.port <= 65535:
     p.error(f'--port {a.port}: must be in 0..65535')
@@ -49,6 +58,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.error('--checkpoint is for --mode setter (the agent plays the solver); in solver mode you play it')
   if a.third_person_hz <= 0:
     p.error(f'--third-person-hz {a.third_person_hz}: must be > 0')
+  from experiments.play_app import backend as backend_lib  # pylint: disable=g-import-not-at-top
+  try:
+    if a.third_person_size is not None:
+      a.third_person_size = backend_lib.parse_size(a.third_person_size)
+  except backend_lib.PlayError as e:
+    p.error(str(e))
   return a
 
 
@@ -61,7 +76,9 @@ async def serve(args) -> None:
 
   solver = 'agent' if args.checkpoint else ('human' if args.mode == 'solver' else 'expert')
   try:
-    backend = backend_lib.Backend(args.env, solver, args.checkpoint, args.episode_steps)
+    backend = backend_lib.Backend(args.env, solver, args.checkpoint, args.episode_steps,
+                                  third_person_size=args.third_person_size,
+                                  third_person_worker=args.third_person_worker)
   except backend_lib.PlayError as e:
     raise SystemExit(f'error: {e}') from e
   os.makedirs(args.out, exist_ok=True)

@@ -88,6 +88,9 @@ def test_setter_session_end_to_end(tmp_path):
     frames = driver.find_element(By.ID, 'frames')
     _wait(lambda: int(frames.get_attribute('data-count')) >= 5, 30, 'first frames')
     n0 = int(frames.get_attribute('data-count'))
+    # The fake env keeps real time easily: the page shows the rate and no slow-down warning.
+    _wait(lambda: ' Hz (target 15)' in driver.find_element(By.ID, 'status').text, 20, 'the rate')
+    assert 'hidden' in driver.find_element(By.ID, 'rate-warning').get_attribute('class')
     step0 = int(driver.find_element(By.ID, 'status').get_attribute('data-step'))
     # Type an instruction (with an unknown word) and send it with Enter.
     box = driver.find_element(By.ID, 'text')

@@ -55,6 +55,8 @@ def test_setter_flow_records_episode_and_judgement(fake_backend, tmp_path):
   s.leave('setter')
   assert not s.should_run()
   s.tick()
+  s.flush()  # episodes are written in a thread (off the 15 Hz loop)
+  assert any(e['type'] == 'saved' for e in s.events)
   from playhouse_mjx.datasets import writer
   ds = writer.open_dataset(os.path.join(rec.dir, recorder.EPISODES))
   assert len(ds) == 1 and len(ds[0]['steps']) == n == 24
@@ -91,13 +93,13 @@ def test_two_roles_one_game(fake_backend, tmp_path):
   s.tick()
   assert rec.steps[-1]['action']['move_noop'] in (0, 1)  # the fake expert acted
   assert not s.human_solver
-  compiled = fake_backend.step_human_setter._cache_size()
+  compiled = fake_backend.tick._cache_size()
   s.join('solver')  # a second client takes over the solver
   s.set_controls({'move': [1, 0]})
   s.say('setter', 'go to the kitchen')
   s.tick()
   assert s.human_solver and rec.steps[-1]['action']['move'][0] == specs.MOVE_BINS - 1
-  assert fake_backend.step_human_setter._cache_size() == compiled  # compiled once, at start
+  assert fake_backend.tick._cache_size() == compiled  # compiled once, at start
   s.leave('solver')
   s.tick()
   assert not s.human_solver
@@ -183,3 +185,128 @@ def test_bad_choices_name_the_option():
     backend_lib.AgentSolver('/nonexistent/dir')
   with pytest.raises(ValueError, match='--mode'):
     session_lib.Session(None, 'referee', None)
+
+
+# --- the fused live tick: same game as the per-call path, one jitted call ---------------------------
+
+def _random_agent():
+  """A tiny MIA agent with random weights (shapes from eval_shape: no slow init)."""
+  from experiments.configs import mia
+  from mia_jax.train_step import init_params
+  import jax
+  c = mia.get_config('tiny')
+  shapes = jax.eval_shape(lambda k: init_params(c, k), jax.random.PRNGKey(0))
+  rng = np.random.default_rng(0)
+  params = jax.tree.map(lambda s: (0.05 * rng.standard_normal(s.shape)).astype(s.dtype), shapes)
+  params = jax.device_put(params, jax.devices()[0])  # committed, as a restored checkpoint is
+  return backend_lib.AgentSolver.from_params(c, params)
+
+
+def _reference(backend, state, key, n, human_ticks, ctrl, human_setter, said):
+  """The per-call path: the solver's own act, as_action, the jitted step, the host recorder."""
+  import jax
+  backend.solver.reset(state)
+  rows = []
+  for i in range(n):
+    if i in said:
+      enc = textio.encode(said[i], specs.SETTER_TEXT_LEN)
+      state = backend.set_instruction(state, enc.ids, grounding.ground(enc.kept, None))
+    key, k = jax.random.split(key)
+    if i in human_ticks:
+      a = backend_lib.as_action(controls.action_from_controls(ctrl))
+    else:
+      a = backend_lib.as_action(backend.solver.act(state, k))
+    step = backend.step_human_setter if human_setter else backend.step
+    nxt = step(state, a)
+    rows.append(recorder.step_record(state, a, nxt))
+    state = nxt
+  return rows
+
+
+@pytest.mark.parametrize('solver,mode', [('expert', 'setter'), ('agent', 'setter'),
+                                         ('expert', 'solver')])
+def test_fused_tick_is_the_per_call_game(tmp_path, solver, mode):
+  """Session.tick (one fused jitted call) records exactly what the per-call path does, with a
+  human taking the solver over mid-way (mid-macro for the agent) and handing it back; in setter
+  mode the human setter also speaks (env step + judge), in solver mode the scripted setter does."""
+  import jax
+  b = backend_lib.Backend('fake', solver, agent=_random_agent() if solver == 'agent' else None)
+  s, rec = _session(b, tmp_path, mode)
+  s.join('setter' if mode == 'setter' else 'watch')
+  s0, key0 = s.state, s.key
+  n, human = 30, set(range(5, 12))
+  said = {15: 'lift the red duck'} if mode == 'setter' else {}
+  ctrl = {'move': [0.5, 1], 'look': [-0.3, 0.2], 'grab': True}
+  for i in range(n):
+    if i == min(human):
+      s.join('solver')
+      s.set_controls(ctrl)
+    if i == max(human) + 1:
+      s.leave('solver')
+    if i in said:
+      s.say('setter', said[i])
+    s.tick()
+  want = _reference(b, s0, key0, n, human, ctrl, mode == 'setter', said)
+  assert len(rec.steps) == n
+  for i, (got, ref) in enumerate(zip(rec.steps, want)):
+    flat_g, flat_r = jax.tree_util.tree_leaves_with_path(got), jax.tree_util.tree_leaves_with_path(ref)
+    assert [p for p, _ in flat_g] == [p for p, _ in flat_r]
+    for (path, x), (_, y) in zip(flat_g, flat_r):
+      assert x.dtype == y.dtype and x.shape == y.shape, (i, path)
+      np.testing.assert_array_equal(x, y, err_msg=f'step {i} {jax.tree_util.keystr(path)}')
+  moves = {tuple(r['action']['move']) for r in want if r['action']['move_noop'] == 0}
+  assert len(moves) > 2  # the solver really acted (not a constant no-op)
+  # One compile for automatic and human ticks alike, typed instructions included (committed
+  # params, as restored checkpoints are, once made every later tick a new signature).
+  assert b.tick._cache_size() == 1
+
+
+def test_view_process_renders_and_falls_back(tmp_path):
+  """The third-person view from its child process; a broken child falls back to this process."""
+  import io
+  from PIL import Image
+  from experiments.play_app import viewer
+  b = backend_lib.Backend('fake', 'expert', third_person_size=(144, 192), third_person_worker='process')
+  try:
+    s, _ = _session(b, tmp_path)
+    assert b.view is not None
+    img = Image.open(io.BytesIO(b.third_person_jpeg(s.state)))
+    assert img.size == (192, 144)
+    b.view.close()
+    b.view = viewer.ViewProcess('no-such-env', None, (144, 192))  # its child fails at start
+    img = Image.open(io.BytesIO(b.third_person_jpeg(s.state)))
+    assert img.size == (192, 144) and b.view is None and b.third_person_worker == 'thread'
+  finally:
+    b.close()
+
+
+def test_loop_says_when_it_is_slower_than_real_time(fake_backend, tmp_path):
+  """A tick slower than 1/15 s: the status says realtime false and gives the achieved rate."""
+  import asyncio
+  import time as time_lib
+  from experiments.play_app import server
+  s, _ = _session(fake_backend, tmp_path)
+  s.join('setter')
+  tick = s.tick
+  s.tick = lambda: (time_lib.sleep(0.15), tick())[1]
+
+  async def run():
+    app = server.App(s, str(tmp_path), hz=15.0)
+    assert app.lead_s() == 0.0  # the expert: no lead
+    task = asyncio.get_running_loop().create_task(app.run())
+    await asyncio.sleep(3.5)
+    task.cancel()
+    return app.status()
+
+  st = asyncio.run(run())
+  assert st['realtime'] is False and 3 <= st['rate_hz'] <= 8 and st['tick_ms'] >= 150, st
+
+
+def test_agent_runs_ahead_of_the_page_only_without_a_human_solver(tmp_path):
+  from experiments.play_app import server
+  b = backend_lib.Backend('fake', 'agent', agent=_random_agent())
+  s = session_lib.Session(b, 'setter', recorder.SessionRecorder(str(tmp_path), 's', {}), seed=0)
+  app = server.App(s, str(tmp_path), hz=15.0)
+  assert abs(app.lead_s() - 7 / 15) < 1e-9
+  s.join('solver')
+  assert app.lead_s() == 0.0

@@ -7,6 +7,7 @@ Modules (one job each):
   backend    env + solver (expert, agent checkpoint, or a human), jitted and compiled once
   recorder   sessions on disk: RLDS/TFDS episodes, judgements, Wilson summaries
   session    one live game: the 15 Hz loop body, roles, conversation, interactions
-  server     the aiohttp app (page, websocket, summary)
+  viewer     the third-person view in a low-priority child process (and the JPEG encoder)
+  server     the aiohttp app (page, websocket, real-time game clock, summary)
 Entry point: `python -m experiments.play --help`.
 """

@@ -1,15 +1,27 @@
 """The env and the automatic solver behind a play session, jitted and compiled once at start.
 
 `Backend(env_name, solver, checkpoint)`:
+  tick(aux, state, scarry, key, human_action, use_human, human_setter=...)
+      -> (next state, next solver carry, record)
+                                           ONE jitted call per live step: the solver's action
+                                           (expert / agent, or the human's when use_human), the
+                                           env step (or the human-setter step) and the recorder's
+                                           step record plus what the host loop needs (`record`),
+                                           so a tick is one dispatch and one device->host copy
   reset(key) -> state                      jit(env.reset)
   step(state, action) -> state             jit(env.step)                   (scripted setter)
   step_human_setter(state, action)         jit: env.step with the setter's fields frozen to what
                                            the human said, judged by the scripted judge
   set_instruction(state, ids, grounded)    host side: a human utterance becomes the game's
                                            instruction (same shapes/dtypes: no recompilation)
-  third_person(state) -> u8[H, W, 3]       jit(env.render_human)
+  third_person(state) -> u8[H, W, 3]       jit(env.render_human) at `third_person_size`
+  third_person_jpeg(state) -> bytes        that view as a JPEG, from a low-priority child process
+                                           on a CPU (viewer.ViewProcess: it must not share the
+                                           step's XLA threads), else in the calling thread
   solver: ExpertSolver | AgentSolver | None (human)
-`warmup(human_setter)` runs every function once so nothing compiles during play.
+`warmup(human_setter)` compiles reset, the tick, the solver's init and the third-person view
+once, so nothing compiles during play. `step`, `step_human_setter` and `solver.act` are the
+per-call reference the tick is tested against (compiled only if called).
 
 `env_name` 'tiny' / 'default' build `playhouse_mjx.env.Playhouse`; 'fake' uses the dataset tests'
 FakeEnv/FakeExpert (same interfaces, no house: instant compile, for tests and UI work). The
@@ -17,12 +29,14 @@ third-person view of the fake is the first-person view scaled up.
 """
 from __future__ import annotations
 
+import copy
 import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.play_app import recorder as recorder_lib
 from playhouse_mjx import specs
 
 ENVS = ('tiny', 'default', 'fake')
@@ -33,6 +47,28 @@ def as_action(a: dict) -> dict:
   """Any contract action -> numpy int32 fields, so every solver feeds the jitted step the same
   input types (a human taking over from the expert mid-game must not trigger a recompilation)."""
   return {k: np.asarray(a[k], np.int32).reshape(shape) for k, (shape, _) in specs.ACTION_SPEC.items()}
+
+
+def as_action_jnp(a: dict) -> dict:
+  """`as_action` inside jit (int32, contract shapes)."""
+  return {k: jnp.asarray(a[k], jnp.int32).reshape(shape) for k, (shape, _) in specs.ACTION_SPEC.items()}
+
+
+def commit(tree):
+  """Every array of `tree` committed to the default device. The tick's outputs are committed
+  and restored checkpoints are too; an uncommitted input (a fresh reset, a host-made instruction)
+  would be a new jit signature, i.e. a recompile (seconds) in the middle of play."""
+  return jax.device_put(tree, jax.devices()[0])
+
+
+def view_signature(state) -> jax.Array:
+  """f32[n]: everything the third-person view depends on within an episode (avatars, objects);
+  the server skips re-rendering it while this is unchanged (a still scene)."""
+  parts = [state.solver.pos, state.solver.yaw, state.solver.pitch, state.solver.held,
+           state.setter.pos, state.setter.yaw]
+  if state.objects is not None:
+    parts += [state.objects.pos, state.objects.quat, state.objects.mask]
+  return jnp.concatenate([jnp.ravel(jnp.asarray(x, jnp.float32)) for x in parts])
 
 
 class PlayError(ValueError):
@@ -58,7 +94,11 @@ def make_env(env_name: str, episode_steps: int | None = None):
 
 
 class ExpertSolver:
-  """The scripted expert acting every step (privileged state; needs grounded instructions)."""
+  """The scripted expert acting every step (privileged state; needs grounded instructions).
+
+  Pure form for the fused tick: `init_carry(state) -> carry`, `act_pure(aux, carry, state, key)
+  -> (action, carry)` with `aux()` None; `reset`/`act` keep the carry here (reference path).
+  """
   name = 'expert'
 
   def __init__(self, cfg, is_fake: bool):
@@ -68,11 +108,21 @@ class ExpertSolver:
     else:
       from playhouse_mjx import expert  # pylint: disable=g-import-not-at-top
       ex = expert.Expert(cfg)
-    self._init, self._act = jax.jit(ex.init), jax.jit(ex.act)
+    self._ex = ex
+    self.init_carry = jax.jit(ex.init)
+    self._act = jax.jit(ex.act)
     self.es = None
 
+  def aux(self):
+    return None
+
+  def act_pure(self, aux, es, state, key):
+    del aux
+    a, es = self._ex.act(es, state, key)
+    return as_action_jnp(a), es
+
   def reset(self, state) -> None:
-    self.es = self._init(state)
+    self.es = self.init_carry(state)
 
   def act(self, state, key) -> dict:
     a, self.es = self._act(self.es, state, key)
@@ -85,7 +135,12 @@ class AgentSolver:
   `checkpoint_dir` is a run workdir: `config.json` (the experiment config, experiments/common.py)
   and Orbax checkpoints in `ckpt/` (mia_jax.checkpoint; the latest step is used). The actor is
   `mia_jax.make_actor(config)` for one environment; its utterance is emitted on the high-level
-  step (the first of the 8).
+  step (the first of the 8). `from_params(config, params)` skips the checkpoint (benchmarks,
+  tests with random weights).
+
+  Pure form for the fused tick: the carry is {actor carry, queue of 8 actions, has_queue}; on a
+  high-level step (t % 8 == 0, or no queue yet) the actor runs under `lax.cond`, otherwise the
+  queued action of this step is used, exactly as `act` (the reference path) does on the host.
   """
   name = 'agent'
 
@@ -103,8 +158,8 @@ class AgentSolver:
     import mia_jax  # pylint: disable=g-import-not-at-top
     from mia_jax import checkpoint as ckpt_lib  # pylint: disable=g-import-not-at-top
     with open(path) as f:
-      self.config = common._from_json(f.read())  # pylint: disable=protected-access
-    template = mia_jax.create_train_state(self.config, jax.random.PRNGKey(0))
+      config = common._from_json(f.read())  # pylint: disable=protected-access
+    template = mia_jax.create_train_state(config, jax.random.PRNGKey(0))
     ck = ckpt_lib.Checkpointer(ckpt_dir, every=1, keep=1 << 30, use_async=False)
     try:
       if ck.latest_step() is None:
@@ -113,14 +168,54 @@ class AgentSolver:
       state, _ = ck.restore(template)
     finally:
       ck.close()
-    self.params = state.params
-    self.init_carry, act = mia_jax.make_actor(self.config)
-    self._act = jax.jit(lambda p, c, o, k: act(p, c, o, k, greedy))
+    self._setup(config, state.params, greedy)
+
+  @classmethod
+  def from_params(cls, config, params, greedy: bool = False) -> 'AgentSolver':
+    self = cls.__new__(cls)
+    self.step = None
+    self._setup(config, params, greedy)
+    return self
+
+  def _setup(self, config, params, greedy: bool) -> None:
+    import mia_jax  # pylint: disable=g-import-not-at-top
+    self.config, self.params = config, commit(params)
+    self._init_actor, act = mia_jax.make_actor(config)
+    self._actor = lambda p, c, o, k: act(p, c, o, k, greedy)
+    self._act = jax.jit(self._actor)
     self.carry, self.queue, self.first = None, None, False
+
+  def init_carry(self, state) -> dict:
+    del state
+    carry = jax.tree.map(lambda x: x[0], self._init_actor(1))
+    queue = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(
+        self._actor, self.params, carry, self._obs_spec(), jax.random.PRNGKey(0))[0])
+    return {'carry': carry, 'queue': queue, 'has_queue': jnp.zeros((), bool)}
+
+  @staticmethod
+  def _obs_spec():
+    return {'rgb': jax.ShapeDtypeStruct((specs.IMG_H, specs.IMG_W, 3), jnp.uint8),
+            'text': jax.ShapeDtypeStruct((specs.SETTER_TEXT_LEN,), jnp.int32)}
+
+  def aux(self):
+    return self.params
+
+  def act_pure(self, params, sc, state, key):
+    i = state.t % specs.MACRO
+    fresh = (i == 0) | ~sc['has_queue']
+    obs = {'rgb': state.obs['rgb'], 'text': state.obs['text']}
+    queue, carry = jax.lax.cond(fresh, lambda: self._actor(params, sc['carry'], obs, key),
+                                lambda: (sc['queue'], sc['carry']))
+    i = jnp.where(fresh, 0, i)
+    a = {k: queue[k][i] if k in specs.MOVEMENT_KEYS else queue[k] for k in specs.ACTION_SPEC}
+    a = as_action_jnp(a)
+    a['text_noop'] = jnp.where(fresh, a['text_noop'], 1)  # it speaks on its high-level step only
+    a['text'] = jnp.where(fresh, a['text'], 0)
+    return a, {'carry': carry, 'queue': queue, 'has_queue': jnp.ones((), bool)}
 
   def reset(self, state) -> None:
     del state
-    self.carry = jax.tree.map(lambda x: x[0], self.init_carry(1))
+    self.carry = jax.tree.map(lambda x: x[0], self._init_actor(1))
     self.queue = None
 
   def act(self, state, key) -> dict:
@@ -138,30 +233,121 @@ class AgentSolver:
     return a
 
 
+def parse_size(text: str) -> tuple[int, int]:
+  """'HxW' (e.g. '120x160') -> (H, W); PlayError naming --third-person-size otherwise."""
+  try:
+    h, w = (int(x) for x in str(text).lower().split('x'))
+  except ValueError:
+    h = w = 0
+  if not (8 <= h <= 1080 and 8 <= w <= 1920):
+    raise PlayError(f'--third-person-size {text!r}: give HxW with 8 <= H <= 1080, 8 <= W <= 1920, '
+                    'e.g. 120x160')
+  return h, w
+
+
+def third_person_fn(env, cfg, is_fake: bool, size):
+  """state -> u8[H, W, 3] people's view at `size` (the fake env: its frame scaled up)."""
+  if is_fake or not hasattr(env, 'render_human'):
+    f = max(1, round(size[0] / specs.IMG_H))
+    return lambda s: np.kron(np.asarray(s.obs['rgb']), np.ones((f, f, 1), np.uint8))
+  from playhouse_mjx import render as render_lib  # pylint: disable=g-import-not-at-top
+  view_cfg = copy.deepcopy(cfg)
+  view_cfg.human_view = tuple(size)
+  return jax.jit(lambda s: render_lib.render_human(s, view_cfg))
+
+
+VIEW_WORKERS = ('auto', 'process', 'thread')
+
+
 class Backend:
-  """Env + solver for one server (see module doc)."""
+  """Env + solver for one server (see module doc).
+
+  `third_person_size` (H, W) of the people's view; None = the env config's `human_view` (its cost
+  grows with the pixel count: a smaller one leaves more CPU to the game on a slow machine).
+  `agent` gives a ready AgentSolver (random weights in benchmarks) instead of a checkpoint.
+  `third_person_worker`: 'process' renders the view in a child process (viewer.py), 'thread' in
+  the caller; 'auto' = process for a real house on a CPU. Call `close()` to stop the child.
+  """
 
   def __init__(self, env_name: str = 'tiny', solver: str = 'expert', checkpoint: str | None = None,
-               episode_steps: int | None = None):
+               episode_steps: int | None = None, third_person_size: tuple[int, int] | None = None,
+               agent: AgentSolver | None = None, third_person_worker: str = 'auto'):
     if solver not in SOLVERS:
       raise PlayError(f'solver {solver!r}: choose one of {", ".join(SOLVERS)}')
+    if third_person_worker not in VIEW_WORKERS:
+      raise PlayError(f'--third-person-worker {third_person_worker!r}: choose one of '
+                      f'{", ".join(VIEW_WORKERS)}')
     self.env_name = env_name
     self.env, self.cfg, self.is_fake = make_env(env_name, episode_steps)
-    self.reset = jax.jit(self.env.reset)
+    reset = jax.jit(self.env.reset)
+    self.reset = lambda key: commit(reset(key))
     self.step = jax.jit(self.env.step)
     self.step_human_setter = jax.jit(self._step_human_setter)
-    if self.is_fake or not hasattr(self.env, 'render_human'):
-      self.third_person = lambda s: np.kron(np.asarray(s.obs['rgb']), np.ones((3, 3, 1), np.uint8))
-    else:
-      self.third_person = jax.jit(self.env.render_human)
+    self.tick = jax.jit(self._tick, static_argnames=('human_setter',))
+    self.third_person_size = tuple(third_person_size or self.cfg.human_view)
+    self.third_person = third_person_fn(self.env, self.cfg, self.is_fake, self.third_person_size)
+    if third_person_worker == 'auto':
+      third_person_worker = 'thread' if self.is_fake or jax.default_backend() != 'cpu' else 'process'
+    self.view = None
+    if third_person_worker == 'process':
+      from experiments.play_app import viewer  # pylint: disable=g-import-not-at-top
+      self.view = viewer.ViewProcess(env_name, episode_steps, self.third_person_size)
+    self.third_person_worker = third_person_worker
     if solver == 'agent':
-      self.solver = AgentSolver(checkpoint)
+      self.solver = agent if agent is not None else AgentSolver(checkpoint)
     elif solver == 'expert':
       self.solver = ExpertSolver(self.cfg, self.is_fake)
     else:
       self.solver = None
     self.solver_name = 'human' if self.solver is None else (
-        f'agent:{checkpoint}' if isinstance(self.solver, AgentSolver) else 'expert')
+        f'agent:{checkpoint or "random weights"}' if isinstance(self.solver, AgentSolver) else 'expert')
+
+  def third_person_jpeg(self, state, quality: int = 85) -> bytes:
+    """The people's view of `state` as a JPEG (blocking: call it from a worker thread). If the
+    view process fails it is dropped, with a log line, and the view renders here from then on."""
+    from experiments.play_app import viewer  # pylint: disable=g-import-not-at-top
+    if self.view is not None:
+      try:
+        return self.view.render_jpeg(state)
+      except (RuntimeError, OSError) as e:
+        self._drop_view(e)
+    return viewer.jpeg(np.asarray(self.third_person(state)), quality)
+
+  def _drop_view(self, err) -> None:
+    import logging  # pylint: disable=g-import-not-at-top
+    logging.getLogger('play').warning('third-person view process failed (%s); rendering it in '
+                                      'the server from now on', err)
+    view, self.view, self.third_person_worker = self.view, None, 'thread'
+    view.close()
+
+  def close(self) -> None:
+    if self.view is not None:
+      self.view.close()
+      self.view = None
+
+  # --- the live step ------------------------------------------------------------------------------
+  def solver_aux(self):
+    """What the solver's pure act needs besides its carry (the agent's params; None otherwise)."""
+    return None if self.solver is None else self.solver.aux()
+
+  def init_solver_carry(self, state):
+    return None if self.solver is None else commit(self.solver.init_carry(state))
+
+  def _tick(self, aux, state, scarry, key, human_action, use_human, human_setter: bool):
+    """One live step (see module doc): action, env step, record; one jitted call."""
+    human_action = as_action_jnp(human_action)
+    if self.solver is None:
+      action = human_action
+    else:
+      action, scarry = jax.lax.cond(
+          use_human, lambda: (human_action, scarry),
+          lambda: self.solver.act_pure(aux, scarry, state, key))
+    nxt = self._step_human_setter(state, action) if human_setter else self.env.step(state, action)
+    record = recorder_lib.step_record(state, action, nxt, jnp)
+    record['next'] = {'rgb': nxt.obs['rgb'], 'text': nxt.obs['text'], 'reward': nxt.reward,
+                      'done': nxt.done, 't': nxt.t, 'held': nxt.solver.held,
+                      'view': view_signature(nxt)}
+    return nxt, scarry, record
 
   # --- the human setter's game ------------------------------------------------------------------
   def _judge(self, game, state, action):
@@ -211,37 +397,39 @@ class Backend:
                      setter_text=i32(ids), t_instr=i32(0), dwell=i32(0),
                      n_instr=g.n_instr + 1 if new else g.n_instr,
                      success=jnp.asarray(np.asarray(False)), extra=extra)
-    return state.replace(game=game, obs={'rgb': state.obs['rgb'], 'text': i32(ids)})
+    return commit(state.replace(game=game, obs={'rgb': state.obs['rgb'], 'text': i32(ids)}))
 
   # --- start-up ----------------------------------------------------------------------------------
   def warmup(self, human_setter: bool, key=None) -> dict:
-    """Compile everything once (reset, the step the mode uses, the solver, the third-person view)."""
+    """Compile everything once (reset, the tick of the mode, the solver, the third-person view)."""
     import time  # pylint: disable=g-import-not-at-top
     key = jax.random.PRNGKey(0) if key is None else key
     times = {}
     t = time.time()
     state = jax.block_until_ready(self.reset(key))
     times['reset'] = time.time() - t
+    if self.view is not None:
+      try:
+        self.view.warmup(state)  # the child compiles its view while this process compiles the tick
+      except OSError as e:
+        self._drop_view(e)
     t = time.time()
-    a = specs.noop_action()
-    if self.solver is not None:
-      self.solver.reset(state)
-      a = self.solver.act(state, key)
-    a = as_action(a)
+    scarry = jax.block_until_ready(self.init_solver_carry(state))
     times['solver'] = time.time() - t
     t = time.time()
     if human_setter:
       from experiments.play_app import grounding  # pylint: disable=g-import-not-at-top
       g = grounding.Grounded(-1, [-1] * 4, -1, [-1] * 4, 'other', '')
-      s1 = self.set_instruction(state, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), g, new=False)
-      s1 = self.set_instruction(s1, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), g)
-      jax.block_until_ready(self.step_human_setter(s1, a))
+      state = self.set_instruction(state, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), g, new=False)
+      state = self.set_instruction(state, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), g)
       if not self.is_fake:
         grounding.scene_facts(state)
-    else:
-      jax.block_until_ready(self.step(state, a))
-    times['step'] = time.time() - t
+    out = self.tick(self.solver_aux(), state, scarry, key, as_action(specs.noop_action()),
+                    np.asarray(self.solver is None), human_setter=human_setter)
+    jax.device_get(out[2])
+    times['tick'] = time.time() - t
     t = time.time()
-    np.asarray(self.third_person(state))
-    times['third_person'] = time.time() - t
+    if self.view is None:
+      np.asarray(self.third_person(state))
+      times['third_person'] = time.time() - t
     return times

@@ -26,14 +26,36 @@ JUDGEMENTS = 'judgements.jsonl'
 EPISODES = 'episodes'
 
 
-def privileged(state) -> dict:
-  """The per-step privileged dict of the dataset format (datasets/features.PRIVILEGED_SPEC)."""
+def privileged(state, xp=np) -> dict:
+  """The per-step privileged dict of the dataset format (datasets/features.PRIVILEGED_SPEC).
+
+  `xp` is numpy (host) or jax.numpy (inside the play server's jitted tick).
+  """
   s, g = state.solver, state.game
-  return {'solver_pos': np.asarray(s.pos, np.float32), 'solver_yaw': np.asarray(s.yaw, np.float32),
-          'solver_pitch': np.asarray(s.pitch, np.float32), 'held': np.asarray(s.held, np.int32),
-          'prompt': np.asarray(g.prompt, np.int32), 'n_instr': np.asarray(g.n_instr, np.int32),
-          'n_success': np.asarray(g.n_success, np.int32), 'success': np.asarray(g.success, bool),
-          'reward': np.asarray(state.reward, np.float32)}
+  return {'solver_pos': xp.asarray(s.pos, xp.float32), 'solver_yaw': xp.asarray(s.yaw, xp.float32),
+          'solver_pitch': xp.asarray(s.pitch, xp.float32), 'held': xp.asarray(s.held, xp.int32),
+          'prompt': xp.asarray(g.prompt, xp.int32), 'n_instr': xp.asarray(g.n_instr, xp.int32),
+          'n_success': xp.asarray(g.n_success, xp.int32), 'success': xp.asarray(g.success, bool),
+          'reward': xp.asarray(state.reward, xp.float32)}
+
+
+def step_record(state, action: dict, nxt, xp=np) -> dict:
+  """One RLDS step: the observation before acting, the action, the privileged state, what followed.
+
+  Same `xp` rule as `privileged`: the live server builds it inside its jitted tick, so one
+  device-to-host copy per step brings back everything the recorder needs.
+  """
+  return {
+      'observation': {'rgb': xp.asarray(state.obs['rgb'], xp.uint8),
+                      'text': xp.asarray(state.obs['text'], xp.int32)},
+      'action': {k: xp.asarray(action[k], xp.int32) for k in specs.ACTION_SPEC},
+      'privileged': privileged(state, xp),
+      'post': {'done': xp.asarray(nxt.done, bool), 'n_instr': xp.asarray(nxt.game.n_instr, xp.int32),
+               'n_success': xp.asarray(nxt.game.n_success, xp.int32),
+               'prompt': xp.asarray(nxt.game.prompt, xp.int32)}}
+
+
+RECORD_KEYS = ('observation', 'action', 'privileged', 'post')
 
 
 def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -69,15 +91,12 @@ class SessionRecorder:
 
   # --- steps ----------------------------------------------------------------------------------
   def add_step(self, state, action: dict, nxt) -> None:
-    """Record one RLDS step: the observation before acting, the action, what followed."""
-    self.steps.append({
-        'observation': {'rgb': np.asarray(state.obs['rgb'], np.uint8),
-                        'text': np.asarray(state.obs['text'], np.int32)},
-        'action': {k: np.asarray(action[k], np.int32) for k in specs.ACTION_SPEC},
-        'privileged': privileged(state),
-        'post': {'done': np.asarray(nxt.done, bool), 'n_instr': np.asarray(nxt.game.n_instr, np.int32),
-                 'n_success': np.asarray(nxt.game.n_success, np.int32),
-                 'prompt': np.asarray(nxt.game.prompt, np.int32)}})
+    """Record one RLDS step from (state, action, next state) (host side, `step_record`)."""
+    self.steps.append(step_record(state, action, nxt))
+
+  def add_record(self, record: dict) -> None:
+    """Record one step already built by `step_record` and copied to the host (numpy leaves)."""
+    self.steps.append({k: record[k] for k in RECORD_KEYS})
 
   @property
   def num_steps(self) -> int:
@@ -85,14 +104,31 @@ class SessionRecorder:
 
   def end_episode(self, *, seed: int, env_name: str, has_drum: bool = False) -> str | None:
     """Write the buffered steps as one episode shard and refresh the dataset's metadata."""
+    taken = self.take_episode()
+    if taken is None:
+      return None
+    return self.write_episode(*taken, seed=seed, env_name=env_name, has_drum=has_drum)
+
+  def take_episode(self) -> tuple[list, int] | None:
+    """Hand over the buffered steps with their episode index; the next episode records at once.
+
+    The live server writes them with `write_episode` in a writer thread (serialising an episode
+    takes 0.5 s at 600 steps, ~3 s at 4,500: too long for the 15 Hz loop). None if no steps.
+    """
     if not self.steps:
       return None
+    steps, self.steps = self.steps, []
+    index, self.episode_index = self.episode_index, self.episode_index + 1
+    return steps, index
+
+  def write_episode(self, steps: list, index: int, *, seed: int, env_name: str,
+                    has_drum: bool = False) -> str:
+    """One taken episode as a shard (call in `take_episode` order, from one thread at a time)."""
     from playhouse_mjx.datasets import features as feat  # pylint: disable=g-import-not-at-top
     from playhouse_mjx.datasets import rollout, stats, writer  # pylint: disable=g-import-not-at-top
-    steps, self.steps = self.steps, []
     raw = {k: _stack([s[k] for s in steps]) for k in ('observation', 'action', 'privileged', 'post')}
     raw['post']['done'][-1] = True  # the episode ends here (time limit, or the session stopped)
-    ep, _ = rollout.to_episode(raw, seed=seed, episode_id=self.episode_index, env_name=env_name,
+    ep, _ = rollout.to_episode(raw, seed=seed, episode_id=index, env_name=env_name,
                                has_drum=has_drum)
     record = feat.episode_features().serialize_example(ep)
     ddir = os.path.join(self.dir, EPISODES)
@@ -104,14 +140,13 @@ class SessionRecorder:
     path = os.path.join(ddir, writer.shard_name(n - 1, n))
     writer._write_records(path, [record])  # pylint: disable=protected-access
     self.shards.append({'episodes': 1, 'dropped': 0, 'bytes': os.path.getsize(path),
-                        'episode_ids': [self.episode_index],
+                        'episode_ids': [index],
                         'summaries': [stats.episode_summary(ep['episode_metadata'])]})
     prog = {'version': feat.VERSION, 'args': {'session': self.session_id, 'env': env_name, 'seed': seed},
             'shards': {str(j): s for j, s in enumerate(self.shards)}}
     writer._write_json(os.path.join(ddir, writer.PROGRESS), prog)  # pylint: disable=protected-access
     writer.write_info(ddir, [1] * n, sum(s['bytes'] for s in self.shards),
                       description=f'MIA Playhouse human session {self.session_id}')
-    self.episode_index += 1
     return path
 
   # --- judgements -----------------------------------------------------------------------------

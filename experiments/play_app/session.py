@@ -2,8 +2,11 @@
 
 `Session.tick()` advances the env by one step (1/15 s of game time) with the action of whoever
 plays the solver (a human's controls, the expert or an agent), records the RLDS step, turns new
-utterances into conversation lines and returns the first-person frame. Inputs arrive from the
-server's event loop (`controls`, `say`, `judge`, ...) under a lock; `tick` runs in a worker thread.
+utterances into conversation lines and returns the first-person frame. The device work of a step
+is one jitted call (`Backend.tick`) and one device->host copy of its record; everything else
+here reads that host copy (`self.host`). Inputs arrive from the server's event loop
+(`controls`, `say`, `judge`, ...) under a lock; `tick` runs in a worker thread. `phase_ms`
+accumulates where the tick's time goes (benchmarks/play_loop.py prints it).
 
 Roles: the human setter exists in mode 'setter' (the scripted setter is then silent and the
 human's words, grounded for the expert, become the instruction); the human solver exists while a
@@ -13,6 +16,9 @@ a human asks, and when every client has gone (a dropped connection keeps what wa
 """
 from __future__ import annotations
 
+import concurrent.futures
+import logging
+import queue
 import threading
 import time
 
@@ -25,6 +31,7 @@ from experiments.play_app import grounding
 from experiments.play_app import textio
 from playhouse_mjx import specs
 
+log = logging.getLogger('play')
 MODES = ('setter', 'solver')
 ROLES = ('setter', 'solver', 'watch')
 
@@ -56,6 +63,14 @@ class Session:
     self.key = jax.random.PRNGKey(self.seed)
     self.ready = False
     self.steps_done = 0
+    self.scarry = None  # the automatic solver's carry (expert state / agent carry and queue)
+    self.host: dict = {}  # host copy of the latest step: rgb, text, reward, done, t, held, view
+    self.phase_ms: dict[str, float] = {}
+    self._noop = backend_lib.as_action(specs.noop_action())
+    # Episodes are serialised and written in their own thread (seconds for a long one).
+    self.writer = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix='play-save')
+    self.saves: list[concurrent.futures.Future] = []
+    self.saved: queue.SimpleQueue = queue.SimpleQueue()  # (episode, why, path, error), to report
 
   # --- roles and inputs (event-loop thread) ---------------------------------------------------
   @property
@@ -124,7 +139,12 @@ class Session:
     self._event(line)
 
   def _t(self) -> int:
-    return int(self.state.t) if self.state is not None else 0
+    return int(self.host.get('t', 0))
+
+  def _phase(self, name: str, t0: float) -> float:
+    t1 = time.perf_counter()
+    self.phase_ms[name] = self.phase_ms.get(name, 0.0) + 1000.0 * (t1 - t0)
+    return t1
 
   # --- the game (worker thread) ----------------------------------------------------------------
   def start(self) -> dict:
@@ -143,16 +163,51 @@ class Session:
       none = grounding.Grounded(-1, [-1] * 4, -1, [-1] * 4, 'other', '')
       self.state = self.backend.set_instruction(
           self.state, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), none, new=False)
-    if self.backend.solver is not None:
-      self.backend.solver.reset(self.state)
+    self.scarry = self.backend.init_solver_carry(self.state)
+    st = self.state
+    self.host = {'rgb': np.asarray(st.obs['rgb']), 'text': np.asarray(st.obs['text']),
+                 'reward': np.float32(0), 'done': np.bool_(False), 't': np.asarray(st.t),
+                 'held': np.asarray(st.solver.held), 'view': None}
     self.prev_setter_text = np.zeros((specs.SETTER_TEXT_LEN,), np.int32)
     self._line('system', f'episode {self.episode} starts', '')
 
   def _save_episode(self, why: str) -> None:
-    path = self.rec.end_episode(seed=self.seed, env_name=self.backend.env_name)
-    if path:
-      self._event({'type': 'saved', 'path': path, 'why': why, 'episode': self.episode})
-      self._line('system', f'episode {self.episode} saved ({why})', path)
+    """Hand the episode to the writer thread; `_report_saves` tells the clients when it is on disk."""
+    taken = self.rec.take_episode()
+    if taken is None:
+      return
+    ep, t = self.episode, self._t()
+
+    def write():
+      try:
+        path = self.rec.write_episode(*taken, seed=self.seed, env_name=self.backend.env_name)
+      except Exception as e:  # pylint: disable=broad-except
+        log.exception('saving episode %d failed', ep)
+        self.saved.put((ep, t, why, None, f'{type(e).__name__}: {e}'))
+        raise
+      self.saved.put((ep, t, why, path, None))
+
+    self.saves = [f for f in self.saves if not f.done()] + [self.writer.submit(write)]
+
+  def _report_saves(self) -> None:
+    """Events and conversation lines for the episodes written since the last tick."""
+    while not self.saved.empty():
+      ep, t, why, path, err = self.saved.get()
+      if err:
+        self._event({'type': 'notice', 'text': f'episode {ep} could not be saved: {err}'})
+        continue
+      self._event({'type': 'saved', 'path': path, 'why': why, 'episode': ep})
+      line = {'type': 'line', 'who': 'system', 'text': f'episode {ep} saved ({why})', 'note': path,
+              'step': t, 'episode': ep}
+      self.conversation.append(line)
+      self._event(line)
+
+  def flush(self) -> None:
+    """Wait until every ended episode is on disk (tests, shutdown)."""
+    for f in self.saves:
+      f.exception()
+    self.saves = []
+    self._report_saves()
 
   def _apply_setter_text(self, text: str) -> None:
     enc = textio.encode(text, specs.SETTER_TEXT_LEN)
@@ -194,6 +249,7 @@ class Session:
 
   def tick(self):
     """One env step (see module doc); returns the new first-person frame u8[72, 96, 3] (or None)."""
+    t0 = time.perf_counter()
     with self.lock:
       ctrl = dict(self.ctrl)
       setter_texts, self.pending_setter = self.pending_setter, []
@@ -201,6 +257,7 @@ class Session:
       judgements, self.pending_judgements = self.pending_judgements, []
       save, self.save_requested = self.save_requested, False
       human_solver = self.human_solver
+    self._report_saves()
     for text in setter_texts[-1:]:  # several in one tick: the last one is the instruction
       self._apply_setter_text(text)
     for j in judgements:
@@ -209,8 +266,8 @@ class Session:
       self._save_episode('requested' if any(self.clients.values()) else 'all clients left')
       self._new_episode()
       return None
-    state = self.state
     self.key, k = jax.random.split(self.key)
+    action = self._noop
     if human_solver:
       ids = None
       if solver_texts:
@@ -218,47 +275,52 @@ class Session:
         ids = enc.ids
         if enc.notice:
           self._event({'type': 'notice', 'text': enc.notice})
-      action = controls_lib.action_from_controls(ctrl, ids)
-    else:
-      action = self.backend.solver.act(state, k)
-    action = backend_lib.as_action(action)
-    step = self.backend.step_human_setter if self.human_setter else self.backend.step
-    nxt = step(state, action)
-    self.rec.add_step(state, action, nxt)
-    self.state = nxt
+      action = backend_lib.as_action(controls_lib.action_from_controls(ctrl, ids))
+    t0 = self._phase('host_in', t0)
+    self.state, self.scarry, record = self.backend.tick(
+        self.backend.solver_aux(), self.state, self.scarry, k, action, np.asarray(human_solver),
+        human_setter=self.human_setter)
+    t0 = self._phase('dispatch', t0)
+    record = jax.device_get(record)  # waits for the step: the device time lands here
+    t0 = self._phase('device', t0)
+    self.rec.add_record(record)
+    self.host = record['next']
     self.steps_done += 1
-    self._conversation_updates(action, nxt)
-    if bool(nxt.done):
+    self._conversation_updates(record['action'], self.host)
+    t0 = self._phase('host_out', t0)
+    if bool(self.host['done']):
       self._save_episode('time limit')
       self._new_episode()
-    return self.state.obs['rgb']
+      self._phase('episode_end', t0)
+    return self.host['rgb']
 
-  def _conversation_updates(self, action, nxt) -> None:
-    if int(np.asarray(action['text_noop'])) == 0 and np.any(np.asarray(action['text']) != 0):
+  def _conversation_updates(self, action, nxt: dict) -> None:
+    """New lines from one step's host record (`action` and `nxt` hold numpy arrays)."""
+    if int(action['text_noop']) == 0 and np.any(action['text'] != 0):
       said = _decode(action['text'])
       self._line('solver', said)
       if self.interactions and self.interactions[-1]['episode'] == self.episode:
         self.interactions[-1]['solver_said'].append(said)
-    text = np.asarray(nxt.obs['text'])
+    text = nxt['text']
     if not self.human_setter and np.any(text != self.prev_setter_text) and np.any(text != 0):
       self._line('setter', _decode(text), 'scripted setter')
     self.prev_setter_text = text
-    if float(np.asarray(nxt.reward)) > 0:  # the scripted judge's success step (both modes)
+    if float(nxt['reward']) > 0:  # the scripted judge's success step (both modes)
       self._line('system', 'scripted judge: success', '')
       if self.human_setter and self.interactions and self.interactions[-1]['episode'] == self.episode:
         self.interactions[-1]['scripted_success'] = True
 
   def status(self) -> dict:
-    s = self.state
     return {'type': 'status', 'ready': self.ready, 'mode': self.mode, 'episode': self.episode,
             'step': self._t(), 'episode_steps': int(self.backend.cfg.episode_steps),
             'solver': 'human' if self.human_solver else self.backend.solver_name,
             'clients': dict(self.clients), 'env': self.backend.env_name,
-            'holding': bool(s is not None and int(np.asarray(s.solver.held)) >= 0),
+            'holding': int(self.host.get('held', -1)) >= 0,
             'open_interactions': [x['id'] for x in self.interactions if x['human'] is None],
             'recorded_steps': self.rec.num_steps}
 
   def close(self) -> None:
-    """Save whatever is buffered (server shutdown)."""
+    """Save whatever is buffered and wait for the writes (server shutdown)."""
     if self.ready:
       self._save_episode('server stopped')
+    self.flush()  # (the writer thread stays: a session may be started again, as benchmarks do)

@@ -59,6 +59,14 @@
       $('status').textContent = m.ready
         ? `episode ${m.episode} · step ${m.step}/${m.episode_steps} · ${m.rate_hz} Hz (target ${m.target_hz}) · solver: ${m.solver}` + (m.holding ? ' · holding' : '')
         : 'compiling…';
+      // Never slow down silently: say so when the loop cannot keep real time.
+      const slow = m.ready && m.realtime === false;
+      $('rate-warning').classList.toggle('hidden', !slow);
+      if (slow) {
+        $('rate-warning').textContent = `slower than real time: ${m.rate_hz} of ${m.target_hz} steps/s ` +
+          `(a step takes ${m.tick_ms} ms on this machine; game time runs slow)`;
+      }
+      $('tp-rate').textContent = m.ready ? `${m.third_person_hz} Hz, ${m.third_person_ms} ms a frame` : '';
       $('status').dataset.step = m.step;
       openIds = m.open_interactions || [];
       $('ok').disabled = $('fail').disabled = openIds.length === 0;

@@ -14,8 +14,11 @@ Prints one JSON line (and appends it to --out if given).
 from __future__ import annotations
 
 import argparse
+import glob
+import gzip
 import json
 import os
+import re
 import sys
 import time
 
@@ -31,6 +34,34 @@ from mia_jax.flops import count_flops  # noqa: E402
 from playhouse_mjx import specs  # noqa: E402
 
 PEAK_BF16 = {'H100': 989e12, 'H200': 989e12, 'A100': 312e12}
+
+
+def profile_summary(trace_dir: str, steps: int, top: int = 25) -> dict:
+  """Where a step's time goes: total duration per op name over the trace's device tracks (GPU
+  streams; all tracks if there is no device track, e.g. on CPU), per step, largest first."""
+  paths = glob.glob(os.path.join(trace_dir, '**', '*.trace.json.gz'), recursive=True)
+  if not paths:
+    return {'error': f'no perfetto trace under {trace_dir}'}
+  with gzip.open(max(paths, key=os.path.getmtime), 'rt') as f:
+    trace = json.load(f)
+  events = trace['traceEvents'] if isinstance(trace, dict) else trace
+  names = {e['pid']: e['args']['name'] for e in events
+           if e.get('ph') == 'M' and e.get('name') == 'process_name'}
+  dev = {p for p, n in names.items() if 'gpu' in n.lower() or 'device:' in n.lower()}
+  per_op, total = {}, 0.0
+  for e in events:
+    if e.get('ph') != 'X' or (dev and e.get('pid') not in dev):
+      continue
+    d = float(e.get('dur', 0.0)) / steps / 1e3  # us -> ms per step
+    per_op[e['name']] = per_op.get(e['name'], 0.0) + d
+    total += d
+  kinds = {}  # 'fusion.12', 'fusion.40' -> 'fusion': which kind of kernel the time goes to
+  for n, v in per_op.items():
+    k = re.sub(r'[._]\d+$', '', n)
+    kinds[k] = kinds.get(k, 0.0) + v
+  rank = lambda d: [[n[:120], round(v, 4)] for n, v in sorted(d.items(), key=lambda kv: -kv[1])[:top]]
+  return {'tracks': sorted(names[p] for p in dev) or ['(all)'], 'busy_ms_per_step': total,
+          'top_ms_per_step': rank(per_op), 'kinds_ms_per_step': rank(kinds)}
 
 
 def peak_flops(device) -> float | None:
@@ -50,7 +81,8 @@ def main(argv=None):
   p.add_argument('--grad_accum', type=int, default=None)
   p.add_argument('--steps', type=int, default=20, help='timed steps')
   p.add_argument('--warmup', type=int, default=3, help='untimed steps after compile')
-  p.add_argument('--profile', default=None, help='write a jax.profiler trace of 3 steps here')
+  p.add_argument('--profile', default=None, help='write a jax.profiler trace of 3 steps here '
+                 '(and put the top ops by device time, from its perfetto trace, in the JSON line)')
   p.add_argument('--out', default=None, help='append the JSON line to this file')
   a = p.parse_args(argv)
 
@@ -92,7 +124,7 @@ def main(argv=None):
   jax.block_until_ready(m)
   dt = (time.time() - t0) / a.steps
   if a.profile:
-    with jax.profiler.trace(a.profile):
+    with jax.profiler.trace(a.profile, create_perfetto_trace=True):
       for _ in range(3):
         state, m = compiled(state, batch)
       jax.block_until_ready(m)
@@ -111,6 +143,8 @@ def main(argv=None):
       'peak_flops_per_device': peak, 'loss': float(np.asarray(m['loss/total'])),
       'jax': jax.__version__,
   }
+  if a.profile:
+    res['profile_top'] = profile_summary(a.profile, steps=3)
   line = json.dumps(res)
   print(line, flush=True)
   if a.out:

@@ -10,8 +10,10 @@ nvidia-smi --query-gpu=name --format=csv,noheader > "$OUT/gpu.txt"
 case "$1" in
   bench)
     mkdir -p "$OUT/bench"
-    timeout 110 python3 benchmarks/bench_train.py --config baseline --steps 10 \
-      --out "$OUT/bench/train.jsonl" > "$OUT/bench/train.log" 2>&1
+    timeout 150 python3 benchmarks/bench_train.py --config baseline --steps 10 \
+      --profile runs/profile --out "$OUT/bench/train.jsonl" > "$OUT/bench/train.log" 2>&1
+    timeout 110 python3 benchmarks/bench_train.py --config baseline --steps 10 --batch_size 128 \
+      --out "$OUT/bench/train.jsonl" >> "$OUT/bench/train.log" 2>&1
     timeout 100 python3 benchmarks/bench_env.py --batch-sizes 4096,16384 --steps 50 --frames 5 \
       --device-agnostic > "$OUT/bench/env.jsonl" 2> "$OUT/bench/env.err"
     timeout 70 python3 benchmarks/bench_data.py stream --env default --batch 512 --seq-len 10 \

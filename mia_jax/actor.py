@@ -47,9 +47,14 @@ def make_actor(config):
       tok = jnp.where(stopped, 0, tok)
       return tokens.at[i].set(tok), None
 
-    tokens, _ = jax.lax.scan(token, jnp.zeros((length,), jnp.int32),
+    def decode(_):
+      toks, _ = jax.lax.scan(token, jnp.zeros((length,), jnp.int32),
                              (jnp.arange(length), jax.random.split(k_text, length)))
-    tokens = jnp.where(text_noop == 1, 0, tokens)
+      return toks
+
+    # Silent steps (most of them) skip the 25 decoder passes when unbatched; under vmap the cond
+    # becomes a select and both sides run, as before.
+    tokens = jax.lax.cond(text_noop == 1, lambda _: jnp.zeros((length,), jnp.int32), decode, None)
     actions = {k: moves[k][0] for k in specs.MOVEMENT_KEYS}
     actions['text'] = tokens
     actions['text_noop'] = text_noop

@@ -157,3 +157,24 @@ def test_actor_shapes_ranges_under_vmap_and_jit():
   assert float(jnp.abs(carry[0][1]).sum()) > 0  # memory moved
   a3, _ = f(params, carry, obs, keys)  # a new carry gives a different distribution
   assert any(not np.array_equal(a3[k], a[k]) for k in a)
+
+
+def test_actor_unbatched_matches_vmapped():
+  """Unbatched, the actor skips the text decoder on silent steps (lax.cond); vmapped, both sides
+  run (select). Both paths must give the same actions, speaking or silent."""
+  c = tiny()
+  init_carry, act = mia_jax.make_actor(c)
+  params = mia_jax.create_train_state(c, jax.random.key(0)).params
+  n = 8
+  obs = {'rgb': jax.random.randint(jax.random.key(1), (n, 72, 96, 3), 0, 256).astype(jnp.uint8),
+         'text': jnp.tile(jnp.arange(32)[None] % 7, (n, 1)).astype(jnp.int32)}
+  keys = jax.random.split(jax.random.key(3), n)
+  batched, _ = jax.jit(jax.vmap(act, in_axes=(None, 0, 0, 0)))(params, init_carry(n), obs, keys)
+  one = jax.jit(act)
+  carry1 = jax.tree.map(lambda x: x[0], init_carry(1))
+  for i in range(n):
+    a, _ = one(params, carry1, jax.tree.map(lambda x: x[i], obs), keys[i])
+    for k in a:
+      np.testing.assert_array_equal(a[k], batched[k][i], err_msg=f'{k} of env {i}')
+  noop = np.asarray(batched['text_noop'])
+  assert 0 < noop.sum() < n, noop  # both branches were exercised (random weights: ~50% silent)

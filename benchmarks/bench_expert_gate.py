@@ -5,7 +5,7 @@ type (success over feasible games, failure game ids, per-variant success, mean s
 and a summary line with the gate (>= 0.98 on every prompt type).
 
 Usage: python benchmarks/bench_expert_gate.py --games 1000 [--config default|tiny] [--batch 256]
-       [--prompts go,lift,...] [--seed 0] [--steps N]
+       [--prompts go,lift,...] [--seed 0] [--steps N] [--out results.jsonl]
        python benchmarks/bench_expert_gate.py --speed 256   # ms per expert.act vs env.step
 A failing game is reproduced by its prompt, id and seed (`gate.game_keys(seed, prompt, [id])`).
 """
@@ -60,6 +60,8 @@ def main(argv=None):
   ap.add_argument('--prompts', default='', help='comma list (default: every enabled prompt)')
   ap.add_argument('--seed', type=int, default=0)
   ap.add_argument('--steps', type=int, default=0, help='steps per game (default instr_timeout)')
+  ap.add_argument('--out', default='',
+                  help='also write the JSON lines here, after a first line with the command')
   ap.add_argument('--speed', type=int, default=0,
                   help='only time expert.act vs env.step at this batch size')
   args = ap.parse_args(argv)
@@ -68,19 +70,31 @@ def main(argv=None):
     print(json.dumps(speed(cfg, args.speed)), flush=True)
     return 0
   names = [p for p in args.prompts.split(',') if p] or None
+  # pylint: disable-next=consider-using-with
+  out = open(args.out, 'w', encoding='utf-8') if args.out else None
+
+  def emit(row):
+    print(json.dumps(row), flush=True)
+    if out:
+      out.write(json.dumps(row) + '\n')
+      out.flush()
+
+  emit({'command': ' '.join(['python', 'benchmarks/bench_expert_gate.py'] + list(
+      sys.argv[1:] if argv is None else argv))})
   t0 = time.time()
   try:
     rows = gate.evaluate(cfg, names, games=args.games, batch=args.batch, seed=args.seed,
-                         steps=args.steps or None, log=lambda r: print(json.dumps(r), flush=True))
+                         steps=args.steps or None, log=emit)
   except ValueError as e:
     raise SystemExit(str(e)) from e
   rates = [r['success'] for r in rows if r['success'] is not None]
-  print(json.dumps({'summary': True, 'config': args.config, 'games_per_prompt': args.games,
-                    'batch': args.batch, 'seed': args.seed,
-                    'min_success': min(rates) if rates else None, 'gate': gate.GATE,
-                    'passed': bool(rates) and min(rates) >= gate.GATE,
-                    'seconds': round(time.time() - t0, 1), 'backend': jax.default_backend(),
-                    'device': str(jax.devices()[0]), 'host': platform.node()}), flush=True)
+  emit({'summary': True, 'config': args.config, 'games_per_prompt': args.games,
+        'batch': args.batch, 'seed': args.seed, 'min_success': min(rates) if rates else None,
+        'gate': gate.GATE, 'passed': bool(rates) and min(rates) >= gate.GATE,
+        'seconds': round(time.time() - t0, 1), 'backend': jax.default_backend(),
+        'device': str(jax.devices()[0]), 'host': platform.node()})
+  if out:
+    out.close()
   return 0
 
 

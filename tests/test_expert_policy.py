@@ -145,3 +145,123 @@ def test_noise_and_pauses_still_solve():
   assert noop > noop0  # more idling
   assert int(st.solver.held[0]) == 1 and float(st.objects.pos[0, 1, 2]) > 1.0
   assert (np.asarray(acts['text_noop'][1]) == 0).sum() == 1
+
+
+def test_rotate_keeps_a_held_object_upright():
+  """The held object keeps its pose in the view frame (physics.step), so looking down tilts it;
+  the expert's rotate values (control.rotate_values) hold it upright through the real physics."""
+  from playhouse_mjx import physics
+  from playhouse_mjx.expert import control as C
+  st = M.make_state(CFG, P.PROMPT_ID['lift'], [1, -1, -1, -1], solver_pos=(6.2, 1.0))
+  vq = physics.view_quat(st.solver.yaw, st.solver.pitch)
+  hold = physics.quat_mul(physics.quat_conj(vq), st.objects.quat[1])
+  solver = st.solver.replace(held=jnp.int32(1), hold_quat=hold, grab_prev=jnp.array(True))
+  upright = C.upright_quat(jnp.float32(0.0))
+
+  def run(use_rotate):
+    def body(c, ly):
+      objs, sv = c
+      lx = jnp.float32(0.3)
+      yaw_n, pitch_n = C.next_view(sv.yaw, sv.pitch, lx, ly, CFG.max_turn, CFG.max_pitch, CFG.dt)
+      rot = C.rotate_values(sv.hold_quat, yaw_n, pitch_n, upright, CFG.rot_speed, CFG.dt)
+      a = C.encode(jnp.zeros(2), jnp.stack([lx, ly]), 0.0, 1, 0, jnp.zeros(25, jnp.int32), 1,
+                   jnp.where(use_rotate, rot, 0.0))
+      objs, sv, _ = physics.step(st.house, objs, sv, st.setter, a, CFG)
+      tilt = 2 * jnp.arccos(jnp.clip(jnp.abs(jnp.dot(objs.quat[1], upright)), 0, 1))
+      return (objs, sv), tilt
+    looks = jnp.concatenate([jnp.full((20,), -0.3), jnp.zeros((10,)), jnp.full((10,), 0.2)])
+    return jax.lax.scan(body, (st.objects, solver), looks)[1]
+
+  tilt_free, tilt_ctl = jax.jit(lambda: (run(False), run(True)))()
+  assert float(tilt_free.max()) > 0.5  # looking down ~0.8 rad tilts it
+  assert float(tilt_ctl.max()) < 0.1 and float(tilt_ctl[-1]) < 0.03
+
+
+def test_placement_finds_room_beside_what_is_there():
+  """setter.placement: a cube fits beside another in a corner of the box, not beside one in the
+  middle, and the spot it picks keeps the footprints apart and inside the box."""
+  from playhouse_mjx.language import setter as S
+  st = M.make_state(CFG, P.PROMPT_ID['position'], [1, -1, 1, 1])
+  box = 3  # the mock box's inside: x 9.35..9.85, y 2.25..2.75; objects are 0.2 m cubes
+  skip = jnp.arange(3) == 1
+  mid = st.objects.replace(pos=st.objects.pos.at[2].set(jnp.array([9.6, 2.5, 0.12])))
+  corner = st.objects.replace(pos=st.objects.pos.at[2].set(jnp.array([9.46, 2.36, 0.12])))
+  _, _, c_mid = S.placement(st.house, mid, box, 1, skip)
+  xy, _, c_corner = S.placement(st.house, corner, box, 1, skip)
+  assert float(c_mid) < 0 < S.FIT_CLEARANCE <= float(c_corner)
+  gap = np.abs(np.asarray(xy) - np.array([9.46, 2.36])) - 0.2
+  assert gap.max() >= S.FIT_CLEARANCE - 1e-6
+  assert 9.35 + 0.1 <= float(xy[0]) <= 9.85 - 0.1 and 2.25 + 0.1 <= float(xy[1]) <= 2.75 - 0.1
+
+
+def test_no_furniture_part_stands_inside_a_surface():
+  """setter.placement relies on this: every part rising above a surface things are dropped on
+  (the highest plain / container one, setter.drop_surface) lies outside its rectangle (container
+  walls, backrests, pillows), so keeping the footprint inside clears it."""
+  from playhouse_mjx import catalogue as cat
+  for k, name in enumerate(cat.FURNITURE_NAMES):
+    surfs = np.nonzero(cat.FURN_SURF_MASK[k])[0]
+    for inside in (False, True):
+      kind = [j for j in surfs if cat.FURN_SURF_INSIDE[k, j] == inside]
+      if not kind:
+        continue
+      j = max(kind, key=lambda j: cat.FURN_SURF_Z[k, j])
+      r, z = cat.FURN_SURF_RECT[k, j], cat.FURN_SURF_Z[k, j]
+      for q in np.nonzero(cat.FURN_PART_MASK[k])[0]:
+        c, h = cat.FURN_PART_C[k, q], cat.FURN_PART_H[k, q]
+        if c[2] + h[2] <= z + 0.02 or c[2] - h[2] >= z + 1.0:
+          continue
+        ox = min(c[0] + h[0], r[2]) - max(c[0] - h[0], r[0])
+        oy = min(c[1] + h[1], r[3]) - max(c[1] - h[1], r[1])
+        assert min(ox, oy) <= 1e-6, (name, int(j), int(q))
+
+
+def test_setter_fit_promises_an_expert_spot():
+  """Whenever setter.fits says yes, setter.placement finds a spot with FIT_CLEARANCE, whose
+  footprint is inside the box and clear of the other object (random boxes-with-a-toy)."""
+  from playhouse_mjx.language import setter as S
+  st = M.make_state(CFG, P.PROMPT_ID['position'], [1, -1, 1, 1])
+  k1, k2, k3 = jax.random.split(jax.random.PRNGKey(0), 3)
+  n = 256
+  other_xy = jax.random.uniform(k1, (n, 2), minval=jnp.array([9.35, 2.25]),
+                                maxval=jnp.array([9.85, 2.75]))
+  other_half = jax.random.uniform(k2, (n, 3), minval=0.03, maxval=0.15)
+  mine_half = jax.random.uniform(k3, (n, 3), minval=0.03, maxval=0.2)
+
+  def one(xy, oh, mh):
+    objs = st.objects.replace(pos=st.objects.pos.at[2].set(jnp.concatenate([xy, oh[2:] + 0.02])),
+                              half=st.objects.half.at[2].set(oh).at[1].set(mh))
+    skip = jnp.arange(3) == 1
+    ok = S.fits(st.house, objs, 1, 1, True, skip)
+    spot, turn, clear = S.placement(st.house, objs, 3, 1, skip)
+    fh = jnp.where(turn == 0, mh[:2], mh[1::-1])
+    gap = jnp.max(jnp.abs(spot - xy) - fh - oh[:2])
+    return ok, clear, gap, spot, fh
+
+  ok, clear, gap, spot, fh = jax.jit(jax.vmap(one))(other_xy, other_half, mine_half)
+  ok, clear, gap, spot, fh = (np.asarray(v) for v in (ok, clear, gap, spot, fh))
+  assert 0.1 < ok.mean() < 0.9  # the sample has both
+  assert (clear[ok] >= S.FIT_CLEARANCE - 1e-6).all()
+  assert (gap[ok] >= S.FIT_CLEARANCE - 1e-6).all()
+  lo, hi = np.array([9.35, 2.25]), np.array([9.85, 2.75])
+  assert ((spot - fh >= lo - 1e-6) & (spot + fh <= hi + 1e-6))[ok].all()
+
+
+def test_approach_point_has_a_clear_last_leg():
+  """policy._approach: when the approach point straight out in front of the goal has a last leg
+  that clips a neighbour's corner (the solver then stood at it forever: default-house position
+  games, seed 1, ids 499 and 538), a turned one whose two legs are both clear is taken."""
+  from playhouse_mjx.expert import geometry as G
+  from playhouse_mjx.expert import policy as PO
+  st = M.make_state(CFG, P.PROMPT_ID['position'], [1, -1, 1, 1])
+  h = st.house  # room 1: x 5..10, y 0..5; the box's footprint x 9.3..9.9, y 2.2..2.8
+  goal, front = jnp.array([9.0, 2.5]), jnp.array([0.28, -0.96])
+  radius = float(CFG.avatar_radius)
+  inflate = radius + 0.03
+  hits = lambda a, b: bool(G.segment_hits_boxes(a, b, h.furn_center, h.furn_half, h.furn_mask,
+                                                inflate))
+  plain = goal + front * 0.7
+  assert hits(plain, goal)  # the old approach point: its last leg clips the box's corner
+  pt, ok = jax.jit(PO._approach)(h, jnp.int32(1), plain, goal, front, radius, inflate)
+  assert bool(ok) and not hits(plain, pt) and not hits(pt, goal)
+  assert float(jnp.linalg.norm(pt - goal)) > 0.5

@@ -10,6 +10,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from playhouse_mjx import physics
 from playhouse_mjx import specs
 
 # +1: a positive look-x value increases yaw (turns left); -1: it turns right (mouse-like, as
@@ -68,13 +69,48 @@ def move_values(pos: jax.Array, yaw: jax.Array, vel: jax.Array, goal: jax.Array,
   return jnp.clip(-v_l, -1, 1) * MOVE_X_RIGHT, jnp.clip(v_f, -1, 1) * MOVE_Y_FORWARD
 
 
+def next_view(yaw: jax.Array, pitch: jax.Array, lx: jax.Array, ly: jax.Array, max_turn: float,
+              max_pitch: float, dt: float) -> tuple[jax.Array, jax.Array]:
+  """(yaw, pitch) after one step of the look values (lx, ly), binned as the physics applies them."""
+  qx = specs.bin_to_unit(specs.unit_to_bin(lx, specs.LOOK_BINS), specs.LOOK_BINS)
+  qy = specs.bin_to_unit(specs.unit_to_bin(ly, specs.LOOK_BINS), specs.LOOK_BINS)
+  new_yaw = wrap_angle(yaw + LOOK_X_SIGN * qx * max_turn * dt)
+  new_pitch = jnp.clip(pitch + LOOK_Y_SIGN * qy * max_turn * dt, -max_pitch, max_pitch)
+  return new_yaw, new_pitch
+
+
+def upright_quat(heading: jax.Array) -> jax.Array:
+  """World orientation (w, x, y, z) of an object standing upright with its x axis at `heading`."""
+  return jnp.stack([jnp.cos(heading / 2), 0.0 * heading, 0.0 * heading, jnp.sin(heading / 2)])
+
+
+def rotate_values(hold_quat: jax.Array, yaw: jax.Array, pitch: jax.Array, target: jax.Array,
+                  rot_speed: float, dt: float) -> jax.Array:
+  """Rotate values in [-1, 1]^3 that turn the held object towards the world orientation `target`.
+
+  The held object's world orientation is view(yaw, pitch) * hold_quat, and a rotate action r sets
+  hold_quat <- exp(r * rot_speed * dt) * hold_quat (physics.step), so the wanted rotation vector is
+  log(conj(view) * target * conj(hold_quat)). (yaw, pitch) = the view after this step's look.
+  Without it the object keeps its pose in the view frame and tilts as the solver looks up/down.
+  """
+  view = physics.view_quat(yaw, pitch)
+  want = physics.quat_mul(physics.quat_conj(view), target)
+  e = physics.quat_mul(want, physics.quat_conj(hold_quat))
+  e = jnp.where(e[0] < 0, -e, e)
+  s = jnp.linalg.norm(e[1:])
+  rotvec = e[1:] / jnp.maximum(s, 1e-9) * 2.0 * jnp.arctan2(s, e[0])
+  return jnp.clip(rotvec / (rot_speed * dt), -1.0, 1.0)
+
+
 def encode(move_xy: jax.Array, look_xy: jax.Array, push: jax.Array, grab: jax.Array,
-           move_noop: jax.Array, text: jax.Array, text_noop: jax.Array) -> dict[str, jax.Array]:
+           move_noop: jax.Array, text: jax.Array, text_noop: jax.Array,
+           rotate: jax.Array | None = None) -> dict[str, jax.Array]:
   """Unit values -> one contract action (all int32, every field at its spec shape)."""
+  rot = jnp.zeros((3,), jnp.float32) if rotate is None else jnp.asarray(rotate, jnp.float32)
   return {
       'move': specs.unit_to_bin(jnp.asarray(move_xy, jnp.float32), specs.MOVE_BINS),
       'look': specs.unit_to_bin(jnp.asarray(look_xy, jnp.float32), specs.LOOK_BINS),
-      'rotate': jnp.full((3,), specs.TERNARY_STILL, jnp.int32),
+      'rotate': specs.unit_to_ternary(rot),
       'push_pull': specs.unit_to_ternary(jnp.asarray(push, jnp.float32) * PUSH_SIGN),
       'grab': jnp.asarray(grab, jnp.int32),
       'move_noop': jnp.asarray(move_noop, jnp.int32),

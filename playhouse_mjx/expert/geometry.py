@@ -101,26 +101,46 @@ def route_waypoint(house: House, next_door: jax.Array, p: jax.Array, goal: jax.A
   return jnp.where(same | (next_door[ra, rb] < 0), goal[:2], wp), same
 
 
+def _point_rect_dist(p: jax.Array, lo: jax.Array, hi: jax.Array) -> jax.Array:
+  """Distance [N] from 2-D point(s) p [..., 2] to rectangles [lo, hi] [N, 2] (0 inside)."""
+  return jnp.linalg.norm(p - jnp.clip(p, lo, hi), axis=-1)
+
+
+def _point_segment_dist(c: jax.Array, p: jax.Array, q: jax.Array) -> jax.Array:
+  """Distance [...] from 2-D points c [..., 2] to the segment p->q."""
+  d = q - p
+  t = jnp.clip(jnp.sum((c - p) * d, -1) / jnp.maximum(jnp.dot(d, d), 1e-12), 0.0, 1.0)
+  return jnp.linalg.norm(c - (p + t[..., None] * d), axis=-1)
+
+
 def segment_hits_boxes(p: jax.Array, q: jax.Array, centre: jax.Array, half: jax.Array,
                        valid: jax.Array, inflate: float) -> jax.Array:
-  """bool[]: does the 2-D segment p->q cross any valid axis-aligned footprint (inflated)?
+  """bool[]: does the 2-D segment p->q pass within `inflate` of any valid axis-aligned footprint?
 
-  Slab test, vectorised over boxes: centre/half f32[N, >=2], valid bool[N].
+  Exact for a round avatar (the footprint grown by a disc, rounded corners): the segment meets
+  the footprint (slab test) or one of its ends or one of the footprint's corners is nearer than
+  `inflate` to the other shape. Growing the boxes square instead flagged lines past a corner that
+  the avatar clears, and the route planner then circled its approach point forever.
+  Vectorised over boxes: centre/half f32[N, >=2], valid bool[N].
   """
-  d = q[:2] - p[:2]
-  lo = centre[:, :2] - half[:, :2] - inflate
-  hi = centre[:, :2] + half[:, :2] + inflate
+  p, q = p[:2], q[:2]
+  lo, hi = centre[:, :2] - half[:, :2], centre[:, :2] + half[:, :2]
+  d = q - p
   safe = jnp.where(jnp.abs(d) < 1e-6, 1e-6, d)
-  t1, t2 = (lo - p[:2]) / safe, (hi - p[:2]) / safe
+  t1, t2 = (lo - p) / safe, (hi - p) / safe
   tmin = jnp.max(jnp.minimum(t1, t2), axis=-1)
   tmax = jnp.min(jnp.maximum(t1, t2), axis=-1)
-  # Parallel to an axis: inside that slab or not at all.
   par = jnp.abs(d) < 1e-6
-  in_slab = (p[None, :2] >= lo) & (p[None, :2] <= hi)
+  in_slab = (p[None, :] >= lo) & (p[None, :] <= hi)
   par_out = jnp.any(par[None, :] & ~in_slab, axis=-1)
-  # Only boxes entered from outside count: a footprint p already stands in is ignored, so the
+  crosses = (tmax >= tmin) & (tmin <= 1.0) & (tmax >= 0.0) & ~par_out
+  corners = jnp.stack([lo, hi, jnp.stack([lo[:, 0], hi[:, 1]], -1),
+                       jnp.stack([hi[:, 0], lo[:, 1]], -1)], 1)  # [N, 4, 2]
+  near = jnp.minimum(jnp.min(_point_segment_dist(corners, p, q), -1), _point_rect_dist(q, lo, hi))
+  # Only footprints entered from outside count: one p already stands within is ignored, so the
   # expert can always walk out of one it brushed against.
-  hit = (tmax >= tmin) & (tmin >= 0.0) & (tmin <= 1.0) & ~par_out & valid
+  start_in = _point_rect_dist(p, lo, hi) < inflate
+  hit = (crosses | (near < inflate)) & ~start_in & valid
   return jnp.any(hit)
 
 

@@ -2,9 +2,13 @@
 
 Each step it decodes the current instruction (`tasks.decode`), picks a goal (fetch an object,
 carry it to a destination, go to / look at a referent), routes there through doors
-(`geometry.route_waypoint`, going via the room centre when furniture blocks the straight line),
-aims the view, grabs on a rising edge, releases over the drop point and, for questions, looks at
-what the answer is about for a while before speaking it on a high-level step (t % 8 == 0).
+(`geometry.route_waypoint`; when furniture blocks the straight line, via an approach point out
+in front of the goal whose last leg is clear, else via the room centre),
+aims the view, grabs on a rising edge, keeps the held object upright and axis-aligned with the
+rotate action (it would tilt with the view otherwise), releases over the drop point (for on / in:
+the spot where the object fits, `setter.placement`) and, for questions, looks at what the answer
+is about for a while before speaking it on a high-level step (t % 8 == 0). It stands back from
+low shelves until the view ray passes below the board above.
 
 It is reactive: everything except a few flags (reaction delay, released, spoken, retries, noise)
 is recomputed from the state each step, so a failed grab or a drop that rolls away is retried.
@@ -22,6 +26,7 @@ from playhouse_mjx.expert import geometry as G
 from playhouse_mjx.expert import targets as T
 from playhouse_mjx.expert import tasks as K
 from playhouse_mjx.language import relations as R
+from playhouse_mjx.language import setter as S
 from playhouse_mjx.types import State
 
 
@@ -77,6 +82,7 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   dt, max_speed, max_turn = float(cfg.dt), float(cfg.max_speed), float(cfg.max_turn)
   max_pitch = float(cfg.max_pitch)
   push_speed = float(_cfg_get(cfg, 'push_speed', 1.0))
+  rot_speed = float(_cfg_get(cfg, 'rot_speed', 2.0))
   react_lo, react_hi = (int(v) for v in _cfg_get(cfg, 'expert_react_steps', (3, 10)))
   idle_prob = float(_cfg_get(cfg, 'expert_idle_prob', 0.0))
   noise_prob = float(_cfg_get(cfg, 'expert_noise_prob', 0.0))
@@ -126,6 +132,17 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   o_pos = objs.pos[obj]
   o_furn = T.furniture_under(house, o_pos)
   o_stand, o_front = T.stand_and_front(house, o_pos, o_furn, radius, 0.3, 0.9)
+  # Inside a container: from the side where the view ray clears the rim.
+  o_surf = R.support_surface(house, objs)[obj]
+  in_cont = (o_surf >= 0) & house.surf_container[jnp.maximum(o_surf, 0)] & (o_furn >= 0)
+  rim_stand, rim_front = T.rim_view(house, o_pos, jnp.maximum(o_furn, 0), radius, eye_h, reach, 0.3)
+  o_stand = jnp.where(in_cont, rim_stand, o_stand)
+  o_front = jnp.where(in_cont, rim_front, o_front)
+  # Under a shelf board: stand back until the view ray passes below the board's front edge.
+  o_top = o_pos[2] + physics.object_world_half(objs)[obj, 2]
+  back = T.clear_view_distance(house, o_pos, o_top, o_front, eye_h, reach)
+  back = back - jnp.dot(o_stand - o_pos[:2], o_front)
+  o_stand = o_stand + o_front * jnp.where(o_furn >= 0, jnp.maximum(back, 0.0), 0.0)
   side = jnp.where(es.retries % 2 == 1, 1.0, -1.0) * 0.3 * jnp.minimum((es.retries + 1) // 2, 2)
   o_stand = G.clamp_to_room(house, G.room_of(house, o_pos),
                             o_stand + side * jnp.array([-o_front[1], o_front[0]]), radius + 0.05)
@@ -136,7 +153,10 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
 
   # Carry: the drop point (3-D) and where to stand for it.
   half_z = physics.object_world_half(objs)[obj, 2]
-  drop, drop_stand, drop_front = _drop_point(state, task, ref_look, ref_furn, half_z, radius, eye_h)
+  held_s = jnp.maximum(held, 0)
+  turn_now = T.nearest_turn(T.heading(objs.quat[held_s]))
+  drop, drop_stand, drop_front, place_turn, place_clear = _drop_point(
+      state, task, ref_look, ref_furn, half_z, radius, eye_h, turn_now)
 
   # Go / look at a referent: stand in front of it; rooms: their centre; show: before the setter.
   ref_stand, ref_front = T.stand_and_front(house, ref_look, ref_furn, radius, 0.2, 1.0)
@@ -150,8 +170,9 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   goal = jnp.where(fetching, o_stand, jnp.where(carrying, drop_stand, look_stand))
   goal = jnp.where(carrying & (mode == K.LIFT), pos, goal)
   front = jnp.where(fetching, o_front, jnp.where(carrying, drop_front, ref_front))
-  # Never stand inside the setter (its body blocks the view ray): step sideways along the front.
-  goal = _avoid_setter(state, goal, front, task.ref_kind == T.SETTER)
+  # Never stand inside the setter (its body blocks the view ray): step sideways along the front
+  # (except to show or bring it something, once fetched).
+  goal = _avoid_setter(state, goal, front, (task.ref_kind == T.SETTER) & ~fetching, radius)
   aim = jnp.where(fetching, o_aim, jnp.where(carrying, drop, ref_look))
 
   # ---- navigation -------------------------------------------------------------------------
@@ -159,12 +180,17 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   fc, fh, fm = house.furn_center, house.furn_half, house.furn_mask
   inflate = radius + 0.03
   room_now = G.room_of(house, pos)
-  approach = G.clamp_to_room(house, room_now, goal + front * 0.7, radius + 0.05)
   blocked = G.segment_hits_boxes(pos, wp, fc, fh, fm, inflate)
-  appr_ok = same_room & ~G.segment_hits_boxes(pos, approach, fc, fh, fm, inflate)
+  # Approach point 0.7 m out from the goal: along `front`, else turned by 45 or 90 degrees, the
+  # first whose last leg to the goal is clear (from one whose last leg clips a neighbour's
+  # corner the solver would stand at the approach point forever); the plain one if none is.
+  approach, appr_ok = _approach(house, room_now, pos, goal, front, radius, inflate)
+  appr_ok = same_room & appr_ok
   centre = G.room_centres(house)[room_now]
   at_centre = jnp.linalg.norm(centre - pos) < 0.4
-  centre_ok = ~at_centre & ~G.segment_hits_boxes(centre, goal, fc, fh, fm, inflate)
+  # The detour via the centre needs a clear line with margin, else near a corner the solver would
+  # flip between heading for the centre and for the goal as either line is judged free in turn.
+  centre_ok = ~at_centre & ~G.segment_hits_boxes(centre, goal, fc, fh, fm, inflate + 0.05)
   wp = jnp.where(blocked, jnp.where(appr_ok, approach, jnp.where(centre_ok, centre, wp)), wp)
   dist_goal = jnp.linalg.norm(goal - pos)
   arrived = dist_goal < 0.2
@@ -207,8 +233,14 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   near_drop = jnp.linalg.norm(goal - pos) < 0.35  # goal = drop stand (moved off the setter)
   held_top = held_pos[2] + physics.object_world_half(objs)[jnp.maximum(held, 0), 2]
   under_ok = (task.rel != T.UNDER) | (held_top < R.under_height(house, jnp.maximum(ref_furn, 0)) - 0.05)
-  at_drop = (carrying & ~holds_up & near_drop & (err_xy < _drop_tol(task, house, objs, ref_furn)) & under_ok
-             & (jnp.abs(held_pos[2] - drop[2]) < 0.1) & (e_yaw < 0.1) & (e_pitch < 0.1))
+  # Hold the object upright and axis-aligned (turned as the drop spot needs for on / in): it keeps
+  # its pose in the view frame otherwise, so it tilts whenever the solver looks up or down.
+  placing = (task.rel == T.ON) | (task.rel == T.IN)
+  turn = jnp.where(placing, place_turn, turn_now)
+  want_q = C.upright_quat(T.snap_heading(T.heading(objs.quat[held_s]), turn))
+  upright = 2.0 * jnp.arccos(jnp.clip(jnp.abs(jnp.dot(objs.quat[held_s], want_q)), 0.0, 1.0)) < 0.05
+  at_drop = (carrying & ~holds_up & near_drop & (err_xy < _drop_tol(task, place_clear)) & under_ok
+             & (jnp.abs(held_pos[2] - drop[2]) < 0.1) & (e_yaw < 0.1) & (e_pitch < 0.1) & upright)
   grab = jnp.where(holding_it & ~at_drop, 1, jnp.where(press, 1, 0))
   grab = jnp.where(wrong, 0, grab)
   want_hd = jnp.clip(jnp.linalg.norm(drop - eye), hold_lo, hold_hi)
@@ -248,8 +280,11 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   mx, my, lx, ly, push = (jnp.where(idle, 0.0, v) for v in (mx, my, lx, ly, push))
   grab = jnp.where(idle, sv.grab_prev.astype(jnp.int32), grab)
 
+  yaw_n, pitch_n = C.next_view(sv.yaw, sv.pitch, lx, ly, max_turn, max_pitch, dt)
+  rot = C.rotate_values(sv.hold_quat, yaw_n, pitch_n, want_q, rot_speed, dt)
+  rot = jnp.where(holding_it & ~idle, rot, 0.0)
   action = C.encode(jnp.stack([mx, my]), jnp.stack([lx, ly]), push, grab, move_noop, text,
-                    ~say)
+                    ~say, rot)
   released_now = at_drop & ~idle & ~noisy
   es = es.replace(
       wait=jnp.maximum(es.wait - 1, 0),
@@ -263,17 +298,30 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   return action, es
 
 
-def _drop_tol(task: K.Task, house, objs, ref_furn) -> jax.Array:
+def _approach(house, room, pos, goal, front, radius, inflate):
+  """(approach point f32[2], the leg pos -> it is clear) for a goal blocked from pos: the point
+  0.7 m from the goal along `front` turned by 0, +-45, +-90 degrees, the first whose legs
+  pos -> point and point -> goal are both clear; else the unturned one."""
+  fc, fh, fm = house.furn_center, house.furn_half, house.furn_mask
+  ang = jnp.array([0.0, 1.0, -1.0, 2.0, -2.0]) * (jnp.pi / 4)
+  ca, sa = jnp.cos(ang), jnp.sin(ang)
+  dirs = jnp.stack([ca * front[0] - sa * front[1], sa * front[0] + ca * front[1]], -1)
+  pts = jax.vmap(lambda q: G.clamp_to_room(house, room, q, radius + 0.05))(goal[None] + dirs * 0.7)
+  hits = jax.vmap(lambda a, b: G.segment_hits_boxes(a, b, fc, fh, fm, inflate), in_axes=(None, 0))
+  first_ok = ~hits(pos, pts)
+  last_ok = ~jax.vmap(lambda a: G.segment_hits_boxes(a, goal, fc, fh, fm, inflate))(pts)
+  both = first_ok & last_ok
+  k = jnp.where(jnp.any(both), jnp.argmax(both), 0)
+  return pts[k], first_ok[k]
+
+
+def _drop_tol(task: K.Task, clear: jax.Array) -> jax.Array:
   """How close (xy) the held object must be to the drop point before letting go: loose for
-  "near", tight for on/under, and for "in" the slack between the object and the container's
-  inside (a big toy in a small box must come down centred or it lands on the walls)."""
+  "near", and for on / in a share of the clearance round the chosen spot (`setter.placement`), so
+  a big toy beside another one or in a small box comes down where it fits."""
   loose = (task.rel == T.NEAR) & (task.ref_kind != T.OBJECT)
-  f = jnp.maximum(ref_furn, 0)
-  r = house.surf_rect[T.top_surface(house, f, True)]
-  foot = jnp.max(physics.object_world_half(objs)[jnp.clip(task.obj, 0, objs.pos.shape[0] - 1), :2])
-  slack = jnp.minimum(r[2] - r[0], r[3] - r[1]) / 2 - foot
-  tol_in = jnp.clip(slack * 0.6, 0.012, 0.08)
-  tight = jnp.where(task.rel == T.IN, tol_in, 0.08)
+  placing = (task.rel == T.ON) | (task.rel == T.IN)
+  tight = jnp.where(placing, jnp.clip(clear * 0.6, 0.012, 0.08), 0.08)
   return jnp.where(task.rel == T.NEAR_SETTER, 0.5, jnp.where(loose, 0.3, tight))
 
 
@@ -286,15 +334,23 @@ def _near_setter(state: State, dist: float) -> jax.Array:
 
 
 def _avoid_setter(state: State, goal: jax.Array, front: jax.Array, exempt: jax.Array,
-                  clear: float = 0.7) -> jax.Array:
-  """Move a stand point sideways (along the furniture front) out of the setter's body."""
+                  radius: float, clear: float = 0.7) -> jax.Array:
+  """Move a stand point out of the setter's body: sideways along the furniture front (the nearer
+  side first, then the other), else further out in front; the first such point the avatar fits at
+  (off furniture: a point inside a neighbour's footprint would leave the route planner circling
+  its approach point forever)."""
   d = goal - state.setter.pos
   tangent = jnp.array([-front[1], front[0]])
-  side = jnp.where(jnp.dot(d, tangent) >= 0, 1.0, -1.0)
   along = jnp.dot(d, tangent)
-  shifted = goal + tangent * side * (clear - jnp.abs(along))
+  side = jnp.where(along >= 0, 1.0, -1.0)
   room = G.room_of(state.house, goal)
-  shifted = G.clamp_to_room(state.house, room, shifted, 0.3)
+  cands = jnp.stack([goal + tangent * side * (clear - jnp.abs(along)),
+                     goal - tangent * side * (clear + jnp.abs(along)),
+                     goal + front * (clear + 0.05)])
+  cands = jax.vmap(lambda q: G.clamp_to_room(state.house, room, q, 0.3))(cands)
+  ok = (T.spots_free(state.house, room, cands, radius - 0.02)
+        & (jnp.linalg.norm(cands - state.setter.pos, axis=-1) >= clear - 0.05))
+  shifted = cands[jnp.where(jnp.any(ok), jnp.argmax(ok), 0)]
   too_close = (jnp.linalg.norm(d) < clear) & ~exempt
   return jnp.where(too_close, shifted, goal)
 
@@ -306,26 +362,30 @@ def _show_stand(state: State, radius: float) -> jax.Array:
   return G.clamp_to_room(state.house, G.room_of(state.house, se.pos), p, radius + 0.3)
 
 
-def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, eye_h):
-  """(drop point f32[3], stand point f32[2], front f32[2]) to release the carried object.
+def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, eye_h, turn_now):
+  """(drop point f32[3], stand point f32[2], front f32[2], turn i32, clearance f32) to release the
+  carried object.
 
-  on / in: above the centre of the furniture's highest plain / container surface; under: just
-  above the floor below the furniture's centre, seen from far enough out that the view ray passes
-  under the top; near a furniture piece: on the floor in front of it; near an object: beside it
-  on the surface it rests on (so "near"/"together" hold however deep that surface is); near the
-  setter: in front of the setter.
+  on / in: above the spot of the furniture's highest plain / container surface where the object
+  fits best upright (`setter.placement`: its turn and clearance come back too; `turn_now` breaks
+  ties); under: just above the floor below the furniture's centre, seen from far enough out that
+  the view ray passes under the top; near a furniture piece: on the floor in front of it; near an
+  object: beside it on the surface it rests on (so "near"/"together" hold however deep that
+  surface is), or on the floor in front of its furniture when a shelf board is over it (the held
+  object could not pass below the board); near the setter: in front of the setter.
   """
   house, objs = state.house, state.objects
   up = lambda xy, z: jnp.concatenate([xy, jnp.reshape(z, (1,))])
   f = jnp.maximum(ref_furn, 0)
   held_slot = jnp.clip(task.obj, 0, objs.pos.shape[0] - 1)
   foot = jnp.max(physics.object_world_half(objs)[held_slot, :2])
-  surf_on, surf_in = T.top_surface(house, f, False), T.top_surface(house, f, True)
-  s_on = up(T.free_spot(house, objs, surf_on, foot, task.obj), house.surf_z[surf_on])
-  s_in = up(T.free_spot(house, objs, surf_in, foot, task.obj), house.surf_z[surf_in])
+  surf = S.drop_surface(house, f, task.rel == T.IN)
+  slots = jnp.arange(objs.pos.shape[0])
+  skip = (slots == held_slot) | (slots == state.solver.held)
+  xy, turn, clear = S.placement(house, objs, surf, held_slot, skip, prefer=turn_now)
   top = top_of(house, ref_furn)
-  on_pt = s_on + jnp.array([0.0, 0.0, 1.0]) * (half_z + 0.1)
-  in_pt = up(s_in[:2], jnp.maximum(top, s_in[2]) + half_z + 0.1)
+  on_pt = up(xy, house.surf_z[surf] + half_z + 0.1)
+  in_pt = up(xy, jnp.maximum(top, house.surf_z[surf]) + half_z + 0.1)
   # Under: just inside the footprint on a side the avatar can stand at (front first, then the
   # other sides; chairs and tables are open underneath on every side), so the view ray can pass
   # below the top.
@@ -350,6 +410,14 @@ def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, 
   s2_top = jnp.where(house.surf_container[s2c], top_of(house, f2), house.surf_z[s2c])
   near_o_pt = jnp.where(on_furn2, up(beside, s2_top + half_z + 0.1),
                         up(p2[:2] + away * 0.3, half_z + 0.1))
+  # A shelf board over it: on the floor just in front of its furniture instead.
+  f2s = jnp.maximum(f2, 0)
+  u2 = T.front_dir(house, f2s)
+  top2 = p2[2] + physics.object_world_half(objs)[o2, 2]
+  shelved = on_furn2 & (T.ceiling(house, p2, top2)[0] < eye_h + 0.3)
+  e2 = G.exit_distance(p2, u2, house.furn_center[f2s], house.furn_half[f2s])
+  floor2 = p2[:2] + u2 * (e2 + foot + 0.04)
+  near_o_pt = jnp.where(shelved, up(floor2, half_z + 0.1), near_o_pt)
   near_pt = jnp.where(task.ref_kind == T.OBJECT, near_o_pt, near_f_pt)
   setter_pt = up(_near_setter(state, 0.6), half_z + 0.3)
   pts = jnp.stack([on_pt, in_pt, near_pt, under_pt, near_pt, setter_pt])
@@ -373,7 +441,11 @@ def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, 
   stand = jnp.where(rel == T.UNDER, under_stand, stand)
   front = jnp.where(rel == T.UNDER, u_under, front)
   stand = jnp.where(rel == T.NEAR_SETTER, _near_setter(state, 1.2), stand)
-  return drop, stand, front
+  near_shelf = (rel == T.NEAR) & (task.ref_kind == T.OBJECT) & shelved
+  shelf_stand = G.clamp_to_room(house, G.room_of(house, floor2), floor2 + u2 * 0.75, radius + 0.05)
+  stand = jnp.where(near_shelf, shelf_stand, stand)
+  front = jnp.where(near_shelf, u2, front)
+  return drop, stand, front, turn, clear
 
 
 def _under_side(house, f, radius):
@@ -384,14 +456,7 @@ def _under_side(house, f, radius):
   c, h = house.furn_center[f, :2], house.furn_half[f, :2]
   depth = jnp.abs(dirs @ h)
   spot = c[None, :] + dirs * (depth + 0.75)[:, None]
-  r = house.room_rect[jnp.maximum(house.furn_room[f], 0)]
-  m = radius + 0.05
-  in_room = ((spot[:, 0] > r[0] + m) & (spot[:, 0] < r[2] - m) & (spot[:, 1] > r[1] + m)
-             & (spot[:, 1] < r[3] - m))
-  lo = house.furn_center[None, :, :2] - house.furn_half[None, :, :2] - m
-  hi = house.furn_center[None, :, :2] + house.furn_half[None, :, :2] + m
-  inside = jnp.all((spot[:, None, :] > lo) & (spot[:, None, :] < hi), -1) & house.furn_mask[None]
-  ok = in_room & ~jnp.any(inside, -1)
+  ok = T.spots_free(house, house.furn_room[f], spot, radius)
   k = jnp.where(jnp.any(ok), jnp.argmax(ok), 0)
   return dirs[k], depth[k]
 

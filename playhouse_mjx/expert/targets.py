@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from playhouse_mjx import catalogue as cat
+from playhouse_mjx import physics
 from playhouse_mjx.expert import geometry
 from playhouse_mjx.expert.geometry import BIG
 from playhouse_mjx.types import House, State
@@ -59,7 +60,9 @@ def stand_and_front(house: House, p: jax.Array, f: jax.Array, radius: float, gap
   """(2-D stand point, unit direction it lies in from p) to reach or see the point p.
 
   In front of furniture f (if f >= 0) at `gap` beyond its footprint plus the avatar radius;
-  on the floor, `floor_dist` from p towards the room centre.
+  on the floor, `floor_dist` from p towards the room centre, or turned from that direction by
+  the least multiple of 45 degrees that puts the avatar clear of furniture (a stand point
+  squeezed against a neighbouring piece is one the route planner cannot reach).
   """
   fs = jnp.maximum(f, 0)
   u_f = front_dir(house, fs)
@@ -69,7 +72,14 @@ def stand_and_front(house: House, p: jax.Array, f: jax.Array, radius: float, gap
   to_c = geometry.room_centres(house)[room] - p[:2]
   n = jnp.linalg.norm(to_c)
   u_c = jnp.where(n > 1e-3, to_c / (n + 1e-6), jnp.array([1.0, 0.0]))
-  on_floor = p[:2] + u_c * jnp.minimum(floor_dist, jnp.maximum(n, 0.5))
+  ang = jnp.array([0.0, 1.0, -1.0, 2.0, -2.0, 3.0, -3.0, 4.0]) * (jnp.pi / 4)
+  ca, sa = jnp.cos(ang), jnp.sin(ang)
+  dirs = jnp.stack([ca * u_c[0] - sa * u_c[1], sa * u_c[0] + ca * u_c[1]], -1)  # [8, 2]
+  cands = p[None, :2] + dirs * jnp.minimum(floor_dist, jnp.maximum(n, 0.5))
+  cands = jax.vmap(lambda q: geometry.clamp_to_room(house, room, q, radius + 0.06))(cands)
+  ok = spots_free(house, room, cands, radius)
+  k = jnp.where(jnp.any(ok), jnp.argmax(ok), 0)
+  on_floor, u_c = cands[k], dirs[k]
   q = jnp.where(f >= 0, on_furn, on_floor)
   u = jnp.where(f >= 0, u_f, u_c)
   return geometry.clamp_to_room(house, room, q, radius + 0.05), u
@@ -79,15 +89,6 @@ def stand_near(house: House, p: jax.Array, f: jax.Array, radius: float, gap: flo
                floor_dist: float) -> jax.Array:
   """The stand point of `stand_and_front`."""
   return stand_and_front(house, p, f, radius, gap, floor_dist)[0]
-
-
-def top_surface(house: House, f: jax.Array, container: jax.Array) -> jax.Array:
-  """Highest valid support surface of furniture f that is (container=True) or is not a container
-  inside; the highest surface of f of any kind when it has none of that kind."""
-  own = (house.surf_furn == f) & house.surf_mask
-  match = own & (house.surf_container == container)
-  pick = jnp.where(jnp.any(match), match, own)
-  return jnp.argmax(jnp.where(pick, house.surf_z, -geometry.BIG)).astype(jnp.int32)
 
 
 def surface_point(house: House, s: jax.Array) -> jax.Array:
@@ -127,20 +128,97 @@ def referent_furniture(state: State, kind: jax.Array, idx: jax.Array) -> jax.Arr
   return table[jnp.clip(kind, 0, 5)]
 
 
-def free_spot(house: House, objects, s: jax.Array, foot: jax.Array, skip: jax.Array) -> jax.Array:
-  """The point (x, y) of surface s, among a 3x3 grid shrunk by the object's footprint `foot`,
-  with the most room from the objects already there (so a drop lands on the surface, not on top
-  of another object). `skip` = the slot being placed (ignored)."""
+def heading(quat: jax.Array) -> jax.Array:
+  """Heading (yaw) of an object's own x axis; from its y axis (less a quarter turn) when x is
+  nearer vertical than y."""
+  m = physics.quat_to_mat(quat)
+  x, y = m[:, 0], m[:, 1]
+  use_x = jnp.linalg.norm(x[:2]) >= jnp.linalg.norm(y[:2])
+  return jnp.where(use_x, jnp.arctan2(x[1], x[0]), jnp.arctan2(y[1], y[0]) - jnp.pi / 2)
+
+
+def snap_heading(yaw: jax.Array, turn: jax.Array) -> jax.Array:
+  """The heading of the form turn * pi/2 + k * pi nearest to yaw (turn 0: the object's x axis
+  along world x; 1: along world y), so the object turns at most a quarter turn."""
+  base = turn.astype(jnp.float32) * (jnp.pi / 2)
+  return base + jnp.round((yaw - base) / jnp.pi) * jnp.pi
+
+
+def nearest_turn(yaw: jax.Array) -> jax.Array:
+  """i32[]: the turn (0 or 1) of the axis-aligned heading nearest to yaw."""
+  return (jnp.round(yaw / (jnp.pi / 2)).astype(jnp.int32) % 2).astype(jnp.int32)
+
+
+def ceiling(house: House, p: jax.Array, above: jax.Array) -> tuple[jax.Array, jax.Array]:
+  """(height, box) of the lowest static box whose footprint covers p (x, y) and whose bottom is at
+  or above `above`: the shelf board over an object on a lower shelf. (BIG, 0) when none."""
+  c, h = house.box_center, house.box_half
+  over = jnp.all(jnp.abs(p[None, :2] - c[:, :2]) <= h[:, :2], -1) & house.box_mask
+  bot = c[:, 2] - h[:, 2]
+  z = jnp.where(over & (bot >= above - 0.01), bot, BIG)
+  b = jnp.argmin(z)
+  return z[b], b.astype(jnp.int32)
+
+
+def clear_view_distance(house: House, p: jax.Array, top: jax.Array, u: jax.Array,
+                        eye_h: float, reach: float) -> jax.Array:
+  """Horizontal distance from p along u the eye must stand back so that the ray from the eye to p
+  passes below the board over p (0 when nothing is overhead below eye height), capped so p stays
+  within reach. Why: on a low bookshelf shelf the board above hides what lies deep in it."""
+  ceil_z, b = ceiling(house, p, top)
+  e = geometry.exit_distance(p, u, house.box_center[b], house.box_half[b])
+  drop = eye_h - p[2]
+  need = drop * (e + 0.03) / jnp.maximum(ceil_z - 0.04 - p[2], 0.02) + 0.1
+  far = jnp.sqrt(jnp.maximum((reach - 0.15) ** 2 - drop ** 2, 0.0))
+  return jnp.where(ceil_z < eye_h, jnp.minimum(need, far), 0.0)
+
+
+def spots_free(house: House, room: jax.Array, spots: jax.Array, radius: float) -> jax.Array:
+  """bool[N]: 2-D points where the avatar fits, inside room `room` and off every furniture
+  footprint (both with the avatar radius and 5 cm to spare)."""
+  r = house.room_rect[jnp.maximum(room, 0)]
+  m = radius + 0.05
+  in_room = ((spots[:, 0] > r[0] + m) & (spots[:, 0] < r[2] - m) & (spots[:, 1] > r[1] + m)
+             & (spots[:, 1] < r[3] - m))
+  lo = house.furn_center[None, :, :2] - house.furn_half[None, :, :2] - m
+  hi = house.furn_center[None, :, :2] + house.furn_half[None, :, :2] + m
+  inside = jnp.all((spots[:, None, :] > lo) & (spots[:, None, :] < hi), -1) & house.furn_mask[None]
+  return in_room & ~jnp.any(inside, -1)
+
+
+def rim_view(house: House, p: jax.Array, f: jax.Array, radius: float, eye_h: float, reach: float,
+             gap: float) -> tuple[jax.Array, jax.Array]:
+  """(stand point f32[2], direction f32[2] it lies in from p) to see p inside container f over
+  its rim. Why: low in a bathtub near the wall the solver faces, a toy is hidden by that wall.
+
+  For each side (front first, then left, right, back) the eye must be near enough that the ray
+  from it to p clears the rim's inner edge (d <= (eye_h - z) * e_in / (rim + 3 cm - z)) and p is
+  within reach, and far enough that the avatar stands outside (d >= e_out + radius + 7 cm); the
+  side with the most slack among those whose stand spot is free (after moving it at most 15 cm
+  off a wall) wins (the front on near ties), at the usual distance (e_out + radius + gap)
+  clipped into that range.
+  """
+  u0 = front_dir(house, f)
+  dirs = jnp.stack([u0, jnp.array([-u0[1], u0[0]]), jnp.array([u0[1], -u0[0]]), -u0])
+  c, h = house.furn_center[f], house.furn_half[f]
+  own = (house.surf_furn == f) & house.surf_mask & house.surf_container
+  s = jnp.argmax(jnp.where(own, house.surf_z, -BIG))
   r = house.surf_rect[s]
-  m = foot + 0.02
-  lo = jnp.stack([r[0] + m, r[1] + m])
-  hi = jnp.maximum(jnp.stack([r[2] - m, r[3] - m]), lo)
-  f = jnp.array([0.5, 0.0, 1.0])  # centre first, so ties keep the middle
-  cand = lo[None, :] + (hi - lo)[None, :] * jnp.stack(
-      jnp.meshgrid(f, f, indexing='ij'), -1).reshape(9, 2)
-  o_foot = jnp.max(objects.half[:, :2], axis=-1)
-  other = objects.mask & (jnp.arange(objects.pos.shape[0]) != skip)
-  gap = (jnp.linalg.norm(cand[:, None, :] - objects.pos[None, :, :2], axis=-1)
-         - o_foot[None, :] - foot)
-  gap = jnp.where(other[None, :], gap, BIG)
-  return cand[jnp.argmax(jnp.min(gap, axis=1))]
+  rc, rh = jnp.stack([r[0] + r[2], r[1] + r[3]]) / 2, jnp.stack([r[2] - r[0], r[3] - r[1]]) / 2
+  exit_d = jax.vmap(geometry.exit_distance, in_axes=(None, 0, None, None))
+  e_in, e_out = exit_d(p, dirs, rc, rh), exit_d(p, dirs, c, h)
+  rim = c[2] + h[2]
+  d_max = (eye_h - p[2]) * e_in / jnp.maximum(rim + 0.03 - p[2], 0.02)
+  d_min = e_out + radius + 0.07
+  d_reach = jnp.sqrt(jnp.maximum((reach - 0.15) ** 2 - (eye_h - p[2]) ** 2, 0.0))
+  d_hi = jnp.minimum(d_max - 0.03, d_reach)
+  d = jnp.clip(e_out + radius + gap, d_min, jnp.maximum(d_hi, d_min))
+  spots = p[None, :2] + dirs * d[:, None]
+  # Off a wall by a little is fine (the ray comes in slightly askew); into it is not.
+  room = house.furn_room[f]
+  kept = jax.vmap(lambda q: geometry.clamp_to_room(house, room, q, radius + 0.06))(spots)
+  ok = spots_free(house, room, kept, radius) & (jnp.linalg.norm(kept - spots, axis=-1) < 0.15)
+  spots = kept
+  score = jnp.where(ok, d_hi - d_min + 0.1 * (jnp.arange(4) == 0), -BIG)
+  k = jnp.argmax(score)
+  return spots[k], dirs[k]

@@ -5,8 +5,10 @@ and the utterance ids (i32[32]); all variants are evaluated with fixed shapes an
 so it runs under jit/vmap. Referring expressions are unique among the objects not held (category,
 then + colour, + room type, + supporting furniture kind), furniture likewise; colour questions
 never name the colour, where-questions never name the place. Existence questions ask about an
-absent thing half the time. Probes (`probe` = index into probes.PROBES-like variant masks) force
-the variant set, use the first template and no politeness wrapper.
+absent thing half the time. Placements (on / in) only name furniture the object fits on or in,
+upright, beside what is already there (`placement`, shared with the expert's drop planner).
+Probes (`probe` = index into probes.PROBES-like variant masks) force the variant set, use the
+first template and no politeness wrapper.
 """
 from __future__ import annotations
 
@@ -36,6 +38,104 @@ A_YES, A_NO = prompts.answer_id('yes', 1), prompts.answer_id('no', 0)
 A_OBJ = prompts.ANSWER_OFFSET['object']
 A_FURN = prompts.ANSWER_OFFSET['place']
 A_ROOM = prompts.ANSWER_OFFSET['place'] + len(names.FURNITURE_NAMES)
+
+
+FIT_CLEARANCE = 0.02  # m: room all round a placement needs (the expert's release precision)
+
+
+def drop_surface(house: types.House, f, container) -> jax.Array:
+  """The surface of furniture f things are put on (container False) or in (True): its highest one
+  of that kind (of any kind when it has none). The expert drops there too."""
+  own = (house.surf_furn == f) & house.surf_mask
+  match = own & (house.surf_container == container)
+  pick = jnp.where(jnp.any(match), match, own)
+  return jnp.argmax(jnp.where(pick, house.surf_z, -jnp.inf)).astype(jnp.int32)
+
+
+def _standing_on(house: types.House, objects: types.Objects, s, skip):
+  """(world half extents [O, 3], bool[O] objects standing on surface s (overlapping it in x, y,
+  reaching above it, not skipped), (lo, hi) of the box round them, clipped to the surface)."""
+  r, z = house.surf_rect[s], house.surf_z[s]
+  wh = rel.world_half(objects)
+  top, bot = objects.pos[:, 2] + wh[:, 2], objects.pos[:, 2] - wh[:, 2]
+  over = jnp.all((objects.pos[:, :2] + wh[:, :2] > r[None, :2])
+                 & (objects.pos[:, :2] - wh[:, :2] < r[None, 2:]), -1)
+  on = objects.mask & ~skip & (top > z + 0.02) & (bot < z + 1.0) & over
+  lo = jnp.min(jnp.where(on[:, None], objects.pos[:, :2] - wh[:, :2], 1e3), 0)
+  hi = jnp.max(jnp.where(on[:, None], objects.pos[:, :2] + wh[:, :2], -1e3), 0)
+  lo, hi = jnp.clip(lo, r[:2], r[2:]), jnp.clip(hi, r[:2], r[2:])
+  return wh, on, lo, hi
+
+
+def placement(house: types.House, objects: types.Objects, s, obj, skip, prefer=-1):
+  """Best spot to set object `obj` down upright on surface `s`: (xy f32[2], turn i32, clear f32).
+
+  Why: a toy dropped where its bounding box overlaps a container wall, a backrest or another
+  object lands on top of it and is not "in"/"on" the surface; the expert releases at this spot.
+  turn 0 keeps the object's own x axis along world x (footprint half extents (hx, hy)), turn 1
+  is a quarter turn (hy, hx). clear = the smallest gap between the footprint and the surface's
+  edges or the objects standing on it (`skip` bool[O] = objects to ignore). Furniture parts
+  above a surface (container walls, backrests, pillows) and other furniture and walls all lie
+  outside its rectangle (tests/test_expert_policy.py checks the catalogue), so the edge term
+  covers them. Candidates, for both turns (few, as this runs every step): the centre, the four
+  corners and the middles of the four strips between the edges and the box round the objects
+  there. The best has clear >= FIT_CLEARANCE if any does, then the most clear up to 5 cm, then
+  is nearest the centre, then has the turn `prefer` (the expert's current one, so a square object
+  turns no more than it must). clear < 0: no fit found.
+  """
+  r = house.surf_rect[s]
+  h0 = objects.half[obj]
+  halves = jnp.stack([h0[:2], h0[1::-1]])  # [2 turns, 2]
+  mid = jnp.stack([(r[0] + r[2]) / 2, (r[1] + r[3]) / 2])
+  wh, on, u_lo, u_hi = _standing_on(house, objects, s, skip)
+  lo = jnp.minimum(r[None, :2] + halves + 0.01, mid)  # [2, 2] centres keeping the footprint in
+  hi = jnp.maximum(r[None, 2:] - halves - 0.01, mid)
+  sx = jnp.stack([(r[0] + u_lo[0]) / 2, (u_hi[0] + r[2]) / 2])
+  sy = jnp.stack([(r[1] + u_lo[1]) / 2, (u_hi[1] + r[3]) / 2])
+
+  def cands(k):
+    """[9, 2] candidate centres for turn k."""
+    l, h = lo[k], hi[k]
+    return jnp.stack([mid, l, h, jnp.stack([l[0], h[1]]), jnp.stack([h[0], l[1]]),
+                      jnp.stack([sx[0], mid[1]]), jnp.stack([sx[1], mid[1]]),
+                      jnp.stack([mid[0], sy[0]]), jnp.stack([mid[0], sy[1]])])
+
+  cand = jnp.stack([cands(0), cands(1)])  # [2, C, 2]
+  hc = halves[:, None, :]
+  edge = jnp.minimum(jnp.min(cand - hc - r[None, None, :2], -1),
+                     jnp.min(r[None, None, 2:] - cand - hc, -1))  # [2, C]
+  sep = (jnp.abs(cand[:, :, None, :] - objects.pos[None, None, :, :2]) - hc[:, :, None, :]
+         - wh[None, None, :, :2])
+  clear = jnp.minimum(edge, jnp.min(jnp.where(on[None, None], jnp.max(sep, -1), 1e3), -1))
+  dist = jnp.linalg.norm(cand - mid, axis=-1)
+  score = (jnp.minimum(clear, 0.05) + 0.1 * (clear >= FIT_CLEARANCE) - 0.01 * dist
+           + 1e-4 * (jnp.arange(2) == prefer)[:, None])
+  k = jnp.argmax(score.reshape(-1))
+  turn, j = k // cand.shape[1], k % cand.shape[1]
+  return cand[turn, j], turn.astype(jnp.int32), clear[turn, j]
+
+
+def fits(house: types.House, objects: types.Objects, obj, furn, container, skip) -> jax.Array:
+  """bool[]: object `obj` fits upright on/in furniture `furn` (its `drop_surface`) with
+  FIT_CLEARANCE all round, at the surface's centre or in a strip beside the objects already there.
+
+  A cheap test (it runs every step for every piece) of two of `placement`'s candidates, so
+  whenever it holds the expert's `placement` finds a spot at least that clear.
+  """
+  s = drop_surface(house, furn, container)
+  r = house.surf_rect[s]
+  wh, on, u_lo, u_hi = _standing_on(house, objects, s, skip)
+  size = r[2:] - r[:2]
+  mid = (r[:2] + r[2:]) / 2
+  half = jnp.stack([objects.half[obj, :2], objects.half[obj, 1::-1]])  # [2 turns, 2]
+  need = 2 * half + 2 * FIT_CLEARANCE
+  whole = jnp.all(size[None] >= need, -1)  # [2]: the footprint fits the surface at all
+  side_x = jnp.maximum(u_lo[0] - r[0], r[2] - u_hi[0])
+  side_y = jnp.maximum(u_lo[1] - r[1], r[3] - u_hi[1])
+  strip = whole & ((side_x >= need[:, 0]) | (side_y >= need[:, 1]))
+  sep = jnp.abs(mid[None, None] - objects.pos[None, :, :2]) - half[:, None] - wh[None, :, :2]
+  centre = whole & jnp.all(jnp.where(on[None], jnp.max(sep, -1), 1e3) >= FIT_CLEARANCE, -1)
+  return jnp.any(strip | centre)
 
 
 def choice(u, mask):
@@ -211,11 +311,15 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   put('show', ref.any(), [o_main, -1, -1, -1], o=npick(np_full, o_main))
   # position
   on_now = sc['furn'][o_main]
-  f_on_ok = fref & sc['has_top'] & (fi != on_now)
+  # Placements: only where the object fits upright beside what is already there.
+  skip_main = ~sc['active'] | (oi == o_main)
+  fit_on = jax.vmap(lambda f: fits(h, ob, o_main, f, False, skip_main))(fi)
+  fit_in = jax.vmap(lambda f: fits(h, ob, o_main, f, True, skip_main))(fi)
+  f_on_ok = fref & sc['has_top'] & (fi != on_now) & fit_on
   f_on = choice(D(), f_on_ok)
   put('position_on', ref.any() & f_on_ok.any(), [o_main, -1, f_on, rel.REL_ON],
       o=npick(np_full, o_main), f=fpick(f_on))
-  f_in_ok = fref & sc['has_in'] & (fi != on_now)
+  f_in_ok = fref & sc['has_in'] & (fi != on_now) & fit_in
   f_in = choice(D(), f_in_ok)
   put('position_in', ref.any() & f_in_ok.any(), [o_main, -1, f_in, rel.REL_IN],
       o=npick(np_full, o_main), f=fpick(f_in))

@@ -56,6 +56,10 @@ def default_config() -> ml_collections.ConfigDict:
   c.render_every_step = True  # env.step renders; macro_step renders once per 8 steps
   c.instr_gap = 8  # steps with no active prompt between one instruction's end and the next
   c.probe = ''  # '' = normal language games; a name from playhouse_mjx.probes.PROBES = probe episodes
+  # Probability that an instruction whose object shares its category with another one names it by
+  # the bare category ("lift the ball"); the setter answers a "which ...?" with the unique
+  # expression (language/game.py). Always 0 in probe episodes.
+  c.clarify_prob = 0.1
   # --- scripted expert (playhouse_mjx.expert) ----------------------------------------------
   # Idling (move_noop steps): a reaction delay after each new instruction, no-ops once it is done
   # and between instructions, and optional random pauses while acting (`expert_idle_prob`).
@@ -181,3 +185,5 @@ def validate(cfg) -> None:
   if cfg.human_camera not in ('chase', 'top'):
     _fail('human_camera', cfg.human_camera, "must be 'chase' or 'top'", "pick one of them")
   num('episode_steps', 1, None, True)
+  if 'clarify_prob' in cfg:
+    num('clarify_prob', 0.0, 1.0)

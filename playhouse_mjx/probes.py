@@ -77,6 +77,7 @@ def probe_config(name: str, base=None):
     cfg.instr_per_episode = 1
     cfg.episode_steps = steps
     cfg.instr_timeout = steps
+    cfg.clarify_prob = 0.0  # probes never ask for a clarification (the setter forces it too)
     if p.get('drum'):
       cfg.enable_drum = True
     if p.get('clear'):
@@ -136,6 +137,7 @@ def group_config(names_, base=None):
     cfg.instr_per_episode = 1
     cfg.episode_steps = steps
     cfg.instr_timeout = steps
+    cfg.clarify_prob = 0.0  # probes never ask for a clarification (the setter forces it too)
     cfg.enable_drum = bool(cfg.get('enable_drum', False)) or any(PROBES[n].get('drum') for n in names_)
     cfg.enable_clear = bool(cfg.get('enable_clear', False)) or any(PROBES[n].get('clear') for n in names_)
   return cfg

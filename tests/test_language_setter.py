@@ -89,6 +89,9 @@ def test_object_references_are_unique(samples):
         continue
       o = int(g.args[i, 0])
       s = tk.decode(g.setter_text[i])
+      if g.extra['ambiguous'][i]:  # named by the bare category on purpose (cfg.clarify_prob)
+        assert p != 'color' and re.search(r'\bthe ' + names.OBJECT_NAMES[st.objects.category[o]] + r'\b', s), s
+        s = tk.decode(g.extra['clarify'][i])  # the unique expression comes with the reply
       cands = [d for d in _descriptions(st, o) if re.search(re.escape(d) + r'\b', s)]
       assert cands, (s, _descriptions(st, o))
       d = max(cands, key=len)

@@ -393,6 +393,8 @@ class Backend:
     extra = g.extra
     if isinstance(extra, dict) and 'accept' in extra:
       extra = dict(extra, accept=i32(grounded.accept))
+    if isinstance(extra, dict) and 'ambiguous' in extra:  # a human's words need no clarification
+      extra = dict(extra, ambiguous=jnp.asarray(np.asarray(False)))
     game = g.replace(prompt=i32(grounded.prompt), args=i32(grounded.args), answer=i32(grounded.answer),
                      setter_text=i32(ids), t_instr=i32(0), dwell=i32(0),
                      n_instr=g.n_instr + 1 if new else g.n_instr,

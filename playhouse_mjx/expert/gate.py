@@ -57,7 +57,8 @@ def force_instruction(state, key, cfg, mask):
       setter_text=pick(s['text'], g.setter_text), t_instr=jnp.zeros((), jnp.int32),
       dwell=jnp.zeros((), jnp.int32), n_instr=ok.astype(jnp.int32), success=jnp.zeros((), bool),
       extra={**g.extra, 'accept': pick(s['accept'], g.extra['accept']),
-             'variant': pick(s['variant'], g.extra['variant']), 'tpl': pick(s['tpl'], g.extra['tpl'])})
+             'variant': pick(s['variant'], g.extra['variant']), 'tpl': pick(s['tpl'], g.extra['tpl']),
+             'ambiguous': s['ambiguous'] & ok, 'clarify': pick(s['clarify'], g.extra['clarify'])})
   return state.replace(game=game, obs={**state.obs, 'text': game.setter_text}), ok
 
 

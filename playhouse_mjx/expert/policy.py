@@ -5,6 +5,9 @@ carry it to a destination, go to / look at a referent), routes there through doo
 (`geometry.route_waypoint`, going via the room centre when furniture blocks the straight line),
 aims the view, grabs on a rising edge, releases over the drop point and, for questions, looks at
 what the answer is about for a while before speaking it on a high-level step (t % 8 == 0).
+When the setter named the object ambiguously (`Game.extra['ambiguous']`, privileged), the expert
+first stands still and asks a clarifying question ("which ball?", `language.clarify_tokens`) on
+high-level steps until the game's reply clears the flag, then does the task as usual.
 
 It is reactive: everything except a few flags (reaction delay, released, spoken, retries, noise)
 is recomputed from the state each step, so a failed grab or a drop that rolls away is retried.
@@ -68,6 +71,16 @@ def _answer_tokens(game, key):
   return jnp.asarray(fn(game, key), jnp.int32).reshape(specs.SOLVER_TEXT_LEN)
 
 
+def _clarify_tokens(category, key):
+  """A clarifying question ("which ball?", int32[25]); zeros if the language module lacks it."""
+  try:
+    from playhouse_mjx import language  # pylint: disable=g-import-not-at-top
+    fn = language.clarify_tokens
+  except (ImportError, AttributeError):
+    return jnp.zeros((specs.SOLVER_TEXT_LEN,), jnp.int32)
+  return jnp.asarray(fn(category, key), jnp.int32).reshape(specs.SOLVER_TEXT_LEN)
+
+
 def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, ExpertState]:
   """One expert action for one env step (pure; vmap over a batch of (es, state, key))."""
   radius = float(cfg.avatar_radius)
@@ -86,6 +99,7 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   settle_steps = int(_cfg_get(cfg, 'expert_settle_steps', 45))
 
   k_wait, k_idle, k_noise, k_nlen, k_nval, k_text = jax.random.split(key, 6)
+  k_clar = jax.random.fold_in(k_text, 1)
   house, objs, sv, g = state.house, state.objects, state.solver, state.game
 
   # ---- new instruction: reset the per-instruction memory ----------------------------------
@@ -223,10 +237,16 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   looked = es.looked + (is_q & sees & ~es.spoken & (es.wait <= 0)).astype(jnp.int32)
   say = is_q & ~es.spoken & (looked >= need) & (state.t % specs.MACRO == 0) & (es.wait <= 0)
   text = jnp.where(say, _answer_tokens(g, k_text), jnp.zeros((specs.SOLVER_TEXT_LEN,), jnp.int32))
+  # Ambiguous instruction: ask "which ...?" (after the reaction delay, on high-level steps) and
+  # wait, idle, until the setter's reply clears the flag. Games without the key never clarify.
+  extra = g.extra if isinstance(g.extra, dict) else {}
+  unclear = (g.prompt >= 0) & jnp.asarray(extra.get('ambiguous', False), bool)
+  ask = unclear & (es.wait <= 0) & (state.t % specs.MACRO == 0)
+  text = jnp.where(ask, _clarify_tokens(objs.category[jnp.clip(g.args[0], 0, n_obj - 1)], k_clar), text)
 
   # ---- idling, reaction delay, noise --------------------------------------------------------
   reacting = es.wait > 0
-  idle = (finished | reacting | (jax.random.uniform(k_idle) < idle_prob)) & ~say
+  idle = (finished | reacting | unclear | (jax.random.uniform(k_idle) < idle_prob)) & ~say
   idle = idle & ~wrong  # always put down a wrong object
   # Lift/show: keep holding it up through the dwell (a no-op keeps the button as it is).
   start_noise = (es.noise_left <= 0) & ~idle & (jax.random.uniform(k_noise) < noise_prob)
@@ -249,7 +269,7 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   grab = jnp.where(idle, sv.grab_prev.astype(jnp.int32), grab)
 
   action = C.encode(jnp.stack([mx, my]), jnp.stack([lx, ly]), push, grab, move_noop, text,
-                    ~say)
+                    ~(say | ask))
   released_now = at_drop & ~idle & ~noisy
   es = es.replace(
       wait=jnp.maximum(es.wait - 1, 0),

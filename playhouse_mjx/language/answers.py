@@ -2,7 +2,9 @@
 
 Picks one of `prompts.ANSWER_TEMPLATES` for the kind of `game.answer` and fills in the answer's
 canonical word (colour, number word, object, furniture kind or room); all zeros when
-`game.answer < 0` (no question active). jit/vmap-able.
+`game.answer < 0` (no question active). `clarify_tokens(category, key)` is the expert's clarifying
+question for an ambiguous instruction ("which ball?", prompts.ANSWER_TEMPLATES['clarify']).
+jit/vmap-able.
 """
 from __future__ import annotations
 
@@ -53,3 +55,11 @@ def answer_tokens_for(answer: jax.Array, key: jax.Array) -> jax.Array:
 def answer_tokens(game: types.Game, key: jax.Array) -> jax.Array:
   """A correct, paraphrased answer to the active question of `game` (i32[25]; zeros if none)."""
   return answer_tokens_for(jnp.where(game.prompt >= 0, game.answer, -1), key)
+
+
+def clarify_tokens(category: jax.Array, key: jax.Array) -> jax.Array:
+  """A clarifying question (i32[25]) about object category `category`: "which ball?" and the like."""
+  tpl = (lx.ANSWER_TPL_FIRST['clarify']
+         + jax.random.randint(key, (), 0, 1 << 20) % lx.ANSWER_TPL_COUNT['clarify'])
+  ids, _ = lx.assemble(tpl, {'a': lx.row(lx.OBJ, jnp.maximum(category, 0))}, specs.SOLVER_TEXT_LEN)
+  return ids

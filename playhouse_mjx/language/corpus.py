@@ -59,6 +59,7 @@ def answer_sentence(rng: random.Random) -> str:
   word = {'colour': lambda: rng.choice(names.COLOUR_NAMES + sum(names.COLOUR_SYNONYMS.values(), ())),
           'number': lambda: rng.choice(names.NUMBER_WORDS + tuple(str(i) for i in range(21))),
           'object': lambda: rng.choice(names.OBJECT_NAMES),
+          'clarify': lambda: rng.choice(names.OBJECT_NAMES),
           'furniture': lambda: rng.choice(names.FURNITURE_NAMES),
           'room': lambda: rng.choice(names.ROOM_WORDS)}.get(kind, lambda: '')()
   return t.format(a=word, a_art=prompts.article(word) + ' ' + word if word else '')

@@ -5,9 +5,16 @@ every step) records the solver's utterance, asks the judge, and after a success 
 (`cfg.instr_timeout` steps) waits `cfg.instr_gap` steps with no active prompt, then gives the next
 instruction until `cfg.instr_per_episode` have been given. `Game.setter_text` is sticky: it keeps
 the latest utterance through the gap. Reward is 1 on the step an instruction is judged a success.
+Clarifying questions: when the setter named the instruction's object ambiguously on purpose
+(`cfg.clarify_prob`, see setter.py), `extra['ambiguous']` is set; the first solver utterance that
+contains the whole word "which" (`judge.asks_which`, a token-id match) is answered: `setter_text`
+becomes `extra['clarify']` ("i mean the red ball") and the flag clears. Other utterances change
+nothing, and speech never fails an instruction (judge.condition fails only wrong answers to questions).
 `Game.extra`: accept i32[4] (accepted answer ids), variant i32 (prompts.VARIANT_NAMES), tpl i32
 (template id), gap i32 (steps left before the next instruction), timeout i32 (steps an instruction
-may take: cfg.instr_timeout, or the forced probe's time limit). All pure, fixed-shape, jit/vmap-able.
+may take: cfg.instr_timeout, or the forced probe's time limit), ambiguous bool (a clarification is
+pending), clarify i32[32] (the setter's reply to it; zeros if none). All pure, fixed-shape,
+jit/vmap-able.
 """
 from __future__ import annotations
 
@@ -24,7 +31,8 @@ from playhouse_mjx.language import setter
 def _extra() -> dict:
   return {'accept': jnp.full((4,), -1, jnp.int32), 'variant': jnp.full((), -1, jnp.int32),
           'tpl': jnp.full((), -1, jnp.int32), 'gap': jnp.zeros((), jnp.int32),
-          'timeout': jnp.zeros((), jnp.int32)}
+          'timeout': jnp.zeros((), jnp.int32), 'ambiguous': jnp.zeros((), jnp.bool_),
+          'clarify': jnp.zeros((specs.SETTER_TEXT_LEN,), jnp.int32)}
 
 
 def empty_game() -> types.Game:
@@ -69,7 +77,9 @@ def _new_instruction(game: types.Game, key, state: types.State, cfg, probe_id=No
       n_instr=game.n_instr + ok.astype(jnp.int32), success=pick(False, game.success),
       extra={**game.extra, 'accept': pick(s['accept'], game.extra['accept']),
              'variant': pick(s['variant'], game.extra['variant']),
-             'tpl': pick(s['tpl'], game.extra['tpl'])})
+             'tpl': pick(s['tpl'], game.extra['tpl']),
+             'ambiguous': pick(s['ambiguous'], game.extra['ambiguous']),
+             'clarify': pick(s['clarify'], game.extra['clarify'])})
 
 
 def init_game(key: jax.Array, state: types.State, cfg, probe_id=None) -> types.Game:
@@ -96,11 +106,13 @@ def init_game(key: jax.Array, state: types.State, cfg, probe_id=None) -> types.G
 
 def step_game(game: types.Game, state: types.State, action: dict, key: jax.Array,
               cfg) -> tuple[types.Game, jax.Array]:
-  """Advance the game by one env step: record the solver's utterance, judge, maybe re-prompt."""
+  """Advance the game by one env step: record the solver's utterance, judge, answer a
+  clarifying question, maybe re-prompt."""
   text = jnp.asarray(action['text'], jnp.int32)
   spoke = (jnp.asarray(action['text_noop']) == 0) & (text != 0).any()
   solver_text = jnp.where(spoke, text, game.solver_text)
   active = game.prompt >= 0
+  asked = active & game.extra['ambiguous'] & spoke & judge.asks_which(text)
   holds, failed = judge.condition(game, state, action)
   dwell = jnp.where(active & holds, game.dwell + 1, 0)
   need = jnp.asarray(judge.DWELL)[jnp.maximum(game.prompt, 0)]
@@ -112,7 +124,9 @@ def step_game(game: types.Game, state: types.State, action: dict, key: jax.Array
   game = game.replace(
       solver_text=solver_text, dwell=jnp.where(ended, 0, dwell), t_instr=t_instr,
       prompt=jnp.where(ended, -1, game.prompt), n_success=game.n_success + won.astype(jnp.int32),
-      success=jnp.where(ended, won, game.success), extra={**game.extra, 'gap': gap})
+      success=jnp.where(ended, won, game.success),
+      setter_text=jnp.where(asked & ~ended, game.extra['clarify'], game.setter_text),
+      extra={**game.extra, 'gap': gap, 'ambiguous': game.extra['ambiguous'] & ~asked & ~ended})
   want = (game.prompt < 0) & ~ended & (gap <= 0) & (game.n_instr < cfg.instr_per_episode)
   fresh = _new_instruction(game, key, state, cfg)
   game = jax.tree.map(lambda a, b: jnp.where(want, a, b), fresh, game)

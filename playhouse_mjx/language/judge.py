@@ -22,7 +22,8 @@ when `DWELL[prompt]` is reached. Criteria and tolerances (JUDGE_VERSION below; b
             kind (colour, number, yes/no, object, place). Mentions are whole-word token matches
             against the normalisation table (prompts.answer_words: colour synonyms, numbers as
             digits or words, yes/no variants, singular/plural objects, room short names).
-An instruction not judged a success within `cfg.instr_timeout` steps fails.
+An instruction not judged a success within `cfg.instr_timeout` steps fails. Speech never fails an
+instruction, so a clarifying question ("which ball?", `asks_which`) costs nothing but time.
 """
 from __future__ import annotations
 
@@ -77,6 +78,18 @@ def mentioned(text: jax.Array) -> jax.Array:
   ws = jnp.asarray(WORD_START)
   hit = eq.all(-1) & ws[nxt] & ws[win[None, :, 0]] & (win[None, :, 0] != 0)
   return jnp.zeros((N_ANS,), bool).at[jnp.asarray(FORM_ANS)].max(hit.any(-1))
+
+
+WHICH_ID = tokenizer.word_ids('which')
+assert len(WHICH_ID) == 1, WHICH_ID
+WHICH_ID = WHICH_ID[0]
+
+
+def asks_which(text: jax.Array) -> jax.Array:
+  """bool[]: the utterance (ids [T]) contains the whole word "which" (a clarifying question)."""
+  text = jnp.asarray(text, jnp.int32)
+  nxt = jnp.concatenate([text[1:], jnp.zeros((1,), jnp.int32)])
+  return ((text == WHICH_ID) & jnp.asarray(WORD_START)[nxt]).any()
 
 
 def answer_correct(text: jax.Array, accept: jax.Array) -> jax.Array:

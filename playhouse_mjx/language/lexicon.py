@@ -49,6 +49,7 @@ WORD_T = _table(WORDS)
 INSTR_PRE = _table(prompts.INSTR_PREFIX)
 INSTR_SUF = _table(prompts.INSTR_SUFFIX)
 Q_PRE = _table(prompts.QUESTION_PREFIX)
+CLARIFY_PRE = _table(prompts.CLARIFY_PREFIX)
 EMPTY = (jnp.zeros((L,), jnp.int32), jnp.zeros((), jnp.int32))
 
 

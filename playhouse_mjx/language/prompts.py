@@ -124,6 +124,9 @@ INSTR_SUFFIX = ('', '', '', 'please', 'for me', 'now', 'thanks', 'thank you', 'i
                 'quickly', 'please, thanks')
 QUESTION_PREFIX = ('', '', '', 'hey,', 'ok,', 'so', 'question:', 'now tell me,', 'quick question,',
                    'alright,', 'next,', 'tell me,', 'okay,', 'hmm,')
+# Clarification (cfg.clarify_prob): the setter's reply to "which one?" is one of these prefixes and
+# the unique referring expression it left out ("i mean the red ball").
+CLARIFY_PREFIX = ('', '', 'i mean', 'sorry,')
 
 # ---- answers ---------------------------------------------------------------------------------
 # ANSWERS[i] = (kind, value index). Kinds group answers the judge treats as mutually exclusive.
@@ -205,4 +208,8 @@ ANSWER_TEMPLATES = {
                   'over on the {a}', 'i saw it on the {a}', 'it is by the {a}'),
     'room': ('in the {a}', 'it is in the {a}', "it's in the {a}", 'the {a}', 'i saw it in the {a}',
              'over in the {a}'),
+    # Not an answer: the expert's clarifying question when an instruction is ambiguous ({a} = the
+    # object category). Each contains the word "which", which is how the game recognises it.
+    'clarify': ('which one ?', 'which {a} ?', 'which one do you mean ?', 'which {a} do you mean ?',
+                'sorry, which {a} ?', 'which {a} is it ?'),
 }

@@ -1,12 +1,19 @@
 """The scripted setter: picks a feasible prompt variant, grounds it in the house, words it.
 
-`sample_instruction(key, state, cfg, probe)` returns a dict with prompt, args, answer, accept, tpl
-and the utterance ids (i32[32]); all variants are evaluated with fixed shapes and one is selected,
-so it runs under jit/vmap. Referring expressions are unique among the objects not held (category,
-then + colour, + room type, + supporting furniture kind), furniture likewise; colour questions
-never name the colour, where-questions never name the place. Existence questions ask about an
-absent thing half the time. Probes (`probe` = index into probes.PROBES-like variant masks) force
-the variant set, use the first template and no politeness wrapper.
+`sample_instruction(key, state, cfg, probe)` returns a dict with prompt, args, answer, accept, tpl,
+the utterance ids (i32[32]) and the clarification fields (`ambiguous` bool, `clarify` i32[32]); all
+variants are evaluated with fixed shapes and one is selected, so it runs under jit/vmap. Referring
+expressions are unique among the objects not held (category, then + colour, + room type,
++ supporting furniture kind), furniture likewise; colour questions never name the colour,
+where-questions never name the place. Existence questions ask about an absent thing half the time.
+
+Ambiguity on purpose: with probability `cfg.clarify_prob` (0 in probe mode), an instruction whose
+main object (args[0]) shares its category with another object not held (and not with args[1])
+names it by the bare category ("lift the ball"); `ambiguous` is then set and `clarify` holds the
+reply the game gives when the solver asks "which ...": a `prompts.CLARIFY_PREFIX` and the unique
+expression ("i mean the red ball"). Args (and so the judge) still name the intended object.
+Probes (`probe` = index into probes.PROBES-like variant masks) force the variant set, use the
+first template and no politeness wrapper.
 """
 from __future__ import annotations
 
@@ -343,7 +350,19 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
     qp = lx.row(lx.Q_PRE, pick_int(u_p, lx.Q_PRE[0].shape[0]))
     fill['pre'] = jax.tree.map(lambda a, b: jnp.where(is_q, a, b), qp, ip)
     fill['suf'] = lx.row(lx.INSTR_SUF, pick_int(u_s, lx.INSTR_SUF[0].shape[0]))
+  # ---- ambiguity on purpose: the bare category now, the unique expression when asked ----------
+  clarify_prob = 0.0 if probe_mode else float(cfg.get('clarify_prob', 0.0))
+  u_c, u_cp = D()[0], D()[0]
+  cat_t = ob.category[jnp.maximum(args[0], 0)]
+  n_same = (sc['active'] & (ob.category == cat_t)).sum()
+  o2_same = (args[1] >= 0) & (ob.category[jnp.maximum(args[1], 0)] == cat_t)
+  ambiguous = ok & ~is_q & (args[0] >= 0) & (n_same >= 2) & ~o2_same & (u_c < clarify_prob)
+  clarify, _ = lx.concat([lx.row(lx.CLARIFY_PRE, pick_int(u_cp, lx.CLARIFY_PRE[0].shape[0])),
+                          fill['o']], specs.SETTER_TEXT_LEN)
+  bare = _cat([lx.word('the'), lx.row(lx.OBJ, cat_t)])
+  fill['o'] = jax.tree.map(lambda a, b: jnp.where(ambiguous, a, b), bare, fill['o'])
   text, _ = lx.assemble(tpl, fill, specs.SETTER_TEXT_LEN)
   return dict(ok=ok, prompt=jnp.where(ok, prompt, -1), variant=jnp.where(ok, v, -1),
               args=jnp.where(ok, args, -1), answer=jnp.where(ok & is_q, answer, -1),
-              accept=jnp.where(ok & is_q, accept, -1), tpl=tpl, text=jnp.where(ok, text, 0))
+              accept=jnp.where(ok & is_q, accept, -1), tpl=tpl, text=jnp.where(ok, text, 0),
+              ambiguous=ambiguous, clarify=jnp.where(ambiguous, clarify, 0))

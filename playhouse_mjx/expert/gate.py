@@ -72,8 +72,9 @@ class Runner:
   """Batched gate games, stepped in jitted chunks until every game has ended.
 
   `Runner(cfg)(keys, masks)` -> numpy dict: ok, success, t_end (step the instruction ended, -1
-  if it had not), variant, args, steps (steps simulated). One compilation serves every prompt
-  type (the variant mask is an input).
+  if it had not), variant, args, ambiguous (named ambiguously: the expert has to ask "which ...?"
+  first), steps (steps simulated). One compilation serves every prompt type (the variant mask is
+  an input).
   """
 
   def __init__(self, cfg, steps: int | None = None, chunk: int = 32):
@@ -104,6 +105,7 @@ class Runner:
 
   def __call__(self, keys, masks) -> dict:
     carry, ok = self._start(keys, jnp.asarray(masks))
+    ambiguous = carry[0].game.extra['ambiguous']  # named ambiguously: the expert must ask first
     done = 0
     while done < self.steps:
       carry = self._run(carry)
@@ -112,7 +114,8 @@ class Runner:
         break
     st, t_end = carry[0], carry[3]
     out = jax.device_get({'ok': ok, 'success': st.game.n_success > 0, 't_end': t_end,
-                          'variant': st.game.extra['variant'], 'args': st.game.args})
+                          'variant': st.game.extra['variant'], 'args': st.game.args,
+                          'ambiguous': ambiguous})
     out['steps'] = done
     return out
 
@@ -129,10 +132,13 @@ def summarise(name: str, out: dict, ids: np.ndarray, seconds: float) -> dict:
     m = valid & (va == v)
     per_var[P.VARIANT_NAMES[int(v)]] = {'games': int(m.sum()), 'success': round(float(sc[m].mean()), 4)}
   ended = valid & (te >= 0) & sc
+  amb = valid & out.get('ambiguous', np.zeros_like(valid)).astype(bool)
   return {'prompt': name, 'games': n_valid, 'infeasible': int((~valid).sum()),
           'success': round(float(sc[valid].mean()), 4) if n_valid else None,
           'n_failures': int(len(fails)), 'failures': fails[:20].tolist(), 'by_variant': per_var,
           'mean_steps_to_success': round(float(te[ended].mean()), 1) if ended.any() else None,
+          'ambiguous': int(amb.sum()),
+          'ambiguous_success': round(float(sc[amb].mean()), 4) if amb.any() else None,
           'seconds': round(seconds, 1)}
 
 

@@ -80,9 +80,11 @@ def mentioned(text: jax.Array) -> jax.Array:
   return jnp.zeros((N_ANS,), bool).at[jnp.asarray(FORM_ANS)].max(hit.any(-1))
 
 
-WHICH_ID = tokenizer.word_ids('which')
-assert len(WHICH_ID) == 1, WHICH_ID
-WHICH_ID = WHICH_ID[0]
+_which = tokenizer.word_ids('which')
+if len(_which) != 1:  # the tokenizer model changed: asks_which matches one whole-word token
+  raise RuntimeError(f'"which" must be a single token of the tokenizer, got ids {_which}; '
+                     'retrain it with the word in the corpus (language/train_tokenizer.py)')
+WHICH_ID = _which[0]
 
 
 def asks_which(text: jax.Array) -> jax.Array:

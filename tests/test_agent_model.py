@@ -130,13 +130,19 @@ def test_noop_gates_movement_losses(loss_fn):
   assert float(m['loss/move_noop']) > 0 and float(m['loss/text_noop']) > 0
 
 
-def test_actor_shapes_ranges_under_vmap_and_jit():
+def _actor_inputs(n):
+  """(init_carry, act, params, obs for n envs) of the tiny agent with random weights."""
   c = tiny()
   init_carry, act = mia_jax.make_actor(c)
   params = mia_jax.create_train_state(c, jax.random.key(0)).params
-  n = 3
   obs = {'rgb': jax.random.randint(jax.random.key(1), (n, 72, 96, 3), 0, 256).astype(jnp.uint8),
          'text': jnp.tile(jnp.arange(32)[None] % 7, (n, 1)).astype(jnp.int32)}
+  return init_carry, act, params, obs
+
+
+def test_actor_shapes_ranges_under_vmap_and_jit():
+  n = 3
+  init_carry, act, params, obs = _actor_inputs(n)
   f = jax.jit(jax.vmap(act, in_axes=(None, 0, 0, 0)))
   keys = jax.random.split(jax.random.key(2), n)
   a, carry = f(params, init_carry(n), obs, keys)
@@ -162,12 +168,8 @@ def test_actor_shapes_ranges_under_vmap_and_jit():
 def test_actor_unbatched_matches_vmapped():
   """Unbatched, the actor skips the text decoder on silent steps (lax.cond); vmapped, both sides
   run (select). Both paths must give the same actions, speaking or silent."""
-  c = tiny()
-  init_carry, act = mia_jax.make_actor(c)
-  params = mia_jax.create_train_state(c, jax.random.key(0)).params
   n = 8
-  obs = {'rgb': jax.random.randint(jax.random.key(1), (n, 72, 96, 3), 0, 256).astype(jnp.uint8),
-         'text': jnp.tile(jnp.arange(32)[None] % 7, (n, 1)).astype(jnp.int32)}
+  init_carry, act, params, obs = _actor_inputs(n)
   keys = jax.random.split(jax.random.key(3), n)
   batched, _ = jax.jit(jax.vmap(act, in_axes=(None, 0, 0, 0)))(params, init_carry(n), obs, keys)
   one = jax.jit(act)

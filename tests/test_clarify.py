@@ -16,8 +16,8 @@ from playhouse_mjx.language import game as game_lib
 from playhouse_mjx.language import judge
 from playhouse_mjx.language import names
 from playhouse_mjx.language import prompts
-from playhouse_mjx.language import relations as rel
 from playhouse_mjx.language import tokenizer as tk
+from test_language_setter import _descriptions  # the setter's possible unique references
 
 N = 48
 
@@ -39,22 +39,6 @@ def _twins_state(seed=0):
   cat[1] = cat[0]
   col[1] = (col[0] + 1) % len(names.COLOUR_NAMES)
   return st.replace(objects=ob.replace(category=jnp.asarray(cat), colour=jnp.asarray(col)))
-
-
-def _descriptions(st, o):
-  ob = st.objects
-  cat, col = np.asarray(ob.category), np.asarray(ob.colour)
-  room = np.asarray(rel.room_of(st.house, ob.pos[:, :2]))
-  rtype = np.where(room >= 0, np.asarray(st.house.room_type)[np.maximum(room, 0)], -1)
-  furn, cont = map(np.asarray, rel.support_furniture(st.house, ob))
-  fkind = np.where(furn >= 0, np.asarray(st.house.furn_kind)[np.maximum(furn, 0)], -1)
-  base = [names.OBJECT_NAMES[cat[o]], names.COLOUR_NAMES[col[o]] + ' ' + names.OBJECT_NAMES[cat[o]]]
-  out = ['the ' + b for b in base]
-  if rtype[o] >= 0:
-    out += [f'the {b} in the {names.ROOM_WORDS[rtype[o]]}' for b in base]
-  if furn[o] >= 0:
-    out += [f'the {b} {"in" if cont[o] else "on"} the {names.FURNITURE_NAMES[fkind[o]]}' for b in base]
-  return out
 
 
 def _init(cfg, st, n=N, seed=0, probe_id=None):

@@ -65,21 +65,23 @@ def learning_curve(cfg, workdir: str, key, ecfg, known: dict | None = None,
 
   `known` maps steps already scored (the main evaluation) to their results, to skip them;
   `path` gets the rows so far after each checkpoint (a killed run keeps what it scored).
+  `eval.curve_episodes` (default `eval.episodes`) episodes per probe at each earlier checkpoint.
   """
   from playhouse_mjx import evaluate as ev
   from playhouse_mjx import specs
   e, rows = cfg.eval, []
   frames_per_step = cfg.train.batch_size * cfg.train.unroll * specs.MACRO
   for step in checkpoint_steps(cfg, workdir):
-    res = (known or {}).get(step)
+    res, n = (known or {}).get(step), int(e.episodes)
     if res is None:
       params, _ = load_params(cfg, workdir, step)
       print(f'learning curve: agent at step {step}')
-      res = ev.evaluate(agent_policy(cfg, params), tuple(e.probes), e.episodes, key,
-                        e.batch_size, ecfg)
+      n = int(e.get('curve_episodes', e.episodes))
+      res = ev.evaluate(agent_policy(cfg, params), tuple(e.probes), n, key,
+                        min(int(e.batch_size), n), ecfg)
     frames = step * frames_per_step
     rows.append({'step': step, 'frames': frames, 'hours': frames / specs.STEP_HZ / 3600,
-                 'mean': sum(r['success'] for r in res.values()) / len(res),
+                 'episodes': n, 'mean': sum(r['success'] for r in res.values()) / len(res),
                  'probes': {p: r['success'] for p, r in res.items()}})
     if path:
       with open(path, 'w') as f:

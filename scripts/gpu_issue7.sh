@@ -8,18 +8,18 @@
 source scripts/device_setup.sh || exit 1
 nvidia-smi --query-gpu=name --format=csv,noheader > "$OUT/gpu.txt"
 case "$1" in
-  bench)
+  bench)  # most-wanted first: a call cut short by the device budget still brings back the rest
     mkdir -p "$OUT/bench"
-    timeout 150 python3 benchmarks/bench_train.py --config baseline --steps 10 \
-      --profile runs/profile --out "$OUT/bench/train.jsonl" > "$OUT/bench/train.log" 2>&1
-    timeout 110 python3 benchmarks/bench_train.py --config baseline --steps 10 --batch_size 128 \
-      --out "$OUT/bench/train.jsonl" >> "$OUT/bench/train.log" 2>&1
     timeout 100 python3 benchmarks/bench_env.py --batch-sizes 4096,16384 --steps 50 --frames 5 \
       --device-agnostic > "$OUT/bench/env.jsonl" 2> "$OUT/bench/env.err"
+    timeout 150 python3 benchmarks/bench_train.py --config baseline --steps 10 \
+      --profile runs/profile --out "$OUT/bench/train.jsonl" > "$OUT/bench/train.log" 2>&1
     timeout 70 python3 benchmarks/bench_data.py stream --env default --batch 512 --seq-len 10 \
       --calls 3 > "$OUT/bench/stream.jsonl" 2> "$OUT/bench/stream.err"
     timeout 70 python3 benchmarks/soak_physics.py --houses 256 --steps 1000 --chunk 250 \
       --out "$OUT/bench/soak.json" > "$OUT/bench/soak.log" 2>&1
+    timeout 110 python3 benchmarks/bench_train.py --config baseline --steps 10 --batch_size 128 \
+      --out "$OUT/bench/train.jsonl" >> "$OUT/bench/train.log" 2>&1
     tail -n 3 "$OUT"/bench/*.jsonl "$OUT"/bench/*.log "$OUT/bench/soak.json" ;;
   train)
     run=$2; variant=$3; secs=$4

@@ -108,14 +108,15 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
 def _cpu(c):
   """The issue-7 question at CPU scale (no GPU needed): a ~1M agent with 6x5 vision trained on a
   disk set of tiny-house demonstrations on a 2-core machine for about an hour (pass --time_limit;
-  `steps` is an upper bound). Shows whether the pipeline learns, not the paper's numbers: the
-  paper's widths cost ~10 s per step here (bench_train.py --config size_5m)."""
+  `steps` is an upper bound): ~9 GFLOP and ~2 s per step there. Shows whether the pipeline learns,
+  not the paper's numbers: size_5m widths with the same vision cost 136 GFLOP per 128
+  observations (55 s per step on the loaded 2-core machine, bench_train.py)."""
   _scale(c, (8, 16, 32, 32), 64, 4, (128,), 64, 64, 1, (64,), (64,))
   m = c.model
   m.vision_strides, m.vision_blocks, m.mmt_layers = (2, 2, 2, 2), 1, 1  # 96x72 -> 6x5 tokens
   m.action_embed, m.ternary_lstm = 8, 16
-  c.train.update(steps=100_000, batch_size=16, unroll=8, lr=1e-3, warmup=200, bf16=False,
-                 ckpt_every=500, keep=8, log_every=50, val_every=500, val_batches=4)
+  c.train.update(steps=100_000, batch_size=8, unroll=8, lr=1e-3, warmup=100, bf16=False,
+                 ckpt_every=200, keep=10, log_every=25, val_every=200, val_batches=4)
   c.data.update(env='tiny', episodes=500, val_episodes=50, gen_batch=100, dir='runs/data_cpu')
   c.eval.update(episodes=100, batch_size=100, curve_episodes=50)
 

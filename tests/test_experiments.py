@@ -126,3 +126,26 @@ def test_publish_run_and_ablation(tmp_path):
   assert (out / 'abl' / 'ablations.png').stat().st_size > 1000
   with pytest.raises(SystemExit, match='baseline'):
     publish.publish_ablation({'flat': runs['flat']}, str(out / 'x'))
+
+
+def test_learning_curve_scores_earlier_checkpoints_with_curve_episodes(tmp_path, monkeypatch):
+  """Every kept checkpoint gets a row; the main evaluation's step is reused, the others are
+  scored with `eval.curve_episodes` episodes, and each row says how many it used."""
+  from experiments import evaluate
+  from playhouse_mjx import evaluate as ev
+  cfg = mia.get_config('cpu')
+  calls = []
+  monkeypatch.setattr(evaluate, 'checkpoint_steps', lambda c, w: [200, 400, 600])
+  monkeypatch.setattr(evaluate, 'load_params', lambda c, w, step: ({'w': step}, step))
+  monkeypatch.setattr(evaluate, 'agent_policy', lambda c, p: p)
+  def fake_evaluate(policy, probes, episodes, key, batch_size, ecfg):
+    calls.append((policy['w'], episodes, batch_size))
+    return {p: {'success': policy['w'] / 1000} for p in probes}
+  monkeypatch.setattr(ev, 'evaluate', fake_evaluate)
+  known = {600: {p: {'success': 0.9} for p in cfg.eval.probes}}
+  path = str(tmp_path / 'curve.json')
+  rows = evaluate.learning_curve(cfg, 'unused', None, None, known, path)
+  assert calls == [(200, 50, 50), (400, 50, 50)]  # step 600 came from `known`
+  assert [r['episodes'] for r in rows] == [50, 50, 100]
+  assert [round(r['mean'], 3) for r in rows] == [0.2, 0.4, 0.9]
+  assert rows[1]['frames'] == 400 * 8 * 8 * 8 and json.load(open(path)) == rows

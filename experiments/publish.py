@@ -69,6 +69,17 @@ def summarize(workdir: str) -> dict:
   return out
 
 
+def _with_final_point(curve: list[dict], s: dict) -> list[dict]:
+  """The curve plus the main evaluation's checkpoint when a cut-short `evaluate --curve` did
+  not reach it (the curve scores the kept checkpoints in ascending order; the last is s['step'])."""
+  if 'agent' not in s['probes'] or any(c['step'] == s['step'] for c in curve):
+    return curve
+  agent = s['probes']['agent']
+  return curve + [{'step': s['step'], 'frames': s['frames'], 'hours': s['hours_of_play'],
+                   'episodes': s['eval_episodes'], 'mean': s['mean_agent'],
+                   'probes': {p: r['success'] for p, r in agent.items()}}]
+
+
 def plot_curve(curve: list[dict], path: str, expert: dict | None = None):
   """Probe success of the agent at each checkpoint against hours of play seen."""
   fig, ax = plt.subplots(figsize=(5.5, 3.2))
@@ -107,7 +118,9 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
   figs.insert(0, ('Probe success, 95% Wilson intervals', 'probes.png'))
   curve = _load(os.path.join(workdir, 'eval', 'curve.json'))
   if curve:
-    shutil.copy(os.path.join(workdir, 'eval', 'curve.json'), os.path.join(out, 'curve.json'))
+    curve = _with_final_point(curve, s)
+    with open(os.path.join(out, 'curve.json'), 'w') as f:
+      json.dump(curve, f, indent=2)
     plot_curve(curve, os.path.join(out, 'curve.png'), s['probes'].get('expert'))
     figs.append(('Learning curve: agent success against hours of play seen', 'curve.png'))
   gifs = []

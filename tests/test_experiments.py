@@ -119,6 +119,13 @@ def test_publish_run_and_ablation(tmp_path):
   assert abs(s['agent_over_expert'] - 0.6) < 1e-9 and s['probes_above_random'] == 2
   md = open(out / 'b' / 'README.md').read()
   assert '0.600' in md and 'curve.png' in md and (out / 'b' / 'curve.png').stat().st_size > 1000
+  # the curve stopped before the evaluated step 100 was scored: publish adds that point
+  json.dump([{'step': 50, 'frames': 50 * 4096, 'hours': 1.0, 'mean': 0.25,
+              'probes': {'go': 0.5, 'lift': 0.0}}],
+            open(os.path.join(runs['baseline'], 'eval', 'curve.json'), 'w'))
+  publish.main(['--workdir', runs['baseline'], '--name', 'b2', '--root', str(out)])
+  curve = json.load(open(out / 'b2' / 'curve.json'))
+  assert [c['step'] for c in curve] == [50, 100] and abs(curve[1]['mean'] - s['mean_agent']) < 1e-9
   publish.main(['--ablation', *(f'{k}={w}' for k, w in runs.items()), '--name', 'abl',
                 '--root', str(out)])
   table = {r['variant']: r for r in json.load(open(out / 'abl' / 'ablations.json'))}

@@ -95,8 +95,8 @@ def plot_probes(results: dict, path: str):
         continue
       xs.append(j + (i - (len(policies) - 1) / 2) * width)
       ys.append(r['success'])
-      lo.append(r['success'] - r['ci95'][0])
-      hi.append(r['ci95'][1] - r['success'])
+      lo.append(max(0.0, r['success'] - r['ci95'][0]))  # results written before wilson's
+      hi.append(max(0.0, r['ci95'][1] - r['success']))  # clamp can be off by one rounding
     ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, label=pol, color=colours[pol])
   ax.set_xticks(range(len(probes)))
   ax.set_xticklabels(probes)

@@ -47,7 +47,8 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
   den = 1 + z * z / n
   centre = (p + z * z / (2 * n)) / den
   half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-  return (max(0.0, centre - half), min(1.0, centre + half))
+  # min/max with p: at k = n rounding gives an upper bound of 0.9999999999999999 < p
+  return (max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half)))
 
 
 # ---- policies ----------------------------------------------------------------------------------

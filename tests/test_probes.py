@@ -67,6 +67,10 @@ def test_wilson():
   assert 0.88 < lo < 0.9 and 0.97 < hi < 0.99
   lo, hi = ev.wilson(50, 100)
   assert abs((lo + hi) / 2 - 0.5) < 1e-9
+  for n in (1, 7, 100, 1000):  # always contains k/n (rounding gave 0.9999999999999999 at k = n)
+    for k in range(n + 1):
+      lo, hi = ev.wilson(k, n)
+      assert 0.0 <= lo <= k / n <= hi <= 1.0, (k, n, lo, hi)
 
 
 def test_probe_config_and_masks():

@@ -66,7 +66,7 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
   den = 1 + z * z / n
   mid = (p + z * z / (2 * n)) / den
   half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-  return max(0.0, mid - half), min(1.0, mid + half)
+  return max(0.0, min(p, mid - half)), min(1.0, max(p, mid + half))  # contains p despite rounding
 
 
 def _fsync_write(path: str, text: str, mode: str = 'w') -> None:

@@ -108,7 +108,7 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
 def _cpu(c):
   """The issue-7 question at CPU scale (no GPU needed): a ~1M agent with 6x5 vision trained on a
   disk set of tiny-house demonstrations on a 2-core machine for about an hour (pass --time_limit;
-  `steps` is an upper bound): ~9 GFLOP and ~2 s per step there. Shows whether the pipeline learns,
+  `steps` is an upper bound): ~9 GFLOP and 1-1.7 s per step there. Shows whether the pipeline learns,
   not the paper's numbers: size_5m widths with the same vision cost 136 GFLOP per 128
   observations (55 s per step on the loaded 2-core machine, bench_train.py)."""
   _scale(c, (8, 16, 32, 32), 64, 4, (128,), 64, 64, 1, (64,), (64,))

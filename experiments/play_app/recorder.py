@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import glob
 import json
-import math
 import os
 import time
 
 import numpy as np
 
 from playhouse_mjx import specs
+from playhouse_mjx.evaluate import wilson  # the probe evaluator's 95% interval, one copy
 
 JUDGEMENTS = 'judgements.jsonl'
 EPISODES = 'episodes'
@@ -56,17 +56,6 @@ def step_record(state, action: dict, nxt, xp=np) -> dict:
 
 
 RECORD_KEYS = ('observation', 'action', 'privileged', 'post')
-
-
-def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-  """Wilson score interval of k successes in n trials (95% by default); (0, 1) when n == 0."""
-  if n <= 0:
-    return 0.0, 1.0
-  p = k / n
-  den = 1 + z * z / n
-  mid = (p + z * z / (2 * n)) / den
-  half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-  return max(0.0, min(p, mid - half)), min(1.0, max(p, mid + half))  # contains p despite rounding
 
 
 def _fsync_write(path: str, text: str, mode: str = 'w') -> None:

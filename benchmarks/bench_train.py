@@ -79,6 +79,8 @@ def main(argv=None):
   p.add_argument('--unroll', type=int, default=None, help='K (default: config)')
   p.add_argument('--bf16', type=int, default=None, help='1/0 to override train.bf16')
   p.add_argument('--grad_accum', type=int, default=None)
+  p.add_argument('--onehot_embed', type=int, default=None,
+                 help='1/0 to override model.onehot_embed (vocab lookups as one-hot matmuls)')
   p.add_argument('--steps', type=int, default=20, help='timed steps')
   p.add_argument('--warmup', type=int, default=3, help='untimed steps after compile')
   p.add_argument('--profile', default=None, help='write a jax.profiler trace of 3 steps here '
@@ -95,6 +97,8 @@ def main(argv=None):
     c.train.bf16 = bool(a.bf16)
   if a.grad_accum:
     c.train.grad_accum = a.grad_accum
+  if a.onehot_embed is not None:
+    c.model.onehot_embed = bool(a.onehot_embed)
   devices = jax.local_devices()
   mesh = parallel.make_mesh(devices)
   n = len(devices)
@@ -102,7 +106,10 @@ def main(argv=None):
 
   state = mia_jax.create_train_state(c, jax.random.key(0))
   batch = mia_jax.fake_batch(c, jax.random.key(1))
-  per_device_step = mia_jax.make_train_step(c, axis_name=None)
+  # Model FLOPs are those of the gather lookup: a one-hot embedding's matmul is not model work.
+  c_flops = c.copy_and_resolve_references()
+  c_flops.model.onehot_embed = False
+  per_device_step = mia_jax.make_train_step(c_flops, axis_name=None)
   local = jax.tree.map(lambda x: jax.ShapeDtypeStruct((x.shape[0] // n,) + x.shape[1:], x.dtype), batch)
   flops_analytic = count_flops(per_device_step, state, local) * n
 
@@ -134,6 +141,7 @@ def main(argv=None):
       'bench': 'train_step', 'config': a.config, 'device': devices[0].device_kind,
       'platform': devices[0].platform, 'n_devices': n, 'global_batch': b, 'unroll': k,
       'bf16': bool(c.train.bf16), 'grad_accum': int(c.train.grad_accum),
+      'onehot_embed': bool(c.model.onehot_embed),
       'params': mia_jax.count_parameters(c), 'compile_s': round(compile_s, 2),
       'step_s': dt, 'steps_per_s': 1.0 / dt, 'frames_per_s': b * k * specs.MACRO / dt,
       'observations_per_s': b * k / dt,

@@ -18,7 +18,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from mia_jax.layers import MLP, Block, LSTMCell
+from mia_jax.layers import MLP, Block, Embed, LSTMCell
 from playhouse_mjx import specs
 
 N_TERNARY = 12  # 3 rotation axes x 3 digits + 3 push/pull digits
@@ -48,8 +48,8 @@ class _TernaryStep(nn.Module):
   def __call__(self, carry, xs, base):
     state, prev = carry
     i, teacher_digit, key = xs
-    digit_embed = nn.Embed(4, self.size, dtype=self.dtype, name='digit_embed')  # 3 = start
-    pos_embed = nn.Embed(N_TERNARY, self.size, dtype=self.dtype, name='pos_embed')
+    digit_embed = Embed(4, self.size, self.dtype, name='digit_embed')  # 3 = start
+    pos_embed = Embed(N_TERNARY, self.size, self.dtype, name='pos_embed')
     x = base + digit_embed(prev) + pos_embed(i)
     state, y = LSTMCell(self.size, self.dtype, name='lstm')(state, x)
     logits = nn.Dense(3, dtype=self.dtype, name='out')(y)
@@ -69,7 +69,7 @@ class MovementPolicy(nn.Module):
     a = actions or {}
     keys = list(jax.random.split(key, 7)) if key is not None else [None] * 7
     mlp = lambda out, name: MLP(self.hidden, out, self.dtype, name=name)
-    emb = lambda n, name: nn.Embed(n, self.embed, dtype=self.dtype, name=name)
+    emb = lambda n, name: Embed(n, self.embed, self.dtype, name=name)
     n = h.shape[0]
     logits, out = {}, {}
 
@@ -128,13 +128,15 @@ class LanguagePolicy(nn.Module):
   layers: int = 4
   heads: int = 8
   dtype: Any = jnp.float32
+  onehot_embed: bool = False
 
   @nn.compact
   def __call__(self, mem, tokens):
     """mem [N, M], tokens int [N, 25] -> logits [N, 25, VOCAB]."""
     n, length = tokens.shape
     cond = nn.Dense(self.width, dtype=self.dtype, name='cond')(mem)
-    tok = nn.Embed(specs.VOCAB_SIZE, self.width, dtype=self.dtype, name='embed')(tokens[:, :-1])
+    tok = Embed(specs.VOCAB_SIZE, self.width, self.dtype, self.onehot_embed, name='embed')(
+        tokens[:, :-1])
     pos = self.param('pos', nn.initializers.normal(0.02), (length, self.width))
     x = jnp.concatenate([cond[:, None], tok], 1) + pos.astype(self.dtype)
     mask = jnp.tril(jnp.ones((length, length), bool))[None, None]

@@ -27,6 +27,31 @@ class MLP(nn.Module):
     return nn.Dense(self.out, dtype=self.dtype, name='out')(x)
 
 
+class Embed(nn.Module):
+  """Embedding table [num, features] (the parameter layout of `flax.linen.Embed`), float32.
+
+  Why not `nn.Embed`: under bf16 it gathers from a bf16 copy of the table, so its gradient is a
+  bf16 scatter-add, and where ids repeat (the pad id 0 fills most setter utterances) that
+  serialises: 150 of the baseline's 267 ms per step on an H100 (2026-12-16). Here the gather reads
+  the float32 table (its gradient scatter-adds in float32), or, with `onehot=True`, the lookup is
+  a one-hot matmul (no scatter at all). Both took 0.096-0.097 s per baseline step on an H200
+  (benchmarks/results/train_step_h200_2026-12-16.jsonl); the gather compiles faster and costs
+  no extra FLOPs on a CPU, so it is the default.
+  """
+  num: int
+  features: int
+  dtype: Dtype = jnp.float32
+  onehot: bool = False
+
+  @nn.compact
+  def __call__(self, ids):
+    table = self.param('embedding', nn.initializers.variance_scaling(1.0, 'fan_in', 'normal', out_axis=0),
+                       (self.num, self.features))
+    if self.onehot:
+      return jax.nn.one_hot(ids, self.num, dtype=self.dtype) @ table.astype(self.dtype)
+    return jnp.take(table, ids, axis=0).astype(self.dtype)
+
+
 class LSTMCell(nn.Module):
   """One LSTM layer with a single fused gate matmul over concat(x, h)."""
   size: int

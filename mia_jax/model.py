@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import ml_collections
 
 from mia_jax.heads import LanguagePolicy, MovementPolicy
-from mia_jax.layers import MLP, Block, LSTMStack, lstm_zeros
+from mia_jax.layers import MLP, Block, Embed, LSTMStack, lstm_zeros
 from mia_jax.vision import ResNet
 from playhouse_mjx import specs
 
@@ -45,7 +45,7 @@ class MIA(nn.Module):
       gh, gw = visual_grid(c)
       self.vis_pos = self.param('vis_pos', nn.initializers.normal(0.02), (gh * gw, w))
     if c.use_language:
-      self.text_embed = nn.Embed(specs.VOCAB_SIZE, w, dtype=dt)
+      self.text_embed = Embed(specs.VOCAB_SIZE, w, dt, c.onehot_embed)
       self.text_pos = self.param('text_pos', nn.initializers.normal(0.02), (specs.SETTER_TEXT_LEN, w))
     self.cls = self.param('cls', nn.initializers.normal(0.02), (2, w))
     self.mmt = [Block(w, c.mmt_heads, c.mlp_ratio, dt, name=f'mmt_{i}') for i in range(c.mmt_layers)]
@@ -55,7 +55,7 @@ class MIA(nn.Module):
       self.move_core = LSTMStack((c.move_lstm,), dt)
     self.movement = MovementPolicy(tuple(c.head_hidden), c.action_embed, c.ternary_lstm, dt)
     self.text_noop = MLP(tuple(c.head_hidden), 2, dt)
-    self.language = LanguagePolicy(c.lang_width, c.lang_layers, c.lang_heads, dt)
+    self.language = LanguagePolicy(c.lang_width, c.lang_layers, c.lang_heads, dt, c.onehot_embed)
     if c.use_cr:
       self.discriminator = MLP(tuple(c.cr_hidden), 1, dt)
 

@@ -28,6 +28,7 @@ def _model():
       head_hidden=(512,), action_embed=32, ternary_lstm=128,
       lang_width=256, lang_layers=4, lang_heads=8,
       cr_hidden=(512,),
+      onehot_embed=False,  # True: vocab lookups as one-hot matmuls (see mia_jax.layers.Embed)
   ))
 
 

@@ -47,12 +47,23 @@ def load_params(cfg, workdir: str, step: int | None = None):
   return state.params, int(meta['step'])
 
 
+def decoding(e) -> tuple[bool, float]:
+  """(greedy, temperature) of `eval.decoding` ('sample' or 'greedy') and `eval.temperature`."""
+  if e.decoding not in ('sample', 'greedy'):
+    raise ValueError(f"eval.decoding={e.decoding!r}; valid: 'sample' (softmax(logits / "
+                     "eval.temperature)) or 'greedy' (argmax)")
+  if not e.temperature > 0:
+    raise ValueError(f'eval.temperature={e.temperature} must be > 0')
+  return e.decoding == 'greedy', float(e.temperature)
+
+
 def agent_policy(cfg, params):
+  """The trained agent as an evaluation policy, decoding as `eval.decoding` says."""
   import mia_jax
   from playhouse_mjx import evaluate as ev
   init_carry, act = mia_jax.make_actor(cfg)
-  greedy = bool(cfg.eval.get('greedy', False))
-  batched = jax.vmap(lambda p, c, o, k: act(p, c, o, k, greedy), in_axes=(None, 0, 0, 0))
+  greedy, temp = decoding(cfg.eval)
+  batched = jax.vmap(lambda p, c, o, k: act(p, c, o, k, greedy, temp), in_axes=(None, 0, 0, 0))
 
   def act_fn(p, carry, obs, key):
     return batched(p, carry, obs, jax.random.split(key, obs['text'].shape[0]))
@@ -76,7 +87,7 @@ def learning_curve(cfg, workdir: str, key, ecfg, known: dict | None = None,
     if res is None:
       params, _ = load_params(cfg, workdir, step)
       print(f'learning curve: agent at step {step}')
-      n = int(e.get('curve_episodes', e.episodes))
+      n = int(e.curve_episodes or e.episodes)
       res = ev.evaluate(agent_policy(cfg, params), tuple(e.probes), n, key,
                         min(int(e.batch_size), n), ecfg)
     frames = step * frames_per_step
@@ -98,7 +109,7 @@ def run(cfg, workdir: str, baselines: bool = True, curve: bool = False) -> dict:
   os.makedirs(out, exist_ok=True)
   params, step = load_params(cfg, workdir)
   ecfg = env_config(cfg)
-  key = jax.random.key(int(e.get('seed', 1234)))
+  key = jax.random.key(int(e.seed))
   probes = tuple(e.probes)
   results = {}
   policies = {'agent': agent_policy(cfg, params)}
@@ -110,13 +121,14 @@ def run(cfg, workdir: str, baselines: bool = True, curve: bool = False) -> dict:
     results[name] = ev.evaluate(pol, probes, e.episodes, key, e.batch_size, ecfg)
   results['info'] = {'step': step, 'params': int(mia_jax.count_parameters(cfg)),
                      'variant': cfg.variant, 'episodes': int(e.episodes),
+                     'decoding': e.decoding, 'temperature': float(e.temperature),
                      'device': str(jax.devices()[0].device_kind)}
   for name in policies:  # per-policy csv/md/png tables
     ev.write_report(results[name], os.path.join(out, name), title=f'{name} ({cfg.variant}, step {step})')
   with open(os.path.join(out, 'results.json'), 'w') as f:
     json.dump(results, f, indent=2)
   vids = []
-  for probe in probes[:int(e.get('videos', 2))]:
+  for probe in probes[:int(e.videos)]:
     for name in ('agent', 'expert'):
       if name in policies:
         vids.append(videos.record_probe(policies[name], probe, ecfg,

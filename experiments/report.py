@@ -108,6 +108,33 @@ def plot_probes(results: dict, path: str):
   plt.close(fig)
 
 
+HEADS = ('move_noop', 'move', 'look', 'rotate', 'push_pull', 'grab', 'text_noop', 'text', 'cr')
+
+
+def accuracy_table(rows: list[dict]) -> list[str]:
+  """Markdown lines: each head's last validation (else training) accuracy beside its base rate,
+  the accuracy of always predicting the most common value on the same batches."""
+  for prefix in ('val/', ''):
+    last = next((r for r in reversed(rows) if f'{prefix}acc/move' in r), None)
+    if last is not None:
+      break
+  if last is None:
+    return []
+  where = 'validation' if prefix else 'training'
+  out = [f'## Accuracy per head ({where}, step {last.get("step")})', '',
+         'Base rate: always predicting the most common value on the same batches (cr: 0.5).', '',
+         '| head | accuracy | base rate | above base |', '|---|---|---|---|']
+  for h in HEADS:
+    acc = last.get(f'{prefix}acc/{h}')
+    if acc is None:
+      continue
+    base = 0.5 if h == 'cr' else last.get(f'{prefix}base/{h}')
+    b = '-' if base is None else f'{base:.3f}'
+    above = '-' if base is None else f'{acc - base:+.3f}'
+    out.append(f'| {h} | {acc:.3f} | {b} | {above} |')
+  return out + ['']
+
+
 def _fmt(r):
   return f"{r['success']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}] (n={r['n']})"
 
@@ -136,12 +163,17 @@ def report_run(workdir: str) -> str:
       if isinstance(last[k], (int, float)):
         lines.append(f'| {k} | {last[k]:.4g} |')
     lines.append('')
+  lines += accuracy_table(rows)
+  info = results.get('info', {})
   results = {k: v for k, v in results.items() if k in ('agent', 'expert', 'random')}
   if results:
     plot_probes(results, os.path.join(out, 'probes.png'))
     pols = [p for p in ('agent', 'expert', 'random') if p in results]
     probes = list(results[pols[0]].keys())
-    lines += ['## Probe tasks (success, 95% Wilson interval)', '', '![probes](probes.png)', '',
+    dec = (f"Agent decoding: {info['decoding']}" + (f", temperature {info['temperature']:g}"
+                                                     if info['decoding'] == 'sample' else '') + '.'
+           if 'decoding' in info else 'Agent decoding: not recorded (results written before it was).')
+    lines += ['## Probe tasks (success, 95% Wilson interval)', '', dec, '', '![probes](probes.png)', '',
               '| probe | ' + ' | '.join(pols) + ' |', '|---' * (len(pols) + 1) + '|']
     for probe in probes:
       lines.append(f'| {probe} | ' + ' | '.join(

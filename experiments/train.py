@@ -24,7 +24,7 @@ def env_config(cfg):
   env_cfg = ph.default_config() if cfg.data.env == 'default' else ph.tiny_config()
   env_cfg.enable_drum = bool(cfg.data.include_drum)
   env_cfg.enable_clear = bool(cfg.data.include_clear)
-  if cfg.data.get('episode_steps', 0):
+  if cfg.data.episode_steps:
     env_cfg.episode_steps = int(cfg.data.episode_steps)
   return env_cfg
 

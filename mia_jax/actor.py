@@ -16,33 +16,35 @@ from mia_jax.model import MIA, build_model, initial_carry
 from playhouse_mjx import specs
 
 
-def _pick(logits, key, greedy):
+def _pick(logits, key, greedy, temperature=1.0):
   if greedy:
     return jnp.argmax(logits, -1).astype(jnp.int32)
-  return jax.random.categorical(key, logits.astype(jnp.float32), -1).astype(jnp.int32)
+  return jax.random.categorical(key, logits.astype(jnp.float32) / temperature, -1).astype(jnp.int32)
 
 
 def make_actor(config):
-  """-> (init_carry(batch_size), act(params, carry, obs, key, greedy=False) -> (actions, carry))."""
+  """-> (init_carry(batch_size), act(params, carry, obs, key, greedy=False, temperature=1.0) ->
+  (actions, carry)). `greedy` takes the argmax of every head; else each value is sampled from
+  softmax(logits / temperature)."""
   model = build_model(config)
   length = specs.SOLVER_TEXT_LEN
 
   def init_carry(batch_size: int):
     return initial_carry(config, batch_size)
 
-  def act(params, carry, obs, key, greedy: bool = False):
+  def act(params, carry, obs, key, greedy: bool = False, temperature: float = 1.0):
     v = {'params': params}
     carry1 = jax.tree.map(lambda x: x[None], carry)
     k_move, k_noop, k_text = jax.random.split(key, 3)
     carry1, mem, moves, noop_logits = model.apply(
         v, carry1, obs['rgb'][None], obs['text'][None].astype(jnp.int32), k_move, greedy,
-        method=MIA.observe)
-    text_noop = _pick(noop_logits[0], k_noop, greedy)
+        temperature, method=MIA.observe)
+    text_noop = _pick(noop_logits[0], k_noop, greedy, temperature)
 
     def token(tokens, xs):
       i, k = xs
       logits = model.apply(v, mem, tokens[None], method=MIA.speak_logits)[0, i]
-      tok = _pick(logits, k, greedy)
+      tok = _pick(logits, k, greedy, temperature)
       stopped = (i > 0) & (tokens[jnp.maximum(i - 1, 0)] == 0)
       tok = jnp.where(stopped, 0, tok)
       return tokens.at[i].set(tok), None

@@ -24,12 +24,12 @@ from playhouse_mjx import specs
 N_TERNARY = 12  # 3 rotation axes x 3 digits + 3 push/pull digits
 
 
-def _choose(logits, teacher, key, greedy):
+def _choose(logits, teacher, key, greedy, temperature=1.0):
   if teacher is not None:
     return teacher.astype(jnp.int32)
   if greedy or key is None:
     return jnp.argmax(logits, -1).astype(jnp.int32)
-  return jax.random.categorical(key, logits.astype(jnp.float32), -1).astype(jnp.int32)
+  return jax.random.categorical(key, logits.astype(jnp.float32) / temperature, -1).astype(jnp.int32)
 
 
 def ternary_to_code(d):
@@ -42,6 +42,7 @@ class _TernaryStep(nn.Module):
   size: int
   teacher: bool
   greedy: bool
+  temperature: float = 1.0
   dtype: Any = jnp.float32
 
   @nn.compact
@@ -53,7 +54,7 @@ class _TernaryStep(nn.Module):
     x = base + digit_embed(prev) + pos_embed(i)
     state, y = LSTMCell(self.size, self.dtype, name='lstm')(state, x)
     logits = nn.Dense(3, dtype=self.dtype, name='out')(y)
-    d = _choose(logits, teacher_digit if self.teacher else None, key, self.greedy)
+    d = _choose(logits, teacher_digit if self.teacher else None, key, self.greedy, self.temperature)
     return (state, d), (logits, d)
 
 
@@ -65,7 +66,7 @@ class MovementPolicy(nn.Module):
   dtype: Any = jnp.float32
 
   @nn.compact
-  def __call__(self, h, actions=None, key=None, greedy=False):
+  def __call__(self, h, actions=None, key=None, greedy=False, temperature=1.0):
     a = actions or {}
     keys = list(jax.random.split(key, 7)) if key is not None else [None] * 7
     mlp = lambda out, name: MLP(self.hidden, out, self.dtype, name=name)
@@ -74,20 +75,20 @@ class MovementPolicy(nn.Module):
     logits, out = {}, {}
 
     logits['move_noop'] = mlp(2, 'move_noop')(h)
-    out['move_noop'] = _choose(logits['move_noop'], a.get('move_noop'), keys[0], greedy)
+    out['move_noop'] = _choose(logits['move_noop'], a.get('move_noop'), keys[0], greedy, temperature)
     logits['grab'] = mlp(2, 'grab')(h)
-    out['grab'] = _choose(logits['grab'], a.get('grab'), keys[1], greedy)
+    out['grab'] = _choose(logits['grab'], a.get('grab'), keys[1], greedy, temperature)
 
     logits['move'] = mlp(2 * specs.MOVE_BINS, 'move')(h).reshape(n, 2, specs.MOVE_BINS)
-    out['move'] = _choose(logits['move'], a.get('move'), keys[2], greedy)
+    out['move'] = _choose(logits['move'], a.get('move'), keys[2], greedy, temperature)
     ctx = jnp.concatenate([h, emb(specs.MOVE_BINS, 'move_embed')(out['move']).reshape(n, -1)], -1)
 
     look_embed = emb(specs.LOOK_BINS, 'look_embed')
     teacher_look = a.get('look')
     lx = mlp(specs.LOOK_BINS, 'look_x')(ctx)
-    look_x = _choose(lx, None if teacher_look is None else teacher_look[:, 0], keys[3], greedy)
+    look_x = _choose(lx, None if teacher_look is None else teacher_look[:, 0], keys[3], greedy, temperature)
     ly = mlp(specs.LOOK_BINS, 'look_y')(jnp.concatenate([ctx, look_embed(look_x)], -1))
-    look_y = _choose(ly, None if teacher_look is None else teacher_look[:, 1], keys[4], greedy)
+    look_y = _choose(ly, None if teacher_look is None else teacher_look[:, 1], keys[4], greedy, temperature)
     logits['look'] = jnp.stack([lx, ly], 1)
     out['look'] = jnp.stack([look_x, look_y], 1)
     ctx = jnp.concatenate([ctx, look_embed(out['look']).reshape(n, -1)], -1)
@@ -107,7 +108,8 @@ class MovementPolicy(nn.Module):
                    in_axes=(0, nn.broadcast))
     state = (jnp.zeros((n, t), jnp.float32), jnp.zeros((n, t), jnp.float32))
     carry0 = (state, jnp.full((n,), 3, jnp.int32))
-    _, (t_logits, digits) = scan(t, teach, greedy or key is None, self.dtype, name='ternary')(
+    _, (t_logits, digits) = scan(t, teach, greedy or key is None, temperature, self.dtype,
+                                 name='ternary')(
         carry0, (jnp.arange(N_TERNARY), tdig, tkeys), base)
     t_logits = jnp.moveaxis(t_logits, 0, 1)  # [N, 12, 3]
     digits = jnp.moveaxis(digits, 0, 1)

@@ -7,6 +7,8 @@ loss under `pmean`, whatever the masks.
 """
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 import optax
@@ -27,6 +29,18 @@ def _acc(logits, target):
 def _masked_mean(x, m):
   m = jnp.broadcast_to(m, x.shape).astype(jnp.float32)
   return (x * m).sum() / jnp.maximum(m.sum(), 1.0)
+
+
+def _majority(target, w, n, lead):
+  """Accuracy of the majority-class predictor on mask `w`: each field (the axes of `target` after
+  the first `lead`, e.g. move x and y) always predicts its most common value there. The base
+  rate a head's accuracy means nothing without; comparable to `acc/*`, which pools the fields."""
+  w = jnp.broadcast_to(w, target.shape).astype(jnp.float32)
+  f = math.prod(target.shape[lead:])
+  t = target.reshape(-1, f)
+  field = jnp.broadcast_to(jnp.arange(f), t.shape)
+  counts = jnp.zeros((f, n), jnp.float32).at[field.ravel(), t.ravel()].add(w.reshape(-1))
+  return counts.max(-1).sum() / jnp.maximum(w.sum(), 1.0)
 
 
 def text_token_mask(tokens):
@@ -76,13 +90,24 @@ def losses(out, batch, loss_cfg, burn_in: int = 0, cr_text=None):
     w = moving.reshape(moving.shape + (1,) * extra)
     terms[h] = (nll * w).sum() / denom
     metrics[f'acc/{h}'] = _masked_mean(_acc(mv[h], targets[h]), w > 0)
+    metrics[f'base/{h}'] = _majority(targets[h], w > 0, mv[h].shape[-1], 3)
+  metrics['base/move_noop'] = _majority(act['move_noop'], sub > 0, 2, 3)
 
   terms['text_noop'] = (_nll(out['text_noop'], act['text_noop']) * mf).sum() / denom
   metrics['acc/text_noop'] = _masked_mean(_acc(out['text_noop'], act['text_noop']), m)
+  metrics['base/text_noop'] = _majority(act['text_noop'], m, 2, 2)
   speaking = mf * (1.0 - act['text_noop'].astype(jnp.float32))
-  tmask = text_token_mask(act['text']).astype(jnp.float32) * speaking[..., None]
-  terms['text'] = (_nll(out['text'], act['text']) * tmask).sum() / denom
-  metrics['acc/text'] = _masked_mean(_acc(out['text'], act['text']), tmask > 0)
+  tokens = act['text']
+  if 'text_rows' in out:  # the language policy ran on these macro steps only (MIA.__call__)
+    rows = out['text_rows']
+    metrics['text_rows_dropped'] = jnp.maximum(speaking.sum() - rows.shape[0], 0.0)
+    speaking = speaking.reshape(-1)[rows]
+    tokens = tokens.reshape((-1,) + tokens.shape[2:])[rows]
+  tmask = text_token_mask(tokens).astype(jnp.float32) * speaking[..., None]
+  terms['text'] = (_nll(out['text'], tokens) * tmask).sum() / denom
+  metrics['acc/text'] = _masked_mean(_acc(out['text'], tokens), tmask > 0)
+  metrics['base/text'] = _majority(tokens[..., None], (tmask > 0)[..., None],
+                                    out['text'].shape[-1], tokens.ndim)
 
   total = sum(loss_cfg[h] * v for h, v in terms.items())
   if 'cr_match' in out:

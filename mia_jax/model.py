@@ -113,8 +113,8 @@ class MIA(nn.Module):
     return carry, mem[:, :, 0], mem
 
   # --- the heads -----------------------------------------------------------------------------
-  def policy(self, feats, actions=None, key=None, greedy=False):
-    return self.movement(feats, actions, key, greedy)
+  def policy(self, feats, actions=None, key=None, greedy=False, temperature=1.0):
+    return self.movement(feats, actions, key, greedy, temperature)
 
   def speak_noop(self, mem):
     return self.text_noop(mem)
@@ -123,11 +123,15 @@ class MIA(nn.Module):
     return self.language(mem, tokens)
 
   # --- training forward ----------------------------------------------------------------------
-  def __call__(self, batch, carry, cr_text=None):
+  def __call__(self, batch, carry, cr_text=None, text_rows: int | None = None):
     """Teacher-forced forward over a batch of windows (see mia_jax.data for the layout).
 
     Returns (outputs, carry). outputs: 'movement' logits (each [B, K, 8, ...]), 'text_noop'
     [B, K, 2], 'text' [B, K, 25, V], and, with CR, 'cr_match' / 'cr_mismatch' logits [B, K].
+    With `text_rows` = R < B*K the language policy runs only on R macro steps, the speaking ones
+    first ('text' is [R, 25, V], 'text_rows' i32[R] their flat indices into B*K): the solver is
+    silent on most steps, whose text logits the loss never reads, and the 4,000-way output layer
+    dominates the cost of small agents.
     """
     obs, act = batch['obs'], batch['action']
     b, k = batch['is_first'].shape
@@ -149,21 +153,33 @@ class MIA(nn.Module):
     out['movement'] = {kk: v.reshape((b, k, specs.MACRO) + v.shape[1:]) for kk, v in logits.items()}
     mem2 = mem.reshape(b * k, -1)
     out['text_noop'] = self.speak_noop(mem2).reshape(b, k, 2)
-    out['text'] = self.speak_logits(mem2, act['text'].reshape(b * k, -1)).reshape(
-        b, k, specs.SOLVER_TEXT_LEN, -1)
+    tokens = act['text'].reshape(b * k, -1)
+    if text_rows is None or text_rows >= b * k:
+      out['text'] = self.speak_logits(mem2, tokens).reshape(b, k, specs.SOLVER_TEXT_LEN, -1)
+    else:
+      rows = speaking_rows(act['text_noop'], batch['mask'], text_rows)
+      out['text'] = self.speak_logits(mem2[rows], tokens[rows])
+      out['text_rows'] = rows
     return out, carry
 
   # --- acting --------------------------------------------------------------------------------
-  def observe(self, carry, rgb, text, key, greedy=False):
+  def observe(self, carry, rgb, text, key, greedy=False, temperature=1.0):
     """One observation for a batch of envs -> (carry, mem [N, M], movement actions [N, 8, ...],
     text_noop logits [N, 2])."""
     n = text.shape[0]
     emb = self.fuse(self.encode_vision(rgb), text)
     carry, mem, feats = self.core(carry, emb[:, None], jnp.zeros((n, 1), bool))
     d = feats.shape[-1]
-    _, moves = self.policy(feats.reshape(n * specs.MACRO, d), None, key, greedy)
+    _, moves = self.policy(feats.reshape(n * specs.MACRO, d), None, key, greedy, temperature)
     moves = {kk: v.reshape((n, specs.MACRO) + v.shape[1:]) for kk, v in moves.items()}
     return carry, mem[:, 0], moves, self.speak_noop(mem[:, 0])
+
+
+def speaking_rows(text_noop, mask, n: int):
+  """Flat indices i32[n] into B*K of the macro steps where the solver speaks (valid ones first,
+  in order), filled up with silent ones: the rows the language policy must see."""
+  speak = ((text_noop == 0) & mask).reshape(-1)
+  return jnp.argsort(~speak, stable=True)[:n].astype(jnp.int32)
 
 
 def frozen_model_cfg(config) -> ml_collections.FrozenConfigDict:

@@ -8,6 +8,7 @@ state unchanged and reports `finite = 0` so the trainer can stop with the last g
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import flax.struct
@@ -92,6 +93,14 @@ def _merge(tree):
   return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), tree)
 
 
+def text_rows(t, shape) -> int | None:
+  """Macro steps of a (micro-)batch of `shape` (B, K) the language policy is trained on:
+  ceil(train.text_rows * B * K), speaking ones first (None = all; see MIA.__call__)."""
+  n = shape[0] * shape[1]
+  r = math.ceil(float(t.text_rows) * n)
+  return None if r >= n else max(r, 1)
+
+
 def make_train_step(config, axis_name: str | None = 'data'):
   """Per-device train step `(state, batch) -> (state, metrics)`; see the module docstring."""
   model = build_model(config)
@@ -104,7 +113,8 @@ def make_train_step(config, axis_name: str | None = 'data'):
 
   def loss_fn(params, batch, carry):
     cr_text = shift_batch(batch['obs']['text'], axis_name) if use_cr else None
-    out, carry = model.apply({'params': params}, batch, carry, cr_text)
+    out, carry = model.apply({'params': params}, batch, carry, cr_text,
+                             text_rows(t, batch['mask'].shape))
     total, metrics = losses(out, batch, loss_cfg, t.burn_in, cr_text)
     return total, (metrics, carry)
 

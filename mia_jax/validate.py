@@ -34,6 +34,9 @@ def validate_train(t, batch_size_per_device: int | None = None):
         f'train.burn_in={t.burn_in} must be in [0, train.unroll={t.unroll}); it masks the first '
         'burn_in steps of each window out of the loss')
   _need(t.grad_accum >= 1, f'train.grad_accum={t.grad_accum} must be >= 1')
+  _need(0.0 < t.text_rows <= 1.0,
+        f'train.text_rows={t.text_rows} must be in (0, 1]: the share of macro steps the language '
+        'policy is trained on (speaking ones first); 1.0 trains it on all of them')
   _need(t.warmup >= 0 and t.steps >= 1, f'train.steps={t.steps} must be >= 1, train.warmup={t.warmup} >= 0')
   if batch_size_per_device is not None:
     _need(batch_size_per_device % t.grad_accum == 0,

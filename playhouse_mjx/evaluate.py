@@ -121,7 +121,9 @@ class AgentPolicy:
     n = len(inspect.signature(self.init_carry_fn).parameters)
     return self.init_carry_fn(key, batch_size) if n >= 2 else self.init_carry_fn(batch_size)
 
-  def advance(self, env, states, carry, key):
+  def macro_actions(self, states, carry, key):
+    """The agent's actions for the next macro step, every field with a leading axis of 8 (the
+    form `env.macro_step` takes) -> (actions, carry)."""
     acts, carry = self.act_fn(self.params, carry, states.obs, key)
     b = states.t.shape[0]
     first = (jnp.arange(specs.MACRO) == 0)[None, :]
@@ -133,6 +135,10 @@ class AgentPolicy:
         full[name] = jnp.where(first, jnp.asarray(acts['text_noop'], jnp.int32)[:, None], 1)
       else:
         full[name] = jnp.broadcast_to(jnp.asarray(acts[name], jnp.int32), (b, specs.MACRO) + shape)
+    return full, carry
+
+  def advance(self, env, states, carry, key):
+    full, carry = self.macro_actions(states, carry, key)
     return jax.vmap(env.macro_step)(states, full), carry
 
 

@@ -1,0 +1,76 @@
+"""The action path from the expert's demonstrations to the agent's actions, stage by stage.
+
+Cheap checks that need no trained agent (the memorise-and-replay run is experiments/overfit.py):
+the demonstrations replayed open loop through the evaluation's macro steps reproduce the
+expert's frames and successes, and the actor's greedy decoding is the argmax of the training
+forward on the same inputs.
+"""
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import mia_jax
+from experiments import overfit
+from experiments.configs import mia as mia_configs
+from experiments.train import env_config
+from mia_jax import losses
+from mia_jax.layers import lstm_zeros
+from playhouse_mjx import env as env_lib
+from playhouse_mjx import expert as expert_lib
+from playhouse_mjx import specs
+
+
+def test_demonstrations_replay_through_the_evaluation_path():
+  cfg = mia_configs.get_config('overfit')
+  cfg.data.episode_steps = 96  # 12 macro steps, enough for the first instruction to be solved
+  ecfg = env_config(cfg)
+  ecfg.render_every_step = False
+  env = env_lib.Playhouse(ecfg)
+  batch, reset_keys, expert_game = overfit.demo_batch(env, expert_lib.Expert(ecfg),
+                                                      jax.random.key(0), 2)
+  k = batch['mask'].shape[1]
+  fn, carry = overfit.recorded_actions(batch)
+  acts, rgb, game = overfit.replay(env, reset_keys, k, fn, carry, jax.random.key(1))
+  np.testing.assert_array_equal(game.n_instr, expert_game.n_instr)
+  np.testing.assert_array_equal(game.n_success, expert_game.n_success)
+  assert int(np.asarray(expert_game.n_success).sum()) >= 1  # the check has something to compare
+  # Same frames (two compiled programs may round a shade differently, never more).
+  diff = np.abs(np.asarray(rgb, np.int32) - np.asarray(batch['obs']['rgb'], np.int32))
+  assert diff.max() <= 2, diff.max()
+  cmp = overfit.compare(acts, rgb, batch, k)
+  assert all(cmp[f] == 1.0 for f in ('move', 'look', 'grab', 'move_noop', 'text', 'text_noop'))
+
+
+def test_greedy_actor_is_the_argmax_of_the_training_forward():
+  """Run the actor greedily on a sequence of observations, then feed its own actions back as
+  teacher labels: every head's argmax must equal what the actor chose (memory carried the same
+  way, the same autoregressive order, the same macro-step layout)."""
+  cfg = mia_configs.get_config('tiny')
+  e, k = 2, 3
+  batch = jax.tree.map(np.array, mia_jax.fake_batch(cfg, jax.random.key(3), e, k))
+  batch['is_first'][:] = False
+  batch['is_first'][:, 0] = True
+  params = mia_jax.create_train_state(cfg, jax.random.key(0)).params
+  init_carry, act = mia_jax.make_actor(cfg)
+  step = jax.jit(jax.vmap(lambda p, c, o, kk: act(p, c, o, kk, True), in_axes=(None, 0, 0, 0)))
+  carry, acts = init_carry(e), []
+  for t in range(k):
+    obs = {'rgb': batch['obs']['rgb'][:, t], 'text': batch['obs']['text'][:, t]}
+    a, carry = step(params, carry, obs, jax.random.split(jax.random.key(t), e))
+    acts.append(a)
+  acts = jax.tree.map(lambda *x: np.stack(x, 1), *acts)
+  batch['action'] = {n: acts[n] for n in batch['action']}
+  out, _ = mia_jax.build_model(cfg).apply({'params': params}, batch,
+                                          lstm_zeros(e, tuple(cfg.model.memory_sizes)))
+  mv = out['movement']
+  argmax = lambda x: np.asarray(jnp.argmax(x, -1))
+  for name in ('move_noop', 'grab', 'move', 'look'):
+    np.testing.assert_array_equal(argmax(mv[name]), acts[name], err_msg=name)
+  for name in ('rotate', 'push_pull'):
+    np.testing.assert_array_equal(argmax(mv[name]), np.asarray(specs.ternary_digits(acts[name])),
+                                  err_msg=name)
+  np.testing.assert_array_equal(argmax(out['text_noop']), acts['text_noop'])
+  # Text: teacher forcing on the actor's own utterance reproduces it up to its stop token.
+  speak = (acts['text_noop'] == 0)[..., None] & np.asarray(losses.text_token_mask(acts['text']))
+  assert speak.any()
+  np.testing.assert_array_equal(argmax(out['text'])[speak], acts['text'][speak])

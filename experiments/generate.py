@@ -16,7 +16,7 @@ from experiments import common
 
 
 def data_dirs(cfg, workdir: str) -> tuple[str, str]:
-  root = cfg.data.get('dir', '') or os.path.join(workdir, 'data')
+  root = cfg.data.dir or os.path.join(workdir, 'data')
   return os.path.join(root, 'train'), os.path.join(root, 'val')
 
 
@@ -26,7 +26,7 @@ def run(cfg, workdir: str) -> dict:
   if d.source == 'stream':
     return {'skipped': 'stream'}
   train_dir, val_dir = data_dirs(cfg, workdir)
-  common_args = ['--env', d.env, '--batch', str(d.get('gen_batch', 8))]
+  common_args = ['--env', d.env, '--batch', str(d.gen_batch)]
   if d.include_drum:
     common_args.append('--drum')
   if d.include_clear:

@@ -8,7 +8,8 @@ runs use, until every head's teacher-forced accuracy on them reaches `overfit.ta
 replays the agent closed loop with greedy decoding in the same houses (same reset keys, so the
 same house, setter and instruction draws), through `evaluate.AgentPolicy` (the actor, macro
 steps), and compares: instructions solved against the expert's, and the first
-`overfit.compare_macro` macro steps' actions against the expert's, field by field.
+`overfit.compare_macro` macro steps' actions against the expert's, field by field. With
+`eval.decoding='sample'` it also replays sampling at `eval.temperature`, for comparison.
 
 A faithful pipeline memorises and replays; a shortfall points at the stage that breaks (labels
 out of step with frames, the actor decoding other than the training forward, the evaluation's
@@ -181,22 +182,28 @@ def run(cfg, workdir: str) -> dict:
   res.update({'train_steps': int(state.step), 'train_s': round(time.time() - t0, 1),
               'acc': acc, 'history': history, 'memorised': bool(acc) and min(acc.values()) >= o.target_acc})
 
-  # Closed loop, greedy, same houses and setter draws.
-  k = int(batch['mask'].shape[1])
+  # Closed loop in the same houses with the same setter draws: greedy (the check), then with
+  # the decoding the evaluation is configured with, if that differs (for comparison).
   from experiments.evaluate import agent_policy
-  policy = agent_policy(cfg, state.params)
-  carry = policy.init(jax.random.key(1), reset_keys.shape[0])
-  acts, agent_rgb, agent_game = replay(env, reset_keys, k, policy.macro_actions, carry,
-                                       jax.random.key(1))
+  k = int(batch['mask'].shape[1])
   ex_succ = np.asarray(expert_game.n_success)
-  ag_succ = np.asarray(agent_game.n_success)
-  res['replay'] = {
-      'decoding': cfg.eval.decoding, 'temperature': float(cfg.eval.temperature),
-      'expert_n_instr': np.asarray(expert_game.n_instr).tolist(), 'expert_n_success': ex_succ.tolist(),
-      'agent_n_instr': np.asarray(agent_game.n_instr).tolist(), 'agent_n_success': ag_succ.tolist(),
-      'success_ratio': float(ag_succ.sum() / max(ex_succ.sum(), 1)),
-      'first_macro_equal': compare(acts, agent_rgb, batch, int(o.compare_macro)),
-      'all_macro_equal': compare(acts, agent_rgb, batch, k)}
+  res['replay'] = {}
+  for decoding in dict.fromkeys(('greedy', cfg.eval.decoding)):
+    c = cfg.copy_and_resolve_references()
+    c.eval.decoding = decoding
+    policy = agent_policy(c, state.params)
+    carry = policy.init(jax.random.key(1), reset_keys.shape[0])
+    acts, agent_rgb, agent_game = replay(env, reset_keys, k, policy.macro_actions, carry,
+                                         jax.random.key(1))
+    ag_succ = np.asarray(agent_game.n_success)
+    res['replay'][decoding] = {
+        'temperature': float(c.eval.temperature) if decoding == 'sample' else None,
+        'expert_n_instr': np.asarray(expert_game.n_instr).tolist(),
+        'expert_n_success': ex_succ.tolist(),
+        'agent_n_instr': np.asarray(agent_game.n_instr).tolist(), 'agent_n_success': ag_succ.tolist(),
+        'success_ratio': float(ag_succ.sum() / max(ex_succ.sum(), 1)),
+        'first_macro_equal': compare(acts, agent_rgb, batch, int(o.compare_macro)),
+        'all_macro_equal': compare(acts, agent_rgb, batch, k)}
   res['base_rate'] = {h: (None if math.isnan(v) else v) for h, v in res['base_rate'].items()}
   with open(os.path.join(workdir, 'overfit.json'), 'w') as f:
     json.dump(res, f, indent=1)

@@ -24,17 +24,28 @@ def _caption(img: np.ndarray, lines: list[str]) -> np.ndarray:
   return np.asarray(canvas)
 
 
-def _frame(env, state, decode) -> np.ndarray:
-  solver = np.asarray(env.render(state))
-  human = np.asarray(env.render_human(state))
+def _views(env):
+  """One jitted function (compiled once per episode) from a batch-of-1 state to everything a frame
+  shows: both camera images and the fields of the caption. Rendering op by op (eagerly) took
+  minutes per GIF."""
+  def views(states):
+    s = jax.tree.map(lambda x: x[0], states)
+    g = s.game
+    return dict(solver=env.render(s), human=env.render_human(s), setter_text=g.setter_text,
+                solver_text=g.solver_text, t=s.t, success=g.n_success > 0)
+  return jax.jit(views)
+
+
+def _frame(v: dict, decode) -> np.ndarray:
+  """A GIF frame from `_views`' output (numpy arrays)."""
+  solver, human = np.asarray(v['solver']), np.asarray(v['human'])
   big = np.kron(solver, np.ones((3, 3, 1), np.uint8))
   hh = max(big.shape[0], human.shape[0])
   pad = lambda a: np.pad(a, ((0, hh - a.shape[0]), (0, 0), (0, 0)))
   img = np.concatenate([pad(big), np.zeros((hh, 6, 3), np.uint8), pad(human)], axis=1)
-  g = state.game
-  lines = [f'setter: {decode(np.asarray(g.setter_text))}',
-           f'solver: {decode(np.asarray(g.solver_text))}',
-           f't={int(state.t)}  success={bool(g.n_success > 0)}']
+  lines = [f'setter: {decode(np.asarray(v["setter_text"]))}',
+           f'solver: {decode(np.asarray(v["solver_text"]))}',
+           f't={int(v["t"])}  success={bool(v["success"])}']
   return _caption(img, lines)
 
 
@@ -50,13 +61,14 @@ def record_probe(policy, probe: str, env_config, path: str, seed: int = 0) -> di
   states = jax.jit(jax.vmap(lambda k: probes_lib.reset_probe(env, k, pid)))(key[None])
   carry = policy.init(jax.random.fold_in(key, 1), 1, states)
   advance = jax.jit(lambda s, c, k: policy.advance(env, s, c, k))
-  one = lambda s: jax.tree.map(lambda x: x[0], s)
-  frames = [_frame(env, one(states), tokenizer.decode)]
+  views = _views(env)
+  frames = [_frame(jax.device_get(views(states)), tokenizer.decode)]
   n = probes_lib.probe_steps(probe) // specs.MACRO
   for i in range(n):
     states, carry = advance(states, carry, jax.random.fold_in(key, 100 + i))
-    frames.append(_frame(env, one(states), tokenizer.decode))
-    if bool(states.game.n_success[0] > 0) and i + 4 < n:  # show a few frames after success
+    v = jax.device_get(views(states))
+    frames.append(_frame(v, tokenizer.decode))
+    if v['success'] and i + 4 < n:  # show a few frames after success
       n = i + 4
   os.makedirs(os.path.dirname(path) or '.', exist_ok=True)
   imageio.mimsave(path, frames, duration=1 / 7.5, loop=0)

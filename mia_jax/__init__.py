@@ -1,10 +1,11 @@
 """mia_jax: DeepMind's Multimodal Interactive Agent (MIA) in Flax, trained by BC + CR.
 
-Public API (see DESIGN.md, "The agent"):
+Public API (see docs/architecture.md, "Public API" and "The agent"):
   build_model(config), count_parameters(config), create_train_state(config, key),
   make_train_step(config, axis_name='data'), make_eval_step(config, axis_name),
   parallel.shard_map_step / parallel.pmap_step, make_actor(config),
-  data_spec(config), fake_batch(config, key), trainer.train(config, workdir, make_batches).
+  data_spec(config), fake_batch(config, key), and trainer.train(config, workdir, make_batches)
+  (`from mia_jax import trainer`; not imported by this package).
 """
 from mia_jax import parallel
 from mia_jax.actor import make_actor

@@ -1,7 +1,9 @@
 """Playhouse physics in pure JAX: avatar movement, grab/hold/rotate/push-pull, falling and support.
 
-This is deliberately *not* MJX contact dynamics: MJX contacts ran at 16-357 env-steps/s at batch
-256 on the 2-core CPU even with all objects kinematic (DESIGN.md), far from the 500/s target.
+This is deliberately *not* MJX contact dynamics: in the measurements of the project's design brief
+(2-core CPU; summarised in docs/architecture.md, "Physics") MJX ran at 16-50 env-steps/s at batch 64
+with free objects and at most ~357 at batch 256 even with all objects kinematic, far from the 500/s
+target.
 The model here is kinematic with exact support, which is what the language games need:
 
 - Time: one env step is `cfg.dt` = 1/15 s (the contract's 15 Hz). The avatar integrates its

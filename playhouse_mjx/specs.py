@@ -1,7 +1,8 @@
 """The observation/action contract shared by the Playhouse, the expert, datasets and the agent.
 
 This module depends on nothing but numpy/jax so the agent (`mia_jax`) can import it without
-pulling in the simulator. See DESIGN.md, "The contract".
+pulling in the simulator. Tables of every field, its range and its effect: docs/architecture.md,
+"The observation/action contract".
 """
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ import ml_collections
 
 ABLATIONS = ('no_vision', 'no_language', 'no_cr', 'flat')
 VARIANTS = ('baseline', *ABLATIONS, 'low_res', 'size_5m', 'size_16m', 'size_56m', 'size_121m',
-            'tiny', 'cpu', 'gpu', *(f'gpu_{a}' for a in ABLATIONS))
+            'tiny', 'cpu', 'gpu', 'overfit', *(f'gpu_{a}' for a in ABLATIONS))
 
 
 def _model():
@@ -43,12 +43,19 @@ def _base():
       steps=100_000, batch_size=32, unroll=16, lr=3e-4, warmup=1_000, decay='cosine',
       end_lr_frac=0.1, weight_decay=0.01, clip=1.0, b1=0.9, b2=0.95, bf16=True, grad_accum=1,
       carry_state=False, burn_in=0, ckpt_every=2_000, keep=3, log_every=100, val_every=2_000,
-      val_batches=8, seed=0, async_ckpt=True))
+      val_batches=8, seed=0, async_ckpt=True,
+      text_rows=1.0))  # share of macro steps the language policy trains on (speaking first)
   c.data = ml_collections.ConfigDict(dict(
       source='disk', env='default', episodes=10_000, val_episodes=200, fraction=1.0,
-      include_drum=False, include_clear=False, seed=0))
+      include_drum=False, include_clear=False, seed=0,
+      episode_steps=0,  # > 0 overrides the house's episode length (env steps)
+      dir='',  # where generate writes / train reads the data sets; '' = WORKDIR/data
+      gen_batch=8))  # episodes generated in parallel (one vmapped batch) by generate
   c.eval = ml_collections.ConfigDict(dict(
-      probes=('go', 'lift', 'position', 'color', 'count', 'exist'), episodes=100, batch_size=32))
+      probes=('go', 'lift', 'position', 'color', 'count', 'exist'), episodes=100, batch_size=32,
+      decoding='sample', temperature=1.0,  # 'sample' softmax(logits / temperature) or 'greedy'
+      seed=1234, videos=2,  # probes with GIFs (agent and expert)
+      curve_episodes=0))  # episodes per probe at earlier checkpoints (--curve); 0 = episodes
   return c
 
 
@@ -96,11 +103,14 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     m.mmt_layers = 1
     m.action_embed, m.ternary_lstm = 8, 16
     c.train.update(steps=200, batch_size=4, unroll=4, lr=1e-3, warmup=20, bf16=False,
-                   ckpt_every=100, keep=2, log_every=20, val_every=100, val_batches=2)
+                   ckpt_every=100, keep=2, log_every=20, val_every=100, val_batches=2,
+                   text_rows=0.25)
     c.data.update(env='tiny', episodes=16, val_episodes=4)
     c.eval.update(episodes=4, batch_size=4)
   elif arg == 'cpu':
     _cpu(c)
+  elif arg == 'overfit':
+    _overfit(c)
   elif arg == 'gpu':
     _gpu(c)
   return c
@@ -117,9 +127,21 @@ def _cpu(c):
   m.vision_strides, m.vision_blocks, m.mmt_layers = (2, 2, 2, 2), 1, 1  # 96x72 -> 6x5 tokens
   m.action_embed, m.ternary_lstm = 8, 16
   c.train.update(steps=100_000, batch_size=8, unroll=8, lr=1e-3, warmup=100, bf16=False,
-                 ckpt_every=200, keep=10, log_every=25, val_every=200, val_batches=4)
+                 ckpt_every=200, keep=10, log_every=25, val_every=200, val_batches=4,
+                 text_rows=0.25)
   c.data.update(env='tiny', episodes=500, val_episodes=50, gen_batch=100, dir='runs/data_cpu')
   c.eval.update(episodes=100, batch_size=100, curve_episodes=50)
+
+
+def _overfit(c):
+  """`python -m experiments.overfit`: memorise a few whole tiny-house episodes, then replay them
+  closed loop (the action path's end-to-end check; tests/test_overfit.py runs a smaller one)."""
+  _cpu(c)
+  c.train.update(steps=3_000, lr=1e-3, warmup=20, decay='constant', weight_decay=0.0)
+  c.data.update(env='tiny')
+  c.eval.update(decoding='greedy')  # greedy is always replayed; 'sample' adds a sampled replay
+  c.overfit = ml_collections.ConfigDict(dict(
+      episodes=2, target_acc=0.99, check_every=50, compare_macro=8, progress=True))
 
 
 def _gpu(c):

@@ -1,6 +1,7 @@
 """The on-disk episode format: a TFDS `FeaturesDict` in the RLDS layout, readable without TensorFlow.
 
-One record = one episode `{steps: Dataset({...}), episode_metadata: {...}}` (DESIGN.md). Every
+One record = one episode `{steps: Dataset({...}), episode_metadata: {...}}` (RLDS; see
+docs/architecture.md, "Data flow"). Every
 feature is a `tfds.features.Tensor` (no `Image`/`Text` decoding that would need TF); the camera
 frames are zlib-compressed per step (`encoding='zlib'`). Steps are RLDS steps: `observation[t]` is
 what the solver saw before acting, `action[t]` what it did there. Episodes end on the time limit, so

@@ -1,8 +1,9 @@
 """Overfit and replay (experiments/overfit.py) at test size: the agent memorises two short
 tiny-house episodes of the expert, then, closed loop and greedy in the same houses, solves what
-the expert solved and repeats its first 8 macro steps (same frames, same steering actions). A fault anywhere between the
-demonstrations and the agent's actions (labels out of step with frames, the actor decoding
-other than the training forward, the evaluation's macro-step timing) fails it."""
+the expert solved and repeats its first 8 macro steps (same frames, same steering actions).
+A fault anywhere between the demonstrations and the agent's actions (labels out of step with
+frames, the actor decoding other than the training forward, the evaluation's macro-step
+timing) fails it."""
 import pytest
 
 from experiments import overfit

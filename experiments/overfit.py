@@ -29,6 +29,7 @@ import tqdm
 
 from experiments import common
 
+FRAME_TOL = 2  # two compiled programs may render a pixel 1-2 / 255 apart: not a difference
 HEADS = ('move_noop', 'move', 'look', 'rotate', 'push_pull', 'grab', 'text_noop', 'text')
 
 
@@ -111,8 +112,8 @@ def compare(agent_acts, agent_rgb, batch, n: int) -> dict:
   """Agent (closed loop) against expert over the first n macro steps: per field the share of
   equal values where the field acts (movement fields other than move_noop only on env steps
   where the expert moved: a no-op step ignores them), and per episode the first macro step whose
-  frame differs and the first whose actions differ (frames first = the env diverged; actions
-  first = the policy did, on the frame the expert saw)."""
+  frame differs by more than FRAME_TOL and the first whose actions differ (frames first = the
+  env diverged; actions first = the policy did, on the frame the expert saw)."""
   from playhouse_mjx import specs
   a = {k: np.asarray(v)[:, :n] for k, v in agent_acts.items()}
   e = {k: np.asarray(v)[:, :n] for k, v in batch['action'].items()}
@@ -132,7 +133,7 @@ def compare(agent_acts, agent_rgb, batch, n: int) -> dict:
                       - np.asarray(batch['obs']['rgb'][:, :n], np.int32)).reshape(differs.shape + (-1,)).max(-1)
   first = lambda m: [int(np.argmax(r)) if r.any() else None for r in m]
   out['first_action_diff'] = first(differs)
-  out['first_frame_diff'] = first(frame_diff > 0)
+  out['first_frame_diff'] = first(frame_diff > FRAME_TOL)
   out['frame_max_diff'] = [int(v) for v in frame_diff.max(-1)]
   return out
 

@@ -36,7 +36,7 @@ def test_demonstrations_replay_through_the_evaluation_path():
   assert int(np.asarray(expert_game.n_success).sum()) >= 1  # the check has something to compare
   # Same frames (two compiled programs may round a shade differently, never more).
   diff = np.abs(np.asarray(rgb, np.int32) - np.asarray(batch['obs']['rgb'], np.int32))
-  assert diff.max() <= 2, diff.max()
+  assert diff.max() <= overfit.FRAME_TOL, diff.max()
   cmp = overfit.compare(acts, rgb, batch, k)
   assert all(cmp[f] == 1.0 for f in ('move', 'look', 'grab', 'move_noop', 'text', 'text_noop'))
 

@@ -16,7 +16,9 @@ SCRIPT = textwrap.dedent('''
   from experiments.configs import mia
   assert jax.device_count() == 4, jax.devices()
   c = mia.get_config('tiny')
-  c.train.update(batch_size=8, unroll=2, lr=3e-3, warmup=1, steps=10)
+  # text_rows=1: with fewer rows each device keeps its own speaking rows, and where a fake batch
+  # (half its steps speak) overflows the cap, layouts drop different rows (text_rows_dropped).
+  c.train.update(batch_size=8, unroll=2, lr=3e-3, warmup=1, steps=10, text_rows=1.0)
   state = mia_jax.create_train_state(c, jax.random.key(0))
   batches = [mia_jax.fake_batch(c, jax.random.key(i)) for i in range(2)]
 

@@ -12,14 +12,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from mia_jax.heads import pick
 from mia_jax.model import MIA, build_model, initial_carry
 from playhouse_mjx import specs
-
-
-def _pick(logits, key, greedy, temperature=1.0):
-  if greedy:
-    return jnp.argmax(logits, -1).astype(jnp.int32)
-  return jax.random.categorical(key, logits.astype(jnp.float32) / temperature, -1).astype(jnp.int32)
 
 
 def make_actor(config):
@@ -39,12 +34,12 @@ def make_actor(config):
     carry1, mem, moves, noop_logits = model.apply(
         v, carry1, obs['rgb'][None], obs['text'][None].astype(jnp.int32), k_move, greedy,
         temperature, method=MIA.observe)
-    text_noop = _pick(noop_logits[0], k_noop, greedy, temperature)
+    text_noop = pick(noop_logits[0], k_noop, greedy, temperature)
 
     def token(tokens, xs):
       i, k = xs
       logits = model.apply(v, mem, tokens[None], method=MIA.speak_logits)[0, i]
-      tok = _pick(logits, k, greedy, temperature)
+      tok = pick(logits, k, greedy, temperature)
       stopped = (i > 0) & (tokens[jnp.maximum(i - 1, 0)] == 0)
       tok = jnp.where(stopped, 0, tok)
       return tokens.at[i].set(tok), None

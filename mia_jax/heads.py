@@ -24,12 +24,17 @@ from playhouse_mjx import specs
 N_TERNARY = 12  # 3 rotation axes x 3 digits + 3 push/pull digits
 
 
-def _choose(logits, teacher, key, greedy, temperature=1.0):
-  if teacher is not None:
-    return teacher.astype(jnp.int32)
+def pick(logits, key, greedy, temperature=1.0):
+  """argmax when `greedy` (or no key), else a sample from softmax(logits / temperature)."""
   if greedy or key is None:
     return jnp.argmax(logits, -1).astype(jnp.int32)
   return jax.random.categorical(key, logits.astype(jnp.float32) / temperature, -1).astype(jnp.int32)
+
+
+def _choose(logits, teacher, key, greedy, temperature=1.0):
+  if teacher is not None:
+    return teacher.astype(jnp.int32)
+  return pick(logits, key, greedy, temperature)
 
 
 def ternary_to_code(d):

@@ -44,54 +44,25 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from playhouse_mjx import catalogue as cat
+from playhouse_mjx import geometry as geo
 from playhouse_mjx import specs
 from playhouse_mjx import types
 
 PUSH_ITERS = 3
 REST_EPS = 1e-3
-EPS = 1e-6
-BIG = 1e9
+EPS = geo.EPS
+BIG = geo.BIG
 
 
-# --- rotations -------------------------------------------------------------------------------
-def quat_mul(a, b):
-  aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-  bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-  return jnp.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                    aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
-
-
-def quat_conj(q):
-  return q * jnp.asarray([1, -1, -1, -1], q.dtype)
-
-
-def quat_normalize(q):
-  return q / jnp.maximum(jnp.linalg.norm(q, axis=-1, keepdims=True), EPS)
-
-
-def quat_from_rotvec(v):
-  """Rotation vector [..., 3] (axis * angle) -> quaternion (w, x, y, z)."""
-  ang = jnp.linalg.norm(v, axis=-1, keepdims=True)
-  k = jnp.where(ang > EPS, jnp.sin(ang / 2) / jnp.maximum(ang, EPS), 0.5)
-  return jnp.concatenate([jnp.cos(ang / 2), v * k], -1)
-
-
-def quat_to_mat(q):
-  """Quaternion [..., 4] -> rotation matrix [..., 3, 3] (columns = rotated axes)."""
-  w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-  return jnp.stack([
-      jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-      jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-      jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
+# --- view ------------------------------------------------------------------------------------
 def view_quat(yaw, pitch):
   """Orientation of the view frame (x forward, y left, z up): yaw about z, then pitch up."""
   qy = jnp.stack([jnp.cos(yaw / 2), 0 * yaw, 0 * yaw, jnp.sin(yaw / 2)], -1)
   qp = jnp.stack([jnp.cos(-pitch / 2), 0 * pitch, jnp.sin(-pitch / 2), 0 * pitch], -1)
-  return quat_mul(qy, qp)
+  return geo.quat_mul(qy, qp)
 
 
 # --- avatar helpers --------------------------------------------------------------------------
@@ -113,8 +84,7 @@ def view_ray(solver: types.Solver, cfg):
 # --- object geometry -------------------------------------------------------------------------
 def object_world_half(objects: types.Objects) -> jax.Array:
   """World-axis half extents f32[O, 3] of each object's (rotated) bounding box."""
-  r = quat_to_mat(objects.quat)
-  return jnp.einsum('...ij,...j->...i', jnp.abs(r), objects.half)
+  return geo.world_half(objects.quat, objects.half)
 
 
 def object_top(objects: types.Objects, i) -> jax.Array:
@@ -127,9 +97,9 @@ def object_bottom(objects: types.Objects, i) -> jax.Array:
   return objects.pos[i, 2] - object_world_half(objects)[i, 2]
 
 
-_PERM = jnp.asarray([[[0, 0, 1], [1, 0, 0], [0, 1, 0]],  # long axis x -> prim-local z
-                     [[0, 1, 0], [0, 0, 1], [1, 0, 0]],  # long axis y
-                     [[1, 0, 0], [0, 1, 0], [0, 0, 1]]], jnp.float32)  # long axis z
+_PERM = np.asarray([[[0, 0, 1], [1, 0, 0], [0, 1, 0]],  # long axis x -> prim-local z
+                    [[0, 1, 0], [0, 0, 1], [1, 0, 0]],  # long axis y
+                    [[1, 0, 0], [0, 1, 0], [0, 0, 1]]], np.float32)  # long axis z
 
 
 def object_prims(objects: types.Objects):
@@ -139,10 +109,10 @@ def object_prims(objects: types.Objects):
   `rgb` resolves the colour mode; `mask` is False for padding and for masked objects.
   """
   c = objects.category
-  r_obj = quat_to_mat(objects.quat)  # [O, 3, 3]
+  r_obj = geo.quat_to_mat(objects.quat)  # [O, 3, 3]
   lp = jnp.asarray(cat.OBJ_PRIM_POS)[c]
   axis = jnp.asarray(cat.OBJ_PRIM_AXIS)[c]
-  rot = jnp.einsum('oij,okjl->okil', r_obj, _PERM[axis])
+  rot = jnp.einsum('oij,okjl->okil', r_obj, jnp.asarray(_PERM)[axis])
   centre = objects.pos[:, None, :] + jnp.einsum('oij,okj->oki', r_obj, lp)
   pc = jnp.asarray(cat.OBJ_PRIM_COLOUR)[c]
   rgb_tab = jnp.asarray(cat.COLOUR_RGB)
@@ -152,56 +122,13 @@ def object_prims(objects: types.Objects):
               mask=jnp.asarray(cat.OBJ_PRIM_MASK)[c] & objects.mask[:, None])
 
 
-# --- ray tests (shared with the camera) ------------------------------------------------------
-def _safe(d):
-  return jnp.where(jnp.abs(d) < 1e-9, jnp.where(d < 0, -1e-9, 1e-9), d)
-
-
-def ray_aabb(o, d, centre, half):
-  """Entry distance of ray (o, d) into axis-aligned boxes (broadcasting); BIG where missed."""
-  inv = 1.0 / _safe(d)
-  t1 = (centre - half - o) * inv
-  t2 = (centre + half - o) * inv
-  tn = jnp.max(jnp.minimum(t1, t2), -1)
-  tf = jnp.min(jnp.maximum(t1, t2), -1)
-  return jnp.where((tn <= tf) & (tn > EPS), tn, BIG)
-
-
-def ray_sphere_local(o, d, r):
-  b = jnp.sum(o * d, -1)
-  c = jnp.sum(o * o, -1) - r * r
-  disc = b * b - c
-  t = -b - jnp.sqrt(jnp.maximum(disc, 0.0))
-  return jnp.where((disc >= 0) & (t > EPS), t, BIG)
-
-
-def ray_cylinder_local(o, d, r, h, caps_flat):
-  """Ray vs z-axis cylinder (caps_flat) or capsule (not caps_flat) of radius r, half length h."""
-  a = d[..., 0] ** 2 + d[..., 1] ** 2
-  b = o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1]
-  c = o[..., 0] ** 2 + o[..., 1] ** 2 - r * r
-  disc = b * b - a * c
-  ts = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.maximum(a, 1e-12)
-  zs = o[..., 2] + ts * d[..., 2]
-  t_side = jnp.where((disc >= 0) & (a > 1e-12) & (ts > EPS) & (jnp.abs(zs) <= h), ts, BIG)
-  # flat caps
-  dz = _safe(d[..., 2])
-  tc = (-jnp.sign(dz) * h - o[..., 2]) / dz
-  px, py = o[..., 0] + tc * d[..., 0], o[..., 1] + tc * d[..., 1]
-  t_cap = jnp.where((tc > EPS) & (px * px + py * py <= r * r), tc, BIG)
-  # round caps
-  off = jnp.stack([jnp.zeros_like(h), jnp.zeros_like(h), h], -1)
-  t_s1 = ray_sphere_local(o - off, d, r)
-  t_s2 = ray_sphere_local(o + off, d, r)
-  return jnp.minimum(t_side, jnp.where(caps_flat, t_cap, jnp.minimum(t_s1, t_s2)))
-
-
+# --- rays ------------------------------------------------------------------------------------
 def ray_prim_local(o, d, ptype, size):
   """Ray (in the primitive's frame) vs a primitive of any type; BIG where missed."""
   r, h = size[..., 0], size[..., 1]
-  t_sph = ray_sphere_local(o, d, r)
-  t_box = ray_aabb(o, d, 0.0, size)
-  t_cyl = ray_cylinder_local(o, d, r, h, ptype == cat.CYLINDER)
+  t_sph = geo.ray_sphere_local(o, d, r)
+  t_box = geo.ray_aabb(o, d, 0.0, size)
+  t_cyl = geo.ray_cylinder_local(o, d, r, h, ptype == cat.CYLINDER)
   return jnp.where(ptype == cat.SPHERE, t_sph, jnp.where(ptype == cat.BOX, t_box, t_cyl))
 
 
@@ -230,15 +157,15 @@ def cast_ray(house: types.House, objects: types.Objects, origin, direction, sett
   kind 0 = nothing (t = BIG), 1 = static box (index into house.box_*), 2 = object (slot),
   3 = the setter avatar (needs `setter` and `cfg`). `skip_object` ignores one object slot.
   """
-  tb = jnp.where(house.box_mask, ray_aabb(origin, direction, house.box_center, house.box_half), BIG)
+  tb = jnp.where(house.box_mask, geo.ray_aabb(origin, direction, house.box_center, house.box_half), BIG)
   to = jnp.min(ray_prims(origin, direction, object_prims(objects)), -1)
   to = jnp.where(jnp.arange(to.shape[0]) == skip_object, BIG, to)
   ib, io = jnp.argmin(tb), jnp.argmin(to)
   t_set = jnp.asarray(BIG)
   if setter is not None:
     bc, br, bh, hc, hr = avatar_capsules(setter, cfg)
-    t_set = jnp.minimum(ray_cylinder_local(origin - bc, direction, br, bh, False),
-                        ray_sphere_local(origin - hc, direction, hr))
+    t_set = jnp.minimum(geo.ray_cylinder_local(origin - bc, direction, br, bh, False),
+                        geo.ray_sphere_local(origin - hc, direction, hr))
   ts = jnp.stack([tb[ib], to[io], t_set])
   k = jnp.argmin(ts)
   t = ts[k]
@@ -326,14 +253,6 @@ def push_objects_out(pos, whalf, house, solid, active):
   return pos
 
 
-def inside_rooms(xy, house, margin=0.0):
-  """bool[...]: xy lies inside some valid room rectangle shrunk by `margin`."""
-  r = house.room_rect
-  ins = ((xy[..., None, 0] >= r[:, 0] + margin) & (xy[..., None, 0] <= r[:, 2] - margin) &
-         (xy[..., None, 1] >= r[:, 1] + margin) & (xy[..., None, 1] <= r[:, 3] - margin))
-  return jnp.any(ins & house.room_mask, -1)
-
-
 def support_height(pos, whalf, house, objects_free, all_pos, all_whalf):
   """Highest support top [O] under each object's footprint among boxes and other objects."""
   lo, hi = pos[:, :2] - whalf[:, :2], pos[:, :2] + whalf[:, :2]
@@ -364,7 +283,7 @@ def settle_objects(objects, solver, house, cfg, released):
   moving = free & (~objects.resting | released)
   pos = push_objects_out(objects.pos, whalf, house, solid, moving)
   _, hit = _boxes_overlap_3d(pos, whalf, house, solid)
-  bad = moving & (jnp.any(hit, -1) | ~inside_rooms(pos[:, :2], house))
+  bad = moving & (jnp.any(hit, -1) | ~geo.inside_rooms(house, pos[:, :2]))
   pos = jnp.where(bad[:, None], jnp.concatenate(
       [jnp.broadcast_to(solver.pos, (pos.shape[0], 2)), pos[:, 2:]], -1), pos)
   sup = support_height(pos, whalf, house, free, pos, whalf)
@@ -384,7 +303,7 @@ def settle_objects(objects, solver, house, cfg, released):
 
 def static_ray_dist(o, d, house):
   """Distance along a ray to the first solid static box (walls, furniture) or floor."""
-  t = jnp.where(house.box_mask, ray_aabb(o, d, house.box_center, house.box_half), BIG)
+  t = jnp.where(house.box_mask, geo.ray_aabb(o, d, house.box_center, house.box_half), BIG)
   return jnp.min(t)
 
 
@@ -403,7 +322,7 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   got = rising & (kind == 2) & (t <= cfg.reach)
   lo, hi = cfg.hold_dist
   new_dist = jnp.clip(jnp.dot(objects.pos[idx] - o, d), lo, hi)
-  new_hq = quat_mul(quat_conj(vq), objects.quat[idx])
+  new_hq = geo.quat_mul(geo.quat_conj(vq), objects.quat[idx])
   held = jnp.where(got, idx, solver.held)
   hold_dist = jnp.where(got, new_dist, solver.hold_dist)
   hold_quat = jnp.where(got, new_hq, solver.hold_quat)
@@ -416,11 +335,11 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   rot = specs.ternary_to_unit(a['rotate']) * cfg.rot_speed * cfg.dt
   pp = specs.ternary_to_unit(a['push_pull']) * cfg.push_speed * cfg.dt
   rot, pp = jnp.where(enabled & holding, rot, 0.0), jnp.where(enabled & holding, pp, 0.0)
-  hold_quat = quat_normalize(quat_mul(quat_from_rotvec(rot), hold_quat))
+  hold_quat = geo.quat_normalize(geo.quat_mul(geo.quat_from_rotvec(rot), hold_quat))
   hold_dist = jnp.clip(hold_dist + pp, lo, hi)
   hi_idx = jnp.maximum(held, 0)
-  wq = quat_normalize(quat_mul(vq, hold_quat))
-  whalf = jnp.einsum('ij,j->i', jnp.abs(quat_to_mat(wq)), objects.half[hi_idx])
+  wq = geo.quat_normalize(geo.quat_mul(vq, hold_quat))
+  whalf = geo.world_half(wq, objects.half[hi_idx])
   foot = jnp.max(whalf[:2])
   t_wall = static_ray_dist(o, d, house)
   dist = jnp.maximum(jnp.minimum(hold_dist, t_wall - foot - 0.02), 0.05)
@@ -455,7 +374,7 @@ def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
   free = objs.mask & (jnp.arange(objs.mask.shape[0]) != solver.held)
   whalf = object_world_half(objs)
   below = jnp.sum(free & (objs.pos[:, 2] - whalf[:, 2] < -tol))
-  outside = jnp.sum(objs.mask & ~inside_rooms(objs.pos[:, :2], house))
+  outside = jnp.sum(objs.mask & ~geo.inside_rooms(house, objs.pos[:, :2]))
   solid = house.box_mask & house.box_solid
   d = jnp.abs(objs.pos[:, None, :] - house.box_center[None])
   ov = whalf[:, None, :] + house.box_half[None] - d
@@ -464,7 +383,7 @@ def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
   q = jnp.clip(solver.pos, c - h, c + h)
   dist = jnp.linalg.norm(solver.pos - q, axis=-1)
   sa = _solid_for_avatar(house, cfg)
-  esc = jnp.any(sa & (dist < cfg.avatar_radius - tol)) | ~inside_rooms(solver.pos, house)
+  esc = jnp.any(sa & (dist < cfg.avatar_radius - tol)) | ~geo.inside_rooms(house, solver.pos)
   return {'nan': nan.astype(jnp.int32), 'below_floor': below.astype(jnp.int32),
           'outside_house': outside.astype(jnp.int32), 'in_solid': in_solid.astype(jnp.int32),
           'avatar_escape': esc.astype(jnp.int32)}

@@ -34,12 +34,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from playhouse_mjx import catalogue as cat
+from playhouse_mjx import geometry as geo
 from playhouse_mjx import physics as ph
 from playhouse_mjx import specs
 from playhouse_mjx import types
 
-BIG = ph.BIG
-EPS = ph.EPS
+BIG = geo.BIG
 LIGHT = np.array([0.45, 0.30, 0.84], np.float32) / np.linalg.norm([0.45, 0.30, 0.84])
 CEILING_RGB = np.array([0.93, 0.93, 0.90], np.float32)
 FOG_RGB = np.array([0.75, 0.76, 0.80], np.float32)
@@ -70,7 +70,7 @@ def camera_rays(yaw, pitch, h, w, fov_y):
   v = (1 - (np.arange(h) + 0.5) / h * 2) * ty
   uu, vv = (jnp.asarray(a.reshape(1, -1), jnp.float32) for a in np.meshgrid(u, v))
   d = f[:, None] - uu * left[:, None] + vv * up[:, None]
-  return d / jnp.sqrt(_dot(d, d))
+  return d / jnp.sqrt(geo.dot3(d, d))
 
 
 def _frustum_planes(yaw, pitch, h, w, fov_y):
@@ -80,11 +80,6 @@ def _frustum_planes(yaw, pitch, h, w, fov_y):
   tx = ty * w / h
   ns = jnp.stack([-tx * f - left, -tx * f + left, -ty * f + up, -ty * f - up])
   return ns / jnp.linalg.norm(ns, axis=-1, keepdims=True)
-
-
-def _dot(a, b):
-  """Dot product over the leading axis (length 3) of arrays or sequences, broadcasting the rest."""
-  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def _select_boxes(house, eye, planes, k):
@@ -111,50 +106,6 @@ def _select_objects(objects, eye, planes, k):
   k = min(k, objects.mask.shape[0])
   score, idx = jax.lax.top_k(jnp.where(m, -dist, -BIG), k)
   return idx, score > -BIG / 2
-
-
-# --- ray tests (d: 3 arrays [N]; per-primitive constants: scalars) ---------------------------
-def _slab(lo, hi, inv, ok=True):
-  """Entry distance of rays into a box (slab test), BIG where missed: lo, hi (3 values) corners
-  relative to the ray origin, inv (3 arrays) reciprocal ray directions."""
-  tn = tf = None
-  for j in range(3):
-    a, b = lo[j] * inv[j], hi[j] * inv[j]
-    n_, f_ = jnp.minimum(a, b), jnp.maximum(a, b)
-    tn = n_ if tn is None else jnp.maximum(tn, n_)
-    tf = f_ if tf is None else jnp.minimum(tf, f_)
-  return jnp.where((tn <= tf) & (tn > EPS) & ok, tn, BIG)
-
-
-def _sphere(o, c, d, ok=True):
-  """Entry distance of rays d from o (3 values, relative to the centre) into a sphere with
-  c = |o|^2 - r^2; BIG where missed."""
-  b = _dot(o, d)
-  disc = b * b - c
-  t = -b - jnp.sqrt(jnp.maximum(disc, 0.0))
-  return jnp.where((disc >= 0) & (t > EPS) & ok, t, BIG)
-
-
-def _cylinder(o, d, r, h, flat, ok=True):
-  """Entry distance into a z-axis cylinder (flat caps) or capsule (round caps) of radius r and
-  half length h; o (3 values) and d (3 arrays) in the shape's frame; BIG where missed."""
-  a = d[0] * d[0] + d[1] * d[1]
-  b = o[0] * d[0] + o[1] * d[1]
-  c = o[0] * o[0] + o[1] * o[1] - r * r
-  disc = b * b - a * c
-  ts = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.maximum(a, 1e-12)
-  zs = o[2] + ts * d[2]
-  t = jnp.where((disc >= 0) & (a > 1e-12) & (ts > EPS) & (jnp.abs(zs) <= h), ts, BIG)
-  if flat:
-    dz = ph._safe(d[2])
-    tc = (-jnp.sign(dz) * h - o[2]) / dz
-    px, py = o[0] + tc * d[0], o[1] + tc * d[1]
-    t = jnp.minimum(t, jnp.where((tc > EPS) & (px * px + py * py <= r * r), tc, BIG))
-  else:
-    for s in (1.0, -1.0):
-      oc = (o[0], o[1], o[2] + s * h)
-      t = jnp.minimum(t, _sphere(oc, _dot(oc, oc) - r * r, d))
-  return jnp.where(ok, t, BIG)
 
 
 def _key_bits(n):
@@ -203,7 +154,7 @@ def _object_pools(objects, obj_idx, obj_ok, eye, caps, multiple):
   k = obj_idx.shape[0]
   c = objects.category[obj_idx]
   pos = objects.pos[obj_idx]
-  rot = ph.quat_to_mat(objects.quat[obj_idx])  # [K, 3, 3]
+  rot = geo.quat_to_mat(objects.quat[obj_idx])  # [K, 3, 3]
   rgb_tab = jnp.asarray(cat.COLOUR_RGB)
   own = rgb_tab[objects.colour[obj_idx]]
 
@@ -225,7 +176,7 @@ def _object_pools(objects, obj_idx, obj_ok, eye, caps, multiple):
   sp = take(cat.RENDER_SPH, cat.MAX_SPH, caps[0])
   bx = take(cat.RENDER_BOX, cat.MAX_BOXP, caps[1])
   cy = take(cat.RENDER_CYL, cat.MAX_CYL, caps[2])
-  cy['rot'] = jnp.einsum('mij,mjl->mil', cy['rot'], ph._PERM[cy['axis']])
+  cy['rot'] = jnp.einsum('mij,mjl->mil', cy['rot'], jnp.asarray(ph._PERM)[cy['axis']])
   sp['o'] = (eye[None] - sp['centre']).T  # spheres: world frame
   sp['c'] = jnp.sum(sp['o'] ** 2, 0) - sp['r'] ** 2
   for p in (bx, cy):
@@ -261,7 +212,7 @@ def _nearest(init, d, g, boxes, prims, bits):
   to the eye. prims = (first id, spheres, boxes, cylinders) pools of `_object_pools` (sizes
   multiples of g). The tests run in g groups (see the module docstring).
   """
-  inv = tuple(1.0 / ph._safe(x) for x in d)
+  inv = tuple(1.0 / geo.safe(x) for x in d)
   b0, lo, hi, bok = boxes
   p0, sp, bx, cy = prims
   counts = (lo.shape[1], sp['ok'].shape[0], bx['ok'].shape[0], cy['ok'].shape[0])
@@ -281,28 +232,19 @@ def _nearest(init, d, g, boxes, prims, bits):
     gi, blo, bhi, bok, so, sc, sok, brt, bblo, bbhi, bbok, crt, co, cr, ch, cok = x
     ids = [first[i] + gi * per[i] for i in range(4)]
     for j in range(per[0]):
-      key = jnp.minimum(key, _key(_slab(blo[:, j], bhi[:, j], inv, bok[j]), ids[0] + j, bits))
+      key = jnp.minimum(key, _key(geo.ray_box(blo[:, j], bhi[:, j], inv, bok[j]), ids[0] + j, bits))
     for j in range(per[1]):
-      key = jnp.minimum(key, _key(_sphere(so[:, j], sc[j], d, sok[j]), ids[1] + j, bits))
+      key = jnp.minimum(key, _key(geo.ray_sphere(so[:, j], sc[j], d, sok[j]), ids[1] + j, bits))
     for j in range(per[2]):
-      il = tuple(1.0 / ph._safe(v) for v in local(brt, j))
-      key = jnp.minimum(key, _key(_slab(bblo[:, j], bbhi[:, j], il, bbok[j]), ids[2] + j, bits))
+      il = tuple(1.0 / geo.safe(v) for v in local(brt, j))
+      t = geo.ray_box(bblo[:, j], bbhi[:, j], il, bbok[j])
+      key = jnp.minimum(key, _key(t, ids[2] + j, bits))
     for j in range(per[3]):
-      t = _cylinder(co[:, j], local(crt, j), cr[j], ch[j], True, cok[j])
+      t = geo.ray_cylinder(co[:, j], local(crt, j), cr[j], ch[j], True, cok[j])
       key = jnp.minimum(key, _key(t, ids[3] + j, bits))
     return key, None
 
   return jax.lax.scan(body, init, xs)[0]
-
-
-def _room_index(x, y, house):
-  """Room slot containing each point (x, y) [N], R (one past the last) if none."""
-  r = house.room_rect
-  room = jnp.full(x.shape, r.shape[0], jnp.int32)
-  for i in reversed(range(r.shape[0])):  # the first room containing the point wins
-    ins = (x >= r[i, 0]) & (x < r[i, 2]) & (y >= r[i, 1]) & (y < r[i, 3]) & house.room_mask[i]
-    room = jnp.where(ins, i, room)
-  return room
 
 
 def _shade(row, p, d, tt, hit, house, cfg):
@@ -326,16 +268,16 @@ def _shade(row, p, d, tt, hit, house, cfg):
   n = [rot[i][0] * nl[0] + rot[i][1] * nl[1] + rot[i][2] * nl[2] for i in range(3)]
   # light: ambient + lambert + head light, dimmed by fog. One expression ending in a division:
   # XLA then computes it once per pixel, not once per colour channel.
-  length = jnp.maximum(jnp.sqrt(_dot(n, n)), 1e-6)
+  length = jnp.maximum(jnp.sqrt(geo.dot3(n, n)), 1e-6)
   fog = 0.35 * jnp.clip(tt / cfg.fog_dist, 0.0, 1.0)
-  light = ((0.38 * length + 0.42 * jnp.maximum(_dot(n, LIGHT), 0.0)
-            + 0.25 * jnp.maximum(-_dot(n, d), 0.0)) * (1 - fog)) / length
+  light = ((0.38 * length + 0.42 * jnp.maximum(geo.dot3(n, LIGHT), 0.0)
+            + 0.25 * jnp.maximum(-geo.dot3(n, d), 0.0)) * (1 - fog)) / length
   # colour: the row's, or the room's (walls: the room on the side seen from, one step along the
   # face normal, n_box: walls are world axis-aligned boxes; floor: checkered). Channels are the
   # last axis from here on.
   wall = mode == M_WALL
-  room = _room_index(p[0] + jnp.where(wall, 0.06 * n_box[0], 0.0),
-                     p[1] + jnp.where(wall, 0.06 * n_box[1], 0.0), house)[:, None]
+  room = geo.room_index(house, p[0] + jnp.where(wall, 0.06 * n_box[0], 0.0),
+                        p[1] + jnp.where(wall, 0.06 * n_box[1], 0.0))[:, None]
   c_wall = c_floor = jnp.asarray(DEFAULT_WALL_RGB)
   for i in range(house.room_rect.shape[0]):
     t = house.room_type[i]
@@ -368,7 +310,7 @@ def trace(house: types.House, objects: types.Objects, setter: types.Setter, eye,
   a0 = p0 + prim_rows.shape[0]
   bits = _key_bits(a0 + 2 * len(avatars))
   # floor, ceiling and avatars: the starting keys
-  dz = ph._safe(d[2])
+  dz = geo.safe(d[2])
   t_floor = jnp.where(d[2] < -1e-6, -eye[2] / dz, BIG)
   t_ceil = jnp.where((d[2] > 1e-6) & ceiling & (eye[2] < cfg.wall_height),
                      (cfg.wall_height - eye[2]) / dz, BIG)
@@ -382,9 +324,10 @@ def trace(house: types.House, objects: types.Objects, setter: types.Setter, eye,
   for i, (av, body_rgb) in enumerate(avatars):
     c_b, r_b, h_b, c_h, r_h = ph.avatar_capsules(av, cfg)
     ob, oh = eye - c_b, eye - c_h
-    init = jnp.minimum(init, _key(_cylinder(ob, d, r_b, h_b, False), a0 + 2 * i, bits))
-    init = jnp.minimum(init, _key(_sphere(oh, jnp.sum(oh * oh) - r_h * r_h, d), a0 + 2 * i + 1,
-                                  bits))
+    t_b = geo.ray_cylinder(ob, d, r_b, h_b, False)
+    t_h = geo.ray_sphere(oh, jnp.sum(oh * oh) - r_h * r_h, d)
+    init = jnp.minimum(init, _key(t_b, a0 + 2 * i, bits))
+    init = jnp.minimum(init, _key(t_h, a0 + 2 * i + 1, bits))
     rows += [_rows(1, c_b, h=h_b, kind=K_CAPSULE, rgb=body_rgb),
              _rows(1, c_h, kind=K_SPHERE, rgb=cat.SETTER_HEAD_RGB)]
   key = _nearest(init, d, g, (2, (bc - bh - eye).T, (bc + bh - eye).T, box_ok),

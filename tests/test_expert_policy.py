@@ -150,11 +150,12 @@ def test_noise_and_pauses_still_solve():
 def test_rotate_keeps_a_held_object_upright():
   """The held object keeps its pose in the view frame (physics.step), so looking down tilts it;
   the expert's rotate values (control.rotate_values) hold it upright through the real physics."""
+  from playhouse_mjx import geometry as geo
   from playhouse_mjx import physics
   from playhouse_mjx.expert import control as C
   st = M.make_state(CFG, P.PROMPT_ID['lift'], [1, -1, -1, -1], solver_pos=(6.2, 1.0))
   vq = physics.view_quat(st.solver.yaw, st.solver.pitch)
-  hold = physics.quat_mul(physics.quat_conj(vq), st.objects.quat[1])
+  hold = geo.quat_mul(geo.quat_conj(vq), st.objects.quat[1])
   solver = st.solver.replace(held=jnp.int32(1), hold_quat=hold, grab_prev=jnp.array(True))
   upright = C.upright_quat(jnp.float32(0.0))
 

@@ -6,6 +6,7 @@ import pytest
 
 from playhouse_mjx import catalogue as cat
 from playhouse_mjx import config
+from playhouse_mjx import geometry as geo
 from playhouse_mjx import house as house_lib
 from playhouse_mjx import physics as ph
 
@@ -62,7 +63,7 @@ def _checks(key, cfg):
   om = objs.mask
   whalf = ph.object_world_half(objs)
   out['n_objects'] = jnp.sum(om)
-  out['obj_outside'] = jnp.sum(om & ~ph.inside_rooms(objs.pos[:, :2], house, wt2))
+  out['obj_outside'] = jnp.sum(om & ~geo.inside_rooms(house, objs.pos[:, :2], wt2))
   out['obj_below_floor'] = jnp.sum(om & (objs.pos[:, 2] - whalf[:, 2] < -TOL))
   d = jnp.abs(objs.pos[:, None, :] - house.box_center[None])
   ovb = jnp.all(whalf[:, None] + house.box_half[None] - d > TOL, -1) & solid[None]
@@ -81,11 +82,11 @@ def _checks(key, cfg):
   def reachable(p_obj, h_obj, valid):
     xy = p_obj[None, :2] + cand
     eye = jnp.concatenate([xy, jnp.full((xy.shape[0], 1), cfg.eye_height)], -1)
-    free = ~jax.vmap(lambda p: circle_hits(p, cfg.avatar_radius))(xy) & ph.inside_rooms(xy, house, wt2 + cfg.avatar_radius)
+    free = ~jax.vmap(lambda p: circle_hits(p, cfg.avatar_radius))(xy) & geo.inside_rooms(house, xy, wt2 + cfg.avatar_radius)
     dvec = p_obj[None] - eye
     dist = jnp.linalg.norm(dvec, axis=-1)
     u = dvec / dist[:, None]
-    t_obj = ph.ray_aabb(eye, u, p_obj[None], h_obj[None])
+    t_obj = geo.ray_aabb(eye, u, p_obj[None], h_obj[None])
     t_obj = jnp.where(t_obj >= ph.BIG, 0.0, t_obj)
     t_wall = jax.vmap(lambda e, v: ph.static_ray_dist(e, v, house.replace(box_mask=solid)))(eye, u)
     ok = free & (t_obj <= cfg.reach) & (t_wall >= t_obj)

@@ -6,6 +6,7 @@ import pytest
 
 from playhouse_mjx import catalogue as cat
 from playhouse_mjx import config
+from playhouse_mjx import geometry as geo
 from playhouse_mjx import house as house_lib
 from playhouse_mjx import physics as ph
 from playhouse_mjx import specs
@@ -48,7 +49,7 @@ def test_avatar_blocked_by_walls_and_furniture(world, step):
       for _ in range(60):  # 4 s at full forward speed: 8 m, far more than a room
         objs, s, _ = step(house, objs, s, setter, _act(move=(50, 100)))
         assert _circle_clear(house, s.pos) >= CFG.avatar_radius - 2e-3
-        assert bool(ph.inside_rooms(s.pos, house))
+        assert bool(geo.inside_rooms(house, s.pos))
       assert np.linalg.norm(np.asarray(s.pos) - start) > 0.5  # it did move
 
 

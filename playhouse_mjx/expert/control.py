@@ -10,6 +10,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from playhouse_mjx import geometry as geo
 from playhouse_mjx import physics
 from playhouse_mjx import specs
 
@@ -94,8 +95,8 @@ def rotate_values(hold_quat: jax.Array, yaw: jax.Array, pitch: jax.Array, target
   Without it the object keeps its pose in the view frame and tilts as the solver looks up/down.
   """
   view = physics.view_quat(yaw, pitch)
-  want = physics.quat_mul(physics.quat_conj(view), target)
-  e = physics.quat_mul(want, physics.quat_conj(hold_quat))
+  want = geo.quat_mul(geo.quat_conj(view), target)
+  e = geo.quat_mul(want, geo.quat_conj(hold_quat))
   e = jnp.where(e[0] < 0, -e, e)
   s = jnp.linalg.norm(e[1:])
   rotvec = e[1:] / jnp.maximum(s, 1e-9) * 2.0 * jnp.arctan2(s, e[0])

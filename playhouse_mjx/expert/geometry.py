@@ -1,5 +1,6 @@
-"""Planar geometry of a house for the expert: which room a point is in, the room/door graph and
-way-points through doors, and a cheap line-of-sight test against furniture footprints.
+"""Planar geometry of a house for the expert: the room/door graph and way-points through doors,
+and a cheap line-of-sight test against furniture footprints. Which room a point is in is
+`playhouse_mjx.geometry.room_of` (the rule physics, cameras and judge use), with a fallback.
 
 Everything works on the `House` pytree with fixed shapes (no Python control flow on traced values)
 so it can run per env-step inside `jit`/`vmap`. Rooms are cells of a 2x2 grid joined by doors in
@@ -11,25 +12,22 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from playhouse_mjx import geometry as geo
 from playhouse_mjx.types import House
 
 BIG = 1e6
 
 
-def room_centres(house: House) -> jax.Array:
-  """f32[R, 2] centre of every room rectangle."""
-  r = house.room_rect
-  return jnp.stack([(r[:, 0] + r[:, 2]) * 0.5, (r[:, 1] + r[:, 3]) * 0.5], axis=-1)
+room_centres = geo.room_centres
 
 
 def room_of(house: House, p: jax.Array) -> jax.Array:
-  """Index of the (valid) room containing the point p=(x, y); the nearest room if none does."""
-  r = house.room_rect
-  inside = ((p[0] >= r[:, 0]) & (p[0] <= r[:, 2]) & (p[1] >= r[:, 1]) & (p[1] <= r[:, 3])
-            & house.room_mask)
+  """Room slot i32[] of the point p (x, y[, z]) by `geometry.room_of` (half-open cells); the room
+  with the nearest centre if p is in none (the expert always plans from some room)."""
   d = jnp.sum((room_centres(house) - p[:2]) ** 2, axis=-1)
-  d = jnp.where(house.room_mask, d, BIG) - jnp.where(inside, BIG, 0.0)
-  return jnp.argmin(d).astype(jnp.int32)
+  nearest = jnp.argmin(jnp.where(house.room_mask, d, BIG)).astype(jnp.int32)
+  r = geo.room_of(house, p)
+  return jnp.where(r >= 0, r, nearest)
 
 
 def room_hops(house: House) -> jax.Array:

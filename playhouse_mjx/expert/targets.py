@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from playhouse_mjx import catalogue as cat
-from playhouse_mjx import physics
+from playhouse_mjx import geometry as geo
 from playhouse_mjx.expert import geometry
 from playhouse_mjx.expert.geometry import BIG
 from playhouse_mjx.types import House, State
@@ -85,12 +85,6 @@ def stand_and_front(house: House, p: jax.Array, f: jax.Array, radius: float, gap
   return geometry.clamp_to_room(house, room, q, radius + 0.05), u
 
 
-def stand_near(house: House, p: jax.Array, f: jax.Array, radius: float, gap: float,
-               floor_dist: float) -> jax.Array:
-  """The stand point of `stand_and_front`."""
-  return stand_and_front(house, p, f, radius, gap, floor_dist)[0]
-
-
 def surface_point(house: House, s: jax.Array) -> jax.Array:
   """Centre of support surface s at its height."""
   r = house.surf_rect[s]
@@ -131,7 +125,7 @@ def referent_furniture(state: State, kind: jax.Array, idx: jax.Array) -> jax.Arr
 def heading(quat: jax.Array) -> jax.Array:
   """Heading (yaw) of an object's own x axis; from its y axis (less a quarter turn) when x is
   nearer vertical than y."""
-  m = physics.quat_to_mat(quat)
+  m = geo.quat_to_mat(quat)
   x, y = m[:, 0], m[:, 1]
   use_x = jnp.linalg.norm(x[:2]) >= jnp.linalg.norm(y[:2])
   return jnp.where(use_x, jnp.arctan2(x[1], x[0]), jnp.arctan2(y[1], y[0]) - jnp.pi / 2)

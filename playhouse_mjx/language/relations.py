@@ -5,14 +5,20 @@ and whose height is within `SURF_TOL` of the object's bottom (the highest such);
 furniture piece when that surface is a container inside (`House.surf_container`), "on" it
 otherwise. "under" = centre inside the furniture's footprint and top below its lowest elevated
 surface. "near" = horizontal centre distance <= `NEAR_DIST` (to a furniture piece: distance to its
-footprint). All functions take one house (no batch axis); vmap them for batches.
+footprint). "in room r" = `geometry.room_of` (half-open room cells: a point on a shared wall or door
+line belongs to the room on its +x / +y side). All functions take one house (no batch axis); vmap
+them for batches.
 """
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 
+from playhouse_mjx import geometry as geo
 from playhouse_mjx import types
+# The one definition of each (re-exported for the setter and judge): closed rectangles, half-open
+# room cells (see geometry.py).
+from playhouse_mjx.geometry import dist_to_rect, in_rect, room_of  # noqa: F401
 
 SURF_TOL = 0.12  # m: bottom of an object may sit this far above/below its surface
 NEAR_DIST = 1.0  # m
@@ -20,29 +26,9 @@ UNDER_MIN_HEIGHT = 0.3  # m: furniture needs a surface at least this high to hav
 REL_ON, REL_IN, REL_NEAR, REL_UNDER = 0, 1, 2, 3
 
 
-def in_rect(xy: jax.Array, rect: jax.Array, margin: float = 0.0) -> jax.Array:
-  """xy [..., 2] inside rect [..., 4] = (x0, y0, x1, y1), shrunk by margin."""
-  return ((xy[..., 0] >= rect[..., 0] + margin) & (xy[..., 0] <= rect[..., 2] - margin)
-          & (xy[..., 1] >= rect[..., 1] + margin) & (xy[..., 1] <= rect[..., 3] - margin))
-
-
-def room_of(house: types.House, xy: jax.Array) -> jax.Array:
-  """Room slot containing xy [..., 2], -1 if none (i32[...])."""
-  inside = in_rect(xy[..., None, :], house.room_rect) & house.room_mask
-  return jnp.where(inside.any(-1), jnp.argmax(inside, -1), -1).astype(jnp.int32)
-
-
-def quat_to_mat(q: jax.Array) -> jax.Array:
-  w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-  return jnp.stack([
-      jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-      jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-      jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
 def world_half(objects: types.Objects) -> jax.Array:
   """World-frame half extents [O, 3] of each object's rotated bounding box."""
-  return jnp.einsum('oij,oj->oi', jnp.abs(quat_to_mat(objects.quat)), objects.half)
+  return geo.world_half(objects.quat, objects.half)
 
 
 def support_surface(house: types.House, objects: types.Objects) -> jax.Array:
@@ -79,13 +65,6 @@ def footprint(house: types.House, furn) -> jax.Array:
   """(x0, y0, x1, y1) of a furniture slot's bounding box."""
   c, h = house.furn_center[furn], house.furn_half[furn]
   return jnp.stack([c[0] - h[0], c[1] - h[1], c[0] + h[0], c[1] + h[1]])
-
-
-def dist_to_rect(xy: jax.Array, rect: jax.Array) -> jax.Array:
-  """Horizontal distance from xy [..., 2] to a rectangle (0 inside)."""
-  dx = jnp.maximum(jnp.maximum(rect[0] - xy[..., 0], xy[..., 0] - rect[2]), 0.0)
-  dy = jnp.maximum(jnp.maximum(rect[1] - xy[..., 1], xy[..., 1] - rect[3]), 0.0)
-  return jnp.sqrt(dx * dx + dy * dy)
 
 
 def under_height(house: types.House, furn) -> jax.Array:

@@ -10,20 +10,26 @@ import json
 import math
 import os
 import time
+from typing import Callable, Iterator, Sequence
 
 import jax
 import jax.numpy as jnp
+import ml_collections
 import tqdm
 from jax.sharding import NamedSharding, PartitionSpec as P
 
 from mia_jax import parallel
 from mia_jax.checkpoint import Checkpointer
-from mia_jax.train_step import create_train_state, make_eval_step, make_train_step
+from mia_jax.train_step import TrainState, create_train_state, make_eval_step, make_train_step
 from playhouse_mjx import specs
 
 
 class NonFiniteLoss(RuntimeError):
-  pass
+  """A loss or gradient was not finite (the step was skipped; the last checkpoint is good)."""
+
+
+class DataExhausted(RuntimeError):
+  """`make_batches`' iterator ended before the last step."""
 
 
 _COMPILED = {}  # (config json, device ids, kind) -> jitted fn: a resumed run in the same process
@@ -53,8 +59,11 @@ def _validate(eval_fn, params, make_val_batches, n, mesh):
   return {f'val/{k}': v / max(count, 1) for k, v in acc.items()}
 
 
-def train(config, workdir: str, make_batches, make_val_batches=None, devices=None,
-          stop_at: int | None = None, progress: bool = True, time_limit_s: float | None = None):
+def train(config: ml_collections.ConfigDict, workdir: str,
+          make_batches: Callable[[int], Iterator[dict]],
+          make_val_batches: Callable[[int], Iterator[dict]] | None = None,
+          devices: Sequence[jax.Device] | None = None, stop_at: int | None = None,
+          progress: bool = True, time_limit_s: float | None = None) -> tuple[TrainState, dict]:
   """Train to config.train.steps (or stop early at `stop_at`, saving a checkpoint there).
 
   `time_limit_s` stops (checkpoint, clean exit) at the first step after that many seconds of wall
@@ -62,7 +71,10 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
 
   Resumes from the latest checkpoint in `workdir/ckpt` if there is one. Logs to
   `workdir/metrics.jsonl` and TensorBoard `workdir/tb`. Returns (state, summary dict). Raises
-  NonFiniteLoss (after keeping the last good checkpoint) when a loss/gradient is not finite.
+  NonFiniteLoss (after keeping the last good checkpoint) when a loss/gradient is not finite, and
+  DataExhausted when `make_batches` ends early. Whatever ends the loop (Ctrl-C too), the log files
+  and the checkpointer are closed first, and the exception carries the summary (`e.summary`, with
+  'stopped' saying why and 'last_checkpoint').
   """
   from tensorboardX import SummaryWriter
   t = config.train
@@ -88,17 +100,15 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
   state = jax.tree.map(lambda x, s: jax.device_put(x, NamedSharding(mesh, s)), state, sspec)
   end = t.steps if stop_at is None else min(stop_at, t.steps)
   frames_per_step = t.batch_size * t.unroll * specs.MACRO
-  writer = SummaryWriter(os.path.join(workdir, 'tb'))
-  log = open(os.path.join(workdir, 'metrics.jsonl'), 'a')
-  bar = tqdm.tqdm(total=end, initial=start, disable=not progress, desc='train')
-  batches = make_batches(start)
-  pending, last_good, last, t0, s0 = [], start, {}, time.time(), start
+  summary = {'start_step': start, 'stopped': 'done'}
+  pending, last, t0, s0 = [], {}, time.time(), start
   wall0 = time.time()
   acc, n_acc = None, 0
-  summary = {'start_step': start, 'stopped': 'done'}
+  done = start
+  writer = log = bar = None
 
-  def check(step):
-    nonlocal pending, last_good
+  def check():
+    nonlocal pending
     bad = [s for s, f in pending if float(f) < 0.5]
     pending = []
     if bad:
@@ -107,13 +117,24 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
              f'updated by that step; last good checkpoint: step {ckpt.latest_step()} in '
              f'{workdir}/ckpt (lower train.lr, check the data, or enable train.clip)')
       raise NonFiniteLoss(msg)
-    last_good = step
 
+  # Everything opened here is closed in `finally`, however the loop ends (done, non-finite loss,
+  # data exhausted, Ctrl-C): metrics.jsonl keeps whole rows and the checkpointer finishes the
+  # saves it started, so the last checkpoint is restorable.
   try:
+    writer = SummaryWriter(os.path.join(workdir, 'tb'))
+    log = open(os.path.join(workdir, 'metrics.jsonl'), 'a')
+    bar = tqdm.tqdm(total=end, initial=start, disable=not progress, desc='train')
+    batches = make_batches(start)
     for step in range(start, end):
       if step >= end:
         break
-      batch = next(batches)
+      try:
+        batch = next(batches)
+      except StopIteration:
+        raise DataExhausted(
+            f'make_batches({start}) ran out after {step - start} batches, before step {end}; '
+            f'last checkpoint: step {ckpt.latest_step()} in {workdir}/ckpt') from None
       batch = jax.device_put(batch, NamedSharding(mesh, P('data')))
       state, metrics = step_fn(state, batch)
       pending.append((step, metrics['finite']))
@@ -129,7 +150,7 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
       is_ckpt = done % t.ckpt_every == 0 or done == end
       is_val = eval_fn is not None and (done % t.val_every == 0 or done == end)
       if is_log or is_ckpt or is_val:
-        check(done)
+        check()
       if is_log:
         last = {k: v / n_acc for k, v in _scalars(acc).items()}
         acc, n_acc = None, 0
@@ -151,15 +172,18 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
       if is_ckpt:
         ckpt.maybe_save(done, state, {'data_step': done, 'wall_s': wall_before + time.time() - wall0},
                         force=(done == end))
-  except NonFiniteLoss as e:
-    summary['stopped'] = str(e)
-    bar.close(); writer.close(); log.close(); ckpt.close()
+  except BaseException as e:
+    # The summary travels with the exception (`e.summary`), with why the run stopped.
+    summary.update(stopped=f'{type(e).__name__}: {e}', end_step=done)
+    e.summary = summary
     raise
-  bar.close()
-  writer.close()
-  log.close()
-  ckpt.close()
-  summary.update({'end_step': end, 'last_checkpoint': ckpt.latest_step(), 'metrics': last,
+  finally:
+    for f in (bar, writer, log):
+      if f is not None:
+        f.close()
+    ckpt.close()
+    summary['last_checkpoint'] = ckpt.latest_step()
+  summary.update({'end_step': end, 'metrics': last,
                   'wall_s': wall_before + time.time() - wall0,
                   'devices': n_dev})
   return state, summary

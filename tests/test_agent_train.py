@@ -110,3 +110,61 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path):
   _, s2 = trainer.train(c, str(tmp_path), mia_jax.fake_batches(c, seed=1), progress=False,
                         stop_at=3)
   assert s2['start_step'] == 1 and s2['end_step'] == 3
+
+
+@pytest.mark.parametrize('how', ['exhausted', 'raises'])
+def test_a_broken_data_iterator_leaves_closed_logs_and_a_restorable_checkpoint(tmp_path, how,
+                                                                               monkeypatch):
+  """The loop ends on the data (exhausted at step 3, or an error there): the exception reaches the
+  caller with the summary, the log, TensorBoard writer and checkpointer are closed, metrics.jsonl
+  holds whole rows, and the step-2 checkpoint restores."""
+  import builtins
+  import tensorboardX
+  opened = []
+
+  def recording(cls):
+    class Recording(cls):
+      def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        self.closed_by_test = False
+        opened.append(self)
+
+      def close(self):
+        self.closed_by_test = True
+        return super().close()
+    return Recording
+
+  def recording_open(*a, **k):
+    f = builtins.open(*a, **k)
+    opened.append(f)
+    return f
+
+  monkeypatch.setattr(trainer, 'open', recording_open, raising=False)
+  monkeypatch.setattr(tensorboardX, 'SummaryWriter', recording(tensorboardX.SummaryWriter))
+  monkeypatch.setattr(trainer, 'Checkpointer', recording(trainer.Checkpointer))
+  c = tiny()
+  c.train.update(steps=6, ckpt_every=2, keep=2, log_every=1)
+
+  def batches(start):
+    for i, b in enumerate(mia_jax.fake_batches(c, seed=3)(start)):
+      if start + i == 3:
+        if how == 'raises':
+          raise OSError('disk gone')
+        return
+      yield b
+
+  want = trainer.DataExhausted if how == 'exhausted' else OSError
+  with pytest.raises(want) as err:
+    trainer.train(c, str(tmp_path), batches, progress=False)
+  assert len(opened) == 3, opened  # metrics.jsonl, the writer, the checkpointer
+  assert all(f.closed_by_test if hasattr(f, 'closed_by_test') else f.closed for f in opened)
+  monkeypatch.undo()
+  s = err.value.summary
+  assert s['end_step'] == 3 and s['last_checkpoint'] == 2, s
+  assert want.__name__ in s['stopped']
+  rows = [json.loads(l) for l in open(tmp_path / 'metrics.jsonl')]
+  assert [r['step'] for r in rows] == [1, 2, 3]
+  # resume: the checkpoint of step 2 restores and training continues from it
+  _, s2 = trainer.train(c, str(tmp_path), mia_jax.fake_batches(c, seed=3), progress=False,
+                        stop_at=4)
+  assert s2['start_step'] == 2 and s2['end_step'] == 4 and s2['stopped'] == 'done'

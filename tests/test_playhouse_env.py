@@ -98,11 +98,25 @@ def test_same_key_same_episode_bitwise(env, fns):
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_macro_step_equals_8_steps_and_renders_once(env, fns):
+def test_macro_step_equals_8_steps_and_renders_once(env, fns, monkeypatch):
+  """8 steps in one call, the same as 8 `step`s, and one render, after the 8th step: the render
+  function is wrapped to report (from the compiled code, each time it runs) the step it renders."""
+  from playhouse_mjx import render as render_lib
+  rendered = []
+  real = render_lib.render
+
+  def counting(state, cfg):
+    jax.debug.callback(lambda t: rendered.extend(np.ravel(np.asarray(t)).tolist()), state.t)
+    return real(state, cfg)
+
+  monkeypatch.setattr(render_lib, 'render', counting)
+  macro = jax.jit(jax.vmap(env.macro_step))  # traced here, with the counting render
   keys = jax.random.split(jax.random.PRNGKey(3), B)
   s0 = fns['reset'](keys)
   acts = _random_actions(jax.random.PRNGKey(4), (specs.MACRO, B))
-  sm = fns['macro'](s0, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), acts))
+  sm = jax.block_until_ready(macro(s0, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), acts)))
+  jax.effects_barrier()
+  assert rendered == [specs.MACRO] * B, rendered  # once per env, of the final state
   s = s0
   for t in range(specs.MACRO):
     s = fns['step'](s, jax.tree.map(lambda x: x[t], acts))

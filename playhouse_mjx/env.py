@@ -11,10 +11,12 @@ after physics on every step (`step_game`); its reward becomes `state.reward`.
 """
 from __future__ import annotations
 
-import importlib
+from types import ModuleType
+from typing import Any
 
 import jax
 import jax.numpy as jnp
+import ml_collections
 
 from playhouse_mjx import config as config_lib
 from playhouse_mjx import house as house_lib
@@ -22,17 +24,18 @@ from playhouse_mjx import physics
 from playhouse_mjx import render as render_lib
 from playhouse_mjx import specs
 from playhouse_mjx import types
+from playhouse_mjx.language import game as game_lib
 
 
 class Playhouse:
   """The multi-room Playhouse. `game` overrides the language-game module (tests use stand-ins)."""
 
-  def __init__(self, cfg=None, game=None):
+  def __init__(self, cfg: ml_collections.ConfigDict | None = None,
+               game: ModuleType | Any | None = None):
     cfg = config_lib.default_config() if cfg is None else cfg
     config_lib.validate(cfg)
     self.cfg = cfg
-    # Imported here, outside any trace, so module-level constants are never created under jit.
-    self.game = importlib.import_module('playhouse_mjx.language.game') if game is None else game
+    self.game = game_lib if game is None else game
     self.sizes = house_lib.sizes(cfg)
 
   # --- specs ----------------------------------------------------------------------------------
@@ -46,7 +49,7 @@ class Playhouse:
     """name -> (shape, number of values) of an action (all int32)."""
     return dict(specs.ACTION_SPEC)
 
-  def noop_action(self, batch_shape=()) -> dict:
+  def noop_action(self, batch_shape: tuple[int, ...] = ()) -> dict:
     return specs.noop_action(batch_shape)
 
   # --- dynamics -------------------------------------------------------------------------------
@@ -82,14 +85,14 @@ class Playhouse:
                          done=t >= cfg.episode_steps,
                          obs={'rgb': state.obs['rgb'], 'text': game.setter_text})
 
-  def step(self, state: types.State, action: dict) -> types.State:
+  def step(self, state: types.State, action: dict[str, jax.Array]) -> types.State:
     """One env step. Renders obs['rgb'] unless cfg.render_every_step is False."""
     state = self._physics_and_game(state, action)
     if self.cfg.render_every_step:
       state = state.replace(obs={'rgb': self.render(state), 'text': state.obs['text']})
     return state
 
-  def macro_step(self, state: types.State, actions: dict) -> types.State:
+  def macro_step(self, state: types.State, actions: dict[str, jax.Array]) -> types.State:
     """specs.MACRO steps (every action field has a leading axis of 8), rendering once at the end.
 
     The returned state's reward is the sum of the 8 rewards; done is set if any step ended it.
@@ -107,6 +110,6 @@ class Playhouse:
     """The solver's 96x72 view u8[72, 96, 3]."""
     return render_lib.render(state, self.cfg)
 
-  def render_human(self, state: types.State, mode=None) -> jax.Array:
+  def render_human(self, state: types.State, mode: str | None = None) -> jax.Array:
     """A larger view for people, u8[*cfg.human_view, 3] ('chase' or 'top')."""
     return render_lib.render_human(state, self.cfg, mode)

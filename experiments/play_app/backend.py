@@ -29,7 +29,6 @@ third-person view of the fake is the first-person view scaled up.
 """
 from __future__ import annotations
 
-import copy
 import os
 
 import jax
@@ -37,9 +36,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.play_app import recorder as recorder_lib
+from experiments.play_app import viewer
+# The env builders live in envs.py (the view's child process needs them without the backend);
+# re-exported here for the server, play.py and the tests.
+from experiments.play_app.envs import ENVS, PlayError, make_env, third_person_fn  # noqa: F401
 from playhouse_mjx import specs
 
-ENVS = ('tiny', 'default', 'fake')
 SOLVERS = ('expert', 'agent', 'human')
 
 
@@ -69,28 +71,6 @@ def view_signature(state) -> jax.Array:
   if state.objects is not None:
     parts += [state.objects.pos, state.objects.quat, state.objects.mask]
   return jnp.concatenate([jnp.ravel(jnp.asarray(x, jnp.float32)) for x in parts])
-
-
-class PlayError(ValueError):
-  """A bad command-line choice (names the option, its allowed values and how to fix it)."""
-
-
-def make_env(env_name: str, episode_steps: int | None = None):
-  """(env, cfg, is_fake) for --env (and --episode-steps, default: the config's)."""
-  import playhouse_mjx as ph  # pylint: disable=g-import-not-at-top
-  if env_name not in ENVS:
-    raise PlayError(f'--env {env_name!r}: choose one of {", ".join(ENVS)}')
-  if env_name == 'fake':
-    from playhouse_mjx.datasets import fake  # pylint: disable=g-import-not-at-top
-    cfg = fake.fake_config(episode_steps=episode_steps or 600)
-    return fake.FakeEnv(cfg, fail_prob=0.0, instr_every=150), cfg, True
-  from playhouse_mjx.env import Playhouse  # pylint: disable=g-import-not-at-top
-  cfg = ph.tiny_config() if env_name == 'tiny' else ph.default_config()
-  if episode_steps is not None:
-    if episode_steps < 1:
-      raise PlayError(f'--episode-steps {episode_steps}: must be >= 1 (15 steps = 1 s)')
-    cfg.episode_steps = int(episode_steps)
-  return Playhouse(cfg), cfg, False
 
 
 class ExpertSolver:
@@ -245,17 +225,6 @@ def parse_size(text: str) -> tuple[int, int]:
   return h, w
 
 
-def third_person_fn(env, cfg, is_fake: bool, size):
-  """state -> u8[H, W, 3] people's view at `size` (the fake env: its frame scaled up)."""
-  if is_fake or not hasattr(env, 'render_human'):
-    f = max(1, round(size[0] / specs.IMG_H))
-    return lambda s: np.kron(np.asarray(s.obs['rgb']), np.ones((f, f, 1), np.uint8))
-  from playhouse_mjx import render as render_lib  # pylint: disable=g-import-not-at-top
-  view_cfg = copy.deepcopy(cfg)
-  view_cfg.human_view = tuple(size)
-  return jax.jit(lambda s: render_lib.render_human(s, view_cfg))
-
-
 VIEW_WORKERS = ('auto', 'process', 'thread')
 
 
@@ -290,7 +259,6 @@ class Backend:
       third_person_worker = 'thread' if self.is_fake or jax.default_backend() != 'cpu' else 'process'
     self.view = None
     if third_person_worker == 'process':
-      from experiments.play_app import viewer  # pylint: disable=g-import-not-at-top
       self.view = viewer.ViewProcess(env_name, episode_steps, self.third_person_size)
     self.third_person_worker = third_person_worker
     if solver == 'agent':
@@ -305,7 +273,6 @@ class Backend:
   def third_person_jpeg(self, state, quality: int = 85) -> bytes:
     """The people's view of `state` as a JPEG (blocking: call it from a worker thread). If the
     view process fails it is dropped, with a log line, and the view renders here from then on."""
-    from experiments.play_app import viewer  # pylint: disable=g-import-not-at-top
     if self.view is not None:
       try:
         return self.view.render_jpeg(state)

@@ -26,6 +26,8 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
+from experiments.play_app import envs
+
 NICE = 10  # the view yields to the game loop (nice 0) and takes the leftover CPU
 log = logging.getLogger('play')
 
@@ -46,9 +48,8 @@ def _child(fd: int, spec: dict) -> None:
   except OSError:
     pass
   try:
-    from experiments.play_app import backend as backend_lib  # pylint: disable=g-import-not-at-top
-    env, cfg, is_fake = backend_lib.make_env(spec['env'], spec['episode_steps'])
-    render = backend_lib.third_person_fn(env, cfg, is_fake, tuple(spec['size']))
+    env, cfg, is_fake = envs.make_env(spec['env'], spec['episode_steps'])
+    render = envs.third_person_fn(env, cfg, is_fake, tuple(spec['size']))
   except Exception as e:  # pylint: disable=broad-except
     try:
       conn.send((False, f'{type(e).__name__}: {e}', 0.0))

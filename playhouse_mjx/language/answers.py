@@ -36,8 +36,8 @@ def _word(a: int) -> str:
 
 
 _N = len(prompts.ANSWERS)
-TPL_FIRST = jnp.asarray(np.array([lx.ANSWER_TPL_FIRST[_group(a)] for a in range(_N)], np.int32))
-TPL_COUNT = jnp.asarray(np.array([lx.ANSWER_TPL_COUNT[_group(a)] for a in range(_N)], np.int32))
+TPL_FIRST = np.array([lx.ANSWER_TPL_FIRST[_group(a)] for a in range(_N)], np.int32)
+TPL_COUNT = np.array([lx.ANSWER_TPL_COUNT[_group(a)] for a in range(_N)], np.int32)
 WORD = lx._table([_word(a) for a in range(_N)])  # pylint: disable=protected-access
 WORD_ART = lx._table([(prompts.article(_word(a)) + ' ' + _word(a)) if _word(a) else ''  # pylint: disable=protected-access
                       for a in range(_N)])
@@ -46,7 +46,7 @@ WORD_ART = lx._table([(prompts.article(_word(a)) + ' ' + _word(a)) if _word(a) e
 def answer_tokens_for(answer: jax.Array, key: jax.Array) -> jax.Array:
   """Paraphrased utterance (i32[25]) saying answer id `answer` (zeros if answer < 0)."""
   a = jnp.maximum(answer, 0)
-  tpl = TPL_FIRST[a] + jax.random.randint(key, (), 0, 1 << 20) % TPL_COUNT[a]
+  tpl = jnp.asarray(TPL_FIRST)[a] + jax.random.randint(key, (), 0, 1 << 20) % jnp.asarray(TPL_COUNT)[a]
   ids, _ = lx.assemble(tpl, {'a': lx.row(WORD, a), 'a_art': lx.row(WORD_ART, a)},
                        specs.SOLVER_TEXT_LEN)
   return jnp.where(answer >= 0, ids, 0)

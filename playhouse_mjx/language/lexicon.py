@@ -32,7 +32,7 @@ def _table(phrases):
       raise ValueError(f'phrase {p!r} has {len(t)} tokens > {L}; shorten it')
     ids[i, :len(t)] = t
     lens[i] = len(t)
-  return jnp.asarray(ids), jnp.asarray(lens)
+  return ids, lens
 
 
 OBJ = _table(names.OBJECT_NAMES)
@@ -50,12 +50,12 @@ INSTR_PRE = _table(prompts.INSTR_PREFIX)
 INSTR_SUF = _table(prompts.INSTR_SUFFIX)
 Q_PRE = _table(prompts.QUESTION_PREFIX)
 CLARIFY_PRE = _table(prompts.CLARIFY_PREFIX)
-EMPTY = (jnp.zeros((L,), jnp.int32), jnp.zeros((), jnp.int32))
+EMPTY = (np.zeros((L,), np.int32), np.zeros((), np.int32))
 
 
 def row(table, i):
-  """(ids[L], len) of row i of a name table."""
-  return table[0][i], table[1][i]
+  """(ids[L], len) of row i of a name table (i may be traced)."""
+  return jnp.asarray(table[0])[i], jnp.asarray(table[1])[i]
 
 
 def word(w: str):
@@ -106,7 +106,7 @@ _codes, TPL_VARIANT, TPL_TEXT, LIT_TEXT, ANSWER_TPL_FIRST = _build_templates()
 SEG = _table(LIT_TEXT)
 N_LIT = len(LIT_TEXT)
 # Slot codes map to rows N_LIT + slot in the per-utterance piece table.
-TPL = jnp.asarray(np.where(_codes >= 10_000, _codes - 10_000 + N_LIT, _codes))
+TPL = np.where(_codes >= 10_000, _codes - 10_000 + N_LIT, _codes).astype(np.int32)
 VARIANT_TPL_FIRST = np.array([int(np.argmax(TPL_VARIANT == v)) for v in range(len(prompts.VARIANTS))])
 VARIANT_TPL_COUNT = np.array([int((TPL_VARIANT == v).sum()) for v in range(len(prompts.VARIANTS))])
 ANSWER_TPL_COUNT = {k: len(t) for k, t in prompts.ANSWER_TEMPLATES.items()}
@@ -144,7 +144,7 @@ def assemble(tpl: jax.Array, fillers: dict, out_len: int = specs.SETTER_TEXT_LEN
     fill_len[SLOTS.index(k)] = jnp.minimum(n, L)
   table = jnp.concatenate([SEG[0], jnp.stack(fill_ids)], 0)
   lens = jnp.concatenate([SEG[1], jnp.stack(fill_len)], 0)
-  codes = TPL[tpl]
+  codes = jnp.asarray(TPL)[tpl]
   pieces = [(table[jnp.maximum(c, 0)], jnp.where(c >= 0, lens[jnp.maximum(c, 0)], 0))
             for c in [codes[i] for i in range(N_SEG)]]
   return concat(pieces, out_len)

@@ -9,15 +9,18 @@ in training.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import jax
 import jax.numpy as jnp
+import ml_collections
 
 from mia_jax.heads import pick
 from mia_jax.model import MIA, build_model, initial_carry
 from playhouse_mjx import specs
 
 
-def make_actor(config):
+def make_actor(config: ml_collections.ConfigDict) -> tuple[Callable, Callable]:
   """-> (init_carry(batch_size), act(params, carry, obs, key, greedy=False, temperature=1.0) ->
   (actions, carry)). `greedy` takes the argmax of every head; else each value is sampled from
   softmax(logits / temperature)."""

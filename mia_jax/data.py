@@ -9,8 +9,11 @@ The flat agent uses the same batch: each frame is fed on its 8 low-level steps (
 """
 from __future__ import annotations
 
+from typing import Callable, Iterator
+
 import jax
 import jax.numpy as jnp
+import ml_collections
 import numpy as np
 
 from playhouse_mjx import specs
@@ -18,7 +21,8 @@ from playhouse_mjx import specs
 M = specs.MACRO
 
 
-def data_spec(config, batch_size: int | None = None, unroll: int | None = None):
+def data_spec(config: ml_collections.ConfigDict, batch_size: int | None = None,
+              unroll: int | None = None) -> dict:
   """{name: jax.ShapeDtypeStruct} tree of one batch (defaults: config.train sizes)."""
   b = batch_size or config.train.batch_size
   k = unroll or config.train.unroll
@@ -35,7 +39,8 @@ def data_spec(config, batch_size: int | None = None, unroll: int | None = None):
   }
 
 
-def example_batch(config, batch_size: int = 1, unroll: int = 1):
+def example_batch(config: ml_collections.ConfigDict, batch_size: int = 1,
+                  unroll: int = 1) -> dict:
   """All-zeros batch of the right shapes (for init)."""
   return jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), data_spec(config, batch_size, unroll))
 
@@ -48,7 +53,7 @@ def _tokens(key, shape, max_len, vocab=specs.VOCAB_SIZE):
   return jnp.where(jnp.arange(shape[-1]) < n, tok, 0).astype(jnp.int32)
 
 
-def fake_batch(config, key, batch_size: int | None = None, unroll: int | None = None,
+def fake_batch(config: ml_collections.ConfigDict, key: jax.Array, batch_size: int | None = None, unroll: int | None = None,
                pad_tail: int = 0):
   """A random but valid batch (same key -> same batch). The first step of each window starts
   an episode; the last `pad_tail` steps of every window are padding (mask False)."""
@@ -72,7 +77,8 @@ def fake_batch(config, key, batch_size: int | None = None, unroll: int | None = 
   return {'obs': obs, 'action': action, 'is_first': is_first, 'mask': mask}
 
 
-def fake_batches(config, seed: int = 0, batch_size: int | None = None):
+def fake_batches(config: ml_collections.ConfigDict, seed: int = 0,
+                 batch_size: int | None = None) -> Callable[[int], Iterator[dict]]:
   """`make_batches(start_step)` for the trainer: batch i is fake_batch(fold_in(seed, i)), so
   the data order is a pure function of the step (resume-exact). Yields numpy trees."""
   def make(start_step: int):

@@ -192,14 +192,14 @@ def compute_dtype(config):
   return jnp.bfloat16 if bf16 else jnp.float32
 
 
-def build_model(config) -> MIA:
+def build_model(config: ml_collections.ConfigDict) -> MIA:
   """The flax module for `config` (a full experiment config or its `model` sub-config)."""
   from mia_jax.validate import validate_model
   validate_model(config.model if 'model' in config else config)
   return MIA(frozen_model_cfg(config), compute_dtype(config))
 
 
-def initial_carry(config, batch_size: int):
+def initial_carry(config: ml_collections.ConfigDict, batch_size: int):
   """Zero memory-LSTM state for `batch_size` rows."""
   mcfg = config.model if 'model' in config else config
   return lstm_zeros(batch_size, tuple(mcfg.memory_sizes))

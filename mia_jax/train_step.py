@@ -9,11 +9,12 @@ state unchanged and reports `finite = 0` so the trainer can stop with the last g
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Callable
 
 import flax.struct
 import jax
 import jax.numpy as jnp
+import ml_collections
 import optax
 
 from mia_jax.data import example_batch
@@ -30,7 +31,7 @@ class TrainState(flax.struct.PyTreeNode):
   carry: Any = None  # memory state per batch row, only with train.carry_state
 
 
-def learning_rate(config):
+def learning_rate(config: ml_collections.ConfigDict) -> optax.Schedule:
   t = config.train
   if t.decay == 'cosine':
     return optax.warmup_cosine_decay_schedule(0.0, t.lr, max(t.warmup, 1), max(t.steps, t.warmup + 1),
@@ -45,7 +46,7 @@ def learning_rate(config):
   raise ValueError(f"train.decay={t.decay!r}; valid: 'cosine', 'linear', 'constant'")
 
 
-def make_optimizer(config):
+def make_optimizer(config: ml_collections.ConfigDict) -> optax.GradientTransformation:
   """AdamW (decay on matrices only) after global-norm clipping."""
   t = config.train
   decay_mask = lambda p: jax.tree.map(lambda x: x.ndim >= 2, p)
@@ -54,14 +55,15 @@ def make_optimizer(config):
       optax.adamw(learning_rate(config), t.b1, t.b2, weight_decay=t.weight_decay, mask=decay_mask))
 
 
-def init_params(config, key):
+def init_params(config: ml_collections.ConfigDict, key: jax.Array) -> dict:
   model = build_model(config)
   batch = example_batch(config, 1, 1)
   return model.init(key, batch, lstm_zeros(1, tuple(config.model.memory_sizes)),
                     batch['obs']['text'])['params']
 
 
-def create_train_state(config, key, batch_size: int | None = None) -> TrainState:
+def create_train_state(config: ml_collections.ConfigDict, key: jax.Array,
+                       batch_size: int | None = None) -> TrainState:
   """Fresh state; with train.carry_state it holds a zero memory state for `batch_size` rows
   (default train.batch_size, the global batch)."""
   validate_train(config.train)
@@ -101,7 +103,8 @@ def text_rows(t, shape) -> int | None:
   return None if r >= n else max(r, 1)
 
 
-def make_train_step(config, axis_name: str | None = 'data'):
+def make_train_step(config: ml_collections.ConfigDict,
+                    axis_name: str | None = 'data') -> Callable[[TrainState, dict], tuple]:
   """Per-device train step `(state, batch) -> (state, metrics)`; see the module docstring."""
   model = build_model(config)
   tx = make_optimizer(config)
@@ -154,7 +157,8 @@ def make_train_step(config, axis_name: str | None = 'data'):
   return step
 
 
-def make_eval_step(config, axis_name: str | None = 'data'):
+def make_eval_step(config: ml_collections.ConfigDict,
+                   axis_name: str | None = 'data') -> Callable[[dict, dict], dict]:
   """Per-device loss-only step `(params, batch) -> metrics` (validation), pmean-ed over the axis."""
   model = build_model(config)
   t, loss_cfg = config.train, config.loss

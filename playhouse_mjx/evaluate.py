@@ -28,10 +28,13 @@ import json
 import math
 import os
 import time
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
+import ml_collections
 import numpy as np
+from tqdm.auto import tqdm
 
 from playhouse_mjx import probes as probes_lib
 from playhouse_mjx import specs
@@ -146,11 +149,11 @@ def random_policy() -> RandomPolicy:
   return RandomPolicy()
 
 
-def expert_policy(cfg=None) -> ExpertPolicy:
+def expert_policy(cfg: ml_collections.ConfigDict | None = None) -> ExpertPolicy:
   return ExpertPolicy(cfg)
 
 
-def agent_policy(act_fn, params, init_carry_fn) -> AgentPolicy:
+def agent_policy(act_fn: Callable, params: Any, init_carry_fn: Callable[[int], Any]) -> AgentPolicy:
   return AgentPolicy(act_fn, params, init_carry_fn)
 
 
@@ -170,14 +173,14 @@ def _check(probes, episodes, batch_size):
   return tuple(probes)
 
 
-def call_init(policy, key, batch_size, states, env):
+def call_init(policy: Any, key: jax.Array, batch_size: int, states: Any, env: Any) -> Any:
   """policy.init with the optional states/env arguments its signature accepts."""
   params = inspect.signature(policy.init).parameters
   kw = {k: v for k, v in (('states', states), ('env', env)) if k in params}
   return policy.init(key, batch_size, **kw)
 
 
-def make_rollout(env, policy, n_chunk: int):
+def make_rollout(env: Any, policy: Any, n_chunk: int) -> Callable:
   """jitted (states, carry, key) -> (states, carry) over n_chunk macro steps."""
   def run(states, carry, key):
     def body(sc, k):
@@ -196,9 +199,10 @@ def _groups(probes):
   return list(out.values())
 
 
-def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=None,
-             batch_size: int | None = None, env_config=None, progress: bool = True,
-             env_factory=None) -> dict:
+def evaluate(policy: Any, probes: str | Sequence[str] = probes_lib.PAPER_PROBES,
+             episodes: int = 100, key: jax.Array | None = None, batch_size: int | None = None,
+             env_config: ml_collections.ConfigDict | None = None, progress: bool = True,
+             env_factory: Callable[[ml_collections.ConfigDict], Any] | None = None) -> dict:
   """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'seconds'}}.
 
   Probes that need the same house switches share one env and one compiled rollout (the probe id
@@ -211,10 +215,6 @@ def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=No
   if env_factory is None:
     from playhouse_mjx.env import Playhouse  # pylint: disable=g-import-not-at-top
     env_factory = Playhouse
-  try:
-    from tqdm.auto import tqdm  # pylint: disable=g-import-not-at-top
-  except ImportError:  # pragma: no cover
-    tqdm = None
   results = {}
   n_batches = -(-episodes // batch_size)
   for group in _groups(probes):
@@ -229,7 +229,7 @@ def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=No
     for name in group:
       pid = jnp.int32(probes_lib.PROBE_NAMES.index(name))
       n_chunks = -(-probes_lib.probe_steps(name) // (specs.MACRO * CHUNK))
-      bar = tqdm(total=n_batches * n_chunks, desc=name, disable=not progress) if tqdm else None
+      bar = tqdm(total=n_batches * n_chunks, desc=name, disable=not progress)
       wins, t0 = [], time.time()
       pkey = jax.random.fold_in(key, probes_lib.PROBE_NAMES.index(name))
       for b in range(n_batches):
@@ -238,11 +238,9 @@ def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=No
         carry = init(k_init, states)
         for ci in range(n_chunks):
           states, carry = rollout(states, carry, jax.random.fold_in(k_run, ci))
-          if bar:
-            bar.update(1)
+          bar.update(1)
         wins.append(np.asarray(states.game.n_success > 0))
-      if bar:
-        bar.close()
+      bar.close()
       won = np.concatenate(wins)[:episodes]
       k = int(won.sum())
       results[name] = {'success': k / episodes, 'ci95': wilson(k, episodes), 'n': int(episodes),

@@ -106,8 +106,9 @@ class Game:
   n_instr: Array  # i32[]  instructions given so far this episode
   n_success: Array  # i32[]  instructions judged successful
   success: Array  # bool[]  the current/last instruction has been judged a success
-  # dict: accept i32[4] (accepted answer ids), variant i32, tpl i32, gap i32, timeout i32
-  # (see language/game.py); empty_game() gives every key at its final shape.
+  # dict: accept i32[4] (accepted answer ids), variant i32, tpl i32, gap i32, timeout i32,
+  # ambiguous bool, clarify i32[32] (see language/game.py); empty_game() gives every key at its
+  # final shape.
   extra: Any = None
 
 

@@ -47,12 +47,6 @@ def prompt_name(pid: int) -> str:
   return names[pid] if 0 <= pid < len(names) else str(pid)
 
 
-def prompt_id(name: str) -> int:
-  """Name -> id in language.PROMPTS, -1 when unknown."""
-  names = _prompts()
-  return names.index(name) if name in names else -1
-
-
 @functools.lru_cache(maxsize=None)
 def drum_category() -> int:
   try:

@@ -11,8 +11,12 @@ of the config (see `playhouse_mjx/config.py`).
 """
 from __future__ import annotations
 
+import jax
+import ml_collections
+
 from playhouse_mjx.expert import policy
 from playhouse_mjx.expert.policy import ExpertState
+from playhouse_mjx.types import State
 
 
 def _cfg(cfg):
@@ -22,12 +26,13 @@ def _cfg(cfg):
   return cfg
 
 
-def init(state, cfg=None) -> ExpertState:
+def init(state: State, cfg: ml_collections.ConfigDict | None = None) -> ExpertState:
   """Expert memory for a fresh episode (`state` from `env.reset`)."""
   return policy.init(state, _cfg(cfg))
 
 
-def act(estate: ExpertState, state, key, cfg=None):
+def act(estate: ExpertState, state: State, key: jax.Array,
+        cfg: ml_collections.ConfigDict | None = None) -> tuple[dict, ExpertState]:
   """(action, estate): the expert's contract action for this step."""
   return policy.act(estate, state, key, _cfg(cfg))
 
@@ -35,14 +40,14 @@ def act(estate: ExpertState, state, key, cfg=None):
 class Expert:
   """The expert with its config bound: `init(state)`, `act(estate, state, key)`."""
 
-  def __init__(self, cfg=None):
+  def __init__(self, cfg: ml_collections.ConfigDict | None = None):
     self.cfg = _cfg(cfg)
     policy.validate(self.cfg)
 
-  def init(self, state) -> ExpertState:
+  def init(self, state: State) -> ExpertState:
     return policy.init(state, self.cfg)
 
-  def act(self, estate: ExpertState, state, key):
+  def act(self, estate: ExpertState, state: State, key: jax.Array) -> tuple[dict, ExpertState]:
     return policy.act(estate, state, key, self.cfg)
 
 

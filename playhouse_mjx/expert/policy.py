@@ -28,6 +28,7 @@ from playhouse_mjx.expert import control as C
 from playhouse_mjx.expert import geometry as G
 from playhouse_mjx.expert import targets as T
 from playhouse_mjx.expert import tasks as K
+from playhouse_mjx.language import answers
 from playhouse_mjx.language import relations as R
 from playhouse_mjx.language import setter as S
 from playhouse_mjx.types import State
@@ -67,19 +68,13 @@ def init(state: State, cfg) -> ExpertState:
 
 
 def _answer_tokens(game, key):
-  """A correct, paraphrased answer utterance (int32[25]); zeros if the language module lacks it."""
-  try:
-    from playhouse_mjx import language  # pylint: disable=g-import-not-at-top
-    fn = language.answer_tokens
-  except (ImportError, AttributeError):
-    return jnp.zeros((specs.SOLVER_TEXT_LEN,), jnp.int32)
-  return jnp.asarray(fn(game, key), jnp.int32).reshape(specs.SOLVER_TEXT_LEN)
+  """A correct, paraphrased answer utterance (int32[25])."""
+  return jnp.asarray(answers.answer_tokens(game, key), jnp.int32).reshape(specs.SOLVER_TEXT_LEN)
 
 
 def _clarify_tokens(category, key):
   """A clarifying question ("which ball?", int32[25])."""
-  from playhouse_mjx import language  # pylint: disable=g-import-not-at-top
-  return jnp.asarray(language.clarify_tokens(category, key), jnp.int32).reshape(specs.SOLVER_TEXT_LEN)
+  return jnp.asarray(answers.clarify_tokens(category, key), jnp.int32).reshape(specs.SOLVER_TEXT_LEN)
 
 
 def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, ExpertState]:

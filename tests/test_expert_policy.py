@@ -145,6 +145,9 @@ def test_noise_and_pauses_still_solve():
   assert noop > noop0  # more idling
   assert int(st.solver.held[0]) == 1 and float(st.objects.pos[0, 1, 2]) > 1.0
   assert (np.asarray(acts['text_noop'][1]) == 0).sum() == 1
+  import os
+  _golden(os.path.join(os.path.dirname(__file__), 'data', 'expert_actions_noisy.npz'),
+          {k: np.asarray(v) for k, v in acts.items()})
 
 
 def test_rotate_keeps_a_held_object_upright():
@@ -265,3 +268,23 @@ def test_approach_point_has_a_clear_last_leg():
   pt, ok = jax.jit(PO._approach)(h, jnp.int32(1), plain, goal, front, radius, inflate)
   assert bool(ok) and not hits(plain, pt) and not hits(pt, goal)
   assert float(jnp.linalg.norm(pt - goal)) > 0.5
+
+
+def _golden(path, arrays):
+  """Compare `arrays` (name -> array) with the recorded file; MIA_RECORD_GOLDEN=1 rewrites it."""
+  import os
+  if os.environ.get('MIA_RECORD_GOLDEN'):
+    np.savez_compressed(path, **arrays)
+  want = np.load(path)
+  assert sorted(want.files) == sorted(arrays)
+  for k, v in arrays.items():
+    np.testing.assert_array_equal(np.asarray(v), want[k], err_msg=k)
+
+
+def test_actions_match_the_recorded_episode(rollout):
+  """The expert's actions on the fixed-seed rollout are bit-identical to the recorded ones (a
+  refactor of `act` must not change an episode; tests/data/expert_actions.npz)."""
+  import os
+  acts = rollout[1][0]
+  _golden(os.path.join(os.path.dirname(__file__), 'data', 'expert_actions.npz'),
+          {k: np.asarray(v) for k, v in acts.items()})

@@ -155,3 +155,32 @@ def test_answer_tokens_are_judged_correct(samples):
     assert bool(judge.answer_correct(toks[i], g.extra['accept'][i])), tk.decode(toks[i])
     n += 1
   assert n > 10
+
+
+def _golden_games(games):
+  """name -> array of every leaf of each game (a pytree of batched Game fields)."""
+  return {f'{i}{jax.tree_util.keystr(path)}': np.asarray(x) for i, g in enumerate(games)
+          for path, x in jax.tree_util.tree_flatten_with_path(g)[0]}
+
+
+def test_instructions_match_the_recorded_ones(samples):
+  """Fixed keys give the recorded instructions (normal play, drum/clear/clarify on, a drum probe):
+  a refactor of `sample_instruction` must not change an episode (tests/data/setter_games.npz;
+  MIA_RECORD_GOLDEN=1 rewrites it)."""
+  import os
+  games = [g for _, g in samples]
+  cfg = config.tiny_config()
+  cfg.enable_drum, cfg.enable_clear, cfg.clarify_prob = True, True, 0.5
+  st = fake_state.fake_state(4, n_rooms=2, n_furn=6, n_obj=10)
+  keys = jax.random.split(jax.random.key(7), 32)
+  games.append(jax.device_get(jax.jit(jax.vmap(lambda k: game_lib.init_game(k, st, cfg)))(keys)))
+  pcfg = probes.probe_config('drum_lift', config.tiny_config())
+  games.append(jax.device_get(jax.jit(jax.vmap(lambda k: game_lib.init_game(k, st, pcfg)))(keys)))
+  got = _golden_games(games)
+  path = os.path.join(os.path.dirname(__file__), 'data', 'setter_games.npz')
+  if os.environ.get('MIA_RECORD_GOLDEN'):
+    np.savez_compressed(path, **got)
+  want = np.load(path)
+  assert sorted(want.files) == sorted(got)
+  for k, v in got.items():
+    np.testing.assert_array_equal(v, want[k], err_msg=k)

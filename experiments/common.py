@@ -73,6 +73,26 @@ def _from_json(text: str) -> ml_collections.ConfigDict:
   return ml_collections.ConfigDict(tuplify(json.loads(text)))
 
 
+def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
+  """A config.json written before the Playhouse config became the `env` sub-tree (the house was
+  named by `data.env`, with `data.include_drum`, `data.include_clear`, `data.episode_steps`):
+  the same run in today's layout, so such a workdir still resumes."""
+  if 'env' in cfg or 'data' not in cfg or 'env' not in cfg.data:
+    return cfg
+  from playhouse_mjx import config as env_config  # pylint: disable=g-import-not-at-top
+  d = cfg.data.to_dict()  # an old file: the later fields may be missing
+  env = env_config.default_config() if d['env'] == 'default' else env_config.tiny_config()
+  env.enable_drum = bool(d.get('include_drum'))
+  env.enable_clear = bool(d.get('include_clear'))
+  if d.get('episode_steps'):
+    env.episode_steps = int(d['episode_steps'])
+  out = cfg.to_dict()
+  out['data'] = {k: v for k, v in out['data'].items()
+                 if k not in ('env', 'include_drum', 'include_clear', 'episode_steps')}
+  out['env'] = _from_json(env.to_json()).to_dict()
+  return ml_collections.ConfigDict(out)
+
+
 def _diff(a: dict, b: dict, prefix: str = '') -> list[str]:
   out = []
   for k in sorted(set(a) | set(b)):
@@ -92,7 +112,7 @@ def resolve_config(cfg: ml_collections.ConfigDict | None, workdir: str,
   saved = None
   if os.path.exists(path):
     with open(path) as f:
-      saved = _from_json(f.read())
+      saved = _migrate(_from_json(f.read()))
   if cfg is None:
     if saved is None:
       raise SystemExit(f'error: {workdir} holds no run ({CONFIG_FILE} missing); pass --config, e.g. '
@@ -121,16 +141,21 @@ def _check(cond: bool, field: str, value: Any, expect: str):
 
 
 def validate(cfg: ml_collections.ConfigDict):
-  """Range checks of the fields the launchers read (the model checks its own)."""
+  """Range checks of the fields the launchers read and of the Playhouse config `cfg.env` (the
+  model checks its own)."""
   t, d, e = cfg.train, cfg.data, cfg.eval
   _check(int(t.steps) >= 1, 'train.steps', t.steps, 'an integer >= 1')
   _check(int(t.batch_size) >= 1, 'train.batch_size', t.batch_size, 'an integer >= 1')
   _check(d.source in ('disk', 'stream'), 'data.source', d.source, "'disk' or 'stream'")
-  _check(d.env in ('tiny', 'default'), 'data.env', d.env, "'tiny' or 'default'")
   _check(0.0 < float(d.fraction) <= 1.0, 'data.fraction', d.fraction, 'a number in (0, 1]')
   if d.source == 'disk':
     _check(int(d.episodes) >= 1, 'data.episodes', d.episodes, 'an integer >= 1')
   _check(int(e.episodes) >= 1, 'eval.episodes', e.episodes, 'an integer >= 1')
+  from playhouse_mjx import config as env_config  # pylint: disable=g-import-not-at-top
+  try:
+    env_config.validate(cfg.env, 'config.env')
+  except ValueError as err:
+    raise SystemExit(f'error: {err}') from None
 
 
 def read_jsonl(path: str) -> list[dict]:

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import os
 
-
-
 from experiments import common
 
 
@@ -21,21 +19,18 @@ def data_dirs(cfg, workdir: str) -> tuple[str, str]:
 
 
 def run(cfg, workdir: str) -> dict:
+  from experiments.train import env_config
+  from playhouse_mjx import config as config_lib
   from playhouse_mjx.datasets import generate as gen
   d = cfg.data
   if d.source == 'stream':
     return {'skipped': 'stream'}
   train_dir, val_dir = data_dirs(cfg, workdir)
-  common_args = ['--env', d.env, '--batch', str(d.gen_batch)]
-  if d.include_drum:
-    common_args.append('--drum')
-  if d.include_clear:
-    common_args.append('--clear')
-  if d.get('episode_steps', 0):
-    common_args += ['--episode-steps', str(d.episode_steps)]
+  ecfg = env_config(cfg)
   os.makedirs(os.path.dirname(train_dir), exist_ok=True)
   for out, n, seed in ((train_dir, d.episodes, d.seed), (val_dir, d.val_episodes, d.seed + 10_007)):
-    rc = gen.main(['--out', out, '--episodes', str(n), '--seed', str(seed)] + common_args)
+    rc = gen.generate(ecfg, out, episodes=int(n), seed=int(seed),
+                      env_name=config_lib.house_name(ecfg), batch=int(d.gen_batch))
     if rc:
       raise SystemExit(f'error: generating {out} failed (exit {rc}); see the message above')
   return {'train': train_dir, 'val': val_dir, 'episodes': int(d.episodes)}

@@ -31,6 +31,15 @@ STEP_HZ, MACRO = 15, 8  # playhouse_mjx.specs; repeated here so publishing needs
 POLICIES = ('agent', 'expert', 'random')
 
 
+def _house(cfg: dict) -> str | None:
+  """The run's house: the preset its `env` tree matches ('tiny', 'default' or 'custom'); runs
+  from before the tree recorded the name as `data.env`."""
+  if isinstance(cfg.get('env'), dict):
+    from playhouse_mjx import config as config_lib  # pylint: disable=g-import-not-at-top
+    return config_lib.house_name(cfg['env'])
+  return cfg.get('data', {}).get('env')
+
+
 def _load(path, default=None):
   if not os.path.exists(path):
     return default
@@ -55,7 +64,7 @@ def summarize(workdir: str) -> dict:
          'device': info.get('device'), 'params': info.get('params'), 'step': step,
          'frames': frames, 'observations': frames // MACRO,
          'hours_of_play': frames / STEP_HZ / 3600, 'train_wall_s': walls[-1] if walls else None,
-         'data_source': cfg.get('data', {}).get('source'), 'env': cfg.get('data', {}).get('env'),
+         'data_source': cfg.get('data', {}).get('source'), 'env': _house(cfg),
          'eval_episodes': info.get('episodes'), 'probes': {}}
   for pol in POLICIES:
     if pol in res:

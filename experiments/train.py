@@ -19,20 +19,15 @@ from experiments.generate import data_dirs
 
 
 def env_config(cfg):
-  """The Playhouse config a run's data and probes use (`data.env`)."""
-  import playhouse_mjx as ph
-  env_cfg = ph.default_config() if cfg.data.env == 'default' else ph.tiny_config()
-  env_cfg.enable_drum = bool(cfg.data.include_drum)
-  env_cfg.enable_clear = bool(cfg.data.include_clear)
-  if cfg.data.episode_steps:
-    env_cfg.episode_steps = int(cfg.data.episode_steps)
-  return env_cfg
+  """A copy of the run's Playhouse config (`cfg.env`), free to adjust (e.g. no rendering) without
+  touching the run's own."""
+  return cfg.env.copy_and_resolve_references()
 
 
 def _disk_batches(cfg, path: str, seed: int, fraction: float = 1.0):
   from playhouse_mjx.datasets import loader, splits, writer
   table = writer.episode_table(path)
-  idx = splits.fraction(splits.base(table) if not (cfg.data.include_drum or cfg.data.include_clear)
+  idx = splits.fraction(splits.base(table) if not (cfg.env.enable_drum or cfg.env.enable_clear)
                         else range(len(table)), fraction, seed=cfg.data.seed)
   if len(idx) == 0:
     raise SystemExit(f'error: no episodes selected from {path} (data.fraction={fraction})')

@@ -51,14 +51,14 @@ def _frame(v: dict, decode) -> np.ndarray:
 
 def record_probe(policy, probe: str, env_config, path: str, seed: int = 0) -> dict:
   """Roll out one episode of `probe` with `policy` (the evaluate.py protocol) and write a GIF."""
-  from playhouse_mjx import probes as probes_lib, specs
+  from playhouse_mjx import evaluate as ev, probes as probes_lib, specs
   from playhouse_mjx.env import Playhouse
   from playhouse_mjx.language import tokenizer
   cfg = probes_lib.probe_config(probe, env_config)
   env = Playhouse(cfg)
   pid = probes_lib.PROBE_NAMES.index(probe)
   key = jax.random.key(seed)
-  states = jax.jit(jax.vmap(lambda k: probes_lib.reset_probe(env, k, pid)))(key[None])
+  states = jax.jit(jax.vmap(lambda k: ev.reset_probe(env, k, pid)))(key[None])
   carry = policy.init(jax.random.fold_in(key, 1), 1, states)
   advance = jax.jit(lambda s, c, k: policy.advance(env, s, c, k))
   views = _views(env)

@@ -56,6 +56,7 @@ def default_config() -> ml_collections.ConfigDict:
   c.render_every_step = True  # env.step renders; macro_step renders once per 8 steps
   c.instr_gap = 8  # steps with no active prompt between one instruction's end and the next
   c.probe = ''  # '' = normal language games; a name from playhouse_mjx.probes.PROBES = probe episodes
+  c.prompts = ()  # names from language.prompts.PROMPTS the setter may give; () = all of them
   # Probability that an instruction whose object shares its category with another one names it by
   # the bare category ("lift the ball"); the setter answers a "which ...?" with the unique
   # expression (language/game.py). Always 0 in probe episodes.
@@ -90,75 +91,120 @@ def tiny_config() -> ml_collections.ConfigDict:
   return c
 
 
-def _fail(field, value, limits, fix):
-  raise ValueError(f'config.{field} = {value!r} is invalid: {limits}. {fix}')
+# Fields the house presets differ in from the run-time switches: `house_name` compares all but these.
+_SWITCHES = ('enable_drum', 'enable_clear', 'episode_steps')
 
 
-def validate(cfg) -> None:
-  """Raise ValueError (naming the field, its limits and a fix) for configs that cannot work."""
-  from playhouse_mjx import catalogue as cat  # local import: config stays light to import
-  from playhouse_mjx import house as house_lib
+def house_name(cfg) -> str:
+  """'tiny' or 'default' when cfg is that preset up to the drum / clear switches and the episode
+  length (the label a data set records), else 'custom'. `cfg` may be a plain dict (a run's
+  config.json)."""
+  import json  # pylint: disable=g-import-not-at-top
 
-  def num(field, lo=None, hi=None, integer=False):
-    v = cfg[field]
+  def plain(c):
+    d = json.loads(c.to_json()) if isinstance(c, ml_collections.ConfigDict) else json.loads(
+        json.dumps(c))
+    return {k: v for k, v in d.items() if k not in _SWITCHES}
+
+  mine = plain(cfg)
+  for name, preset in (('tiny', tiny_config), ('default', default_config)):
+    if mine == plain(preset()):
+      return name
+  return 'custom'
+
+
+class _Checks:
+  """Range checks of one config; every failure names `where.field`, its limits and a fix."""
+
+  def __init__(self, cfg, where):
+    self.cfg, self.where = cfg, where
+
+  def fail(self, field, value, limits, fix):
+    raise ValueError(f'{self.where}.{field} = {value!r} is invalid: {limits}. {fix}')
+
+  def num(self, field, lo=None, hi=None, integer=False):
+    v = self.cfg[field]
     if integer and (not isinstance(v, int) or isinstance(v, bool)):
-      _fail(field, v, 'must be an integer', f'set cfg.{field} to an int')
+      self.fail(field, v, 'must be an integer', f'set {self.where}.{field} to an int')
     if not integer and not isinstance(v, (int, float)):
-      _fail(field, v, 'must be a number', f'set cfg.{field} to a float')
+      self.fail(field, v, 'must be a number', f'set {self.where}.{field} to a float')
     if (lo is not None and v < lo) or (hi is not None and v > hi):
-      _fail(field, v, f'must lie in [{lo}, {hi}]', f'choose cfg.{field} within that range')
+      self.fail(field, v, f'must lie in [{lo}, {hi}]', f'choose {self.where}.{field} within that range')
     return v
 
+  def steps_range(self, field, lo_min):
+    v = self.cfg[field]
+    if (not isinstance(v, (tuple, list)) or len(v) != 2 or int(v[0]) < lo_min
+        or int(v[1]) < int(v[0])):
+      self.fail(field, v, f'needs an inclusive range (lo, hi) with {lo_min} <= lo <= hi',
+                'e.g. (3, 10)')
+
+  def prob(self, field):
+    v = float(self.cfg[field])
+    if not 0.0 <= v < 1.0:
+      self.fail(field, v, 'must be a probability in [0, 1) (1 would never act)', 'use 0 to disable')
+
+
+def validate(cfg, where: str = 'config') -> None:
+  """Raise ValueError (naming `where.field`, its limits and a fix) for configs that cannot work:
+  the house, physics and camera, the language game and the expert's knobs. `where` is the
+  config's path in the caller's tree (the experiments pass 'config.env')."""
+  _check_house(_Checks(cfg, where))
+  _check_game(_Checks(cfg, where))
+  _check_expert(_Checks(cfg, where))
+
+
+def _check_house(c: _Checks) -> None:
+  """Layout, avatars, physics and cameras."""
+  from playhouse_mjx import catalogue as cat  # local import: config stays light to import
+  from playhouse_mjx import house as house_lib
+  cfg, num, fail = c.cfg, c.num, c.fail
   num('min_rooms', 1, 4, True)
   num('max_rooms', 1, 4, True)
   if cfg.min_rooms > cfg.max_rooms:
-    _fail('min_rooms', cfg.min_rooms, f'must be <= max_rooms = {cfg.max_rooms}',
-          'lower min_rooms or raise max_rooms (rooms are cells of a 2x2 grid: 1..4)')
+    fail('min_rooms', cfg.min_rooms, f'must be <= max_rooms = {cfg.max_rooms}',
+         'lower min_rooms or raise max_rooms (rooms are cells of a 2x2 grid: 1..4)')
   num('wall_thickness', 0.02, 0.5)
   num('wall_height', 1.0, 10.0)
   num('avatar_radius', 0.05, 1.0)
   num('door_width', 2 * cfg.avatar_radius + 0.1, None)
-  a = (cfg.room_size - cfg.wall_thickness) / 2
-  site = 2 * a / 3
   need_site = max(cat.MAX_FURN_W + house_lib.FURN_GAP, cat.MAX_FURN_D + house_lib.FURN_GAP,
                   cfg.door_width + 0.1)
   need_room = 3 * need_site + cfg.wall_thickness
-  geo = None
   if cfg.room_size < need_room:
-    _fail('room_size', cfg.room_size, f'must be >= {need_room:.2f} m so that the largest furniture '
-          f'(w {cat.MAX_FURN_W} m, depth {cat.MAX_FURN_D} m) and a door of door_width = '
-          f'{cfg.door_width} fit a third of a wall', 'raise room_size or lower door_width')
+    fail('room_size', cfg.room_size, f'must be >= {need_room:.2f} m so that the largest furniture '
+         f'(w {cat.MAX_FURN_W} m, depth {cat.MAX_FURN_D} m) and a door of door_width = '
+         f'{cfg.door_width} fit a third of a wall', 'raise room_size or lower door_width')
   geo = house_lib.geometry(cfg)
   if geo['arm_hi'] < geo['arm_lo']:
-    _fail('room_size', cfg.room_size, 'leaves no free floor for the avatars between the middle '
-          'objects and the wall furniture', 'raise room_size or lower avatar_radius')
-  del site, geo
+    fail('room_size', cfg.room_size, 'leaves no free floor for the avatars between the middle '
+         'objects and the wall furniture', 'raise room_size or lower avatar_radius')
   num('max_furniture', 1, 64, True)
   fp = cfg.furniture_per_room
   if not (isinstance(fp, (tuple, list)) and len(fp) == 2 and all(isinstance(x, int) for x in fp)):
-    _fail('furniture_per_room', fp, 'must be a pair of ints (lo, hi)', 'e.g. (2, 4)')
+    fail('furniture_per_room', fp, 'must be a pair of ints (lo, hi)', 'e.g. (2, 4)')
   if not 0 <= fp[0] <= fp[1] <= 6:
-    _fail('furniture_per_room', tuple(fp), 'needs 0 <= lo <= hi <= 6 (8 sites per room, up to '
-          '2 blocked by door approaches)', 'choose a range within 0..6')
+    fail('furniture_per_room', tuple(fp), 'needs 0 <= lo <= hi <= 6 (8 sites per room, up to '
+         '2 blocked by door approaches)', 'choose a range within 0..6')
   if fp[1] * cfg.max_rooms > cfg.max_furniture and fp[0] * cfg.max_rooms > cfg.max_furniture:
-    _fail('max_furniture', cfg.max_furniture, f'is below furniture_per_room lo * max_rooms = '
-          f'{fp[0] * cfg.max_rooms} slots', 'raise max_furniture or lower furniture_per_room')
+    fail('max_furniture', cfg.max_furniture, f'is below furniture_per_room lo * max_rooms = '
+         f'{fp[0] * cfg.max_rooms} slots', 'raise max_furniture or lower furniture_per_room')
   num('max_objects', 1, 256, True)
   num('num_objects', 0, None, True)
   if cfg.num_objects > cfg.max_objects:
-    _fail('num_objects', cfg.num_objects, f'must be <= max_objects = {cfg.max_objects} (slots)',
-          'raise max_objects or lower num_objects')
+    fail('num_objects', cfg.num_objects, f'must be <= max_objects = {cfg.max_objects} (slots)',
+         'raise max_objects or lower num_objects')
   floor_spots = house_lib.FLOOR_SPOTS * cfg.min_rooms
   if cfg.num_objects > floor_spots:
-    _fail('num_objects', cfg.num_objects, f'must be <= {floor_spots} (16 floor spots per room '
-          f'times min_rooms = {cfg.min_rooms}) so that every object always finds a place',
-          'lower num_objects or raise min_rooms')
+    fail('num_objects', cfg.num_objects, f'must be <= {floor_spots} (16 floor spots per room '
+         f'times min_rooms = {cfg.min_rooms}) so that every object always finds a place',
+         'lower num_objects or raise min_rooms')
   num('dt', 1e-3, 1.0)
   num('substeps', 1, 64, True)
   if cfg.max_speed * cfg.dt / cfg.substeps >= cfg.avatar_radius:
-    _fail('substeps', cfg.substeps, f'must make max_speed * dt / substeps < avatar_radius '
-          f'({cfg.avatar_radius}) or the avatar could tunnel through walls',
-          'raise substeps or lower max_speed')
+    fail('substeps', cfg.substeps, f'must make max_speed * dt / substeps < avatar_radius '
+         f'({cfg.avatar_radius}) or the avatar could tunnel through walls',
+         'raise substeps or lower max_speed')
   num('max_speed', 0.0, 20.0)
   num('max_turn', 0.0, 50.0)
   num('max_pitch', 0.0, 1.55)
@@ -167,23 +213,47 @@ def validate(cfg) -> None:
   num('reach', 0.1, 20.0)
   hd = cfg.hold_dist
   if not (isinstance(hd, (tuple, list)) and len(hd) == 2 and 0.1 <= hd[0] <= hd[1]):
-    _fail('hold_dist', hd, 'must be a pair (near, far) with 0.1 <= near <= far',
-          'e.g. (0.6, 1.6)')
+    fail('hold_dist', hd, 'must be a pair (near, far) with 0.1 <= near <= far', 'e.g. (0.6, 1.6)')
   num('gravity', 0.0, 100.0)
   num('rot_speed', 0.0, 50.0)
   num('push_speed', 0.0, 50.0)
   num('fov_y', 0.1, 3.0)
   num('fog_dist', 0.1, None)
-  num('render_max_boxes', 1, None, True)
-  num('render_max_objects', 1, None, True)
-  for f in ('render_max_spheres', 'render_max_obj_boxes', 'render_max_cylinders'):
+  for f in ('render_max_boxes', 'render_max_objects', 'render_max_spheres',
+            'render_max_obj_boxes', 'render_max_cylinders'):
     num(f, 1, None, True)
   hv = cfg.human_view
   if not (isinstance(hv, (tuple, list)) and len(hv) == 2 and all(isinstance(x, int) and x >= 8
                                                                   for x in hv)):
-    _fail('human_view', hv, 'must be a pair of ints (H, W), each >= 8', 'e.g. (240, 320)')
+    fail('human_view', hv, 'must be a pair of ints (H, W), each >= 8', 'e.g. (240, 320)')
   if cfg.human_camera not in ('chase', 'top'):
-    _fail('human_camera', cfg.human_camera, "must be 'chase' or 'top'", "pick one of them")
+    fail('human_camera', cfg.human_camera, "must be 'chase' or 'top'", 'pick one of them')
+
+
+def _check_game(c: _Checks) -> None:
+  """Episodes and the language game (formerly checked in language.game.init_game)."""
+  from playhouse_mjx import probes  # local import: config stays light to import
+  from playhouse_mjx.language import prompts
+  cfg, num, fail = c.cfg, c.num, c.fail
   num('episode_steps', 1, None, True)
-  if 'clarify_prob' in cfg:
-    num('clarify_prob', 0.0, 1.0)
+  num('instr_timeout', 1, None, True)
+  num('instr_per_episode', 0, None, True)
+  num('instr_gap', 0, None, True)
+  num('clarify_prob', 0.0, 1.0)
+  if cfg.probe and cfg.probe not in probes.PROBES:
+    fail('probe', cfg.probe, f'must be \'\' or a probe name ({", ".join(probes.PROBE_NAMES)})',
+         "use '' for normal language games")
+  bad = [p for p in cfg.prompts if p not in prompts.PROMPTS]
+  if not isinstance(cfg.prompts, (tuple, list)) or bad:
+    fail('prompts', cfg.prompts, f'has unknown prompts {bad}; valid: {prompts.PROMPTS}',
+         'give a tuple of those names, or () for all')
+
+
+def _check_expert(c: _Checks) -> None:
+  """The scripted expert's `expert_*` knobs (formerly expert.policy.validate)."""
+  c.steps_range('expert_react_steps', 0)
+  c.steps_range('expert_noise_steps', 1)
+  c.prob('expert_idle_prob')
+  c.prob('expert_noise_prob')
+  for f in ('expert_look_steps', 'expert_scan_steps', 'expert_settle_steps'):
+    c.num(f, 1, None, True)

@@ -1,6 +1,6 @@
 """The Playhouse environment API (MuJoCo-Playground style): pure reset/step on a State pytree.
 
-    env = Playhouse(cfg)                 # validates cfg (ValueError naming the field otherwise)
+    env = Playhouse(cfg)                 # validates a locked copy of cfg (ValueError naming the field)
     state = env.reset(key)               # same key -> same house and episode, bit for bit
     state = env.step(state, action)      # one 1/15 s step; renders obs['rgb'] if render_every_step
     state = env.macro_step(state, acts)  # 8 steps (leading axis specs.MACRO), renders once
@@ -28,8 +28,9 @@ class Playhouse:
   """The multi-room Playhouse. `game` overrides the language-game module (tests use stand-ins)."""
 
   def __init__(self, cfg=None, game=None):
-    cfg = config_lib.default_config() if cfg is None else cfg
+    cfg = config_lib.default_config() if cfg is None else cfg.copy_and_resolve_references()
     config_lib.validate(cfg)
+    cfg.lock()  # its own copy, locked: a misspelt field raises instead of reading a default
     self.cfg = cfg
     # Imported here, outside any trace, so module-level constants are never created under jit.
     self.game = importlib.import_module('playhouse_mjx.language.game') if game is None else game

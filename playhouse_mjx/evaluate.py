@@ -33,8 +33,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from playhouse_mjx import catalogue
 from playhouse_mjx import probes as probes_lib
 from playhouse_mjx import specs
+from playhouse_mjx.language import game as game_lib
+from playhouse_mjx.language import names
 
 CHUNK = 8  # macro steps per jitted call (progress granularity)
 
@@ -187,6 +190,39 @@ def make_rollout(env, policy, n_chunk: int):
   return jax.jit(run)
 
 
+def ensure_drum(key, state):
+  """Turn one object into a drum when the house has none (drum probes need one).
+
+  Picks the active object with the largest footprint (it stood on a spot at least that big),
+  swaps its category to the drum's and re-seats it on the same support height.
+  """
+  del key
+  ob = state.objects
+  has = (ob.mask & (ob.category == names.DRUM)).any()
+  foot = jnp.asarray(catalogue.OBJ_FOOT)[ob.category]
+  o = jnp.argmax(jnp.where(ob.mask, foot, -1.0))
+  dh = jnp.asarray(catalogue.OBJ_HALF, jnp.float32)[names.DRUM]
+  bottom = ob.pos[o, 2] - ob.half[o, 2]
+  new = ob.replace(category=ob.category.at[o].set(names.DRUM), half=ob.half.at[o].set(dh),
+                   pos=ob.pos.at[o, 2].set(bottom + dh[2]))
+  objects = jax.tree.map(lambda a, b: jnp.where(has | ~ob.mask.any(), a, b), ob, new)
+  return state.replace(objects=objects)
+
+
+def reset_probe(env, key, probe_id):
+  """env.reset(key), then the probe's house fix-ups and forced instruction (probe_id may be traced)."""
+  k_env, k_drum, k_game = jax.random.split(key, 3)
+  state = env.reset(k_env)
+  if env.cfg.enable_drum:
+    drum_ids = jnp.asarray([probes_lib.PROBE_NAMES.index(d) for d in probes_lib.DRUM_PROBES])
+    fixed = ensure_drum(k_drum, state)
+    state = jax.tree.map(lambda a, b: jnp.where(jnp.isin(probe_id, drum_ids), a, b), fixed, state)
+    if env.cfg.render_every_step:
+      state = state.replace(obs={**state.obs, 'rgb': env.render(state)})
+  game = game_lib.init_game(k_game, state, env.cfg, probe_id=probe_id)
+  return state.replace(game=game, obs={**state.obs, 'text': game.setter_text})
+
+
 def _groups(probes):
   """Probes sharing one compiled env: same drum/clear switches (house generation differs)."""
   out = {}
@@ -202,7 +238,7 @@ def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=No
   """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'seconds'}}.
 
   Probes that need the same house switches share one env and one compiled rollout (the probe id
-  is a traced argument of the reset; see probes.reset_probe). `env_config` is the base config
+  is a traced argument of the reset; see reset_probe). `env_config` is the base config
   (default: default_config()); `env_factory(cfg)` builds the env (default: Playhouse).
   """
   probes = _check(probes, episodes, batch_size)
@@ -224,7 +260,7 @@ def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=No
         cfg.render_every_step = False
     env = env_factory(cfg)
     rollout = make_rollout(env, policy, CHUNK)
-    reset = jax.jit(jax.vmap(lambda k, pid: probes_lib.reset_probe(env, k, pid), in_axes=(0, None)))
+    reset = jax.jit(jax.vmap(lambda k, pid: reset_probe(env, k, pid), in_axes=(0, None)))
     init = jax.jit(lambda k, s: call_init(policy, k, batch_size, s, env))
     for name in group:
       pid = jnp.int32(probes_lib.PROBE_NAMES.index(name))

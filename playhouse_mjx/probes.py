@@ -85,46 +85,6 @@ def probe_config(name: str, base=None):
   return cfg
 
 
-def ensure_drum(key, state):
-  """Turn one object into a drum when the house has none (drum probes need one).
-
-  Picks the active object with the largest footprint (it stood on a spot at least that big),
-  swaps its category to the drum's and re-seats it on the same support height.
-  """
-  import jax  # pylint: disable=g-import-not-at-top
-  import jax.numpy as jnp  # pylint: disable=g-import-not-at-top
-  from playhouse_mjx import catalogue  # pylint: disable=g-import-not-at-top
-  from playhouse_mjx.language import names  # pylint: disable=g-import-not-at-top
-  del key
-  ob = state.objects
-  has = (ob.mask & (ob.category == names.DRUM)).any()
-  foot = jnp.asarray(catalogue.OBJ_FOOT)[ob.category]
-  o = jnp.argmax(jnp.where(ob.mask, foot, -1.0))
-  dh = jnp.asarray(catalogue.OBJ_HALF, jnp.float32)[names.DRUM]
-  bottom = ob.pos[o, 2] - ob.half[o, 2]
-  new = ob.replace(category=ob.category.at[o].set(names.DRUM), half=ob.half.at[o].set(dh),
-                   pos=ob.pos.at[o, 2].set(bottom + dh[2]))
-  objects = jax.tree.map(lambda a, b: jnp.where(has | ~ob.mask.any(), a, b), ob, new)
-  return state.replace(objects=objects)
-
-
-def reset_probe(env, key, probe_id):
-  """env.reset(key), then the probe's house fix-ups and forced instruction (probe_id may be traced)."""
-  import jax  # pylint: disable=g-import-not-at-top
-  import jax.numpy as jnp  # pylint: disable=g-import-not-at-top
-  from playhouse_mjx.language import game as game_lib  # pylint: disable=g-import-not-at-top
-  k_env, k_drum, k_game = jax.random.split(key, 3)
-  state = env.reset(k_env)
-  if env.cfg.get('enable_drum', False):
-    drum_ids = jnp.asarray([PROBE_NAMES.index(d) for d in DRUM_PROBES])
-    fixed = ensure_drum(k_drum, state)
-    state = jax.tree.map(lambda a, b: jnp.where(jnp.isin(probe_id, drum_ids), a, b), fixed, state)
-    if env.cfg.render_every_step:
-      state = state.replace(obs={**state.obs, 'rgb': env.render(state)})
-  game = game_lib.init_game(k_game, state, env.cfg, probe_id=probe_id)
-  return state.replace(game=game, obs={**state.obs, 'text': game.setter_text})
-
-
 def group_config(names_, base=None):
   """One env config that serves every probe in `names_` (drum/clear switches, longest limit)."""
   from playhouse_mjx import config as config_lib  # pylint: disable=g-import-not-at-top
@@ -138,6 +98,6 @@ def group_config(names_, base=None):
     cfg.episode_steps = steps
     cfg.instr_timeout = steps
     cfg.clarify_prob = 0.0  # probes never ask for a clarification (the setter forces it too)
-    cfg.enable_drum = bool(cfg.get('enable_drum', False)) or any(PROBES[n].get('drum') for n in names_)
-    cfg.enable_clear = bool(cfg.get('enable_clear', False)) or any(PROBES[n].get('clear') for n in names_)
+    cfg.enable_drum = bool(cfg.enable_drum) or any(PROBES[n].get('drum') for n in names_)
+    cfg.enable_clear = bool(cfg.enable_clear) or any(PROBES[n].get('clear') for n in names_)
   return cfg

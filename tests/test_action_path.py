@@ -22,7 +22,7 @@ from playhouse_mjx import specs
 
 def test_demonstrations_replay_through_the_evaluation_path():
   cfg = mia_configs.get_config('overfit')
-  cfg.data.episode_steps = 96  # 12 macro steps, enough for the first instruction to be solved
+  cfg.env.episode_steps = 96  # 12 macro steps, enough for the first instruction to be solved
   ecfg = env_config(cfg)
   ecfg.render_every_step = False
   env = env_lib.Playhouse(ecfg)

@@ -14,7 +14,7 @@ pytestmark = pytest.mark.slow  # three CPU compiles (stream, train step, rollout
 
 def test_memorise_then_replay(tmp_path):
   cfg = mia_configs.get_config('overfit')
-  cfg.data.episode_steps = 96  # 12 macro steps per episode
+  cfg.env.episode_steps = 96  # 12 macro steps per episode
   cfg.train.steps = 1500  # an upper bound: training stops once every head reaches target_acc
   cfg.overfit.update(progress=False, check_every=50)
   res = overfit.run(cfg, str(tmp_path))

@@ -23,7 +23,7 @@ class StillEnv:
     self._st = fake_state.fake_state(3, n_rooms=2, n_furn=6, n_obj=10)
 
   def reset(self, key):
-    # probes.reset_probe gives the instruction (the real env also calls init_game here).
+    # ev.reset_probe gives the instruction (the real env also calls init_game here).
     return self._st.replace(key=key)
 
   def _step(self, state, action):
@@ -127,7 +127,7 @@ def test_agent_policy_speaks_on_first_step_and_carries_state():
   pol = ev.agent_policy(act_fn, jnp.int32(1), lambda batch_size: jnp.zeros((batch_size,), jnp.int32))
   cfg = probes.group_config(['exist'], config.tiny_config())
   env = StillEnv(cfg)
-  reset = jax.jit(jax.vmap(lambda k: probes.reset_probe(env, k, probes.PROBE_NAMES.index('exist'))))
+  reset = jax.jit(jax.vmap(lambda k: ev.reset_probe(env, k, probes.PROBE_NAMES.index('exist'))))
   st = reset(jax.random.split(jax.random.key(2), 8))
   carry = pol.init(jax.random.key(0), 8)
   st, carry = jax.jit(lambda s, c, k: pol.advance(env, s, c, k))(st, carry, jax.random.key(1))
@@ -144,11 +144,11 @@ def test_ensure_drum_swaps_one_object_and_keeps_its_support():
   from playhouse_mjx.language import names
   st = fake_state.fake_state(4, n_obj=6)
   assert not (np.asarray(st.objects.category) == names.DRUM).any()
-  out = probes.ensure_drum(None, st)
+  out = ev.ensure_drum(None, st)
   cat = np.asarray(out.objects.category)
   assert (cat == names.DRUM).sum() == 1
   o = int(np.argmax(cat == names.DRUM))
   bottom = lambda s: float(s.objects.pos[o, 2] - s.objects.half[o, 2])
   assert abs(bottom(out) - bottom(st)) < 1e-6
-  again = probes.ensure_drum(None, out)
+  again = ev.ensure_drum(None, out)
   assert (np.asarray(again.objects.category) == cat).all()

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import ml_collections
 
+from playhouse_mjx import config as env_config
+
 ABLATIONS = ('no_vision', 'no_language', 'no_cr', 'flat')
 VARIANTS = ('baseline', *ABLATIONS, 'low_res', 'size_5m', 'size_16m', 'size_56m', 'size_121m',
             'tiny', 'cpu', 'gpu', 'overfit', *(f'gpu_{a}' for a in ABLATIONS))
@@ -45,10 +47,11 @@ def _base():
       carry_state=False, burn_in=0, ckpt_every=2_000, keep=3, log_every=100, val_every=2_000,
       val_batches=8, seed=0, async_ckpt=True,
       text_rows=1.0))  # share of macro steps the language policy trains on (speaking first)
+  # The Playhouse config of the run's data and probes (its house, episode length, drum / clear
+  # switches, expert knobs): `--config.env.num_objects=8` etc.; validated before any work.
+  c.env = env_config.default_config()
   c.data = ml_collections.ConfigDict(dict(
-      source='disk', env='default', episodes=10_000, val_episodes=200, fraction=1.0,
-      include_drum=False, include_clear=False, seed=0,
-      episode_steps=0,  # > 0 overrides the house's episode length (env steps)
+      source='disk', episodes=10_000, val_episodes=200, fraction=1.0, seed=0,
       dir='',  # where generate writes / train reads the data sets; '' = WORKDIR/data
       gen_batch=8))  # episodes generated in parallel (one vmapped batch) by generate
   c.eval = ml_collections.ConfigDict(dict(
@@ -105,7 +108,8 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.train.update(steps=200, batch_size=4, unroll=4, lr=1e-3, warmup=20, bf16=False,
                    ckpt_every=100, keep=2, log_every=20, val_every=100, val_batches=2,
                    text_rows=0.25)
-    c.data.update(env='tiny', episodes=16, val_episodes=4)
+    c.env = env_config.tiny_config()
+    c.data.update(episodes=16, val_episodes=4)
     c.eval.update(episodes=4, batch_size=4)
   elif arg == 'cpu':
     _cpu(c)
@@ -129,7 +133,8 @@ def _cpu(c):
   c.train.update(steps=100_000, batch_size=8, unroll=8, lr=1e-3, warmup=100, bf16=False,
                  ckpt_every=200, keep=10, log_every=25, val_every=200, val_batches=4,
                  text_rows=0.25)
-  c.data.update(env='tiny', episodes=500, val_episodes=50, gen_batch=100, dir='runs/data_cpu')
+  c.env = env_config.tiny_config()
+  c.data.update(episodes=500, val_episodes=50, gen_batch=100, dir='runs/data_cpu')
   c.eval.update(episodes=100, batch_size=100, curve_episodes=50)
 
 
@@ -138,7 +143,7 @@ def _overfit(c):
   closed loop (the action path's end-to-end check; tests/test_overfit.py runs a smaller one)."""
   _cpu(c)
   c.train.update(steps=3_000, lr=1e-3, warmup=20, decay='constant', weight_decay=0.0)
-  c.data.update(env='tiny')
+  c.env = env_config.tiny_config()
   c.eval.update(decoding='greedy')  # greedy is always replayed; 'sample' adds a sampled replay
   c.overfit = ml_collections.ConfigDict(dict(
       episodes=2, target_acc=0.99, check_every=50, compare_macro=8, progress=True))
@@ -149,5 +154,6 @@ def _gpu(c):
   <=10-minute calls (`scripts/gpu_issue7.sh`); `steps` is an upper bound, calls stop on time."""
   c.train.update(steps=3_000, batch_size=32, unroll=16, warmup=200, ckpt_every=500, keep=4,
                  log_every=50, val_every=500, val_batches=4)
-  c.data.update(source='stream', env='tiny', episodes=2_000, val_episodes=50)
+  c.env = env_config.tiny_config()
+  c.data.update(source='stream', episodes=2_000, val_episodes=50)
   c.eval.update(episodes=100, batch_size=100)  # one vmapped batch per probe on the GPU

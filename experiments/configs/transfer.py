@@ -27,8 +27,8 @@ def get_config(arg: str | None = None):
   c.variant = arg
   c.data.transfer = kind
   c.data.transfer_hours = float(hours)
-  c.data.include_drum = kind == 'drum'
-  c.data.include_clear = kind == 'clear'
+  c.env.enable_drum = kind == 'drum'
+  c.env.enable_clear = kind == 'clear'
   c.train.init_from = ''  # workdir of the pre-trained baseline ('' = train from scratch)
   c.train.steps = 20_000
   c.eval.probes = ('drum_color', 'drum_lift') if kind == 'drum' else ('clear',)

@@ -9,11 +9,13 @@ Rerunning the same command after a crash or Ctrl-C continues from the last finis
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
 
 ENVS = ('tiny', 'default', 'fake')
+JAX_CACHE = os.path.expanduser('~/.cache/playhouse_mjx/jax')
 
 
 def make_config(env: str, drum: bool = False, clear: bool = False, episode_steps: int | None = None):
@@ -53,40 +55,59 @@ def parse_args(argv=None):
   p.add_argument('--batch', type=int, default=8, help='episodes rolled out in parallel')
   p.add_argument('--chunk', type=int, default=150, help='env steps per jitted scan chunk')
   p.add_argument('--episode-steps', type=int, default=None, help='override cfg.episode_steps')
-  p.add_argument('--jax-cache', default=os.path.expanduser('~/.cache/playhouse_mjx/jax'),
+  p.add_argument('--jax-cache', default=JAX_CACHE,
                  help="persistent XLA compilation cache (a resumed run skips the compile); '' = off")
   return p.parse_args(argv)
 
 
 def main(argv=None) -> int:
   a = parse_args(argv)
-  if a.jax_cache:
-    import jax
-    jax.config.update('jax_compilation_cache_dir', a.jax_cache)
-    jax.config.update('jax_persistent_cache_min_compile_time_secs', 10.0)
-  from tqdm import tqdm
-  from playhouse_mjx.datasets import rollout, stats, writer
   try:
     cfg = make_config(a.env, a.drum, a.clear, a.episode_steps)
   except ValueError as e:
     print(f'error: {e}', file=sys.stderr)
     return 2
-  run_args = {'seed': a.seed, 'env': a.env, 'drum': a.drum, 'clear': a.clear,
-              'episode_steps': int(cfg.episode_steps), 'batch': a.batch}
+  return generate(cfg, a.out, episodes=a.episodes, seed=a.seed, env_name=a.env, batch=a.batch,
+                  shard_size=a.shard_size, chunk=a.chunk, jax_cache=a.jax_cache)
+
+
+def generate(cfg, out: str, *, episodes: int, seed: int, env_name: str, batch: int = 8,
+             shard_size: int = 16, chunk: int = 150, jax_cache: str = JAX_CACHE) -> int:
+  """Write (or continue) the data set of `episodes` expert episodes of env config `cfg` to `out`;
+  0 on success, 2 (message on stderr) on a bad argument, 130 on Ctrl-C.
+
+  `env_name` is the label recorded with the data ('tiny', 'default', 'custom' or 'fake' for the
+  fake env); a 'custom' house records its whole config, so a resume with another one is refused.
+  """
+  if jax_cache:
+    import jax
+    jax.config.update('jax_compilation_cache_dir', jax_cache)
+    jax.config.update('jax_persistent_cache_min_compile_time_secs', 10.0)
+  from tqdm import tqdm
+  from playhouse_mjx.datasets import rollout, stats, writer
+  if cfg.episode_steps < 8:
+    print(f'error: episode_steps must be >= 8 for a data set, got {cfg.episode_steps}',
+          file=sys.stderr)
+    return 2
+  run_args = {'seed': seed, 'env': env_name, 'drum': bool(cfg.enable_drum),
+              'clear': bool(cfg.enable_clear), 'episode_steps': int(cfg.episode_steps),
+              'batch': batch}
+  if env_name == 'custom':
+    run_args['env_config'] = json.loads(cfg.to_json())
   try:
-    prog = writer.check_out_dir(a.out, dict(run_args, episodes=a.episodes, shard_size=a.shard_size))
+    prog = writer.check_out_dir(out, dict(run_args, episodes=episodes, shard_size=shard_size))
   except writer.DatasetError as e:
     print(f'error: {e}', file=sys.stderr)
     return 2
   done = sum(s['episodes'] for s in prog['shards'].values()) if prog else 0
-  env, expert = make_env_expert(a.env, cfg)
-  ro = rollout.Rollout(env, expert, batch_size=a.batch, chunk=min(a.chunk, cfg.episode_steps))
-  gen = lambda ids: rollout.rollout_episodes(ro, a.seed, ids, env_name=a.env)
-  bar = tqdm(total=a.episodes, initial=done, unit='ep', desc='episodes')
+  env, expert = make_env_expert(env_name, cfg)
+  ro = rollout.Rollout(env, expert, batch_size=batch, chunk=min(chunk, cfg.episode_steps))
+  gen = lambda ids: rollout.rollout_episodes(ro, seed, ids, env_name=env_name)
+  bar = tqdm(total=episodes, initial=done, unit='ep', desc='episodes')
   t0 = time.time()
   try:
-    table = writer.write_dataset(a.out, gen, num_episodes=a.episodes, shard_size=a.shard_size,
-                                 batch_size=a.batch, args=run_args, on_episodes=bar.update)
+    table = writer.write_dataset(out, gen, num_episodes=episodes, shard_size=shard_size,
+                                 batch_size=batch, args=run_args, on_episodes=bar.update)
   except writer.DatasetError as e:
     bar.close()
     print(f'error: {e}', file=sys.stderr)
@@ -99,8 +120,8 @@ def main(argv=None) -> int:
   bar.close()
   wall = time.time() - t0
   print(stats.to_markdown(table))
-  new_h = table['hours'] * (a.episodes - done) / max(a.episodes, 1)
-  print(f'wrote {a.out}: {table["episodes"]} episodes, {table["hours"]:.3f} h of play, '
+  new_h = table['hours'] * (episodes - done) / max(episodes, 1)
+  print(f'wrote {out}: {table["episodes"]} episodes, {table["hours"]:.3f} h of play, '
         f'{table["mb_per_hour"]:.1f} MB/h; this run {wall:.1f} s wall '
         f'({new_h / max(wall, 1e-9) * 3600:.2f} play-hours per wall-hour)')
   return 0

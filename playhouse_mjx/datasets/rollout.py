@@ -176,5 +176,5 @@ def rollout_episodes(rollout: Rollout, seed: int, episode_ids: Sequence[int], *,
     for j, eid in enumerate(part):
       out.append(to_episode(raws[j], seed=seed, episode_id=eid, env_name=env_name,
                             has_drum=bool(drum[j]), decode=decode,
-                            instr_timeout=rollout.env.cfg.get('instr_timeout', None)))
+                            instr_timeout=rollout.env.cfg.instr_timeout))
   return out

@@ -50,7 +50,7 @@ class Stream:
     self.episode_steps = int(env.cfg.episode_steps)
     if self.episode_steps < 2 * M:
       raise ValueError(f'cfg.episode_steps ({self.episode_steps}) must be >= {2 * M} for the stream')
-    self.render_here = not bool(env.cfg.get('render_every_step', True))
+    self.render_here = not bool(env.cfg.render_every_step)
     self.next = jax.jit(self._next)
     self.init = self._init  # cheap: shapes only
 

@@ -36,8 +36,9 @@ class Expert:
   """The expert with its config bound: `init(state)`, `act(estate, state, key)`."""
 
   def __init__(self, cfg=None):
+    from playhouse_mjx import config as config_lib  # pylint: disable=g-import-not-at-top
     self.cfg = _cfg(cfg)
-    policy.validate(self.cfg)
+    config_lib.validate(self.cfg)
 
   def init(self, state) -> ExpertState:
     return policy.init(state, self.cfg)

@@ -40,7 +40,7 @@ def prompt_variants(prompt: str) -> np.ndarray:
 
 def default_prompts(cfg) -> list[str]:
   """Every prompt type the config enables (clear only with enable_clear)."""
-  return [p for p in P.PROMPTS if p != 'clear' or cfg.get('enable_clear', False)]
+  return [p for p in P.PROMPTS if p != 'clear' or cfg.enable_clear]
 
 
 def force_instruction(state, key, cfg, mask):

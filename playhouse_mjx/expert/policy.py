@@ -50,10 +50,6 @@ class ExpertState:
   t_act: jax.Array  # i32[]  steps spent acting on this instruction
 
 
-def _cfg_get(cfg, name, default):
-  return cfg[name] if name in cfg else default
-
-
 def init(state: State, cfg) -> ExpertState:
   """Expert memory for a fresh episode: precomputes the room/door graph of the house."""
   del cfg
@@ -90,15 +86,15 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   hold_lo, hold_hi = (float(v) for v in cfg.hold_dist)
   dt, max_speed, max_turn = float(cfg.dt), float(cfg.max_speed), float(cfg.max_turn)
   max_pitch = float(cfg.max_pitch)
-  push_speed = float(_cfg_get(cfg, 'push_speed', 1.0))
-  rot_speed = float(_cfg_get(cfg, 'rot_speed', 2.0))
-  react_lo, react_hi = (int(v) for v in _cfg_get(cfg, 'expert_react_steps', (3, 10)))
-  idle_prob = float(_cfg_get(cfg, 'expert_idle_prob', 0.0))
-  noise_prob = float(_cfg_get(cfg, 'expert_noise_prob', 0.0))
-  noise_lo, noise_hi = (int(v) for v in _cfg_get(cfg, 'expert_noise_steps', (3, 8)))
-  look_steps = int(_cfg_get(cfg, 'expert_look_steps', 10))
-  scan_steps = int(_cfg_get(cfg, 'expert_scan_steps', 40))
-  settle_steps = int(_cfg_get(cfg, 'expert_settle_steps', 45))
+  push_speed = float(cfg.push_speed)
+  rot_speed = float(cfg.rot_speed)
+  react_lo, react_hi = (int(v) for v in cfg.expert_react_steps)
+  idle_prob = float(cfg.expert_idle_prob)
+  noise_prob = float(cfg.expert_noise_prob)
+  noise_lo, noise_hi = (int(v) for v in cfg.expert_noise_steps)
+  look_steps = int(cfg.expert_look_steps)
+  scan_steps = int(cfg.expert_scan_steps)
+  settle_steps = int(cfg.expert_settle_steps)
 
   k_wait, k_idle, k_noise, k_nlen, k_nval, k_text = jax.random.split(key, 6)
   k_clar = jax.random.fold_in(k_text, 1)
@@ -482,28 +478,3 @@ def top_of(house, f):
   fs = jnp.maximum(f, 0)
   return jnp.where(f >= 0, house.furn_center[fs, 2] + house.furn_half[fs, 2], 0.0)
 
-
-def validate(cfg) -> None:
-  """Raise ValueError naming the field when an `expert_*` knob is out of range."""
-  def rng(name, lo_min):
-    v = _cfg_get(cfg, name, None)
-    if v is None:
-      return
-    if len(v) != 2 or int(v[0]) < lo_min or int(v[1]) < int(v[0]):
-      raise ValueError(f'config.{name} = {tuple(v)}: need an inclusive range (lo, hi) with '
-                       f'{lo_min} <= lo <= hi, e.g. (3, 10)')
-
-  def prob(name):
-    v = float(_cfg_get(cfg, name, 0.0))
-    if not 0.0 <= v < 1.0:
-      raise ValueError(f'config.{name} = {v}: must be a probability in [0, 1) '
-                       f'(1 would never act); use 0 to disable')
-
-  rng('expert_react_steps', 0)
-  rng('expert_noise_steps', 1)
-  prob('expert_idle_prob')
-  prob('expert_noise_prob')
-  for name in ('expert_look_steps', 'expert_scan_steps', 'expert_settle_steps'):
-    v = int(_cfg_get(cfg, name, 1))
-    if v < 1:
-      raise ValueError(f'config.{name} = {v}: must be >= 1 step')

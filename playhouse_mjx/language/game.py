@@ -53,7 +53,7 @@ def empty_game() -> types.Game:
 
 
 def _probe(cfg) -> str:
-  p = cfg.get('probe', '') or ''
+  p = cfg.probe
   if p:
     probes.check_probe(p)
   return p
@@ -89,10 +89,6 @@ def init_game(key: jax.Array, state: types.State, cfg, probe_id=None) -> types.G
   instruction and time limit whatever `cfg.probe` says; evaluate uses it so one compiled env
   serves several probes.
   """
-  if cfg.instr_per_episode < 0:
-    raise ValueError(f'cfg.instr_per_episode must be >= 0, got {cfg.instr_per_episode}')
-  if cfg.instr_timeout < 1:
-    raise ValueError(f'cfg.instr_timeout must be >= 1 step, got {cfg.instr_timeout}')
   game = empty_game()
   if probe_id is None:
     timeout = jnp.asarray(cfg.instr_timeout, jnp.int32)
@@ -120,7 +116,7 @@ def step_game(game: types.Game, state: types.State, action: dict, key: jax.Array
   won = active & (dwell >= need)
   lost = active & ~won & (failed | (t_instr >= game.extra['timeout']))
   ended = won | lost
-  gap = jnp.where(ended, cfg.get('instr_gap', 8), jnp.maximum(game.extra['gap'] - 1, 0))
+  gap = jnp.where(ended, cfg.instr_gap, jnp.maximum(game.extra['gap'] - 1, 0))
   game = game.replace(
       solver_text=solver_text, dwell=jnp.where(ended, 0, dwell), t_instr=t_instr,
       prompt=jnp.where(ended, -1, game.prompt), n_success=game.n_success + won.astype(jnp.int32),

@@ -269,7 +269,7 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   u_np = jax.random.uniform(k_np, (4, max(n_obj, n_furn), 6), minval=1e-6, maxval=1 - 1e-6)
   oi, fi = jnp.arange(n_obj), jnp.arange(n_furn)
   cat_ok = jnp.ones((NO_CAT,), bool)
-  if names.DRUM >= 0 and not cfg.get('enable_drum', False):
+  if names.DRUM >= 0 and not cfg.enable_drum:
     cat_ok = cat_ok.at[names.DRUM].set(False)
   obj_ok = sc['active'] & jnp.where(drum_only, ob.category == names.DRUM, cat_ok[ob.category])
 
@@ -352,7 +352,7 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   # clear
   clear_ok = fref & (sc['n_on'] >= 1) & (sc['n_on'] <= 3)
   f_clear = choice(D(), clear_ok)
-  put('clear', clear_ok.any() & cfg.get('enable_clear', False), [-1, -1, f_clear, -1], f=fpick(f_clear))
+  put('clear', clear_ok.any() & cfg.enable_clear, [-1, -1, f_clear, -1], f=fpick(f_clear))
   # color (no colour in the expression)
   col_ok = np_nocol[1] & obj_ok
   o_col = choice(D(), col_ok)
@@ -422,12 +422,9 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   feas = jnp.stack([res[v]['feasible'] for v in prompts.VARIANT_NAMES])
   if variant_mask is not None:
     feas = feas & variant_mask
-  if not cfg.get('enable_clear', False):
+  if not cfg.enable_clear:
     feas = feas & (jnp.asarray(_PROMPT_OF_VARIANT) != prompts.PROMPT_ID['clear'])
-  if cfg.get('prompts', None):
-    bad = [p for p in cfg.prompts if p not in prompts.PROMPTS]
-    if bad:
-      raise ValueError(f'cfg.prompts has unknown prompts {bad}; valid: {prompts.PROMPTS}')
+  if cfg.prompts:  # names checked by config.validate
     feas = feas & jnp.asarray(np.isin(_PROMPT_OF_VARIANT, [prompts.PROMPT_ID[p] for p in cfg.prompts]))
   n_feas_prompt = jnp.zeros((len(prompts.PROMPTS),), jnp.int32).at[_PROMPT_OF_VARIANT].add(feas)
   w = feas / jnp.maximum(n_feas_prompt[_PROMPT_OF_VARIANT], 1)
@@ -454,7 +451,7 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
     fill['pre'] = jax.tree.map(lambda a, b: jnp.where(is_q, a, b), qp, ip)
     fill['suf'] = lx.row(lx.INSTR_SUF, pick_int(u_s, lx.INSTR_SUF[0].shape[0]))
   # ---- ambiguity on purpose: the bare category now, the unique expression when asked ----------
-  clarify_prob = 0.0 if probe_mode else float(cfg.get('clarify_prob', 0.0))
+  clarify_prob = 0.0 if probe_mode else float(cfg.clarify_prob)
   u_c, u_cp = D()[0], D()[0]
   cat_t = ob.category[jnp.maximum(args[0], 0)]
   n_same = (sc['active'] & (ob.category == cat_t)).sum()

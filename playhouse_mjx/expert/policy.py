@@ -78,75 +78,117 @@ def _clarify_tokens(category, key):
   return jnp.asarray(language.clarify_tokens(category, key), jnp.int32).reshape(specs.SOLVER_TEXT_LEN)
 
 
+class _W:
+  """The working values of one expert step: each pass returns a copy with its results added."""
+
+  def __init__(self, base=None, **new):
+    if base is not None:
+      self.__dict__.update(base.__dict__)
+    self.__dict__.update(new)
+
+
 def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, ExpertState]:
-  """One expert action for one env step (pure; vmap over a batch of (es, state, key))."""
-  radius = float(cfg.avatar_radius)
-  eye_h = float(cfg.eye_height)
-  reach = float(cfg.reach)
-  hold_lo, hold_hi = (float(v) for v in cfg.hold_dist)
-  dt, max_speed, max_turn = float(cfg.dt), float(cfg.max_speed), float(cfg.max_turn)
-  max_pitch = float(cfg.max_pitch)
-  push_speed = float(cfg.push_speed)
-  rot_speed = float(cfg.rot_speed)
-  react_lo, react_hi = (int(v) for v in cfg.expert_react_steps)
-  idle_prob = float(cfg.expert_idle_prob)
-  noise_prob = float(cfg.expert_noise_prob)
-  noise_lo, noise_hi = (int(v) for v in cfg.expert_noise_steps)
-  look_steps = int(cfg.expert_look_steps)
-  scan_steps = int(cfg.expert_scan_steps)
-  settle_steps = int(cfg.expert_settle_steps)
+  """One expert action for one env step (pure; vmap over a batch of (es, state, key)).
 
+  A list of passes over the step's working values, in the order the decisions depend on each
+  other: the new instruction and what to do now, where to stand and aim for fetching, carrying
+  and looking, the route, the view, the hands, speech, idling and noise; then the action.
+  """
+  w = _start(es, state, key, cfg)
+  w = _new_instruction(w)
+  w = _what_now(w)
+  w = _fetch_target(w)
+  w = _carry_target(w)
+  w = _goal(w)
+  w = _navigate(w)
+  w = _look(w)
+  w = _hands(w)
+  w = _speak(w)
+  w = _idle_and_noise(w)
+  return _emit(w)
+
+
+def _start(es: ExpertState, state: State, key: jax.Array, cfg) -> _W:
+  """The config's numbers (static), the step's keys and the parts of the state every pass reads."""
   k_wait, k_idle, k_noise, k_nlen, k_nval, k_text = jax.random.split(key, 6)
-  k_clar = jax.random.fold_in(k_text, 1)
-  house, objs, sv, g = state.house, state.objects, state.solver, state.game
+  return _W(
+      es=es, state=state, cfg=cfg,
+      radius=float(cfg.avatar_radius), eye_h=float(cfg.eye_height), reach=float(cfg.reach),
+      hold_lo=float(cfg.hold_dist[0]), hold_hi=float(cfg.hold_dist[1]), dt=float(cfg.dt),
+      max_speed=float(cfg.max_speed), max_turn=float(cfg.max_turn),
+      max_pitch=float(cfg.max_pitch), push_speed=float(cfg.push_speed),
+      rot_speed=float(cfg.rot_speed),
+      react_lo=int(cfg.expert_react_steps[0]), react_hi=int(cfg.expert_react_steps[1]),
+      idle_prob=float(cfg.expert_idle_prob), noise_prob=float(cfg.expert_noise_prob),
+      noise_lo=int(cfg.expert_noise_steps[0]), noise_hi=int(cfg.expert_noise_steps[1]),
+      look_steps=int(cfg.expert_look_steps), scan_steps=int(cfg.expert_scan_steps),
+      settle_steps=int(cfg.expert_settle_steps),
+      k_wait=k_wait, k_idle=k_idle, k_noise=k_noise, k_nlen=k_nlen, k_nval=k_nval, k_text=k_text,
+      k_clar=jax.random.fold_in(k_text, 1),
+      house=state.house, objs=state.objects, sv=state.solver, g=state.game)
 
-  # ---- new instruction: reset the per-instruction memory ----------------------------------
+
+def _new_instruction(w: _W) -> _W:
+  """A new instruction resets the per-instruction memory and draws the reaction delay."""
+  es, g = w.es, w.g
   new = (g.prompt >= 0) & (g.n_instr != es.instr)
   zero = jnp.zeros((), jnp.int32)
   es = es.replace(
       instr=jnp.where(new, g.n_instr, es.instr),
-      wait=jnp.where(new, jax.random.randint(k_wait, (), react_lo, react_hi + 1), es.wait),
+      wait=jnp.where(new, jax.random.randint(w.k_wait, (), w.react_lo, w.react_hi + 1), es.wait),
       released=jnp.where(new, False, es.released), settle=jnp.where(new, zero, es.settle),
       looked=jnp.where(new, zero, es.looked), spoken=jnp.where(new, False, es.spoken),
-      retries=jnp.where(new, zero, es.retries), stuck=jnp.where(new, zero, es.stuck), t_act=jnp.where(new, zero, es.t_act))
+      retries=jnp.where(new, zero, es.retries), stuck=jnp.where(new, zero, es.stuck),
+      t_act=jnp.where(new, zero, es.t_act))
+  return _W(w, es=es)
 
-  task = K.decode(state)
-  pos = sv.pos
-  eye = jnp.concatenate([pos, jnp.array([eye_h])])
-  held = sv.held
+
+def _what_now(w: _W) -> _W:
+  """The decoded task and the phase: fetching the object, carrying it, or finished; a release
+  that settled without success is retried."""
+  es, objs, g = w.es, w.objs, w.g
+  task = K.decode(w.state)
+  pos = w.sv.pos
+  eye = jnp.concatenate([pos, jnp.array([w.eye_h])])
+  held = w.sv.held
   n_obj = objs.pos.shape[0]
   mode = task.mode
-
-  # ---- what to do now ---------------------------------------------------------------------
   obj = jnp.clip(task.obj, 0, n_obj - 1)
   wants_obj = task.obj >= 0
   holding_it = wants_obj & (held == task.obj)
   # After a release wait for the judge; if the object settled and no success came, retry.
-  retry = es.released & objs.resting[obj] & (es.settle > settle_steps) & ~g.success
+  retry = es.released & objs.resting[obj] & (es.settle > w.settle_steps) & ~g.success
   es = es.replace(released=es.released & ~retry)
   fetching = wants_obj & ~holding_it & ~es.released & ~g.success
   carrying = holding_it & ~g.success
-  finished = g.success | es.spoken | (mode == K.IDLE) | ((mode == K.CLEAR) & ~wants_obj & (held < 0))
+  finished = (g.success | es.spoken | (mode == K.IDLE)
+              | ((mode == K.CLEAR) & ~wants_obj & (held < 0)))
   holds_up = (mode == K.LIFT) | (mode == K.SHOW)
-
   # Referent geometry.
-  ref_look = T.look_point(state, task.ref_kind, task.ref_idx, eye_h)
-  ref_furn = T.referent_furniture(state, task.ref_kind, task.ref_idx)
+  ref_look = T.look_point(w.state, task.ref_kind, task.ref_idx, w.eye_h)
+  ref_furn = T.referent_furniture(w.state, task.ref_kind, task.ref_idx)
+  return _W(w, es=es, task=task, pos=pos, eye=eye, held=held, n_obj=n_obj, mode=mode, obj=obj,
+            holding_it=holding_it, fetching=fetching, carrying=carrying, finished=finished,
+            holds_up=holds_up, ref_look=ref_look, ref_furn=ref_furn)
 
-  # Fetch: stand in front of the object's furniture (shifted sideways after failed grabs) and aim
-  # at one of its primitives (cycling through them while the ray keeps hitting something else).
+
+def _fetch_target(w: _W) -> _W:
+  """Fetch: stand in front of the object's furniture (shifted sideways after failed grabs) and
+  aim at one of its primitives (cycling through them while the ray keeps hitting something else)."""
+  house, objs, obj, es, radius, eye_h = w.house, w.objs, w.obj, w.es, w.radius, w.eye_h
   o_pos = objs.pos[obj]
   o_furn = T.furniture_under(house, o_pos)
   o_stand, o_front = T.stand_and_front(house, o_pos, o_furn, radius, 0.3, 0.9)
   # Inside a container: from the side where the view ray clears the rim.
   o_surf = R.support_surface(house, objs)[obj]
   in_cont = (o_surf >= 0) & house.surf_container[jnp.maximum(o_surf, 0)] & (o_furn >= 0)
-  rim_stand, rim_front = T.rim_view(house, o_pos, jnp.maximum(o_furn, 0), radius, eye_h, reach, 0.3)
+  rim_stand, rim_front = T.rim_view(house, o_pos, jnp.maximum(o_furn, 0), radius, eye_h, w.reach,
+                                    0.3)
   o_stand = jnp.where(in_cont, rim_stand, o_stand)
   o_front = jnp.where(in_cont, rim_front, o_front)
   # Under a shelf board: stand back until the view ray passes below the board's front edge.
   o_top = o_pos[2] + physics.object_world_half(objs)[obj, 2]
-  back = T.clear_view_distance(house, o_pos, o_top, o_front, eye_h, reach)
+  back = T.clear_view_distance(house, o_pos, o_top, o_front, eye_h, w.reach)
   back = back - jnp.dot(o_stand - o_pos[:2], o_front)
   o_stand = o_stand + o_front * jnp.where(o_furn >= 0, jnp.maximum(back, 0.0), 0.0)
   side = jnp.where(es.retries % 2 == 1, 1.0, -1.0) * 0.3 * jnp.minimum((es.retries + 1) // 2, 2)
@@ -156,33 +198,50 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   n_prim = jnp.maximum(jnp.sum(prims['mask'][obj]), 1)
   k_prim = (es.t_act // 12) % n_prim
   o_aim = jnp.where(prims['mask'][obj, k_prim], prims['centre'][obj, k_prim], o_pos)
+  return _W(w, o_stand=o_stand, o_front=o_front, o_aim=o_aim)
 
-  # Carry: the drop point (3-D) and where to stand for it.
-  half_z = physics.object_world_half(objs)[obj, 2]
+
+def _carry_target(w: _W) -> _W:
+  """Carry: the drop point (3-D), where to stand for it, and the turn the object needs there."""
+  objs, held = w.objs, w.held
+  half_z = physics.object_world_half(objs)[w.obj, 2]
   held_s = jnp.maximum(held, 0)
   turn_now = T.nearest_turn(T.heading(objs.quat[held_s]))
   drop, drop_stand, drop_front, place_turn, place_clear = _drop_point(
-      state, task, ref_look, ref_furn, half_z, radius, eye_h, turn_now)
+      w.state, w.task, w.ref_look, w.ref_furn, half_z, w.radius, w.eye_h, turn_now)
+  return _W(w, held_s=held_s, turn_now=turn_now, drop=drop, drop_stand=drop_stand,
+            drop_front=drop_front, place_turn=place_turn, place_clear=place_clear)
 
+
+def _goal(w: _W) -> _W:
+  """Where to stand (goal), which way the furniture there faces (front) and what to aim at, for
+  the phase: fetching, carrying, or going to / looking at the referent."""
+  house, task, state, radius = w.house, w.task, w.state, w.radius
   # Go / look at a referent: stand in front of it; rooms: their centre; show: before the setter.
-  ref_stand, ref_front = T.stand_and_front(house, ref_look, ref_furn, radius, 0.2, 1.0)
+  ref_stand, ref_front = T.stand_and_front(house, w.ref_look, w.ref_furn, radius, 0.2, 1.0)
   n_room = house.room_rect.shape[0]
   look_stand = jnp.where(task.ref_kind == T.ROOM,
                          G.room_centres(house)[jnp.clip(task.ref_idx, 0, n_room - 1)], ref_stand)
-  look_stand = jnp.where(task.ref_kind == T.NONE, pos, look_stand)
+  look_stand = jnp.where(task.ref_kind == T.NONE, w.pos, look_stand)
   show_stand = _show_stand(state, radius)
   look_stand = jnp.where(task.ref_kind == T.SETTER, show_stand, look_stand)
 
-  goal = jnp.where(fetching, o_stand, jnp.where(carrying, drop_stand, look_stand))
-  goal = jnp.where(carrying & (mode == K.LIFT), pos, goal)
-  front = jnp.where(fetching, o_front, jnp.where(carrying, drop_front, ref_front))
+  fetching, carrying = w.fetching, w.carrying
+  goal = jnp.where(fetching, w.o_stand, jnp.where(carrying, w.drop_stand, look_stand))
+  goal = jnp.where(carrying & (w.mode == K.LIFT), w.pos, goal)
+  front = jnp.where(fetching, w.o_front, jnp.where(carrying, w.drop_front, ref_front))
   # Never stand inside the setter (its body blocks the view ray): step sideways along the front
   # (except to show or bring it something, once fetched).
   goal = _avoid_setter(state, goal, front, (task.ref_kind == T.SETTER) & ~fetching, radius)
-  aim = jnp.where(fetching, o_aim, jnp.where(carrying, drop, ref_look))
+  aim = jnp.where(fetching, w.o_aim, jnp.where(carrying, w.drop, w.ref_look))
+  return _W(w, goal=goal, front=front, aim=aim)
 
-  # ---- navigation -------------------------------------------------------------------------
-  wp, same_room = G.route_waypoint(house, es.next_door, pos, goal)
+
+def _navigate(w: _W) -> _W:
+  """The next waypoint (through doors; round furniture via an approach point or the room centre)
+  and the move values towards it."""
+  house, pos, goal, radius, sv = w.house, w.pos, w.goal, w.radius, w.sv
+  wp, same_room = G.route_waypoint(house, w.es.next_door, pos, goal)
   fc, fh, fm = house.furn_center, house.furn_half, house.furn_mask
   inflate = radius + 0.03
   room_now = G.room_of(house, pos)
@@ -190,7 +249,7 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   # Approach point 0.7 m out from the goal: along `front`, else turned by 45 or 90 degrees, the
   # first whose last leg to the goal is clear (from one whose last leg clips a neighbour's
   # corner the solver would stand at the approach point forever); the plain one if none is.
-  approach, appr_ok = _approach(house, room_now, pos, goal, front, radius, inflate)
+  approach, appr_ok = _approach(house, room_now, pos, goal, w.front, radius, inflate)
   appr_ok = same_room & appr_ok
   centre = G.room_centres(house)[room_now]
   at_centre = jnp.linalg.norm(centre - pos) < 0.4
@@ -200,112 +259,148 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
   wp = jnp.where(blocked, jnp.where(appr_ok, approach, jnp.where(centre_ok, centre, wp)), wp)
   dist_goal = jnp.linalg.norm(goal - pos)
   arrived = dist_goal < 0.2
-  mx, my = C.move_values(pos, sv.yaw, sv.vel, wp, max_speed, dt)
+  mx, my = C.move_values(pos, sv.yaw, sv.vel, wp, w.max_speed, w.dt)
+  return _W(w, wp=wp, same_room=same_room, dist_goal=dist_goal, arrived=arrived, mx=mx, my=my)
 
-  # ---- looking ----------------------------------------------------------------------------
-  want_yaw, want_pitch = C.aim_angles(eye, aim)
-  head = wp - pos
+
+def _look(w: _W) -> _W:
+  """The wanted view (the aim when close, else the way ahead; held up for lift / show; turning
+  round to scan a room) and the look values towards it."""
+  sv, pos, mode, max_turn, dt = w.sv, w.pos, w.mode, w.max_turn, w.dt
+  want_yaw, want_pitch = C.aim_angles(w.eye, w.aim)
+  head = w.wp - pos
   head_yaw = jnp.where(jnp.linalg.norm(head) > 0.05, jnp.arctan2(head[1], head[0]), sv.yaw)
-  close = same_room & (dist_goal < 2.5)
+  close = w.same_room & (w.dist_goal < 2.5)
   want_yaw = jnp.where(close, want_yaw, head_yaw)
   want_pitch = jnp.where(close, want_pitch, -0.15)
   # Holding up (lift/show): raise the object in front, towards the setter for show.
-  hold_up = carrying & holds_up
-  setter3 = jnp.concatenate([state.setter.pos, jnp.array([eye_h])])
-  s_yaw, _ = C.aim_angles(eye, setter3)
+  hold_up = w.carrying & w.holds_up
+  setter3 = jnp.concatenate([w.state.setter.pos, jnp.array([w.eye_h])])
+  s_yaw, _ = C.aim_angles(w.eye, setter3)
   want_pitch = jnp.where(hold_up, 0.3, want_pitch)
-  want_yaw = jnp.where(hold_up & (mode == K.SHOW) & (dist_goal < 0.6), s_yaw, want_yaw)
+  want_yaw = jnp.where(hold_up & (mode == K.SHOW) & (w.dist_goal < 0.6), s_yaw, want_yaw)
   want_yaw = jnp.where(hold_up & (mode == K.LIFT), sv.yaw, want_yaw)
   # Scanning a room: turn on the spot once there.
-  scanning = task.scan & arrived & ~finished
-  lx, ly = C.look_values(sv.yaw, sv.pitch, want_yaw, want_pitch, max_turn, max_pitch, dt)
+  scanning = w.task.scan & w.arrived & ~w.finished
+  lx, ly = C.look_values(sv.yaw, sv.pitch, want_yaw, want_pitch, max_turn, w.max_pitch, dt)
   lx = jnp.where(scanning, 0.6 * C.LOOK_X_SIGN, lx)
-  ly = jnp.where(scanning, C.LOOK_Y_SIGN * jnp.clip((-0.25 - sv.pitch) / (max_turn * dt), -1, 1), ly)
+  ly = jnp.where(scanning, C.LOOK_Y_SIGN * jnp.clip((-0.25 - sv.pitch) / (max_turn * dt), -1, 1),
+                 ly)
+  return _W(w, want_yaw=want_yaw, want_pitch=want_pitch, close=close, lx=lx, ly=ly)
 
-  # ---- grabbing / carrying / releasing ------------------------------------------------------
-  e_yaw = jnp.abs(C.wrap_angle(want_yaw - sv.yaw))
-  e_pitch = jnp.abs(jnp.clip(want_pitch, -max_pitch, max_pitch) - sv.pitch)
+
+def _hands(w: _W) -> _W:
+  """Grabbing (a rising edge with the view ray on the object), carrying upright and turned for
+  the drop spot, releasing over it, putting down a wrong object, and the push/pull distance."""
+  sv, objs, house, task, held, cfg = w.sv, w.objs, w.house, w.task, w.held, w.cfg
+  e_yaw = jnp.abs(C.wrap_angle(w.want_yaw - sv.yaw))
+  e_pitch = jnp.abs(jnp.clip(w.want_pitch, -w.max_pitch, w.max_pitch) - sv.pitch)
   origin, direction = physics.view_ray(sv, cfg)
-  t_hit, kind, idx = physics.cast_ray(house, objs, origin, direction, state.setter, cfg)
-  on_target = (kind == 2) & (idx == task.obj) & (t_hit <= reach - 0.05)
-  can_grab = fetching & on_target & (held < 0)
+  t_hit, kind, idx = physics.cast_ray(house, objs, origin, direction, w.state.setter, cfg)
+  on_target = (kind == 2) & (idx == task.obj) & (t_hit <= w.reach - 0.05)
+  can_grab = w.fetching & on_target & (held < 0)
   press = can_grab & ~sv.grab_prev
-  wrong = (held >= 0) & ~holding_it  # holding something else: drop it
+  wrong = (held >= 0) & ~w.holding_it  # holding something else: drop it
   # At the stand point, aimed, but something else is in the way: try another stand point.
-  blocked_view = fetching & arrived & (e_yaw < 0.1) & (e_pitch < 0.1) & ~on_target
-  give_up = blocked_view & (es.stuck >= 36)
+  blocked_view = w.fetching & w.arrived & (e_yaw < 0.1) & (e_pitch < 0.1) & ~on_target
+  give_up = blocked_view & (w.es.stuck >= 36)
   held_pos = objs.pos[jnp.maximum(held, 0)]
+  drop = w.drop
   err_xy = jnp.linalg.norm(held_pos[:2] - drop[:2])
-  near_drop = jnp.linalg.norm(goal - pos) < 0.35  # goal = drop stand (moved off the setter)
+  near_drop = jnp.linalg.norm(w.goal - w.pos) < 0.35  # goal = drop stand (moved off the setter)
   held_top = held_pos[2] + physics.object_world_half(objs)[jnp.maximum(held, 0), 2]
-  under_ok = (task.rel != T.UNDER) | (held_top < R.under_height(house, jnp.maximum(ref_furn, 0)) - 0.05)
+  under_ok = ((task.rel != T.UNDER)
+              | (held_top < R.under_height(house, jnp.maximum(w.ref_furn, 0)) - 0.05))
   # Hold the object upright and axis-aligned (turned as the drop spot needs for on / in): it keeps
   # its pose in the view frame otherwise, so it tilts whenever the solver looks up or down.
   placing = (task.rel == T.ON) | (task.rel == T.IN)
-  turn = jnp.where(placing, place_turn, turn_now)
+  turn = jnp.where(placing, w.place_turn, w.turn_now)
+  held_s = w.held_s
   want_q = C.upright_quat(T.snap_heading(T.heading(objs.quat[held_s]), turn))
   upright = 2.0 * jnp.arccos(jnp.clip(jnp.abs(jnp.dot(objs.quat[held_s], want_q)), 0.0, 1.0)) < 0.05
-  at_drop = (carrying & ~holds_up & near_drop & (err_xy < _drop_tol(task, place_clear)) & under_ok
+  at_drop = (w.carrying & ~w.holds_up & near_drop & (err_xy < _drop_tol(task, w.place_clear))
+             & under_ok
              & (jnp.abs(held_pos[2] - drop[2]) < 0.1) & (e_yaw < 0.1) & (e_pitch < 0.1) & upright)
-  grab = jnp.where(holding_it & ~at_drop, 1, jnp.where(press, 1, 0))
+  grab = jnp.where(w.holding_it & ~at_drop, 1, jnp.where(press, 1, 0))
   grab = jnp.where(wrong, 0, grab)
-  want_hd = jnp.clip(jnp.linalg.norm(drop - eye), hold_lo, hold_hi)
-  want_hd = jnp.where(holds_up, jnp.clip(1.0, hold_lo, hold_hi), want_hd)
-  push = jnp.where(holding_it, jnp.clip((want_hd - sv.hold_dist) / (push_speed * dt), -1, 1), 0.0)
+  want_hd = jnp.clip(jnp.linalg.norm(drop - w.eye), w.hold_lo, w.hold_hi)
+  want_hd = jnp.where(w.holds_up, jnp.clip(1.0, w.hold_lo, w.hold_hi), want_hd)
+  push = jnp.where(w.holding_it, jnp.clip((want_hd - sv.hold_dist) / (w.push_speed * w.dt), -1, 1),
+                   0.0)
+  return _W(w, e_yaw=e_yaw, e_pitch=e_pitch, press=press, wrong=wrong, blocked_view=blocked_view,
+            give_up=give_up, want_q=want_q, at_drop=at_drop, grab=grab, push=push)
 
-  # ---- answering --------------------------------------------------------------------------
-  is_q = mode == K.ANSWER
-  sees = (((e_yaw < 0.12) & (e_pitch < 0.12)) & close) | (task.ref_kind == T.NONE)
-  sees = jnp.where(task.scan, arrived, sees)
-  need = jnp.where(task.scan, scan_steps, look_steps)
+
+def _speak(w: _W) -> _W:
+  """Answer a question once its referent has been in view long enough (on a high-level step);
+  ask "which ...?" while the setter's instruction is ambiguous."""
+  es, g, task, state = w.es, w.g, w.task, w.state
+  is_q = w.mode == K.ANSWER
+  sees = (((w.e_yaw < 0.12) & (w.e_pitch < 0.12)) & w.close) | (task.ref_kind == T.NONE)
+  sees = jnp.where(task.scan, w.arrived, sees)
+  need = jnp.where(task.scan, w.scan_steps, w.look_steps)
   looked = es.looked + (is_q & sees & ~es.spoken & (es.wait <= 0)).astype(jnp.int32)
   say = is_q & ~es.spoken & (looked >= need) & (state.t % specs.MACRO == 0) & (es.wait <= 0)
-  text = jnp.where(say, _answer_tokens(g, k_text), jnp.zeros((specs.SOLVER_TEXT_LEN,), jnp.int32))
+  text = jnp.where(say, _answer_tokens(g, w.k_text), jnp.zeros((specs.SOLVER_TEXT_LEN,), jnp.int32))
   # Ambiguous instruction: ask "which ...?" (after the reaction delay, on high-level steps) and
-  # wait, idle, until the setter's reply clears the flag. Games without the key never clarify.
+  # wait, idle, until the setter's reply clears the flag. Games without the key (the kinematic
+  # mock's) never clarify.
   extra = g.extra if isinstance(g.extra, dict) else {}
   unclear = (g.prompt >= 0) & jnp.asarray(extra.get('ambiguous', False), bool)
   ask = unclear & (es.wait <= 0) & (state.t % specs.MACRO == 0)
-  text = jnp.where(ask, _clarify_tokens(objs.category[jnp.clip(g.args[0], 0, n_obj - 1)], k_clar), text)
+  category = w.objs.category[jnp.clip(g.args[0], 0, w.n_obj - 1)]
+  text = jnp.where(ask, _clarify_tokens(category, w.k_clar), text)
+  return _W(w, looked=looked, say=say, unclear=unclear, ask=ask, text=text)
 
-  # ---- idling, reaction delay, noise --------------------------------------------------------
+
+def _idle_and_noise(w: _W) -> _W:
+  """No-op steps (reaction delay, finished, waiting for a clarification, random pauses) and
+  injected mistakes (short random move/look bursts)."""
+  es = w.es
   reacting = es.wait > 0
-  idle = (finished | reacting | unclear | (jax.random.uniform(k_idle) < idle_prob)) & ~say
-  idle = idle & ~wrong  # always put down a wrong object
+  idle = (w.finished | reacting | w.unclear | (jax.random.uniform(w.k_idle) < w.idle_prob)) & ~w.say
+  idle = idle & ~w.wrong  # always put down a wrong object
   # Lift/show: keep holding it up through the dwell (a no-op keeps the button as it is).
-  start_noise = (es.noise_left <= 0) & ~idle & (jax.random.uniform(k_noise) < noise_prob)
-  n_len = jax.random.randint(k_nlen, (), noise_lo, noise_hi + 1)
-  n_val = jax.random.uniform(k_nval, (4,), minval=-1.0, maxval=1.0)
+  start_noise = (es.noise_left <= 0) & ~idle & (jax.random.uniform(w.k_noise) < w.noise_prob)
+  n_len = jax.random.randint(w.k_nlen, (), w.noise_lo, w.noise_hi + 1)
+  n_val = jax.random.uniform(w.k_nval, (4,), minval=-1.0, maxval=1.0)
   noise_left = jnp.where(start_noise, n_len, jnp.maximum(es.noise_left - 1, 0))
   noise_val = jnp.where(start_noise, n_val, es.noise_val)
   noisy = (noise_left > 0) & ~idle
-  mx = jnp.where(noisy, noise_val[0], mx)
-  my = jnp.where(noisy, noise_val[1], my)
-  lx = jnp.where(noisy, noise_val[2], lx)
-  ly = jnp.where(noisy, noise_val[3], ly)
-  grab = jnp.where(noisy, jnp.where(holding_it, 1, 0), grab)
+  mx = jnp.where(noisy, noise_val[0], w.mx)
+  my = jnp.where(noisy, noise_val[1], w.my)
+  lx = jnp.where(noisy, noise_val[2], w.lx)
+  ly = jnp.where(noisy, noise_val[3], w.ly)
+  grab = jnp.where(noisy, jnp.where(w.holding_it, 1, 0), w.grab)
+  return _W(w, idle=idle, noise_left=noise_left, noise_val=noise_val, noisy=noisy, mx=mx, my=my,
+            lx=lx, ly=ly, grab=grab)
 
+
+def _emit(w: _W) -> tuple[dict, ExpertState]:
+  """The contract action (still on the step it presses grab, nothing but the grab button on a
+  no-op step, the rotate that keeps the held object upright) and the updated memory."""
+  sv, idle, noisy, es = w.sv, w.idle, w.noisy, w.es
   # Physics moves the avatar before it casts the grab ray: keep still on the step we press.
-  mx, my, lx, ly = (jnp.where(press & ~noisy, 0.0, v) for v in (mx, my, lx, ly))
+  mx, my, lx, ly = (jnp.where(w.press & ~noisy, 0.0, v) for v in (w.mx, w.my, w.lx, w.ly))
   # A no-op step ignores every movement field and keeps the grab button as it was.
   move_noop = idle
-  mx, my, lx, ly, push = (jnp.where(idle, 0.0, v) for v in (mx, my, lx, ly, push))
-  grab = jnp.where(idle, sv.grab_prev.astype(jnp.int32), grab)
+  mx, my, lx, ly, push = (jnp.where(idle, 0.0, v) for v in (mx, my, lx, ly, w.push))
+  grab = jnp.where(idle, sv.grab_prev.astype(jnp.int32), w.grab)
 
-  yaw_n, pitch_n = C.next_view(sv.yaw, sv.pitch, lx, ly, max_turn, max_pitch, dt)
-  rot = C.rotate_values(sv.hold_quat, yaw_n, pitch_n, want_q, rot_speed, dt)
-  rot = jnp.where(holding_it & ~idle, rot, 0.0)
-  action = C.encode(jnp.stack([mx, my]), jnp.stack([lx, ly]), push, grab, move_noop, text,
-                    ~(say | ask), rot)
-  released_now = at_drop & ~idle & ~noisy
+  yaw_n, pitch_n = C.next_view(sv.yaw, sv.pitch, lx, ly, w.max_turn, w.max_pitch, w.dt)
+  rot = C.rotate_values(sv.hold_quat, yaw_n, pitch_n, w.want_q, w.rot_speed, w.dt)
+  rot = jnp.where(w.holding_it & ~idle, rot, 0.0)
+  action = C.encode(jnp.stack([mx, my]), jnp.stack([lx, ly]), push, grab, move_noop, w.text,
+                    ~(w.say | w.ask), rot)
+  released_now = w.at_drop & ~idle & ~noisy
   es = es.replace(
       wait=jnp.maximum(es.wait - 1, 0),
       released=es.released | released_now,
       settle=jnp.where(released_now, 0, es.settle + 1),
-      looked=looked, spoken=es.spoken | say,
-      retries=es.retries + (wrong | give_up).astype(jnp.int32),
-      stuck=jnp.where(give_up | ~blocked_view, 0, es.stuck + 1),
-      noise_left=noise_left, noise_val=noise_val,
+      looked=w.looked, spoken=es.spoken | w.say,
+      retries=es.retries + (w.wrong | w.give_up).astype(jnp.int32),
+      stuck=jnp.where(w.give_up | ~w.blocked_view, 0, es.stuck + 1),
+      noise_left=w.noise_left, noise_val=w.noise_val,
       t_act=es.t_act + (~idle).astype(jnp.int32))
   return action, es
 

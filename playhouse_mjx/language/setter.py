@@ -1,6 +1,7 @@
 """The scripted setter: picks a feasible prompt variant, grounds it in the house, words it.
 
-`sample_instruction(key, state, cfg, probe)` returns a dict with prompt, args, answer, accept, tpl,
+`sample_instruction(key, state, cfg, variant_mask, probe_mode, drum_only)` returns a dict with
+ok, prompt, variant, args, answer, accept, tpl,
 the utterance ids (i32[32]) and the clarification fields (`ambiguous` bool, `clarify` i32[32]); all
 variants are evaluated with fixed shapes and one is selected, so it runs under jit/vmap. Referring
 expressions are unique among the objects not held (category, then + colour, + room type,
@@ -13,8 +14,8 @@ main object (args[0]) shares its category with another object not held (and not 
 names it by the bare category ("lift the ball"); `ambiguous` is then set and `clarify` holds the
 reply the game gives when the solver asks "which ...": a `prompts.CLARIFY_PREFIX` and the unique
 expression ("i mean the red ball"). Args (and so the judge) still name the intended object.
-Probes (`probe` = index into probes.PROBES-like variant masks) force the variant set, use the
-first template and no politeness wrapper.
+Probes force the variant set (`variant_mask`, from probes.variant_mask) and, with `probe_mode`,
+use the first template and no politeness wrapper.
 """
 from __future__ import annotations
 
@@ -260,7 +261,31 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
 
   variant_mask: bool[NV] of allowed variants; probe_mode: first template, no wrapper (static);
   drum_only: (may be traced) only drum objects may be the target object.
+  Passes, in order (each takes its random draws from `ctx.D` in turn, so the order is part of
+  the episode a key gives): the scene and referring expressions, every variant's candidate, the
+  choice of a variant, its wording, the ambiguity on purpose.
   """
+  ctx = _context(key, state, cfg, drum_only)
+  res = {}
+  for add in (_go, _lift_bring_show, _position, _together, _clear, _color, _count, _exist,
+              _where, _what_on):
+    res = {**res, **add(ctx)}
+  ins = _choose(res, ctx, variant_mask)
+  ins = _word(ins, ctx, probe_mode)
+  ins = _ambiguity(ins, ctx, probe_mode)
+  return _result(ins)
+
+
+class _Ctx:
+  """What every variant pass reads: the state, the scene facts, the candidate masks and
+  referring expressions, and the draws (`D()`, one fresh uniform vector per call)."""
+
+  def __init__(self, **kw):
+    self.__dict__.update(kw)
+
+
+def _context(key, state: types.State, cfg, drum_only) -> _Ctx:
+  """Scene facts, referring expressions of every object and furniture piece, the main objects."""
   h, ob, so = state.house, state.objects, state.solver
   sc = scene(state)
   n_obj, n_furn, n_room = ob.mask.shape[0], h.furn_mask.shape[0], h.room_mask.shape[0]
@@ -282,84 +307,134 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   d_solver = jnp.linalg.norm(ob.pos[:, :2] - so.pos, axis=-1)
   d_setter = jnp.linalg.norm(ob.pos[:, :2] - state.setter.pos, axis=-1)
   f_d_solver = jax.vmap(lambda f: rel.dist_to_rect(so.pos, rel.footprint(h, f)))(fi)
-
-  def far(mask, d, dmin):
-    """Candidates at least min(dmin, 0.7 * farthest candidate) away (go/bring start far)."""
-    dmax = jnp.max(jnp.where(mask, d, 0.0))
-    return mask & (d >= jnp.minimum(dmin, 0.7 * dmax))
-
-  o_main = choice(D(), ref)
-  o_far = choice(D(), far(ref, d_solver, GO_MIN_DIST))
-  o_bring = choice(D(), far(ref, d_setter, GO_MIN_DIST))
-  npick = lambda t, o: (t[0][0][o], t[0][1][o])
-  fpick = lambda f: (fnp[0][0][f], fnp[0][1][f])
-  res = {}
-  empty = _empty()
-
-  def put(v, feasible, args, answer=-1, accept=(-1, -1, -1, -1), **fill):
-    res[v] = dict(feasible=jnp.asarray(feasible, bool), args=jnp.asarray(args, jnp.int32),
-                  answer=jnp.asarray(answer, jnp.int32), accept=jnp.stack([jnp.asarray(a, jnp.int32) for a in accept]),
-                  fill={s: fill.get(s, empty) for s in ('o', 'o2', 'f', 'r', 'x', 'xs')})
-
-  # go
-  put('go_obj', ref.any(), [o_far, -1, -1, -1], o=npick(np_full, o_far))
-  f_go = choice(D(), far(fref, f_d_solver, GO_MIN_DIST))
-  put('go_furn', fref.any(), [-1, -1, f_go, -1], f=fpick(f_go))
   rtypes = h.room_type
   room_unique = h.room_mask & (jax.vmap(lambda r: (h.room_mask & (rtypes == r)).sum())(rtypes) == 1)
-  solver_room = rel.room_of(h, so.pos)
-  r_go = choice(D(), room_unique & (jnp.arange(n_room) != solver_room))
-  put('go_room', (room_unique & (jnp.arange(n_room) != solver_room)).any(), [-1, -1, -1, r_go],
-      r=lx.row(lx.ROOM, jnp.maximum(rtypes[r_go], 0)))
-  # lift / bring / show
-  put('lift', ref.any(), [o_main, -1, -1, -1], o=npick(np_full, o_main))
-  put('bring', ref.any(), [o_bring, -1, -1, -1], o=npick(np_full, o_bring))
-  put('show', ref.any(), [o_main, -1, -1, -1], o=npick(np_full, o_main))
-  # position
+  o_main = choice(D(), ref)
+  o_far = choice(D(), _far(ref, d_solver, GO_MIN_DIST))
+  o_bring = choice(D(), _far(ref, d_setter, GO_MIN_DIST))
+  return _Ctx(state=state, cfg=cfg, h=h, ob=ob, so=so, sc=sc, n_obj=n_obj, n_room=n_room, D=D,
+              oi=oi, fi=fi, cat_ok=cat_ok, obj_ok=obj_ok, np_full=np_full, np_nocol=np_nocol,
+              np_noplace=np_noplace, fnp=fnp, ref=ref, fref=fref, f_d_solver=f_d_solver,
+              rtypes=rtypes, room_unique=room_unique, o_main=o_main, o_far=o_far,
+              o_bring=o_bring)
+
+
+def _far(mask, d, dmin):
+  """Candidates at least min(dmin, 0.7 * farthest candidate) away (go/bring start far)."""
+  dmax = jnp.max(jnp.where(mask, d, 0.0))
+  return mask & (d >= jnp.minimum(dmin, 0.7 * dmax))
+
+
+def _npick(t, o):
+  """The (ids, length) of referring expression table t for object o."""
+  return (t[0][0][o], t[0][1][o])
+
+
+def _fpick(ctx, f):
+  return (ctx.fnp[0][0][f], ctx.fnp[0][1][f])
+
+
+def _room_words(ctx, r):
+  return lx.row(lx.ROOM, jnp.maximum(ctx.rtypes[r], 0))
+
+
+def _variant(feasible, args, answer=-1, accept=(-1, -1, -1, -1), **fill) -> dict:
+  """One variant's candidate: feasible, args, answer, accepted answers, the template's fillers."""
+  empty = _empty()
+  return dict(feasible=jnp.asarray(feasible, bool), args=jnp.asarray(args, jnp.int32),
+              answer=jnp.asarray(answer, jnp.int32),
+              accept=jnp.stack([jnp.asarray(a, jnp.int32) for a in accept]),
+              fill={s: fill.get(s, empty) for s in ('o', 'o2', 'f', 'r', 'x', 'xs')})
+
+
+def _go(ctx) -> dict:
+  """go to an object (far from the solver), a furniture piece, another room of a unique type."""
+  f_go = choice(ctx.D(), _far(ctx.fref, ctx.f_d_solver, GO_MIN_DIST))
+  solver_room = rel.room_of(ctx.h, ctx.so.pos)
+  r_ok = ctx.room_unique & (jnp.arange(ctx.n_room) != solver_room)
+  r_go = choice(ctx.D(), r_ok)
+  return {
+      'go_obj': _variant(ctx.ref.any(), [ctx.o_far, -1, -1, -1], o=_npick(ctx.np_full, ctx.o_far)),
+      'go_furn': _variant(ctx.fref.any(), [-1, -1, f_go, -1], f=_fpick(ctx, f_go)),
+      'go_room': _variant(r_ok.any(), [-1, -1, -1, r_go], r=_room_words(ctx, r_go))}
+
+
+def _lift_bring_show(ctx) -> dict:
+  o, any_ref = ctx.o_main, ctx.ref.any()
+  return {'lift': _variant(any_ref, [o, -1, -1, -1], o=_npick(ctx.np_full, o)),
+          'bring': _variant(any_ref, [ctx.o_bring, -1, -1, -1],
+                            o=_npick(ctx.np_full, ctx.o_bring)),
+          'show': _variant(any_ref, [o, -1, -1, -1], o=_npick(ctx.np_full, o))}
+
+
+def _position(ctx) -> dict:
+  """on / in (only where the object fits upright beside what is there), near an object or a
+  furniture piece (not near already), under a table-like piece."""
+  h, ob, sc, fi, oi, fref, o_main = ctx.h, ctx.ob, ctx.sc, ctx.fi, ctx.oi, ctx.fref, ctx.o_main
+  o_np = _npick(ctx.np_full, o_main)
+  any_ref = ctx.ref.any()
   on_now = sc['furn'][o_main]
-  # Placements: only where the object fits upright beside what is already there.
   skip_main = ~sc['active'] | (oi == o_main)
   fit_on = jax.vmap(lambda f: fits(h, ob, o_main, f, False, skip_main))(fi)
   fit_in = jax.vmap(lambda f: fits(h, ob, o_main, f, True, skip_main))(fi)
   f_on_ok = fref & sc['has_top'] & (fi != on_now) & fit_on
-  f_on = choice(D(), f_on_ok)
-  put('position_on', ref.any() & f_on_ok.any(), [o_main, -1, f_on, rel.REL_ON],
-      o=npick(np_full, o_main), f=fpick(f_on))
+  f_on = choice(ctx.D(), f_on_ok)
   f_in_ok = fref & sc['has_in'] & (fi != on_now) & fit_in
-  f_in = choice(D(), f_in_ok)
-  put('position_in', ref.any() & f_in_ok.any(), [o_main, -1, f_in, rel.REL_IN],
-      o=npick(np_full, o_main), f=fpick(f_in))
+  f_in = choice(ctx.D(), f_in_ok)
   d_oo = jnp.linalg.norm(ob.pos[:, :2] - ob.pos[o_main, :2], axis=-1)
-  o2_ok = ref & (oi != o_main) & (d_oo > rel.NEAR_DIST + 0.5)
-  o2 = choice(D(), o2_ok)
-  put('position_near_obj', ref.any() & o2_ok.any(), [o_main, o2, -1, rel.REL_NEAR],
-      o=npick(np_full, o_main), o2=npick(np_full, o2))
+  o2_ok = ctx.ref & (oi != o_main) & (d_oo > rel.NEAR_DIST + 0.5)
+  o2 = choice(ctx.D(), o2_ok)
   f_near_d = jax.vmap(lambda f: rel.dist_to_rect(ob.pos[o_main, :2], rel.footprint(h, f)))(fi)
   f_near_ok = fref & (f_near_d > rel.NEAR_DIST + 0.5)
-  f_near = choice(D(), f_near_ok)
-  put('position_near_furn', ref.any() & f_near_ok.any(), [o_main, -1, f_near, rel.REL_NEAR],
-      o=npick(np_full, o_main), f=fpick(f_near))
+  f_near = choice(ctx.D(), f_near_ok)
   under_ok = fref & jnp.isin(h.furn_kind, jnp.asarray(UNDER_KINDS or (-2,))) & jnp.isfinite(
       jax.vmap(lambda f: rel.under_height(h, f))(fi))
-  f_under = choice(D(), under_ok)
-  put('position_under', ref.any() & under_ok.any(), [o_main, -1, f_under, rel.REL_UNDER],
-      o=npick(np_full, o_main), f=fpick(f_under))
-  # together
-  o2t_ok = ref & (oi != o_main) & (d_oo > 1.0)
-  o2t = choice(D(), o2t_ok)
-  put('together', ref.any() & o2t_ok.any(), [o_main, o2t, -1, -1],
-      o=npick(np_full, o_main), o2=npick(np_full, o2t))
-  # clear
-  clear_ok = fref & (sc['n_on'] >= 1) & (sc['n_on'] <= 3)
-  f_clear = choice(D(), clear_ok)
-  put('clear', clear_ok.any() & cfg.enable_clear, [-1, -1, f_clear, -1], f=fpick(f_clear))
-  # color (no colour in the expression)
-  col_ok = np_nocol[1] & obj_ok
-  o_col = choice(D(), col_ok)
-  put('color', col_ok.any(), [o_col, -1, -1, -1], A_COL + ob.colour[o_col],
-      (A_COL + ob.colour[o_col], -1, -1, -1), o=npick(np_nocol, o_col))
-  # count / exist: a category (and maybe a colour) counted among active objects
-  present = jax.vmap(lambda c: (sc['active'] & (ob.category == c)).any())(jnp.arange(NO_CAT)) & cat_ok
+  f_under = choice(ctx.D(), under_ok)
+  return {
+      'position_on': _variant(any_ref & f_on_ok.any(), [o_main, -1, f_on, rel.REL_ON],
+                              o=o_np, f=_fpick(ctx, f_on)),
+      'position_in': _variant(any_ref & f_in_ok.any(), [o_main, -1, f_in, rel.REL_IN],
+                              o=o_np, f=_fpick(ctx, f_in)),
+      'position_near_obj': _variant(any_ref & o2_ok.any(), [o_main, o2, -1, rel.REL_NEAR],
+                                    o=o_np, o2=_npick(ctx.np_full, o2)),
+      'position_near_furn': _variant(any_ref & f_near_ok.any(), [o_main, -1, f_near, rel.REL_NEAR],
+                                     o=o_np, f=_fpick(ctx, f_near)),
+      'position_under': _variant(any_ref & under_ok.any(), [o_main, -1, f_under, rel.REL_UNDER],
+                                 o=o_np, f=_fpick(ctx, f_under))}
+
+
+def _together(ctx) -> dict:
+  ob, o_main = ctx.ob, ctx.o_main
+  d_oo = jnp.linalg.norm(ob.pos[:, :2] - ob.pos[o_main, :2], axis=-1)
+  o2t_ok = ctx.ref & (ctx.oi != o_main) & (d_oo > 1.0)
+  o2t = choice(ctx.D(), o2t_ok)
+  return {'together': _variant(ctx.ref.any() & o2t_ok.any(), [o_main, o2t, -1, -1],
+                               o=_npick(ctx.np_full, o_main), o2=_npick(ctx.np_full, o2t))}
+
+
+def _clear(ctx) -> dict:
+  """clear a furniture piece with 1 to 3 things on it (only with cfg.enable_clear)."""
+  clear_ok = ctx.fref & (ctx.sc['n_on'] >= 1) & (ctx.sc['n_on'] <= 3)
+  f_clear = choice(ctx.D(), clear_ok)
+  return {'clear': _variant(clear_ok.any() & ctx.cfg.enable_clear, [-1, -1, f_clear, -1],
+                            f=_fpick(ctx, f_clear))}
+
+
+def _color(ctx) -> dict:
+  """What colour is ... (no colour in the expression)."""
+  ob = ctx.ob
+  col_ok = ctx.np_nocol[1] & ctx.obj_ok
+  o_col = choice(ctx.D(), col_ok)
+  return {'color': _variant(col_ok.any(), [o_col, -1, -1, -1], A_COL + ob.colour[o_col],
+                            (A_COL + ob.colour[o_col], -1, -1, -1),
+                            o=_npick(ctx.np_nocol, o_col))}
+
+
+def _count(ctx) -> dict:
+  """How many (colour) things of a category in the house / a room of a unique type."""
+  D, ob, sc, cat_ok = ctx.D, ctx.ob, ctx.sc, ctx.cat_ok
+  present = (jax.vmap(lambda c: (sc['active'] & (ob.category == c)).any())(jnp.arange(NO_CAT))
+             & cat_ok)
   c_cnt = jnp.where(D()[0] < 0.8, choice(D(), present), choice(D(), cat_ok))
   o_of_c = choice(D(), sc['active'] & (ob.category == c_cnt))
   use_col = (D()[0] < 0.3) & (sc['active'] & (ob.category == c_cnt)).any()
@@ -367,102 +442,152 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   match = sc['active'] & (ob.category == c_cnt) & ((col_cnt < 0) | (ob.colour == col_cnt))
   xs = _thing(c_cnt, jnp.maximum(col_cnt, 0), col_cnt >= 0, True)
   n_house = jnp.minimum(match.sum(), names.MAX_COUNT)
-  put('count_house', present.any(), [c_cnt, col_cnt, -1, -1], A_NUM + n_house,
-      (A_NUM + n_house, -1, -1, -1), xs=xs)
-  r_cnt = choice(D(), room_unique)
+  r_cnt = choice(D(), ctx.room_unique)
   n_room_c = jnp.minimum((match & (sc['room'] == r_cnt)).sum(), names.MAX_COUNT)
-  put('count_room', present.any() & room_unique.any(), [c_cnt, col_cnt, -1, r_cnt], A_NUM + n_room_c,
-      (A_NUM + n_room_c, -1, -1, -1), xs=xs, r=lx.row(lx.ROOM, jnp.maximum(rtypes[r_cnt], 0)))
+  return {
+      'count_house': _variant(present.any(), [c_cnt, col_cnt, -1, -1], A_NUM + n_house,
+                              (A_NUM + n_house, -1, -1, -1), xs=xs),
+      'count_room': _variant(present.any() & ctx.room_unique.any(), [c_cnt, col_cnt, -1, r_cnt],
+                             A_NUM + n_room_c, (A_NUM + n_room_c, -1, -1, -1), xs=xs,
+                             r=_room_words(ctx, r_cnt))}
 
-  def exist(where_mask, args_fn, v, feasible, **fill):
-    """Half the time a present (category[, colour]) in the place, else an absent one."""
-    o_in = choice(D(), where_mask & obj_ok)
-    has_any = (where_mask & obj_ok).any()
-    want_yes = (D()[0] < 0.5) & has_any
-    with_col = D()[0] < 0.4
-    pc = jnp.zeros((NO_CAT, NO_COL), bool).at[ob.category, ob.colour].max(where_mask & sc['active'])
-    pcat = pc.any(-1)
-    absent = jnp.where(with_col, ~pc, ~pcat[:, None] & (jnp.arange(NO_COL) == 0)[None, :]) & cat_ok[:, None]
-    flat = choice(D(), absent.reshape(-1))
-    c = jnp.where(want_yes, ob.category[o_in], flat // NO_COL)
-    col = jnp.where(want_yes, ob.colour[o_in], flat % NO_COL)
-    col = jnp.where(with_col, col, -1)
-    ans = jnp.where(want_yes, A_YES, A_NO)
-    put(v, feasible & (want_yes | absent.any()), args_fn(c, col), ans, (ans, -1, -1, -1),
-        x=_thing(c, jnp.maximum(col, 0), col >= 0, False), **fill)
 
-  r_ex = choice(D(), room_unique)
-  exist(sc['room'] == r_ex, lambda c, col: [c, col, -1, r_ex], 'exist_room', room_unique.any(),
-        r=lx.row(lx.ROOM, jnp.maximum(rtypes[r_ex], 0)))
+def _exist_variant(ctx, where_mask, args_fn, feasible, **fill) -> dict:
+  """Is there a (colour) thing in the place: half the time a present one, else an absent one."""
+  D, ob, sc, cat_ok, obj_ok = ctx.D, ctx.ob, ctx.sc, ctx.cat_ok, ctx.obj_ok
+  o_in = choice(D(), where_mask & obj_ok)
+  has_any = (where_mask & obj_ok).any()
+  want_yes = (D()[0] < 0.5) & has_any
+  with_col = D()[0] < 0.4
+  pc = jnp.zeros((NO_CAT, NO_COL), bool).at[ob.category, ob.colour].max(where_mask & sc['active'])
+  pcat = pc.any(-1)
+  absent = (jnp.where(with_col, ~pc, ~pcat[:, None] & (jnp.arange(NO_COL) == 0)[None, :])
+            & cat_ok[:, None])
+  flat = choice(D(), absent.reshape(-1))
+  c = jnp.where(want_yes, ob.category[o_in], flat // NO_COL)
+  col = jnp.where(want_yes, ob.colour[o_in], flat % NO_COL)
+  col = jnp.where(with_col, col, -1)
+  ans = jnp.where(want_yes, A_YES, A_NO)
+  return _variant(feasible & (want_yes | absent.any()), args_fn(c, col), ans, (ans, -1, -1, -1),
+                  x=_thing(c, jnp.maximum(col, 0), col >= 0, False), **fill)
+
+
+def _exist(ctx) -> dict:
+  """Is there ... in a room / on / in a furniture piece / in the house."""
+  sc = ctx.sc
+  out = {}
+  r_ex = choice(ctx.D(), ctx.room_unique)
+  out['exist_room'] = _exist_variant(ctx, sc['room'] == r_ex, lambda c, col: [c, col, -1, r_ex],
+                                     ctx.room_unique.any(), r=_room_words(ctx, r_ex))
   for v, has in (('exist_on', sc['has_top'] & ~sc['has_in']), ('exist_in', sc['has_in'])):
-    f_ex_ok = fref & has
-    f_ex = choice(D(), f_ex_ok)
-    exist(sc['furn'] == f_ex, lambda c, col, f_ex=f_ex: [c, col, f_ex, -1], v, f_ex_ok.any(),
-          f=fpick(f_ex))
-  exist(jnp.ones((n_obj,), bool), lambda c, col: [c, col, -1, -1], 'exist_house', True)
-  # where (no place in the expression)
-  wh_ok = np_noplace[1] & obj_ok & (sc['room'] >= 0)
-  o_wh = choice(D(), wh_ok)
+    f_ex_ok = ctx.fref & has
+    f_ex = choice(ctx.D(), f_ex_ok)
+    out[v] = _exist_variant(ctx, sc['furn'] == f_ex, lambda c, col, f_ex=f_ex: [c, col, f_ex, -1],
+                            f_ex_ok.any(), f=_fpick(ctx, f_ex))
+  out['exist_house'] = _exist_variant(ctx, jnp.ones((ctx.n_obj,), bool),
+                                      lambda c, col: [c, col, -1, -1], True)
+  return out
+
+
+def _where(ctx) -> dict:
+  """Where is ... (no place in the expression): the furniture kind, else the room type."""
+  sc = ctx.sc
+  wh_ok = ctx.np_noplace[1] & ctx.obj_ok & (sc['room'] >= 0)
+  o_wh = choice(ctx.D(), wh_ok)
   a_f = jnp.where(sc['furn'][o_wh] >= 0, A_FURN + jnp.maximum(sc['fkind'][o_wh], 0), -1)
   a_r = A_ROOM + jnp.maximum(sc['rtype'][o_wh], 0)
-  put('where', wh_ok.any(), [o_wh, -1, -1, -1], jnp.where(a_f >= 0, a_f, a_r),
-      (jnp.where(a_f >= 0, a_f, a_r), jnp.where(a_f >= 0, a_r, -1), -1, -1), o=npick(np_noplace, o_wh))
-  # what_on: any category present on/in the furniture is accepted (first four slots)
+  return {'where': _variant(wh_ok.any(), [o_wh, -1, -1, -1], jnp.where(a_f >= 0, a_f, a_r),
+                            (jnp.where(a_f >= 0, a_f, a_r), jnp.where(a_f >= 0, a_r, -1), -1, -1),
+                            o=_npick(ctx.np_noplace, o_wh))}
+
+
+def _what_on(ctx) -> dict:
+  """What is on / in ...: any category present there is accepted (first four slots)."""
+  sc, ob = ctx.sc, ctx.ob
+  out = {}
   for v, has in (('what_on', sc['has_top'] & ~sc['has_in']), ('what_in', sc['has_in'])):
-    wo_ok = fref & (sc['n_on'] >= 1) & has
-    f_wo = choice(D(), wo_ok)
+    wo_ok = ctx.fref & (sc['n_on'] >= 1) & has
+    f_wo = choice(ctx.D(), wo_ok)
     on_f = sc['active'] & (sc['furn'] == f_wo)
     # the first four objects on it (slot order); cumsum ranks avoid a sort
     rank = jnp.cumsum(on_f) - 1
     acc = jnp.full((4,), -1, jnp.int32).at[jnp.where(on_f & (rank < 4), rank, 4)].set(
         A_OBJ + ob.category, mode='drop')
-    put(v, wo_ok.any(), [-1, -1, f_wo, -1], acc[0], tuple(acc[i] for i in range(4)), f=fpick(f_wo))
+    out[v] = _variant(wo_ok.any(), [-1, -1, f_wo, -1], acc[0], tuple(acc[i] for i in range(4)),
+                      f=_fpick(ctx, f_wo))
+  return out
 
-  # ---- choose a variant: uniform over feasible prompts, then over their feasible variants ----
+
+def _choose(res: dict, ctx, variant_mask) -> dict:
+  """Pick a variant: uniform over the feasible prompts, then over their feasible variants
+  (masked by `variant_mask`, cfg.enable_clear and cfg.prompts); its args, answers and fillers."""
+  cfg = ctx.cfg
   feas = jnp.stack([res[v]['feasible'] for v in prompts.VARIANT_NAMES])
   if variant_mask is not None:
     feas = feas & variant_mask
   if not cfg.enable_clear:
     feas = feas & (jnp.asarray(_PROMPT_OF_VARIANT) != prompts.PROMPT_ID['clear'])
   if cfg.prompts:  # names checked by config.validate
-    feas = feas & jnp.asarray(np.isin(_PROMPT_OF_VARIANT, [prompts.PROMPT_ID[p] for p in cfg.prompts]))
+    allowed = [prompts.PROMPT_ID[p] for p in cfg.prompts]
+    feas = feas & jnp.asarray(np.isin(_PROMPT_OF_VARIANT, allowed))
   n_feas_prompt = jnp.zeros((len(prompts.PROMPTS),), jnp.int32).at[_PROMPT_OF_VARIANT].add(feas)
   w = feas / jnp.maximum(n_feas_prompt[_PROMPT_OF_VARIANT], 1)
-  v = categorical(D(), jnp.where(feas, jnp.log(jnp.maximum(w, 1e-9)), -1e9))
-  ok = feas.any()
+  v = categorical(ctx.D(), jnp.where(feas, jnp.log(jnp.maximum(w, 1e-9)), -1e9))
   pick = lambda f: jnp.stack([f(res[n]) for n in prompts.VARIANT_NAMES])[v]
-  args = pick(lambda r: r['args'])
-  answer = pick(lambda r: r['answer'])
-  accept = pick(lambda r: r['accept'])
   fill = {s: (pick(lambda r: r['fill'][s][0]), pick(lambda r: r['fill'][s][1]))
           for s in ('o', 'o2', 'f', 'r', 'x', 'xs')}
+  prompt = jnp.asarray(_PROMPT_OF_VARIANT)[v]
+  return dict(v=v, ok=feas.any(), prompt=prompt,
+              is_q=prompt >= len(prompts.INSTRUCTIONS), args=pick(lambda r: r['args']),
+              answer=pick(lambda r: r['answer']), accept=pick(lambda r: r['accept']), fill=fill)
+
+
+def _pick_int(u, n):
+  return jnp.minimum((u * n).astype(jnp.int32), n - 1)
+
+
+def _word(ins: dict, ctx, probe_mode) -> dict:
+  """The template (the first in probe mode, else a random one) and the politeness wrapper
+  (none in probe mode)."""
+  D, v, fill = ctx.D, ins['v'], dict(ins['fill'])
   u_t, u_p, u_s = D()[0], D()[0], D()[0]
-  pick_int = lambda u, n: jnp.minimum((u * n).astype(jnp.int32), n - 1)
   first = jnp.asarray(lx.VARIANT_TPL_FIRST)[v]
   count = jnp.asarray(lx.VARIANT_TPL_COUNT)[v]
-  tpl = first if probe_mode else first + pick_int(u_t, count)
-  prompt = jnp.asarray(_PROMPT_OF_VARIANT)[v]
-  is_q = prompt >= len(prompts.INSTRUCTIONS)
+  tpl = first if probe_mode else first + _pick_int(u_t, count)
   if probe_mode:
-    fill['pre'], fill['suf'] = empty, empty
+    fill['pre'], fill['suf'] = _empty(), _empty()
   else:
-    ip = lx.row(lx.INSTR_PRE, pick_int(u_p, lx.INSTR_PRE[0].shape[0]))
-    qp = lx.row(lx.Q_PRE, pick_int(u_p, lx.Q_PRE[0].shape[0]))
-    fill['pre'] = jax.tree.map(lambda a, b: jnp.where(is_q, a, b), qp, ip)
-    fill['suf'] = lx.row(lx.INSTR_SUF, pick_int(u_s, lx.INSTR_SUF[0].shape[0]))
-  # ---- ambiguity on purpose: the bare category now, the unique expression when asked ----------
-  clarify_prob = 0.0 if probe_mode else float(cfg.clarify_prob)
+    ip = lx.row(lx.INSTR_PRE, _pick_int(u_p, lx.INSTR_PRE[0].shape[0]))
+    qp = lx.row(lx.Q_PRE, _pick_int(u_p, lx.Q_PRE[0].shape[0]))
+    fill['pre'] = jax.tree.map(lambda a, b: jnp.where(ins['is_q'], a, b), qp, ip)
+    fill['suf'] = lx.row(lx.INSTR_SUF, _pick_int(u_s, lx.INSTR_SUF[0].shape[0]))
+  return {**ins, 'tpl': tpl, 'fill': fill}
+
+
+def _ambiguity(ins: dict, ctx, probe_mode) -> dict:
+  """With cfg.clarify_prob (0 in probe mode) an instruction whose object shares its category
+  names it by the bare category; the unique expression becomes the clarification reply."""
+  D, ob, sc, args, fill = ctx.D, ctx.ob, ctx.sc, ins['args'], dict(ins['fill'])
+  clarify_prob = 0.0 if probe_mode else float(ctx.cfg.clarify_prob)
   u_c, u_cp = D()[0], D()[0]
   cat_t = ob.category[jnp.maximum(args[0], 0)]
   n_same = (sc['active'] & (ob.category == cat_t)).sum()
   o2_same = (args[1] >= 0) & (ob.category[jnp.maximum(args[1], 0)] == cat_t)
-  ambiguous = ok & ~is_q & (args[0] >= 0) & (n_same >= 2) & ~o2_same & (u_c < clarify_prob)
-  clarify, _ = lx.concat([lx.row(lx.CLARIFY_PRE, pick_int(u_cp, lx.CLARIFY_PRE[0].shape[0])),
+  ambiguous = (ins['ok'] & ~ins['is_q'] & (args[0] >= 0) & (n_same >= 2) & ~o2_same
+               & (u_c < clarify_prob))
+  clarify, _ = lx.concat([lx.row(lx.CLARIFY_PRE, _pick_int(u_cp, lx.CLARIFY_PRE[0].shape[0])),
                           fill['o']], specs.SETTER_TEXT_LEN)
   bare = _cat([lx.word('the'), lx.row(lx.OBJ, cat_t)])
   fill['o'] = jax.tree.map(lambda a, b: jnp.where(ambiguous, a, b), bare, fill['o'])
-  text, _ = lx.assemble(tpl, fill, specs.SETTER_TEXT_LEN)
-  return dict(ok=ok, prompt=jnp.where(ok, prompt, -1), variant=jnp.where(ok, v, -1),
-              args=jnp.where(ok, args, -1), answer=jnp.where(ok & is_q, answer, -1),
-              accept=jnp.where(ok & is_q, accept, -1), tpl=tpl, text=jnp.where(ok, text, 0),
-              ambiguous=ambiguous, clarify=jnp.where(ambiguous, clarify, 0))
+  return {**ins, 'fill': fill, 'ambiguous': ambiguous, 'clarify': clarify}
+
+
+def _result(ins: dict) -> dict:
+  """The utterance, and every field -1 / 0 when no variant was feasible."""
+  ok, is_q, v, ambiguous = ins['ok'], ins['is_q'], ins['v'], ins['ambiguous']
+  text, _ = lx.assemble(ins['tpl'], ins['fill'], specs.SETTER_TEXT_LEN)
+  return dict(ok=ok, prompt=jnp.where(ok, ins['prompt'], -1), variant=jnp.where(ok, v, -1),
+              args=jnp.where(ok, ins['args'], -1), answer=jnp.where(ok & is_q, ins['answer'], -1),
+              accept=jnp.where(ok & is_q, ins['accept'], -1), tpl=ins['tpl'],
+              text=jnp.where(ok, text, 0), ambiguous=ambiguous,
+              clarify=jnp.where(ambiguous, ins['clarify'], 0))

@@ -156,3 +156,42 @@ def test_learning_curve_scores_earlier_checkpoints_with_curve_episodes(tmp_path,
   assert [r['episodes'] for r in rows] == [50, 50, 100]
   assert [round(r['mean'], 3) for r in rows] == [0.2, 0.4, 0.9]
   assert rows[1]['frames'] == 400 * 8 * 8 * 8 and json.load(open(path)) == rows
+
+
+def test_env_tree_is_set_from_the_command_line_and_checked_before_work(tmp_path):
+  """`--config.env.X` sets a Playhouse field; a bad value stops before the workdir is made."""
+  w = tmp_path / 'w'
+  p = subprocess.run([sys.executable, '-m', 'experiments.generate', '--workdir', str(w), '--config',
+                      'experiments/configs/mia.py:tiny', '--config.env.num_objects=99'],
+                     cwd=ROOT, capture_output=True, text=True, timeout=120)
+  assert p.returncode != 0
+  assert 'config.env.num_objects' in p.stderr and 'Traceback' not in p.stderr
+  assert not w.exists()
+
+
+def test_env_tree_is_saved_and_compared_on_resume(tmp_path):
+  w = str(tmp_path / 'run')
+  c = mia.get_config('tiny')
+  c.env.num_objects = 5
+  a = common.resolve_config(c, w)
+  b = common.resolve_config(None, w)
+  assert b.env.to_dict() == a.env.to_dict()  # tuples come back as tuples
+  assert json.load(open(os.path.join(w, 'config.json')))['env']['num_objects'] == 5
+  with pytest.raises(SystemExit, match='env.num_objects: 5 -> 6'):
+    common.resolve_config(mia.get_config('tiny'), w)
+
+
+def test_old_config_json_with_data_env_resumes_in_the_tree(tmp_path):
+  """A workdir written when `data.env` named the house resumes with the same env config."""
+  from playhouse_mjx import config as env_config
+  w = tmp_path / 'old'
+  w.mkdir()
+  old = json.loads(common._to_json(mia.get_config('tiny')))
+  del old['env']
+  old['data'].update(env='tiny', include_drum=True, include_clear=False, episode_steps=96)
+  (w / 'config.json').write_text(json.dumps(old))
+  cfg = common.resolve_config(None, str(w))
+  want = env_config.tiny_config()
+  want.enable_drum, want.episode_steps = True, 96
+  assert cfg.env.to_dict() == common._from_json(want.to_json()).to_dict()
+  assert 'env' not in cfg.data and env_config.house_name(cfg.env) == 'tiny'

@@ -184,3 +184,20 @@ def test_game_stand_in_reward_and_text_flow(env, fns):
   s = fns['step1'](s, a)
   assert float(s.reward) == 1.0
   np.testing.assert_array_equal(np.asarray(s.game.solver_text), np.arange(25))
+
+
+def test_env_keeps_a_locked_copy_of_its_config():
+  """A misspelt field raises instead of reading a default, and the caller's config is untouched."""
+  from playhouse_mjx import config as config_lib
+  from playhouse_mjx.env import Playhouse
+  cfg = config_lib.tiny_config()
+  env = Playhouse(cfg)
+  with pytest.raises(AttributeError):
+    env.cfg.num_objekts = 3
+  with pytest.raises(AttributeError):
+    _ = env.cfg.num_objekts
+  assert not cfg.is_locked and env.cfg is not cfg
+  bad = config_lib.tiny_config()
+  bad.prompts = ('go', 'fly')
+  with pytest.raises(ValueError, match='prompts'):
+    Playhouse(bad)

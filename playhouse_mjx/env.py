@@ -1,6 +1,6 @@
 """The Playhouse environment API (MuJoCo-Playground style): pure reset/step on a State pytree.
 
-    env = Playhouse(cfg)                 # validates cfg (ValueError naming the field otherwise)
+    env = Playhouse(cfg)                 # validates a locked copy of cfg (ValueError naming the field)
     state = env.reset(key)               # same key -> same house and episode, bit for bit
     state = env.step(state, action)      # one 1/15 s step; renders obs['rgb'] if render_every_step
     state = env.macro_step(state, acts)  # 8 steps (leading axis specs.MACRO), renders once
@@ -32,8 +32,9 @@ class Playhouse:
 
   def __init__(self, cfg: ml_collections.ConfigDict | None = None,
                game: ModuleType | Any | None = None):
-    cfg = config_lib.default_config() if cfg is None else cfg
+    cfg = config_lib.default_config() if cfg is None else cfg.copy_and_resolve_references()
     config_lib.validate(cfg)
+    cfg.lock()  # its own copy, locked: a misspelt field raises instead of reading a default
     self.cfg = cfg
     self.game = game_lib if game is None else game
     self.sizes = house_lib.sizes(cfg)

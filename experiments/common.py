@@ -5,6 +5,11 @@ Every launcher takes `--config experiments/configs/mia.py:VARIANT` (ml_collectio
 `--workdir DIR`. A workdir remembers its config (`config.json`): rerunning with `--workdir` alone
 resumes it; rerunning with a different config refuses unless `--overwrite` is given, so one run
 never silently overwrites another's results.
+
+Multi-process runs (one process per host, or `python -m experiments.launch_local` on one machine):
+give every process `--coordinator HOST:PORT --num_processes N --process_id I` (or
+`--coordinator auto` where JAX detects the cluster); process 0 writes config.json, logs and
+reports, all processes train/evaluate their share and write checkpoints (docs/multiprocess.md).
 """
 from __future__ import annotations
 
@@ -29,7 +34,63 @@ def define_flags():
                                   lock_config=True)
   flags.DEFINE_string('workdir', None, 'Directory of this run (data, checkpoints, results).')
   flags.DEFINE_bool('overwrite', False, 'Allow a different config to take over an existing workdir.')
+  flags.DEFINE_string('coordinator', None, 'Multi-process runs: HOST:PORT of process 0 (the same on '
+                      'every process), or "auto" to let JAX read the cluster (SLURM, MPI, TPU).')
+  flags.DEFINE_integer('num_processes', None, 'Multi-process runs: how many processes in all.')
+  flags.DEFINE_integer('process_id', None, 'Multi-process runs: this process, 0..num_processes-1.')
   flags.mark_flag_as_required('workdir')
+
+
+def initialize(coordinator: str | None = None, num_processes: int | None = None,
+               process_id: int | None = None) -> int:
+  """Join a multi-process run (`jax.distributed.initialize`); -> this process's index.
+
+  Here, not in mia_jax: importing mia_jax or playhouse_mjx creates device arrays (module
+  constants), which starts the JAX backend, after which joining is refused.
+
+  Nothing given: a single process, nothing is called. `coordinator='auto'`: the cluster's own
+  settings (SLURM, Open MPI, TPU pods: JAX detects them). Else all three, the same coordinator
+  'HOST:PORT' on every process. Must run before any JAX computation; on CPU the cross-process
+  collectives are gloo's (XLA's CPU client has no other).
+  """
+  import jax
+  if coordinator is None and num_processes is None and process_id is None:
+    return 0
+  jax.config.update('jax_cpu_collectives_implementation', 'gloo')
+  if coordinator == 'auto':
+    jax.distributed.initialize()
+    return jax.process_index()
+  missing = [n for n, v in (('--coordinator', coordinator), ('--num_processes', num_processes),
+                            ('--process_id', process_id)) if v is None]
+  if missing:
+    raise ValueError(f'multi-process run: {", ".join(missing)} missing; give all three '
+                     '(--coordinator HOST:PORT --num_processes N --process_id I, the same '
+                     'coordinator and N on every process) or --coordinator auto on a cluster')
+  host, _, port = coordinator.rpartition(':')
+  if not host or not port.isdigit():
+    raise ValueError(f'--coordinator={coordinator!r} must be HOST:PORT (e.g. 127.0.0.1:12345): '
+                     'the address of process 0, reachable from every process')
+  if int(num_processes) < 1 or not 0 <= int(process_id) < int(num_processes):
+    raise ValueError(f'--process_id={process_id} must be in [0, --num_processes={num_processes}) '
+                     'and --num_processes >= 1: each process gets its own id, 0 runs the coordinator')
+  jax.distributed.initialize(coordinator_address=coordinator, num_processes=int(num_processes),
+                             process_id=int(process_id))
+  return jax.process_index()
+
+
+def init_processes(f) -> int:
+  """`initialize` from the --coordinator/--num_processes/--process_id flags (nothing given: one
+  process); -> this process's index. Bad flags exit with the reason."""
+  try:
+    return initialize(f.coordinator, f.num_processes, f.process_id)
+  except ValueError as e:
+    raise SystemExit(f'error: {e}') from None
+
+
+def is_main() -> bool:
+  """Process 0 (or the only process): the one that writes config, logs and reports."""
+  import jax
+  return jax.process_index() == 0
 
 
 def launch(run_fn, extra_flags=None):
@@ -42,10 +103,11 @@ def launch(run_fn, extra_flags=None):
   def main(argv):
     del argv
     f = flags.FLAGS
+    init_processes(f)  # before any JAX computation
     cfg = resolve_config(f.config, f.workdir, f.overwrite)
     kw = {k: f[v].value for k, v in (extra_flags or {}).items()}
     out = run_fn(cfg, f.workdir, **kw)
-    if isinstance(out, dict):
+    if isinstance(out, dict) and is_main():
       print({k: v for k, v in out.items() if k != 'metrics'})
 
   def parse(argv):
@@ -57,6 +119,13 @@ def launch(run_fn, extra_flags=None):
       raise SystemExit(f'error: bad command-line flag: {msg}\n(config fields are those of the file '
                        'given to --config; other flags: --helpshort)') from None
   app.run(main, flags_parser=parse)
+
+
+def wait_for_all(name: str, timeout_s: float = 24 * 3600):
+  """Barrier of every process (no-op alone): the others wait while process 0 does one-process
+  work, e.g. writing the data set (mia_jax.parallel.barrier)."""
+  from mia_jax import parallel
+  parallel.barrier(name, timeout_s)
 
 
 def _to_json(cfg: ml_collections.ConfigDict) -> str:
@@ -110,8 +179,10 @@ def resolve_config(cfg: ml_collections.ConfigDict | None, workdir: str,
       print(f'warning: --overwrite: {workdir} is taken over by a new config ({len(changes)} '
             'differences); earlier results there will be replaced.', file=sys.stderr)
   os.makedirs(workdir, exist_ok=True)
-  with open(path, 'w') as f:
-    f.write(_to_json(cfg))
+  if is_main():  # atomic: other processes may be reading it
+    with open(path + '.tmp', 'w') as f:
+      f.write(_to_json(cfg))
+    os.replace(path + '.tmp', path)
   return cfg
 
 
@@ -163,6 +234,8 @@ class Stages:
 
   def mark(self, name: str, **info):
     self.done[name] = dict(info, finished=time.strftime('%Y-%m-%dT%H:%M:%S'))
+    if not is_main():
+      return
     tmp = self.path + '.tmp'
     with open(tmp, 'w') as f:
       json.dump(self.done, f, indent=2)

@@ -6,6 +6,8 @@ Loads the latest checkpoint of WORKDIR, runs `eval.episodes` episodes of each of
 (vmapped batches of `eval.batch_size`) for the agent, the scripted expert and a random policy,
 writes WORKDIR/eval/results.json (all policies) and WORKDIR/eval/POLICY/results.{md,csv,png} and GIFs of one agent and one
 expert episode per probe (the first `eval.videos` probes) under WORKDIR/videos.
+With several processes (--coordinator ...) the episodes are split over them and process 0
+writes everything.
 """
 from __future__ import annotations
 
@@ -40,8 +42,8 @@ def checkpoint_steps(cfg, workdir: str) -> list[int]:
 def load_params(cfg, workdir: str, step: int | None = None):
   """-> (params, step) of the checkpoint at `step` (default: the latest)."""
   from mia_jax.train_step import create_train_state
+  template = create_train_state(cfg, jax.random.key(0))  # (compiles: before Orbax's barriers)
   ckpt = _checkpointer(cfg, workdir)
-  template = create_train_state(cfg, jax.random.key(0))
   state, meta = ckpt.restore(template, step)
   ckpt.close()
   return state.params, int(meta['step'])
@@ -123,19 +125,22 @@ def run(cfg, workdir: str, baselines: bool = True, curve: bool = False) -> dict:
                      'variant': cfg.variant, 'episodes': int(e.episodes),
                      'decoding': e.decoding, 'temperature': float(e.temperature),
                      'device': str(jax.devices()[0].device_kind)}
-  for name in policies:  # per-policy csv/md/png tables
+  main = common.is_main()  # every process has the gathered results; one writes them
+  results['info']['processes'] = jax.process_count()
+  for name in policies if main else ():  # per-policy csv/md/png tables
     ev.write_report(results[name], os.path.join(out, name), title=f'{name} ({cfg.variant}, step {step})')
-  with open(os.path.join(out, 'results.json'), 'w') as f:
-    json.dump(results, f, indent=2)
+  if main:
+    with open(os.path.join(out, 'results.json'), 'w') as f:
+      json.dump(results, f, indent=2)
   vids = []
-  for probe in probes[:int(e.videos)]:
+  for probe in probes[:int(e.videos)] if main else ():
     for name in ('agent', 'expert'):
       if name in policies:
         vids.append(videos.record_probe(policies[name], probe, ecfg,
                                         os.path.join(workdir, 'videos', f'{name}_{probe}.gif')))
   if curve:  # last, so a slow curve never costs the main results or the videos
     learning_curve(cfg, workdir, key, ecfg, {step: results['agent']},
-                   os.path.join(out, 'curve.json'))
+                   os.path.join(out, 'curve.json') if main else None)
   return {'step': step, 'mean_agent': sum(r['success'] for r in results['agent'].values()) / len(probes),
           'videos': len(vids)}
 

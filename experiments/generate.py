@@ -21,10 +21,20 @@ def data_dirs(cfg, workdir: str) -> tuple[str, str]:
 
 
 def run(cfg, workdir: str) -> dict:
+  """Write the sets; with several processes process 0 writes while the others wait."""
+  if cfg.data.source == 'stream':
+    return {'skipped': 'stream'}
+  if not common.is_main():
+    common.wait_for_all('generate')
+    return {'skipped': 'written by process 0'}
+  info = _generate(cfg, workdir)
+  common.wait_for_all('generate')
+  return info
+
+
+def _generate(cfg, workdir: str) -> dict:
   from playhouse_mjx.datasets import generate as gen
   d = cfg.data
-  if d.source == 'stream':
-    return {'skipped': 'stream'}
   train_dir, val_dir = data_dirs(cfg, workdir)
   common_args = ['--env', d.env, '--batch', str(d.gen_batch)]
   if d.include_drum:

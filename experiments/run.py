@@ -15,6 +15,8 @@ from experiments import common, evaluate, generate, report, train
 
 
 def run(cfg, workdir: str) -> str:
+  """The stages in order. Several processes: all run every stage (generate: process 0 writes,
+  the others wait); process 0 writes stages.json and the report."""
   stages = common.Stages(workdir)
   for name, fn in (('generate', generate.run), ('train', train.run), ('evaluate', evaluate.run)):
     if stages.is_done(name):
@@ -25,6 +27,8 @@ def run(cfg, workdir: str) -> str:
     info = fn(cfg, workdir)
     stages.mark(name, seconds=round(time.time() - t0, 1),
                 **{k: v for k, v in (info or {}).items() if isinstance(v, (int, float, str))})
+  if not common.is_main():
+    return ''
   path = report.report_run(workdir)
   print(f'report: {path}')
   return path

@@ -50,12 +50,21 @@ def _stream_batches(cfg, seed: int):
   ecfg = env_config(cfg)
   ecfg.render_every_step = False
   env = env_lib.Playhouse(ecfg)
-  st = stream_lib.Stream(env, expert_lib.Expert(ecfg), cfg.train.batch_size, cfg.train.unroll)
+  n_proc = jax.process_count()  # each process streams its own rows of the global batch
+  if cfg.train.batch_size % n_proc:
+    raise SystemExit(f'error: train.batch_size={cfg.train.batch_size} must be a multiple of the '
+                     f'{n_proc} processes (each streams batch_size / processes rows)')
+  st = stream_lib.Stream(env, expert_lib.Expert(ecfg), cfg.train.batch_size // n_proc,
+                         cfg.train.unroll)
 
   def make(start_step: int):
     # The stream is unlimited i.i.d. play: a resumed run continues with fresh envs seeded by the
-    # step (not the exact envs of the killed run, which were never saved).
-    ss = st.init(jax.random.fold_in(jax.random.key(seed), start_step))
+    # step (not the exact envs of the killed run, which were never saved). Processes > 0 fold in
+    # their index: distinct envs per process (one process keeps its old keys).
+    key = jax.random.fold_in(jax.random.key(seed), start_step)
+    if jax.process_index():
+      key = jax.random.fold_in(key, jax.process_index())
+    ss = st.init(key)
     while True:
       batch, ss = st.next(ss)
       yield batch

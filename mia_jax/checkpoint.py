@@ -3,6 +3,7 @@
 What is saved at step s: the whole TrainState (params, optimizer state, step counter, the
 carried memory state if any) and a JSON `meta` dict with at least {'step': s}; the trainer
 restarts its data iterator with `make_batches(s)`, so data order continues identically.
+With several processes every process saves and restores (each its shards); Orbax coordinates.
 """
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ class Checkpointer:
     if every < 1 or keep < 1:
       raise ValueError(f'train.ckpt_every={every} and train.keep={keep} must both be >= 1')
     self.every = int(every)
+    from mia_jax import parallel
+    parallel.barrier('checkpointer')  # Orbax's first cross-process collective is next
     opts = ocp.CheckpointManagerOptions(max_to_keep=int(keep), save_interval_steps=1,
                                         enable_async_checkpointing=bool(use_async), create=True)
     self.manager = ocp.CheckpointManager(os.path.abspath(directory), options=opts)

@@ -3,6 +3,11 @@
 Both take the step from `make_train_step(config, axis_name)` with the same axis name. The
 global batch's rows are split in order over the devices (device i gets rows i*B/n ...), which is
 what the CR modular shift (`train_step.shift_batch`) assumes.
+
+Several processes (one per host, joined by `experiments.common.initialize`: it must run before
+`import mia_jax`, whose env imports make device arrays) share one mesh over every device of
+every process; each process then feeds only its own rows (`put_batch`): process p holds rows
+p*B/P ... of the global batch, since `jax.devices()` lists the devices process by process.
 """
 from __future__ import annotations
 
@@ -11,10 +16,92 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 
+def is_main() -> bool:
+  """Whether this is process 0, the one that writes logs, configs and reports."""
+  return jax.process_index() == 0
+
+
 def make_mesh(devices=None, axis_name: str = 'data') -> Mesh:
-  """1-D mesh over `devices` (default: all local devices)."""
-  devices = jax.local_devices() if devices is None else devices
+  """1-D mesh over `devices` (default: every device of every process)."""
+  devices = jax.devices() if devices is None else devices
   return Mesh(np.asarray(devices), (axis_name,))
+
+
+def barrier(name: str, timeout_s: float = 24 * 3600):
+  """Wait until every process gets here (no-op alone), through the coordination service.
+
+  Needed before a first collective: the CPU (gloo) collectives give up when the processes reach
+  it more than 30 s apart, e.g. after compiles of unequal length on a loaded machine.
+  """
+  if jax.process_count() == 1:
+    return
+  from jax._src import distributed  # the only handle on the coordination service's barrier
+  client = getattr(distributed.global_state, 'client', None)
+  if client is None or not hasattr(client, 'wait_at_barrier'):
+    from jax.experimental import multihost_utils
+    multihost_utils.sync_global_devices(name)
+    return
+  client.wait_at_barrier(name, int(timeout_s * 1000))
+
+
+class synced_first_call:  # noqa: N801  (used like a function wrapper)
+  """`fn` (a jitted function) whose first call compiles ahead, then waits for every process.
+
+  One process: `fn` itself. Several: the first call lowers and compiles for its arguments,
+  meets the other processes at a barrier, then runs (and every later call runs) the compiled
+  executable, so no process reaches the step's collectives while another still compiles.
+  """
+
+  def __init__(self, fn, name: str):
+    self.fn, self.name, self.compiled = fn, name, None
+
+  def __call__(self, *args):
+    if jax.process_count() == 1:
+      return self.fn(*args)
+    if self.compiled is None:
+      self.compiled = self.fn.lower(*args).compile()
+      barrier(f'compiled_{self.name}')
+    return self.compiled(*args)
+
+
+def put_state(state, mesh: Mesh, axis_name: str = 'data'):
+  """A host TrainState (the same on every process) -> the mesh layout of `state_specs`.
+
+  Several processes: built from each process's own copy (`make_array_from_callback`), since
+  `device_put` to a multi-process sharding first all-gathers every leaf to check it is equal.
+  """
+  sspec = state_specs(state, axis_name)
+  if jax.process_count() == 1:
+    return jax.tree.map(lambda x, s: jax.device_put(x, NamedSharding(mesh, s)), state, sspec)
+  def put(x, s):
+    host = np.asarray(x)
+    return jax.make_array_from_callback(host.shape, NamedSharding(mesh, s), lambda i: host[i])
+  return jax.tree.map(put, state, sspec)
+
+
+def put_batch(batch, mesh: Mesh, axis_name: str = 'data'):
+  """This process's rows of the global batch -> global arrays sharded on rows over `mesh`.
+
+  One process: the batch is the whole global batch (`device_put`). Several: each process passes
+  its own B/P rows (`jax.make_array_from_process_local_data`), the rows of its devices.
+  """
+  sharding = NamedSharding(mesh, P(axis_name))
+  if jax.process_count() == 1:
+    return jax.device_put(batch, sharding)
+  return jax.tree.map(lambda x: jax.make_array_from_process_local_data(sharding, np.asarray(x)),
+                      batch)
+
+
+def local_rows(batch, process_index: int | None = None, process_count: int | None = None):
+  """Rows of a global batch that one process feeds: [p*B/P, (p+1)*B/P)."""
+  p = jax.process_index() if process_index is None else process_index
+  n = jax.process_count() if process_count is None else process_count
+  def f(x):
+    if x.shape[0] % n:
+      raise ValueError(f'global batch size {x.shape[0]} is not divisible by {n} processes')
+    b = x.shape[0] // n
+    return x[p * b:(p + 1) * b]
+  return jax.tree.map(f, batch)
 
 
 def state_specs(state, axis_name: str = 'data'):

@@ -3,6 +3,9 @@ automatic resume and a clean stop on non-finite losses.
 
 `make_batches(start_step)` must return an iterator of GLOBAL numpy batches (see mia_jax.data)
 whose first item is the batch of step `start_step`; resume calls it with the restored step.
+In a multi-process run (`experiments.common.initialize`) each process's iterator yields only that
+process's rows of the global batch (`parallel.local_rows`); every process runs this loop, the
+mesh spans all their devices, checkpoints are written by all, logs by process 0 only.
 """
 from __future__ import annotations
 
@@ -13,8 +16,9 @@ import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import tqdm
-from jax.sharding import NamedSharding, PartitionSpec as P
+from jax.sharding import PartitionSpec as P
 
 from mia_jax import parallel
 from mia_jax.checkpoint import Checkpointer
@@ -41,12 +45,37 @@ def _scalars(tree):
   return {k: float(v) for k, v in jax.device_get(tree).items()}
 
 
+class _NoLog:
+  """Stands for the TensorBoard writer and metrics.jsonl on processes other than 0."""
+
+  def add_scalar(self, *a):
+    del a
+
+  def write(self, *a):
+    del a
+
+  def flush(self):
+    pass
+
+  def close(self):
+    pass
+
+
+def _agreed(flag: bool) -> bool:
+  """Process 0's `flag` on every process (a stop decision all must take at the same step)."""
+  if jax.process_count() == 1:
+    return flag
+  from jax.experimental import multihost_utils
+  parallel.barrier('agree')
+  return bool(multihost_utils.broadcast_one_to_all(np.bool_(flag)))
+
+
 def _validate(eval_fn, params, make_val_batches, n, mesh):
   acc, count = {}, 0
   for i, batch in enumerate(make_val_batches(0)):
     if i >= n:
       break
-    m = _scalars(eval_fn(params, jax.device_put(batch, NamedSharding(mesh, P('data')))))
+    m = _scalars(eval_fn(params, parallel.put_batch(batch, mesh)))
     for k, v in m.items():
       acc[k] = acc.get(k, 0.0) + v
     count += 1
@@ -71,26 +100,28 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
   n_dev = mesh.devices.size
   if t.batch_size % n_dev:
     raise ValueError(f'train.batch_size={t.batch_size} must be divisible by the {n_dev} devices')
+  main = parallel.is_main()
   state = create_train_state(config, jax.random.key(t.seed))
+  state = parallel.put_state(state, mesh)
   ckpt = Checkpointer(os.path.join(workdir, 'ckpt'), t.ckpt_every, t.keep, t.async_ckpt)
   start, wall_before = 0, 0.0
-  if ckpt.latest_step() is not None:
+  if ckpt.latest_step() is not None:  # restored straight into the mesh layout (every process)
     state, meta = ckpt.restore(state)
     start, wall_before = int(meta['step']), float(meta.get('wall_s', 0.0))
-  step_fn = _cached(config, mesh, 'train', lambda: parallel.shard_map_step(
-      make_train_step(config, 'data'), mesh, state, donate=True))
+  step_fn = parallel.synced_first_call(_cached(
+      config, mesh, 'train', lambda: parallel.shard_map_step(
+          make_train_step(config, 'data'), mesh, state, donate=True)), 'train_step')
   eval_fn = None
   if make_val_batches is not None:
-    eval_fn = _cached(config, mesh, 'eval', lambda: jax.jit(jax.shard_map(
-        make_eval_step(config, 'data'), mesh=mesh, in_specs=(P(), P('data')), out_specs=P(),
-        check_vma=False)))
-  sspec = parallel.state_specs(state)
-  state = jax.tree.map(lambda x, s: jax.device_put(x, NamedSharding(mesh, s)), state, sspec)
+    eval_fn = parallel.synced_first_call(_cached(
+        config, mesh, 'eval', lambda: jax.jit(jax.shard_map(
+            make_eval_step(config, 'data'), mesh=mesh, in_specs=(P(), P('data')), out_specs=P(),
+            check_vma=False))), 'eval_step')
   end = t.steps if stop_at is None else min(stop_at, t.steps)
   frames_per_step = t.batch_size * t.unroll * specs.MACRO
-  writer = SummaryWriter(os.path.join(workdir, 'tb'))
-  log = open(os.path.join(workdir, 'metrics.jsonl'), 'a')
-  bar = tqdm.tqdm(total=end, initial=start, disable=not progress, desc='train')
+  writer = SummaryWriter(os.path.join(workdir, 'tb')) if main else _NoLog()
+  log = open(os.path.join(workdir, 'metrics.jsonl'), 'a') if main else _NoLog()
+  bar = tqdm.tqdm(total=end, initial=start, disable=not (progress and main), desc='train')
   batches = make_batches(start)
   pending, last_good, last, t0, s0 = [], start, {}, time.time(), start
   wall0 = time.time()
@@ -114,7 +145,7 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
       if step >= end:
         break
       batch = next(batches)
-      batch = jax.device_put(batch, NamedSharding(mesh, P('data')))
+      batch = parallel.put_batch(batch, mesh)
       state, metrics = step_fn(state, batch)
       pending.append((step, metrics['finite']))
       # Sum on the device (async); the log row is the mean over the log interval, not one batch.
@@ -122,7 +153,7 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
       n_acc += 1
       done = step + 1
       bar.update(1)
-      if time_limit_s is not None and done < end and time.time() - wall0 > time_limit_s:
+      if time_limit_s is not None and done < end and _agreed(time.time() - wall0 > time_limit_s):
         end = done  # out of wall time: log, validate and checkpoint here, then stop
         summary['stopped'] = f'time limit ({time_limit_s:.0f} s) at step {done}'
       is_log = done % t.log_every == 0 or done == end
@@ -161,5 +192,5 @@ def train(config, workdir: str, make_batches, make_val_batches=None, devices=Non
   ckpt.close()
   summary.update({'end_step': end, 'last_checkpoint': ckpt.latest_step(), 'metrics': last,
                   'wall_s': wall_before + time.time() - wall0,
-                  'devices': n_dev})
+                  'devices': n_dev, 'processes': jax.process_count()})
   return state, summary

@@ -17,6 +17,9 @@ Episodes are vmapped in batches; each batch's rollout is a jitted `lax.scan` ove
 in chunks of CHUNK macro steps so the tqdm bar moves (an episode runs whole chunks: a few steps
 past the probe's limit, which the game ignores since its one instruction has ended by then).
 JAX's default backend is used (GPU when present, else CPU).
+Several processes (`jax.distributed`, see experiments.common.initialize): batch b of every probe runs
+on process b % process_count and the outcomes are gathered on all, so the results are those of
+one process for the same key and batch size (each batch's keys depend only on b).
 A probe episode succeeds when the judge scored its one instruction a success (`n_success > 0`).
 """
 from __future__ import annotations
@@ -196,14 +199,40 @@ def _groups(probes):
   return list(out.values())
 
 
+def _gather(wins: dict, n_batches: int, batch_size: int) -> np.ndarray:
+  """{batch b: outcomes} of this process -> all batches' outcomes in order (every process).
+
+  Process p ran batches p, p + P, ...; each sends a fixed [ceil(n / P), batch] block (-1 where it
+  had no batch) so the all-gather has one shape everywhere.
+  """
+  pi, pc = jax.process_index(), jax.process_count()
+  if pc == 1:
+    return np.concatenate([wins[b] for b in range(n_batches)])
+  from jax.experimental import multihost_utils  # pylint: disable=g-import-not-at-top
+  from mia_jax import parallel  # pylint: disable=g-import-not-at-top
+  parallel.barrier('evaluate_gather')  # shares differ in length; gloo waits only 30 s
+  slots = -(-n_batches // pc)
+  mine = np.full((slots, batch_size), -1, np.int8)
+  for b, w in wins.items():
+    mine[b // pc] = w
+  every = np.asarray(multihost_utils.process_allgather(mine))  # [P, slots, batch]
+  out = np.concatenate([every[b % pc, b // pc] for b in range(n_batches)])
+  assert (out >= 0).all(), 'a batch outcome is missing after the gather'
+  return out.astype(bool)
+
+
 def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=None,
              batch_size: int | None = None, env_config=None, progress: bool = True,
-             env_factory=None) -> dict:
+             env_factory=None, outcomes: bool = False) -> dict:
   """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'seconds'}}.
+
+  `outcomes`: also 'won', each episode's success (0/1) in episode order.
 
   Probes that need the same house switches share one env and one compiled rollout (the probe id
   is a traced argument of the reset; see probes.reset_probe). `env_config` is the base config
-  (default: default_config()); `env_factory(cfg)` builds the env (default: Playhouse).
+  (default: default_config()); `env_factory(cfg)` builds the env (default: Playhouse). With
+  several processes every process must call it alike: each runs its share of the batches and
+  all return the gathered results.
   """
   probes = _check(probes, episodes, batch_size)
   key = jax.random.key(0) if key is None else key
@@ -217,6 +246,9 @@ def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=No
     tqdm = None
   results = {}
   n_batches = -(-episodes // batch_size)
+  pi, pc = jax.process_index(), jax.process_count()
+  mine = range(pi, n_batches, pc)
+  progress = progress and pi == 0
   for group in _groups(probes):
     cfg = probes_lib.group_config(group, env_config)
     if not getattr(policy, 'needs_pixels', True):
@@ -229,10 +261,10 @@ def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=No
     for name in group:
       pid = jnp.int32(probes_lib.PROBE_NAMES.index(name))
       n_chunks = -(-probes_lib.probe_steps(name) // (specs.MACRO * CHUNK))
-      bar = tqdm(total=n_batches * n_chunks, desc=name, disable=not progress) if tqdm else None
-      wins, t0 = [], time.time()
+      bar = tqdm(total=len(mine) * n_chunks, desc=name, disable=not progress) if tqdm else None
+      wins, t0 = {}, time.time()
       pkey = jax.random.fold_in(key, probes_lib.PROBE_NAMES.index(name))
-      for b in range(n_batches):
+      for b in mine:
         k_reset, k_init, k_run = jax.random.split(jax.random.fold_in(pkey, b), 3)
         states = reset(jax.random.split(k_reset, batch_size), pid)
         carry = init(k_init, states)
@@ -240,13 +272,15 @@ def evaluate(policy, probes=probes_lib.PAPER_PROBES, episodes: int = 100, key=No
           states, carry = rollout(states, carry, jax.random.fold_in(k_run, ci))
           if bar:
             bar.update(1)
-        wins.append(np.asarray(states.game.n_success > 0))
+        wins[b] = np.asarray(states.game.n_success > 0)
       if bar:
         bar.close()
-      won = np.concatenate(wins)[:episodes]
+      won = _gather(wins, n_batches, batch_size)[:episodes]
       k = int(won.sum())
       results[name] = {'success': k / episodes, 'ci95': wilson(k, episodes), 'n': int(episodes),
                        'seconds': time.time() - t0}
+      if outcomes:
+        results[name]['won'] = [int(w) for w in won]
   return {p: results[p] for p in probes}
 
 

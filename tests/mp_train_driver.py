@@ -1,0 +1,62 @@
+"""One process of the multi-process equivalence test (tests/test_multiprocess.py).
+
+  python tests/mp_train_driver.py WORKDIR STEPS [STOP_AT] [--coordinator ... --num_processes N
+  --process_id I]
+
+Trains the `tiny` agent on synthetic global batches (batch i = mia_jax.fake_batch of key
+fold_in(7, i), whatever the process count; each process feeds its rows) and, on process 0,
+writes WORKDIR/params.npz (the final parameters, flattened in tree order).
+"""
+import argparse
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def config(steps: int):
+  from experiments.configs import mia
+  c = mia.get_config('tiny')
+  c.train.update(batch_size=8, unroll=2, steps=steps, warmup=1, lr=3e-3, log_every=1,
+                 ckpt_every=2, keep=3)
+  return c
+
+
+def main():
+  p = argparse.ArgumentParser()
+  p.add_argument('workdir')
+  p.add_argument('steps', type=int)
+  p.add_argument('stop_at', type=int, nargs='?')
+  p.add_argument('--coordinator')
+  p.add_argument('--num_processes', type=int)
+  p.add_argument('--process_id', type=int)
+  a = p.parse_args()
+  from experiments import common
+  common.initialize(a.coordinator, a.num_processes, a.process_id)  # before importing mia_jax
+  from mia_jax import parallel
+  cache = os.environ.get('MIA_TEST_JAX_CACHE')
+  if cache:
+    jax.config.update('jax_compilation_cache_dir', os.path.abspath(cache))
+    jax.config.update('jax_persistent_cache_min_compile_time_secs', 1.0)
+  import mia_jax
+  from mia_jax import trainer
+  assert jax.device_count() == 4, jax.devices()
+  c = config(a.steps)
+  make_global = mia_jax.fake_batches(c, seed=7)
+
+  def make(start):
+    for b in make_global(start):
+      yield parallel.local_rows(b)
+  state, summary = trainer.train(c, a.workdir, make, stop_at=a.stop_at, progress=False)
+  leaves = [np.asarray(jax.device_get(x), np.float32).ravel() for x in jax.tree.leaves(state.params)]
+  if parallel.is_main():
+    np.savez(os.path.join(a.workdir, 'params.npz'), flat=np.concatenate(leaves))
+  print('SUMMARY', jax.process_index(), summary['start_step'], summary['end_step'],
+        summary['processes'], flush=True)
+
+
+if __name__ == '__main__':
+  main()

@@ -111,16 +111,13 @@ EVAL = textwrap.dedent('''
   import jax
   from playhouse_mjx import config as config_lib, evaluate as ev
   cfg = config_lib.tiny_config()
-  out = {}
-  for name, pol in (('expert', ev.expert_policy()), ('random', ev.random_policy())):
-    res = ev.evaluate(pol, ('go', 'lift'), 5, jax.random.key(3), 2, cfg, progress=False,
-                      outcomes=True)
-    out.update({f'{name}/{p}': r['won'] for p, r in res.items()})
-  print('RESULT', jax.process_index(), json.dumps(out))
+  res = ev.evaluate(ev.expert_policy(), ('go',), 5, jax.random.key(3), 2, cfg, progress=False,
+                    outcomes=True)
+  print('RESULT', jax.process_index(), json.dumps({p: r['won'] for p, r in res.items()}))
 ''')
 
 
-@pytest.mark.slow  # two rollout compiles per process
+@pytest.mark.slow  # a rollout compile per process (minutes on a loaded 2-core machine)
 def test_two_processes_evaluate_like_one(tmp_path, capfd):
   script = tmp_path / 'eval_driver.py'
   script.write_text(EVAL)

@@ -51,7 +51,7 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
   Nothing given: a single process, nothing is called. `coordinator='auto'`: the cluster's own
   settings (SLURM, Open MPI, TPU pods: JAX detects them). Else all three, the same coordinator
   'HOST:PORT' on every process. Must run before any JAX computation; on CPU the cross-process
-  collectives are gloo's (XLA's CPU client has no other).
+  collectives are gloo's (built into jaxlib; MPI would need an MPI install).
   """
   import jax
   if coordinator is None and num_processes is None and process_id is None:

@@ -123,8 +123,8 @@ def test_two_processes_evaluate_like_one(tmp_path, capfd):
   script.write_text(EVAL)
   one = _one_process([str(script)], devices=1)
   two = _two_processes([str(script)], capfd)
-  res = lambda text, i: next(l.split(' ', 2)[2] for l in text.splitlines()
-                             if l.startswith(f'RESULT {i}') or l.startswith(f'[p{i}] RESULT {i}'))
+  res = lambda text, i: next(l.split(f'RESULT {i} ', 1)[1] for l in text.splitlines()
+                             if l.startswith((f'RESULT {i} ', f'[p{i}] RESULT {i} ')))
   ref = json.loads(res(one, 0))
   assert all(len(w) == 5 for w in ref.values()), ref  # 3 batches of 2: process 0 runs 2, 1 runs 1
   assert json.loads(res(two, 0)) == ref and json.loads(res(two, 1)) == ref

@@ -19,7 +19,6 @@ import numpy as np
 
 import playhouse_mjx as ph
 from playhouse_mjx.expert import gate
-from playhouse_mjx.language import prompts as P
 
 GAMES = 8
 POSITION_GAMES = 24

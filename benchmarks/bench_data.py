@@ -25,8 +25,11 @@ HZ = 15.0
 
 def _device() -> dict:
   d = jax.devices()[0]
-  return {'backend': jax.default_backend(), 'device': getattr(d, 'device_kind', str(d)),
-          'n_devices': jax.device_count()}
+  return {
+      'backend': jax.default_backend(),
+      'device': getattr(d, 'device_kind', str(d)),
+      'n_devices': jax.device_count()
+  }
 
 
 def _emit(**kw):
@@ -50,9 +53,17 @@ def bench_stream(a):
   jax.block_until_ready((b, ss))
   wall = time.time() - t
   steps = a.calls * a.batch * a.seq_len * 8
-  _emit(bench='stream', env=a.env, batch=a.batch, seq_len=a.seq_len, calls=a.calls,
-        env_steps=steps, wall_s=wall, compile_s=compile_s, env_steps_per_s=steps / wall,
-        play_hours_per_hour=steps / HZ / wall, windows_per_s=a.calls * a.batch / wall,
+  _emit(bench='stream',
+        env=a.env,
+        batch=a.batch,
+        seq_len=a.seq_len,
+        calls=a.calls,
+        env_steps=steps,
+        wall_s=wall,
+        compile_s=compile_s,
+        env_steps_per_s=steps / wall,
+        play_hours_per_hour=steps / HZ / wall,
+        windows_per_s=a.calls * a.batch / wall,
         episode_steps=int(cfg.episode_steps))
 
 
@@ -72,15 +83,32 @@ def bench_write(a):
 
   out = a.out or tempfile.mkdtemp(prefix='bench_write_')
   t = time.time()
-  table = writer.write_dataset(out, gen, num_episodes=a.episodes, shard_size=a.shard_size,
-                               batch_size=a.batch, args={'seed': a.seed, 'env': a.env})
+  table = writer.write_dataset(out,
+                               gen,
+                               num_episodes=a.episodes,
+                               shard_size=a.shard_size,
+                               batch_size=a.batch,
+                               args={
+                                   'seed': a.seed,
+                                   'env': a.env
+                               })
   wall = time.time() - t
   gen_hours = n_gen[0] * cfg.episode_steps / HZ / 3600
-  _emit(bench='write', env=a.env, batch=a.batch, episodes=table['episodes'],
-        dropped=table['dropped_episodes'], rolled_out=n_gen[0], hours_kept=table['hours'],
-        wall_s=wall, compile_s=compile_s, kept_play_hours_per_hour=table['hours'] * 3600 / wall,
-        rolled_play_hours_per_hour=gen_hours * 3600 / wall, mb_per_hour=table['mb_per_hour'],
-        bytes=table['bytes'], out=out, episode_steps=int(cfg.episode_steps))
+  _emit(bench='write',
+        env=a.env,
+        batch=a.batch,
+        episodes=table['episodes'],
+        dropped=table['dropped_episodes'],
+        rolled_out=n_gen[0],
+        hours_kept=table['hours'],
+        wall_s=wall,
+        compile_s=compile_s,
+        kept_play_hours_per_hour=table['hours'] * 3600 / wall,
+        rolled_play_hours_per_hour=gen_hours * 3600 / wall,
+        mb_per_hour=table['mb_per_hour'],
+        bytes=table['bytes'],
+        out=out,
+        episode_steps=int(cfg.episode_steps))
 
 
 def bench_loader(a):
@@ -88,10 +116,17 @@ def bench_loader(a):
   data = a.data
   if data is None:
     data = os.path.join(tempfile.mkdtemp(prefix='bench_loader_'), 'data')
-    fake.write_fake_dataset(data, episodes=a.episodes, shard_size=8, batch_size=4,
+    fake.write_fake_dataset(data,
+                            episodes=a.episodes,
+                            shard_size=8,
+                            batch_size=4,
                             episode_steps=a.episode_steps or 600)
-  ld = loader.Loader(data, batch_size=a.batch, seq_len=a.seq_len, seed=a.seed,
-                     pool_size=a.pool_size, pool_batches=a.pool_batches)
+  ld = loader.Loader(data,
+                     batch_size=a.batch,
+                     seq_len=a.seq_len,
+                     seed=a.seed,
+                     pool_size=a.pool_size,
+                     pool_batches=a.pool_batches)
   t = time.time()
   next(ld)
   first_s = time.time() - t
@@ -99,9 +134,17 @@ def bench_loader(a):
   for _ in range(a.batches):
     next(ld)
   wall = time.time() - t
-  _emit(bench='loader', data=data, episodes=len(ld.source), batch=a.batch, seq_len=a.seq_len,
-        batches=a.batches, pool_size=a.pool_size, pool_batches=a.pool_batches, wall_s=wall,
-        first_batch_s=first_s, windows_per_s=a.batches * a.batch / wall,
+  _emit(bench='loader',
+        data=data,
+        episodes=len(ld.source),
+        batch=a.batch,
+        seq_len=a.seq_len,
+        batches=a.batches,
+        pool_size=a.pool_size,
+        pool_batches=a.pool_batches,
+        wall_s=wall,
+        first_batch_s=first_s,
+        windows_per_s=a.batches * a.batch / wall,
         macro_steps_per_s=a.batches * a.batch * a.seq_len / wall)
 
 

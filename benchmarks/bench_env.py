@@ -28,8 +28,10 @@ from playhouse_mjx import specs
 
 def _actions(key, n):
   ks = jax.random.split(key, len(specs.ACTION_SPEC))
-  a = {k: jax.random.randint(kk, (n,) + shape, 0, nv)
-       for kk, (k, (shape, nv)) in zip(ks, specs.ACTION_SPEC.items())}
+  a = {
+      k: jax.random.randint(kk, (n,) + shape, 0, nv)
+      for kk, (k, (shape, nv)) in zip(ks, specs.ACTION_SPEC.items())
+  }
   a['move_noop'] = jnp.zeros((n,), jnp.int32)
   return a
 
@@ -37,8 +39,11 @@ def _actions(key, n):
 def _render_at(rev):
   """`render` of playhouse_mjx/render.py at git revision rev, loaded as a separate module."""
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-  src = subprocess.run(['git', 'show', f'{rev}:playhouse_mjx/render.py'], cwd=root, check=True,
-                       capture_output=True, text=True).stdout
+  src = subprocess.run(['git', 'show', f'{rev}:playhouse_mjx/render.py'],
+                       cwd=root,
+                       check=True,
+                       capture_output=True,
+                       text=True).stdout
   with tempfile.NamedTemporaryFile('w', suffix='.py', delete=False) as f:
     f.write(src)
   spec = importlib.util.spec_from_file_location(f'render_at_{rev}', f.name)
@@ -72,19 +77,24 @@ def main():
   p.add_argument('--steps', type=int, default=20, help='timed env steps per batch size')
   p.add_argument('--frames', type=int, default=3, help='timed render calls per batch size')
   p.add_argument('--config', default='default', choices=['default', 'tiny'])
-  p.add_argument('--device-agnostic', action='store_true',
+  p.add_argument('--device-agnostic',
+                 action='store_true',
                  help='run on whatever jax.default_backend() is (CPU or GPU)')
   p.add_argument('--skip-render', action='store_true')
   p.add_argument('--repeats', type=int, default=3, help='timed render rounds (best and median)')
-  p.add_argument('--render-baseline', default='',
+  p.add_argument('--render-baseline',
+                 default='',
                  help='git revision whose render.py is timed alongside the current one')
   args = p.parse_args()
   cfg = phx.default_config() if args.config == 'default' else phx.tiny_config()
   cfg.render_every_step = False
   env = phx.Playhouse(cfg)
   dev = jax.devices()[0]
-  info = dict(device=dev.device_kind, platform=dev.platform, backend=jax.default_backend(),
-              config=args.config, jax=jax.__version__)
+  info = dict(device=dev.device_kind,
+              platform=dev.platform,
+              backend=jax.default_backend(),
+              config=args.config,
+              jax=jax.__version__)
   base = _render_at(args.render_baseline) if args.render_baseline else None
   for n in [int(x) for x in args.batch_sizes.split(',')]:
     keys = jax.random.split(jax.random.PRNGKey(0), n)
@@ -95,8 +105,10 @@ def main():
 
     @jax.jit
     def run(s, a):  # `steps` physics steps in one scan (no Python dispatch in the timing)
+
       def body(s, _):
         return jax.vmap(env.step)(s, a), None
+
       return jax.lax.scan(body, s, None, length=args.steps)[0]
 
     t0 = time.perf_counter()
@@ -105,9 +117,16 @@ def main():
     t0 = time.perf_counter()
     state = jax.block_until_ready(run(state, acts))
     dt = time.perf_counter() - t0
-    print(json.dumps(dict(measure='env_steps_per_s', batch=n, value=n * args.steps / dt,
-                          steps=args.steps, seconds=dt, first_call_s=t_compile,
-                          reset_first_call_s=t_reset, **info)), flush=True)
+    print(json.dumps(
+        dict(measure='env_steps_per_s',
+             batch=n,
+             value=n * args.steps / dt,
+             steps=args.steps,
+             seconds=dt,
+             first_call_s=t_compile,
+             reset_first_call_s=t_reset,
+             **info)),
+          flush=True)
     if args.skip_render:
       continue
     renders = {'current': jax.jit(jax.vmap(env.render))}
@@ -121,9 +140,17 @@ def main():
                        -1)
         extra = dict(pixels_differing=float(jnp.mean(diff > 0)),
                      pixels_differing_gt8=float(jnp.mean(diff > 8)))
-      print(json.dumps(dict(measure='frames_per_s', batch=n, renderer=k, value=max(v),
-                            median=sorted(v)[len(v) // 2], all=[round(x, 1) for x in v],
-                            frames=args.frames, first_call_s=first[k], **extra, **info)),
+      print(json.dumps(
+          dict(measure='frames_per_s',
+               batch=n,
+               renderer=k,
+               value=max(v),
+               median=sorted(v)[len(v) // 2],
+               all=[round(x, 1) for x in v],
+               frames=args.frames,
+               first_call_s=first[k],
+               **extra,
+               **info)),
             flush=True)
 
 

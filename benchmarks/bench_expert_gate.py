@@ -47,9 +47,14 @@ def speed(cfg, batch: int, reps: int = 20) -> dict:
     s2 = step(st, a)
   jax.block_until_ready(s2.t)
   t_step = (time.time() - t0) / reps
-  return {'speed': True, 'batch': batch, 'act_ms': round(t_act * 1e3, 2),
-          'env_step_ms': round(t_step * 1e3, 2), 'act_per_s': round(batch / t_act, 1),
-          'backend': jax.default_backend()}
+  return {
+      'speed': True,
+      'batch': batch,
+      'act_ms': round(t_act * 1e3, 2),
+      'env_step_ms': round(t_step * 1e3, 2),
+      'act_per_s': round(batch / t_act, 1),
+      'backend': jax.default_backend()
+  }
 
 
 def main(argv=None):
@@ -60,9 +65,12 @@ def main(argv=None):
   ap.add_argument('--prompts', default='', help='comma list (default: every enabled prompt)')
   ap.add_argument('--seed', type=int, default=0)
   ap.add_argument('--steps', type=int, default=0, help='steps per game (default instr_timeout)')
-  ap.add_argument('--out', default='',
+  ap.add_argument('--out',
+                  default='',
                   help='also write the JSON lines here, after a first line with the command')
-  ap.add_argument('--speed', type=int, default=0,
+  ap.add_argument('--speed',
+                  type=int,
+                  default=0,
                   help='only time expert.act vs env.step at this batch size')
   args = ap.parse_args(argv)
   cfg = ph.default_config() if args.config == 'default' else ph.tiny_config()
@@ -79,20 +87,37 @@ def main(argv=None):
       out.write(json.dumps(row) + '\n')
       out.flush()
 
-  emit({'command': ' '.join(['python', 'benchmarks/bench_expert_gate.py'] + list(
-      sys.argv[1:] if argv is None else argv))})
+  emit({
+      'command':
+          ' '.join(['python', 'benchmarks/bench_expert_gate.py'] +
+                   list(sys.argv[1:] if argv is None else argv))
+  })
   t0 = time.time()
   try:
-    rows = gate.evaluate(cfg, names, games=args.games, batch=args.batch, seed=args.seed,
-                         steps=args.steps or None, log=emit)
+    rows = gate.evaluate(cfg,
+                         names,
+                         games=args.games,
+                         batch=args.batch,
+                         seed=args.seed,
+                         steps=args.steps or None,
+                         log=emit)
   except ValueError as e:
     raise SystemExit(str(e)) from e
   rates = [r['success'] for r in rows if r['success'] is not None]
-  emit({'summary': True, 'config': args.config, 'games_per_prompt': args.games,
-        'batch': args.batch, 'seed': args.seed, 'min_success': min(rates) if rates else None,
-        'gate': gate.GATE, 'passed': bool(rates) and min(rates) >= gate.GATE,
-        'seconds': round(time.time() - t0, 1), 'backend': jax.default_backend(),
-        'device': str(jax.devices()[0]), 'host': platform.node()})
+  emit({
+      'summary': True,
+      'config': args.config,
+      'games_per_prompt': args.games,
+      'batch': args.batch,
+      'seed': args.seed,
+      'min_success': min(rates) if rates else None,
+      'gate': gate.GATE,
+      'passed': bool(rates) and min(rates) >= gate.GATE,
+      'seconds': round(time.time() - t0, 1),
+      'backend': jax.default_backend(),
+      'device': str(jax.devices()[0]),
+      'host': platform.node()
+  })
   if out:
     out.close()
   return 0

@@ -43,9 +43,16 @@ def worker(a) -> None:
   wall = time.time() - t0
   if jax.process_index() == 0:
     print('RESULT ' + json.dumps({
-        'processes': jax.process_count(), 'devices': jax.device_count(), 'wall_s': wall,
-        'episodes': a.episodes * len(probes), 'episodes_per_s': a.episodes * len(probes) / wall,
-        'success': {p: r['success'] for p, r in res.items()}}), flush=True)
+        'processes': jax.process_count(),
+        'devices': jax.device_count(),
+        'wall_s': wall,
+        'episodes': a.episodes * len(probes),
+        'episodes_per_s': a.episodes * len(probes) / wall,
+        'success': {
+            p: r['success'] for p, r in res.items()
+        }
+    }),
+          flush=True)
 
 
 def main(argv=None) -> int:
@@ -69,15 +76,26 @@ def main(argv=None) -> int:
     worker(a)
     return 0
   rows = []
-  args = [os.path.abspath(__file__), '--worker', '--episodes', str(a.episodes), '--batch_size',
-          str(a.batch_size), '--probes', a.probes, '--policy', a.policy, '--config', a.config, '--cache_dir', a.cache_dir]
+  args = [
+      os.path.abspath(__file__), '--worker', '--episodes',
+      str(a.episodes), '--batch_size',
+      str(a.batch_size), '--probes', a.probes, '--policy', a.policy, '--config', a.config,
+      '--cache_dir', a.cache_dir
+  ]
   for n in (int(x) for x in a.processes.split(',')):
-    cmd = [sys.executable, '-m', 'experiments.launch_local', '--num_processes', str(n),
-           '--cpu_devices', '1', '--timeout', str(a.timeout), '--'] + [sys.executable] + args
+    cmd = [
+        sys.executable, '-m', 'experiments.launch_local', '--num_processes',
+        str(n), '--cpu_devices', '1', '--timeout',
+        str(a.timeout), '--'
+    ] + [sys.executable] + args
     if n == 1:  # one process: no coordinator at all, the plain single-process path
       cmd = [sys.executable] + args
     env = dict(os.environ, JAX_PLATFORMS='cpu', PYTHONPATH=ROOT)
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT,
+    out = subprocess.run(cmd,
+                         env=env,
+                         capture_output=True,
+                         text=True,
+                         cwd=ROOT,
                          timeout=a.timeout + 60)
     line = next((l for l in out.stdout.splitlines() if 'RESULT ' in l), None)
     if out.returncode or line is None:
@@ -86,11 +104,19 @@ def main(argv=None) -> int:
     rows.append(json.loads(line.split('RESULT ', 1)[1]))
     print(json.dumps(rows[-1]), flush=True)
   same = all(r['success'] == rows[0]['success'] for r in rows)
-  summary = {'bench': 'multiprocess_eval', 'policy': a.policy, 'config': a.config,
-             'probes': a.probes.split(','), 'episodes_per_probe': a.episodes,
-             'batch_size': a.batch_size, 'cpus': os.cpu_count(), 'same_results': same,
-             'speedup': rows[-1]['episodes_per_s'] / rows[0]['episodes_per_s'], 'runs': rows,
-             'note': a.note}
+  summary = {
+      'bench': 'multiprocess_eval',
+      'policy': a.policy,
+      'config': a.config,
+      'probes': a.probes.split(','),
+      'episodes_per_probe': a.episodes,
+      'batch_size': a.batch_size,
+      'cpus': os.cpu_count(),
+      'same_results': same,
+      'speedup': rows[-1]['episodes_per_s'] / rows[0]['episodes_per_s'],
+      'runs': rows,
+      'note': a.note
+  }
   print(json.dumps(summary))
   if a.out:
     with open(a.out, 'w') as f:

@@ -34,21 +34,52 @@ def main(argv=None):
   cfg = config_lib.tiny_config() if a.config == 'tiny' else config_lib.default_config()
   policy = ev.expert_policy() if a.policy == 'expert' else ev.random_policy()
   t0 = time.time()
-  res = ev.evaluate(policy, a.probes, a.episodes, jax.random.key(a.seed), a.batch_size, cfg,
+  res = ev.evaluate(policy,
+                    a.probes,
+                    a.episodes,
+                    jax.random.key(a.seed),
+                    a.batch_size,
+                    cfg,
                     progress=False)
   wall = time.time() - t0
   for name, r in res.items():
     print(json.dumps({'bench': 'probes', 'probe': name, 'policy': a.policy, **r}), flush=True)
   run_s = sum(r['seconds'] for r in res.values())
   print(json.dumps({
-      'bench': 'probes_summary', 'policy': a.policy, 'config': a.config, 'episodes': a.episodes,
-      'batch_size': a.batch_size, 'probes': list(res), 'wall_s': round(wall, 1),
-      'probe_s_sum': round(run_s, 1), 'setup_s': round(wall - run_s, 1),
-      'note': 'each probe group compiles on its first probe, so that probe\'s seconds include compile',
-      'min_success': min(r['success'] for r in res.values()),
-      'max_success': max(r['success'] for r in res.values()),
-      'backend': jax.default_backend(), 'device': str(jax.devices()[0]),
-      'cpu_count': __import__('os').cpu_count(), 'machine': platform.machine()}), flush=True)
+      'bench':
+          'probes_summary',
+      'policy':
+          a.policy,
+      'config':
+          a.config,
+      'episodes':
+          a.episodes,
+      'batch_size':
+          a.batch_size,
+      'probes':
+          list(res),
+      'wall_s':
+          round(wall, 1),
+      'probe_s_sum':
+          round(run_s, 1),
+      'setup_s':
+          round(wall - run_s, 1),
+      'note':
+          'each probe group compiles on its first probe, so that probe\'s seconds include compile',
+      'min_success':
+          min(r['success'] for r in res.values()),
+      'max_success':
+          max(r['success'] for r in res.values()),
+      'backend':
+          jax.default_backend(),
+      'device':
+          str(jax.devices()[0]),
+      'cpu_count':
+          __import__('os').cpu_count(),
+      'machine':
+          platform.machine()
+  }),
+        flush=True)
   if a.out:
     ev.write_report(res, a.out, f'{a.policy} policy, {a.episodes} episodes per probe')
 

@@ -45,8 +45,11 @@ def profile_summary(trace_dir: str, steps: int, top: int = 25) -> dict:
   with gzip.open(max(paths, key=os.path.getmtime), 'rt') as f:
     trace = json.load(f)
   events = trace['traceEvents'] if isinstance(trace, dict) else trace
-  names = {e['pid']: e['args']['name'] for e in events
-           if e.get('ph') == 'M' and e.get('name') == 'process_name'}
+  names = {
+      e['pid']: e['args']['name']
+      for e in events
+      if e.get('ph') == 'M' and e.get('name') == 'process_name'
+  }
   dev = {p for p, n in names.items() if 'gpu' in n.lower() or 'device:' in n.lower()}
   per_op, total = {}, 0.0
   for e in events:
@@ -59,9 +62,14 @@ def profile_summary(trace_dir: str, steps: int, top: int = 25) -> dict:
   for n, v in per_op.items():
     k = re.sub(r'[._]\d+$', '', n)
     kinds[k] = kinds.get(k, 0.0) + v
-  rank = lambda d: [[n[:120], round(v, 4)] for n, v in sorted(d.items(), key=lambda kv: -kv[1])[:top]]
-  return {'tracks': sorted(names[p] for p in dev) or ['(all)'], 'busy_ms_per_step': total,
-          'top_ms_per_step': rank(per_op), 'kinds_ms_per_step': rank(kinds)}
+  rank = lambda d: [[n[:120], round(v, 4)]
+                    for n, v in sorted(d.items(), key=lambda kv: -kv[1])[:top]]
+  return {
+      'tracks': sorted(names[p] for p in dev) or ['(all)'],
+      'busy_ms_per_step': total,
+      'top_ms_per_step': rank(per_op),
+      'kinds_ms_per_step': rank(kinds)
+  }
 
 
 def peak_flops(device) -> float | None:
@@ -79,11 +87,15 @@ def main(argv=None):
   p.add_argument('--unroll', type=int, default=None, help='K (default: config)')
   p.add_argument('--bf16', type=int, default=None, help='1/0 to override train.bf16')
   p.add_argument('--grad_accum', type=int, default=None)
-  p.add_argument('--onehot_embed', type=int, default=None,
+  p.add_argument('--onehot_embed',
+                 type=int,
+                 default=None,
                  help='1/0 to override model.onehot_embed (vocab lookups as one-hot matmuls)')
   p.add_argument('--steps', type=int, default=20, help='timed steps')
   p.add_argument('--warmup', type=int, default=3, help='untimed steps after compile')
-  p.add_argument('--profile', default=None, help='write a jax.profiler trace of 3 steps here '
+  p.add_argument('--profile',
+                 default=None,
+                 help='write a jax.profiler trace of 3 steps here '
                  '(and put the top ops by device time, from its perfetto trace, in the JSON line)')
   p.add_argument('--out', default=None, help='append the JSON line to this file')
   a = p.parse_args(argv)
@@ -110,7 +122,8 @@ def main(argv=None):
   c_flops = c.copy_and_resolve_references()
   c_flops.model.onehot_embed = False
   per_device_step = mia_jax.make_train_step(c_flops, axis_name=None)
-  local = jax.tree.map(lambda x: jax.ShapeDtypeStruct((x.shape[0] // n,) + x.shape[1:], x.dtype), batch)
+  local = jax.tree.map(lambda x: jax.ShapeDtypeStruct((x.shape[0] // n,) + x.shape[1:], x.dtype),
+                       batch)
   flops_analytic = count_flops(per_device_step, state, local) * n
 
   step = parallel.shard_map_step(mia_jax.make_train_step(c, 'data'), mesh, state, donate=True)
@@ -138,17 +151,28 @@ def main(argv=None):
 
   peak = peak_flops(devices[0])
   res = {
-      'bench': 'train_step', 'config': a.config, 'device': devices[0].device_kind,
-      'platform': devices[0].platform, 'n_devices': n, 'global_batch': b, 'unroll': k,
-      'bf16': bool(c.train.bf16), 'grad_accum': int(c.train.grad_accum),
+      'bench': 'train_step',
+      'config': a.config,
+      'device': devices[0].device_kind,
+      'platform': devices[0].platform,
+      'n_devices': n,
+      'global_batch': b,
+      'unroll': k,
+      'bf16': bool(c.train.bf16),
+      'grad_accum': int(c.train.grad_accum),
       'onehot_embed': bool(c.model.onehot_embed),
-      'params': mia_jax.count_parameters(c), 'compile_s': round(compile_s, 2),
-      'step_s': dt, 'steps_per_s': 1.0 / dt, 'frames_per_s': b * k * specs.MACRO / dt,
+      'params': mia_jax.count_parameters(c),
+      'compile_s': round(compile_s, 2),
+      'step_s': dt,
+      'steps_per_s': 1.0 / dt,
+      'frames_per_s': b * k * specs.MACRO / dt,
       'observations_per_s': b * k / dt,
-      'flops_analytic_per_step': flops_analytic, 'flops_xla_per_step': flops_xla,
+      'flops_analytic_per_step': flops_analytic,
+      'flops_xla_per_step': flops_xla,
       'mfu_analytic': (flops_analytic / dt / (peak * n)) if peak else None,
       'mfu_xla': (flops_xla / dt / (peak * n)) if peak else None,
-      'peak_flops_per_device': peak, 'loss': float(np.asarray(m['loss/total'])),
+      'peak_flops_per_device': peak,
+      'loss': float(np.asarray(m['loss/total'])),
       'jax': jax.__version__,
   }
   if a.profile:

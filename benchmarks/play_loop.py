@@ -42,8 +42,10 @@ def instructions(state, is_fake: bool) -> list[str]:
   from experiments.play_app import grounding  # pylint: disable=g-import-not-at-top
   from playhouse_mjx.language import names  # pylint: disable=g-import-not-at-top
   f = grounding.scene_facts(state)
-  return [f'lift the {names.COLOUR_NAMES[f["col"][o]]} {names.OBJECT_NAMES[f["cat"][o]]}'
-          for o in np.flatnonzero(f['active'])]
+  return [
+      f'lift the {names.COLOUR_NAMES[f["col"][o]]} {names.OBJECT_NAMES[f["cat"][o]]}'
+      for o in np.flatnonzero(f['active'])
+  ]
 
 
 def _ms(d: dict, n: int) -> dict:
@@ -150,40 +152,60 @@ async def live(sess, seconds: float, hz: float, tp_hz: float, every: float) -> d
     await ws.close()
   ticks = 1000 * np.asarray(app['play'].tick_log or [0.0])
   gaps = 1000 * np.asarray(gaps or [0.0])
-  return {'seconds': round(dt, 1), 'frames_hz': round(n_fp / dt, 2), 'third_person_hz': round(n_tp / dt, 2),
-          'frame_gap_ms_p50': round(float(np.median(gaps)), 1),
-          'frame_gap_ms_p95': round(float(np.percentile(gaps, 95)), 1),
-          'frame_gap_ms_max': round(float(gaps.max()), 1), 'instructions': said,
-          'tick_ms_p50': round(float(np.median(ticks)), 1),
-          'tick_ms_p95': round(float(np.percentile(ticks, 95)), 1),
-          'tick_ms_max': round(float(ticks.max()), 1),
-          'status': {k: last.get(k) for k in ('rate_hz', 'realtime', 'tick_ms', 'third_person_hz',
-                                               'third_person_ms')}}
+  return {
+      'seconds': round(dt, 1),
+      'frames_hz': round(n_fp / dt, 2),
+      'third_person_hz': round(n_tp / dt, 2),
+      'frame_gap_ms_p50': round(float(np.median(gaps)), 1),
+      'frame_gap_ms_p95': round(float(np.percentile(gaps, 95)), 1),
+      'frame_gap_ms_max': round(float(gaps.max()), 1),
+      'instructions': said,
+      'tick_ms_p50': round(float(np.median(ticks)), 1),
+      'tick_ms_p95': round(float(np.percentile(ticks, 95)), 1),
+      'tick_ms_max': round(float(ticks.max()), 1),
+      'status': {
+          k: last.get(k)
+          for k in ('rate_hz', 'realtime', 'tick_ms', 'third_person_hz', 'third_person_ms')
+      }
+  }
 
 
 def main():
   p = argparse.ArgumentParser()
   p.add_argument('--env', default='tiny', choices=('tiny', 'default', 'fake'))
   p.add_argument('--mode', default='setter', choices=('setter', 'solver'))
-  p.add_argument('--agent', default=None, help="mia config variant with random weights ('tiny', "
+  p.add_argument('--agent',
+                 default=None,
+                 help="mia config variant with random weights ('tiny', "
                  "'baseline', ...) as the solver; default: the scripted expert")
   p.add_argument('--steps', type=int, default=150, help='ticks timed per path')
   p.add_argument('--views', type=int, default=5, help='third-person frames timed per size')
-  p.add_argument('--third-person-size', default=None,
+  p.add_argument('--third-person-size',
+                 default=None,
                  help="the server's view size (HxW); default the env's human_view, as the server")
   p.add_argument('--third-person-hz', type=float, default=4.0)
   p.add_argument('--third-person-worker', default='auto', choices=('auto', 'process', 'thread'))
   p.add_argument('--hz', type=float, default=15.0)
-  p.add_argument('--live', type=float, default=0.0, help='seconds of the real server loop (0 = skip)')
-  p.add_argument('--live-both', action='store_true',
+  p.add_argument('--live',
+                 type=float,
+                 default=0.0,
+                 help='seconds of the real server loop (0 = skip)')
+  p.add_argument('--live-both',
+                 action='store_true',
                  help='run the live loop twice: third-person view in a thread, then in its process')
-  p.add_argument('--instruct-every', type=float, default=8.0,
+  p.add_argument('--instruct-every',
+                 type=float,
+                 default=8.0,
                  help='seconds between live instructions')
   a = p.parse_args()
   from experiments.play_app import backend as backend_lib, recorder, session as session_lib  # pylint: disable=g-import-not-at-top
   dev = str(jax.devices()[0])
-  tag = {'env': a.env, 'mode': a.mode, 'solver': f'agent:{a.agent}' if a.agent else 'expert',
-         'device': dev}
+  tag = {
+      'env': a.env,
+      'mode': a.mode,
+      'solver': f'agent:{a.agent}' if a.agent else 'expert',
+      'device': dev
+  }
   if a.mode == 'solver' and a.agent:
     raise SystemExit('--agent is for --mode setter (in solver mode a human plays)')
   t = time.time()
@@ -197,12 +219,24 @@ def main():
     tag['agent_params_m'] = round(sum(x.size for x in jax.tree.leaves(params)) / 1e6, 2)
   solver = 'human' if a.mode == 'solver' else ('agent' if agent else 'expert')
   size = backend_lib.parse_size(a.third_person_size) if a.third_person_size else None
-  b = backend_lib.Backend(a.env, solver, third_person_size=size, agent=agent,
+  b = backend_lib.Backend(a.env,
+                          solver,
+                          third_person_size=size,
+                          agent=agent,
                           third_person_worker=a.third_person_worker)
-  sess = session_lib.Session(b, a.mode, recorder.SessionRecorder(tempfile.mkdtemp(), 'bench', {}), seed=0)
+  sess = session_lib.Session(b,
+                             a.mode,
+                             recorder.SessionRecorder(tempfile.mkdtemp(), 'bench', {}),
+                             seed=0)
   times = sess.start()
-  print(json.dumps({'bench': 'play_compile', **tag, 'total_s': round(time.time() - t, 2),
-                    **{f'{k}_s': round(v, 2) for k, v in times.items()}}), flush=True)
+  print(json.dumps({
+      'bench': 'play_compile',
+      **tag, 'total_s': round(time.time() - t, 2),
+      **{
+          f'{k}_s': round(v, 2) for k, v in times.items()
+      }
+  }),
+        flush=True)
   sess.join('setter' if a.mode == 'setter' else 'solver')
   if a.mode == 'setter':
     sess.say('setter', instructions(sess.state, b.is_fake)[0])
@@ -215,7 +249,9 @@ def main():
   n = a.steps
   old = None
   if b.solver is not None:  # the per-call path needs an automatic solver
-    old = types.SimpleNamespace(state=s0, key=key0, human_setter=sess.human_setter,
+    old = types.SimpleNamespace(state=s0,
+                                key=key0,
+                                human_setter=sess.human_setter,
                                 rec=recorder.SessionRecorder(tempfile.mkdtemp(), 'old', {}))
     b.solver.reset(s0)
     legacy_ticks(old, b, 3, {})  # compile the per-call functions (not timed)
@@ -238,9 +274,14 @@ def main():
     raise SystemExit('episode ended during the benchmark: use fewer --steps')
   if old:  # the same game: identical records
     same = len(old.rec.steps) == len(sess.rec.steps) == n and all(
-        np.array_equal(x, y) for r0, r1 in zip(old.rec.steps, sess.rec.steps)
+        np.array_equal(x, y)
+        for r0, r1 in zip(old.rec.steps, sess.rec.steps)
         for x, y in zip(jax.tree.leaves(r0), jax.tree.leaves(r1)))
-    print(json.dumps({'bench': 'play_same_game', **tag, 'steps': n, 'identical_records': same}),
+    print(json.dumps({
+        'bench': 'play_same_game',
+        **tag, 'steps': n,
+        'identical_records': same
+    }),
           flush=True)
 
   from experiments.play_app import server  # pylint: disable=g-import-not-at-top
@@ -251,22 +292,33 @@ def main():
   views = {  # name: (size, state -> jpeg, duty of its worker, where)
       'before': (full, lambda s: server.jpeg(np.asarray(old_view(s)), 85), 1 / 2, 'thread'),
       'after': (b.third_person_size, b.third_person_jpeg, 2 / 3 if b.view else 1 / 3,
-                b.third_person_worker)}
+                b.third_person_worker)
+  }
   for name, (ph, wall) in results.items():
     size, render_jpeg, duty, where = views[name]
     vms = view_cost(render_jpeg, sess.state, a.views)
     tick_ms = 1000 * wall / n
     view_tick = per_tick_view(vms, a.hz, a.third_person_hz, duty)
-    print(json.dumps({'bench': 'play_tick', 'path': name, **tag, 'steps': n,
-                      'phase_ms': _ms(ph, n), 'tick_ms': round(tick_ms, 2),
-                      'max_hz_no_view': round(1000 / tick_ms, 1),
-                      'third_person_size': list(size), 'third_person_worker': where,
-                      'third_person_ms': round(vms, 1),
-                      'third_person_ms_per_tick': round(view_tick, 1)}), flush=True)
+    print(json.dumps({
+        'bench': 'play_tick',
+        'path': name,
+        **tag, 'steps': n,
+        'phase_ms': _ms(ph, n),
+        'tick_ms': round(tick_ms, 2),
+        'max_hz_no_view': round(1000 / tick_ms, 1),
+        'third_person_size': list(size),
+        'third_person_worker': where,
+        'third_person_ms': round(vms, 1),
+        'third_person_ms_per_tick': round(view_tick, 1)
+    }),
+          flush=True)
   if 'before' in results:
     before, after = (1000 * results[k][1] / n for k in ('before', 'after'))
-    print(json.dumps({'bench': 'play_tick_ratio', **tag,
-                      'before_over_after': round(before / after, 2)}), flush=True)
+    print(json.dumps({
+        'bench': 'play_tick_ratio',
+        **tag, 'before_over_after': round(before / after, 2)
+    }),
+          flush=True)
   runs = [b.third_person_worker] if a.live > 0 else []
   if a.live > 0 and a.live_both and b.view is not None:
     runs = ['thread'] + runs
@@ -277,9 +329,14 @@ def main():
       np.asarray(b.third_person(sess.state))  # compile
     out = asyncio.run(live(sess, a.live, a.hz, a.third_person_hz, a.instruct_every))
     b.view = view
-    print(json.dumps({'bench': 'play_live', **tag, 'target_hz': a.hz,
-                      'third_person_size': list(b.third_person_size),
-                      'third_person_worker': where, **out}), flush=True)
+    print(json.dumps({
+        'bench': 'play_live',
+        **tag, 'target_hz': a.hz,
+        'third_person_size': list(b.third_person_size),
+        'third_person_worker': where,
+        **out
+    }),
+          flush=True)
   b.close()
 
 

@@ -43,18 +43,23 @@ def main():
     d = s.objects.pos[target] - o
     yaw_err = jnp.mod(jnp.arctan2(d[1], d[0]) - s.solver.yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
     pitch_err = jnp.arctan2(d[2], jnp.linalg.norm(d[:2])) - s.solver.pitch
-    look = jnp.stack([specs.unit_to_bin(-yaw_err * 3, specs.LOOK_BINS),
-                      specs.unit_to_bin(pitch_err * 3, specs.LOOK_BINS)])
+    look = jnp.stack([
+        specs.unit_to_bin(-yaw_err * 3, specs.LOOK_BINS),
+        specs.unit_to_bin(pitch_err * 3, specs.LOOK_BINS)
+    ])
     fwd = jnp.where(jnp.linalg.norm(d[:2]) > 1.0, 0.6, 0.0)
     move = jnp.stack([specs.MOVE_STILL, specs.unit_to_bin(fwd, specs.MOVE_BINS)])
     return look.astype(jnp.int32), move.astype(jnp.int32)
 
   @jax.jit
   def run(state, key):
+
     def body(s, k):
       ks = jax.random.split(k, 11)
-      a = {name: jax.random.randint(ks[i], (n,) + shape, 0, nv)
-           for i, (name, (shape, nv)) in enumerate(specs.ACTION_SPEC.items())}
+      a = {
+          name: jax.random.randint(ks[i], (n,) + shape, 0, nv)
+          for i, (name, (shape, nv)) in enumerate(specs.ACTION_SPEC.items())
+      }
       # phases of 40 steps: seek an object and grab it (hold the button) / carry it around
       # randomly / release it; plus 10% no-op steps.
       phase = (s.t[0] // 40) % 3
@@ -63,7 +68,9 @@ def main():
       seeking = (phase == 0) & ~(s.solver.held >= 0)
       a['look'] = jnp.where(seeking[:, None], look_s, a['look'])
       a['move'] = jnp.where(seeking[:, None], move_s, a['move'])
-      a['grab'] = jnp.where(phase == 2, 0, jnp.where(seeking, (jax.random.uniform(ks[10], (n,)) < 0.5), 1)).astype(jnp.int32)
+      a['grab'] = jnp.where(phase == 2, 0,
+                            jnp.where(seeking, (jax.random.uniform(ks[10], (n,)) < 0.5),
+                                      1)).astype(jnp.int32)
       a['move_noop'] = (jax.random.uniform(ks[9], (n,)) < 0.1).astype(jnp.int32)
       s = jax.vmap(env.step)(s, a)
       v = jax.vmap(lambda st: physics.violations(st, cfg))(s)
@@ -71,6 +78,7 @@ def main():
       v['grabs'] = jnp.sum(s.metrics['grabbed'])
       v['releases'] = jnp.sum(s.metrics['released'])
       return s, v
+
     return jax.lax.scan(body, state, jax.random.split(key, args.chunk))
 
   totals = {}
@@ -84,10 +92,14 @@ def main():
       totals[name] = totals.get(name, 0) + int(np.sum(np.asarray(x)))
     done += args.chunk
   dt = time.perf_counter() - t0
-  res = dict(houses=n, steps=done, config=args.config, seconds=dt,
-             device=jax.devices()[0].device_kind, **totals,
-             all_zero=all(totals[k] == 0 for k in
-                          ('nan', 'below_floor', 'outside_house', 'in_solid', 'avatar_escape')))
+  res = dict(houses=n,
+             steps=done,
+             config=args.config,
+             seconds=dt,
+             device=jax.devices()[0].device_kind,
+             **totals,
+             all_zero=all(totals[k] == 0 for k in ('nan', 'below_floor', 'outside_house',
+                                                   'in_solid', 'avatar_escape')))
   print(json.dumps(res))
   os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
   with open(args.out, 'w') as f:

@@ -29,19 +29,23 @@ _DEFAULT_CONFIG = 'experiments/configs/mia.py:tiny'
 
 def define_flags():
   """Flags shared by all launchers (call at import time of a launcher's __main__)."""
-  config_flags.DEFINE_config_file('config', None, 'Experiment config, e.g. '
+  config_flags.DEFINE_config_file('config',
+                                  None, 'Experiment config, e.g. '
                                   f'{_DEFAULT_CONFIG}; optional when resuming a workdir.',
                                   lock_config=True)
   flags.DEFINE_string('workdir', None, 'Directory of this run (data, checkpoints, results).')
-  flags.DEFINE_bool('overwrite', False, 'Allow a different config to take over an existing workdir.')
-  flags.DEFINE_string('coordinator', None, 'Multi-process runs: HOST:PORT of process 0 (the same on '
-                      'every process), or "auto" to let JAX read the cluster (SLURM, MPI, TPU).')
+  flags.DEFINE_bool('overwrite', False,
+                    'Allow a different config to take over an existing workdir.')
+  flags.DEFINE_string(
+      'coordinator', None, 'Multi-process runs: HOST:PORT of process 0 (the same on '
+      'every process), or "auto" to let JAX read the cluster (SLURM, MPI, TPU).')
   flags.DEFINE_integer('num_processes', None, 'Multi-process runs: how many processes in all.')
   flags.DEFINE_integer('process_id', None, 'Multi-process runs: this process, 0..num_processes-1.')
   flags.mark_flag_as_required('workdir')
 
 
-def initialize(coordinator: str | None = None, num_processes: int | None = None,
+def initialize(coordinator: str | None = None,
+               num_processes: int | None = None,
                process_id: int | None = None) -> int:
   """Join a multi-process run (`jax.distributed.initialize`); -> this process's index.
 
@@ -60,8 +64,10 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
   if coordinator == 'auto':
     jax.distributed.initialize()
     return jax.process_index()
-  missing = [n for n, v in (('--coordinator', coordinator), ('--num_processes', num_processes),
-                            ('--process_id', process_id)) if v is None]
+  missing = [
+      n for n, v in (('--coordinator', coordinator), ('--num_processes', num_processes),
+                     ('--process_id', process_id)) if v is None
+  ]
   if missing:
     raise ValueError(f'multi-process run: {", ".join(missing)} missing; give all three '
                      '(--coordinator HOST:PORT --num_processes N --process_id I, the same '
@@ -71,9 +77,11 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
     raise ValueError(f'--coordinator={coordinator!r} must be HOST:PORT (e.g. 127.0.0.1:12345): '
                      'the address of process 0, reachable from every process')
   if int(num_processes) < 1 or not 0 <= int(process_id) < int(num_processes):
-    raise ValueError(f'--process_id={process_id} must be in [0, --num_processes={num_processes}) '
-                     'and --num_processes >= 1: each process gets its own id, 0 runs the coordinator')
-  jax.distributed.initialize(coordinator_address=coordinator, num_processes=int(num_processes),
+    raise ValueError(
+        f'--process_id={process_id} must be in [0, --num_processes={num_processes}) '
+        'and --num_processes >= 1: each process gets its own id, 0 runs the coordinator')
+  jax.distributed.initialize(coordinator_address=coordinator,
+                             num_processes=int(num_processes),
                              process_id=int(process_id))
   return jax.process_index()
 
@@ -118,6 +126,7 @@ def launch(run_fn, extra_flags=None):
       msg = msg.replace('\\n', ' ').replace("\\'", "'").strip("'\" ")
       raise SystemExit(f'error: bad command-line flag: {msg}\n(config fields are those of the file '
                        'given to --config; other flags: --helpshort)') from None
+
   app.run(main, flags_parser=parse)
 
 
@@ -133,12 +142,14 @@ def _to_json(cfg: ml_collections.ConfigDict) -> str:
 
 
 def _from_json(text: str) -> ml_collections.ConfigDict:
+
   def tuplify(x):
     if isinstance(x, dict):
       return {k: tuplify(v) for k, v in x.items()}
     if isinstance(x, list):
       return tuple(tuplify(v) for v in x)
     return x
+
   return ml_collections.ConfigDict(tuplify(json.loads(text)))
 
 
@@ -156,8 +167,11 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   if d.get('episode_steps'):
     env.episode_steps = int(d['episode_steps'])
   out = cfg.to_dict()
-  out['data'] = {k: v for k, v in out['data'].items()
-                 if k not in ('env', 'include_drum', 'include_clear', 'episode_steps')}
+  out['data'] = {
+      k: v
+      for k, v in out['data'].items()
+      if k not in ('env', 'include_drum', 'include_clear', 'episode_steps')
+  }
   out['env'] = _from_json(env.to_json()).to_dict()
   return ml_collections.ConfigDict(out)
 
@@ -173,7 +187,8 @@ def _diff(a: dict, b: dict, prefix: str = '') -> list[str]:
   return out
 
 
-def resolve_config(cfg: ml_collections.ConfigDict | None, workdir: str,
+def resolve_config(cfg: ml_collections.ConfigDict | None,
+                   workdir: str,
                    overwrite: bool = False) -> ml_collections.ConfigDict:
   """The run's config: the given one (recorded in the workdir) or the workdir's own (resume)."""
   logging.set_verbosity(logging.WARNING)  # keep Orbax/TFDS INFO lines off the progress bars
@@ -184,8 +199,9 @@ def resolve_config(cfg: ml_collections.ConfigDict | None, workdir: str,
       saved = _migrate(_from_json(f.read()))
   if cfg is None:
     if saved is None:
-      raise SystemExit(f'error: {workdir} holds no run ({CONFIG_FILE} missing); pass --config, e.g. '
-                       f'--config {_DEFAULT_CONFIG}')
+      raise SystemExit(
+          f'error: {workdir} holds no run ({CONFIG_FILE} missing); pass --config, e.g. '
+          f'--config {_DEFAULT_CONFIG}')
     return saved
   validate(cfg)
   if saved is not None:
@@ -196,8 +212,10 @@ def resolve_config(cfg: ml_collections.ConfigDict | None, workdir: str,
           '\n  '.join(changes[:20]) +
           '\nUse another --workdir, drop --config to resume that run, or pass --overwrite.')
     if changes:
-      print(f'warning: --overwrite: {workdir} is taken over by a new config ({len(changes)} '
-            'differences); earlier results there will be replaced.', file=sys.stderr)
+      print(
+          f'warning: --overwrite: {workdir} is taken over by a new config ({len(changes)} '
+          'differences); earlier results there will be replaced.',
+          file=sys.stderr)
   os.makedirs(workdir, exist_ok=True)
   if is_main():  # atomic: other processes may be reading it
     with open(path + '.tmp', 'w') as f:

@@ -16,7 +16,6 @@ import os
 
 import jax
 
-
 from experiments import common
 from experiments.train import env_config
 
@@ -69,10 +68,15 @@ def agent_policy(cfg, params):
 
   def act_fn(p, carry, obs, key):
     return batched(p, carry, obs, jax.random.split(key, obs['text'].shape[0]))
+
   return ev.agent_policy(act_fn, params, init_carry)
 
 
-def learning_curve(cfg, workdir: str, key, ecfg, known: dict | None = None,
+def learning_curve(cfg,
+                   workdir: str,
+                   key,
+                   ecfg,
+                   known: dict | None = None,
                    path: str | None = None) -> list[dict]:
   """Agent success per probe at every kept checkpoint: probe success against data seen.
 
@@ -93,9 +97,16 @@ def learning_curve(cfg, workdir: str, key, ecfg, known: dict | None = None,
       res = ev.evaluate(agent_policy(cfg, params), tuple(e.probes), n, key,
                         min(int(e.batch_size), n), ecfg)
     frames = step * frames_per_step
-    rows.append({'step': step, 'frames': frames, 'hours': frames / specs.STEP_HZ / 3600,
-                 'episodes': n, 'mean': sum(r['success'] for r in res.values()) / len(res),
-                 'probes': {p: r['success'] for p, r in res.items()}})
+    rows.append({
+        'step': step,
+        'frames': frames,
+        'hours': frames / specs.STEP_HZ / 3600,
+        'episodes': n,
+        'mean': sum(r['success'] for r in res.values()) / len(res),
+        'probes': {
+            p: r['success'] for p, r in res.items()
+        }
+    })
     if path:
       with open(path, 'w') as f:
         json.dump(rows, f, indent=2)
@@ -121,14 +132,21 @@ def run(cfg, workdir: str, baselines: bool = True, curve: bool = False) -> dict:
   for name, pol in policies.items():
     print(f'evaluating {name} on {", ".join(probes)} ({e.episodes} episodes each)')
     results[name] = ev.evaluate(pol, probes, e.episodes, key, e.batch_size, ecfg)
-  results['info'] = {'step': step, 'params': int(mia_jax.count_parameters(cfg)),
-                     'variant': cfg.variant, 'episodes': int(e.episodes),
-                     'decoding': e.decoding, 'temperature': float(e.temperature),
-                     'device': str(jax.devices()[0].device_kind)}
+  results['info'] = {
+      'step': step,
+      'params': int(mia_jax.count_parameters(cfg)),
+      'variant': cfg.variant,
+      'episodes': int(e.episodes),
+      'decoding': e.decoding,
+      'temperature': float(e.temperature),
+      'device': str(jax.devices()[0].device_kind)
+  }
   main = common.is_main()  # every process has the gathered results; one writes them
   results['info']['processes'] = jax.process_count()
   for name in policies if main else ():  # per-policy csv/md/png tables
-    ev.write_report(results[name], os.path.join(out, name), title=f'{name} ({cfg.variant}, step {step})')
+    ev.write_report(results[name],
+                    os.path.join(out, name),
+                    title=f'{name} ({cfg.variant}, step {step})')
   if main:
     with open(os.path.join(out, 'results.json'), 'w') as f:
       json.dump(results, f, indent=2)
@@ -136,18 +154,23 @@ def run(cfg, workdir: str, baselines: bool = True, curve: bool = False) -> dict:
   for probe in probes[:int(e.videos)] if main else ():
     for name in ('agent', 'expert'):
       if name in policies:
-        vids.append(videos.record_probe(policies[name], probe, ecfg,
-                                        os.path.join(workdir, 'videos', f'{name}_{probe}.gif')))
+        vids.append(
+            videos.record_probe(policies[name], probe, ecfg,
+                                os.path.join(workdir, 'videos', f'{name}_{probe}.gif')))
   if curve:  # last, so a slow curve never costs the main results or the videos
     learning_curve(cfg, workdir, key, ecfg, {step: results['agent']},
                    os.path.join(out, 'curve.json') if main else None)
-  return {'step': step, 'mean_agent': sum(r['success'] for r in results['agent'].values()) / len(probes),
-          'videos': len(vids)}
+  return {
+      'step': step,
+      'mean_agent': sum(r['success'] for r in results['agent'].values()) / len(probes),
+      'videos': len(vids)
+  }
 
 
 if __name__ == '__main__':
   from absl import flags
-  flags.DEFINE_bool('curve', False, 'Also score the agent at every kept checkpoint '
-                    '(WORKDIR/eval/curve.json: probe success against frames seen).')
+  flags.DEFINE_bool(
+      'curve', False, 'Also score the agent at every kept checkpoint '
+      '(WORKDIR/eval/curve.json: probe success against frames seen).')
   flags.DEFINE_bool('baselines', True, 'Also score the expert and a random policy.')
   common.launch(run, {'curve': 'curve', 'baselines': 'baselines'})

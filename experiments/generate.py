@@ -39,8 +39,12 @@ def _generate(cfg, workdir: str) -> dict:
   ecfg = env_config(cfg)
   os.makedirs(os.path.dirname(train_dir), exist_ok=True)
   for out, n, seed in ((train_dir, d.episodes, d.seed), (val_dir, d.val_episodes, d.seed + 10_007)):
-    rc = gen.generate(ecfg, out, episodes=int(n), seed=int(seed),
-                      env_name=config_lib.house_name(ecfg), batch=int(d.gen_batch))
+    rc = gen.generate(ecfg,
+                      out,
+                      episodes=int(n),
+                      seed=int(seed),
+                      env_name=config_lib.house_name(ecfg),
+                      batch=int(d.gen_batch))
     if rc:
       raise SystemExit(f'error: generating {out} failed (exit {rc}); see the message above')
   return {'train': train_dir, 'val': val_dir, 'episodes': int(d.episodes)}

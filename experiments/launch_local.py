@@ -33,8 +33,10 @@ def process_env(base: dict, cpu_devices: int | None) -> dict:
   """Environment of one process: `base`, plus the fake CPU devices when asked for."""
   env = dict(base)
   if cpu_devices:
-    flags = [f for f in env.get('XLA_FLAGS', '').split()
-             if not f.startswith('--xla_force_host_platform_device_count')]
+    flags = [
+        f for f in env.get('XLA_FLAGS', '').split()
+        if not f.startswith('--xla_force_host_platform_device_count')
+    ]
     env['XLA_FLAGS'] = ' '.join(flags + [f'--xla_force_host_platform_device_count={cpu_devices}'])
     env['JAX_PLATFORMS'] = 'cpu'
   return env
@@ -49,8 +51,12 @@ def _pump(proc, prefix: str, log):
       log.flush()
 
 
-def launch(cmd: list[str], num_processes: int, cpu_devices: int | None = None,
-           timeout: float = 3600.0, log_dir: str | None = None, port: int | None = None) -> int:
+def launch(cmd: list[str],
+           num_processes: int,
+           cpu_devices: int | None = None,
+           timeout: float = 3600.0,
+           log_dir: str | None = None,
+           port: int | None = None) -> int:
   """Run `cmd` as processes 0..N-1 of one JAX run on 127.0.0.1; -> exit status (0 = all ok)."""
   port = port or free_port()
   env = process_env(os.environ, cpu_devices)
@@ -58,11 +64,18 @@ def launch(cmd: list[str], num_processes: int, cpu_devices: int | None = None,
     os.makedirs(log_dir, exist_ok=True)
   procs, pumps, logs = [], [], []
   for i in range(num_processes):
-    argv = cmd + ['--coordinator', f'127.0.0.1:{port}', '--num_processes', str(num_processes),
-                  '--process_id', str(i)]
+    argv = cmd + [
+        '--coordinator', f'127.0.0.1:{port}', '--num_processes',
+        str(num_processes), '--process_id',
+        str(i)
+    ]
     log = open(os.path.join(log_dir, f'process_{i}.log'), 'w') if log_dir else None
-    p = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                         text=True, bufsize=1)
+    p = subprocess.Popen(argv,
+                         env=env,
+                         stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT,
+                         text=True,
+                         bufsize=1)
     t = threading.Thread(target=_pump, args=(p, f'[p{i}] ', log), daemon=True)
     t.start()
     procs.append(p), pumps.append(t), logs.append(log)
@@ -103,7 +116,9 @@ def main(argv=None) -> int:
       description='Run one experiment command as N local JAX processes (127.0.0.1).',
       usage='python -m experiments.launch_local --num_processes N [options] -- COMMAND ...')
   p.add_argument('--num_processes', type=int, required=True)
-  p.add_argument('--cpu_devices', type=int, default=None,
+  p.add_argument('--cpu_devices',
+                 type=int,
+                 default=None,
                  help='fake CPU devices per process (CPU only); default: the real devices')
   p.add_argument('--timeout', type=float, default=3600.0, help='seconds before all are killed')
   p.add_argument('--log_dir', default=None, help='also write LOG_DIR/process_I.log')

@@ -55,11 +55,15 @@ def base_rates(batch) -> dict:
   m = np.asarray(batch['mask'])
   sub = np.broadcast_to(m[:, :, None], act['move_noop'].shape)
   moving = sub & (act['move_noop'] == 0)
-  labels = {'move_noop': (act['move_noop'], sub), 'grab': (act['grab'], moving),
-            'move': (act['move'], moving[..., None]), 'look': (act['look'], moving[..., None]),
-            'rotate': (np.asarray(specs.ternary_digits(act['rotate'])), moving[..., None, None]),
-            'push_pull': (np.asarray(specs.ternary_digits(act['push_pull'])), moving[..., None]),
-            'text_noop': (act['text_noop'], m)}
+  labels = {
+      'move_noop': (act['move_noop'], sub),
+      'grab': (act['grab'], moving),
+      'move': (act['move'], moving[..., None]),
+      'look': (act['look'], moving[..., None]),
+      'rotate': (np.asarray(specs.ternary_digits(act['rotate'])), moving[..., None, None]),
+      'push_pull': (np.asarray(specs.ternary_digits(act['push_pull'])), moving[..., None]),
+      'text_noop': (act['text_noop'], m)
+  }
   speaking = m & (act['text_noop'] == 0)
   tmask = np.asarray(losses.text_token_mask(jnp.asarray(act['text']))) & speaking[..., None]
   labels['text'] = (act['text'], tmask)
@@ -68,7 +72,8 @@ def base_rates(batch) -> dict:
     w = np.broadcast_to(w, y.shape)
     # Per position of a multi-field head (x/y, digit), as the accuracy metric averages them.
     vals = y[w]
-    out[h] = float(np.bincount(vals.ravel()).max() / max(vals.size, 1)) if vals.size else float('nan')
+    out[h] = float(np.bincount(vals.ravel()).max() /
+                   max(vals.size, 1)) if vals.size else float('nan')
   return out
 
 
@@ -77,12 +82,15 @@ def replay(env, reset_keys, n_macro: int, macro_actions, carry, key):
   a leading axis of 8 per field, carry)` (e.g. `evaluate.AgentPolicy.macro_actions`) drives
   `env.macro_step`, as the evaluation does -> (actions [E, n, 8, ...], observed frames
   u8[E, n, 72, 96, 3], final game)."""
+
   @jax.jit
   def run(carry, key):
+
     def body(sc, k):
       s, c = sc
       full, c = macro_actions(s, c, k)
       return (jax.vmap(env.macro_step)(s, full), c), (full, s.obs['rgb'])
+
     states = jax.vmap(env.reset)(reset_keys)
     (states, _), (acts, rgb) = jax.lax.scan(body, (states, carry), jax.random.split(key, n_macro))
     swap = lambda x: jnp.swapaxes(x, 0, 1)
@@ -105,6 +113,7 @@ def recorded_actions(batch):
     full['text'] = jnp.where(first[..., None], act['text'][:, k][:, None, :], 0)
     full['text_noop'] = jnp.where(first, act['text_noop'][:, k][:, None], 1)
     return full, k + 1
+
   return macro_actions, jnp.int32(0)
 
 
@@ -129,8 +138,9 @@ def compare(agent_acts, agent_rgb, batch, n: int) -> dict:
                    ('text', (a['text'][:, :, 0] == e['text']).all(-1))):
     out[name] = float(eq.mean())
     differs |= ~eq
-  frame_diff = np.abs(np.asarray(agent_rgb[:, :n], np.int32)
-                      - np.asarray(batch['obs']['rgb'][:, :n], np.int32)).reshape(differs.shape + (-1,)).max(-1)
+  frame_diff = np.abs(
+      np.asarray(agent_rgb[:, :n], np.int32) -
+      np.asarray(batch['obs']['rgb'][:, :n], np.int32)).reshape(differs.shape + (-1,)).max(-1)
   first = lambda m: [int(np.argmax(r)) if r.any() else None for r in m]
   out['first_action_diff'] = first(differs)
   out['first_frame_diff'] = first(frame_diff > FRAME_TOL)
@@ -153,8 +163,12 @@ def run(cfg, workdir: str) -> dict:
   t0 = time.time()
   batch, reset_keys, expert_game = demo_batch(env, expert, key, int(o.episodes))
   batch = jax.device_get(batch)
-  res = {'episodes': int(o.episodes), 'macro_steps': int(batch['mask'].sum()),
-         'base_rate': base_rates(batch), 'generate_s': round(time.time() - t0, 1)}
+  res = {
+      'episodes': int(o.episodes),
+      'macro_steps': int(batch['mask'].sum()),
+      'base_rate': base_rates(batch),
+      'generate_s': round(time.time() - t0, 1)
+  }
 
   # Heads with no label in these episodes (e.g. no question asked: no text) are not scored.
   heads = [h for h in HEADS if not math.isnan(res['base_rate'][h])]
@@ -177,11 +191,17 @@ def run(cfg, workdir: str) -> dict:
       bar.set_postfix(loss=f"{float(m['loss/total']):.3f}", worst=f'{min(acc.values()):.3f}')
       if o.progress:
         print(f'step {i + 1}: loss {float(m["loss/total"]):.3f} ' +
-              ' '.join(f'{h} {v:.3f}' for h, v in acc.items()), flush=True)
+              ' '.join(f'{h} {v:.3f}' for h, v in acc.items()),
+              flush=True)
       if min(acc.values()) >= o.target_acc:
         break
-  res.update({'train_steps': int(state.step), 'train_s': round(time.time() - t0, 1),
-              'acc': acc, 'history': history, 'memorised': bool(acc) and min(acc.values()) >= o.target_acc})
+  res.update({
+      'train_steps': int(state.step),
+      'train_s': round(time.time() - t0, 1),
+      'acc': acc,
+      'history': history,
+      'memorised': bool(acc) and min(acc.values()) >= o.target_acc
+  })
 
   # Closed loop in the same houses with the same setter draws: greedy (the check), then with
   # the decoding the evaluation is configured with, if that differs (for comparison).
@@ -201,10 +221,12 @@ def run(cfg, workdir: str) -> dict:
         'temperature': float(c.eval.temperature) if decoding == 'sample' else None,
         'expert_n_instr': np.asarray(expert_game.n_instr).tolist(),
         'expert_n_success': ex_succ.tolist(),
-        'agent_n_instr': np.asarray(agent_game.n_instr).tolist(), 'agent_n_success': ag_succ.tolist(),
+        'agent_n_instr': np.asarray(agent_game.n_instr).tolist(),
+        'agent_n_success': ag_succ.tolist(),
         'success_ratio': float(ag_succ.sum() / max(ex_succ.sum(), 1)),
         'first_macro_equal': compare(acts, agent_rgb, batch, int(o.compare_macro)),
-        'all_macro_equal': compare(acts, agent_rgb, batch, k)}
+        'all_macro_equal': compare(acts, agent_rgb, batch, k)
+    }
   res['base_rate'] = {h: (None if math.isnan(v) else v) for h, v in res['base_rate'].items()}
   with open(os.path.join(workdir, 'overfit.json'), 'w') as f:
     json.dump(res, f, indent=1)

@@ -60,12 +60,21 @@ def summarize(workdir: str) -> dict:
   step = int(info.get('step', rows[-1]['step'] if rows else 0))
   frames = step * int(t.get('batch_size', 0)) * int(t.get('unroll', 0)) * MACRO
   walls = [r['wall_s'] for r in rows if 'wall_s' in r and r.get('step', 0) <= step]
-  out = {'workdir': os.path.abspath(workdir), 'variant': cfg.get('variant'),
-         'device': info.get('device'), 'params': info.get('params'), 'step': step,
-         'frames': frames, 'observations': frames // MACRO,
-         'hours_of_play': frames / STEP_HZ / 3600, 'train_wall_s': walls[-1] if walls else None,
-         'data_source': cfg.get('data', {}).get('source'), 'env': _house(cfg),
-         'eval_episodes': info.get('episodes'), 'probes': {}}
+  out = {
+      'workdir': os.path.abspath(workdir),
+      'variant': cfg.get('variant'),
+      'device': info.get('device'),
+      'params': info.get('params'),
+      'step': step,
+      'frames': frames,
+      'observations': frames // MACRO,
+      'hours_of_play': frames / STEP_HZ / 3600,
+      'train_wall_s': walls[-1] if walls else None,
+      'data_source': cfg.get('data', {}).get('source'),
+      'env': _house(cfg),
+      'eval_episodes': info.get('episodes'),
+      'probes': {}
+  }
   for pol in POLICIES:
     if pol in res:
       out['probes'][pol] = res[pol]
@@ -84,9 +93,16 @@ def _with_final_point(curve: list[dict], s: dict) -> list[dict]:
   if 'agent' not in s['probes'] or any(c['step'] == s['step'] for c in curve):
     return curve
   agent = s['probes']['agent']
-  return curve + [{'step': s['step'], 'frames': s['frames'], 'hours': s['hours_of_play'],
-                   'episodes': s['eval_episodes'], 'mean': s['mean_agent'],
-                   'probes': {p: r['success'] for p, r in agent.items()}}]
+  return curve + [{
+      'step': s['step'],
+      'frames': s['frames'],
+      'hours': s['hours_of_play'],
+      'episodes': s['eval_episodes'],
+      'mean': s['mean_agent'],
+      'probes': {
+          p: r['success'] for p, r in agent.items()
+      }
+  }]
 
 
 def plot_curve(curve: list[dict], path: str, expert: dict | None = None):
@@ -97,7 +113,9 @@ def plot_curve(curve: list[dict], path: str, expert: dict | None = None):
     ax.plot(xs, [c['probes'][probe] for c in curve], 'o-', lw=1, ms=3, label=probe)
   ax.plot(xs, [c['mean'] for c in curve], 'k-', lw=2.5, label='mean')
   if expert:
-    ax.axhline(sum(r['success'] for r in expert.values()) / len(expert), color='grey', ls='--',
+    ax.axhline(sum(r['success'] for r in expert.values()) / len(expert),
+               color='grey',
+               ls='--',
                label='expert mean')
   ax.set_xlabel('hours of play seen')
   ax.set_ylabel('success rate')
@@ -142,27 +160,34 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
   with open(os.path.join(out, 'summary.json'), 'w') as f:
     json.dump(s, f, indent=2)
   wall = s['train_wall_s']
-  lines = [f"# {s['variant']} on {s['device']}", '',
-           f"- parameters: {s['params']:,}" if s['params'] else '- parameters: ?',
-           f"- data: {s['data_source']} (env `{s['env']}`)",
-           f"- training: {s['step']:,} steps, {s['frames']:,} frames "
-           f"({s['observations']:,} observations), {s['hours_of_play']:.1f} hours of play seen, "
-           + (f'{wall / 60:.1f} min of training wall time' if wall else 'wall time not logged'),
-           f"- evaluation: {s['eval_episodes']} episodes per probe"]
+  lines = [
+      f"# {s['variant']} on {s['device']}", '',
+      f"- parameters: {s['params']:,}" if s['params'] else '- parameters: ?',
+      f"- data: {s['data_source']} (env `{s['env']}`)",
+      f"- training: {s['step']:,} steps, {s['frames']:,} frames "
+      f"({s['observations']:,} observations), {s['hours_of_play']:.1f} hours of play seen, " +
+      (f'{wall / 60:.1f} min of training wall time' if wall else 'wall time not logged'),
+      f"- evaluation: {s['eval_episodes']} episodes per probe"
+  ]
   if command:
     lines.append(f'- reproduce: `{command}`')
-  lines += ['', '| probe | ' + ' | '.join(p for p in POLICIES if p in s['probes']) + ' |',
-            '|---' * (1 + len(s['probes'])) + '|']
+  lines += [
+      '', '| probe | ' + ' | '.join(p for p in POLICIES if p in s['probes']) + ' |',
+      '|---' * (1 + len(s['probes'])) + '|'
+  ]
   probes = list(s['probes'].get('agent', next(iter(s['probes'].values()))))
   for probe in probes:
-    lines.append(f'| {probe} | ' + ' | '.join(_fmt(s['probes'][p][probe])
-                                              for p in POLICIES if p in s['probes']) + ' |')
-  lines.append('| **mean** | ' + ' | '.join(f"{s[f'mean_{p}']:.3f}" for p in POLICIES
-                                            if p in s['probes']) + ' |')
+    lines.append(f'| {probe} | ' +
+                 ' | '.join(_fmt(s['probes'][p][probe]) for p in POLICIES if p in s['probes']) +
+                 ' |')
+  lines.append('| **mean** | ' +
+               ' | '.join(f"{s[f'mean_{p}']:.3f}" for p in POLICIES if p in s['probes']) + ' |')
   if 'agent_over_expert' in s:
-    lines += ['', f"Agent / expert, averaged over probes: **{s['agent_over_expert']:.3f}** "
-              f"(target 0.75). Probes where the agent's lower 95% bound is above the random "
-              f"policy: {s.get('probes_above_random', '?')} / {len(probes)}."]
+    lines += [
+        '', f"Agent / expert, averaged over probes: **{s['agent_over_expert']:.3f}** "
+        f"(target 0.75). Probes where the agent's lower 95% bound is above the random "
+        f"policy: {s.get('probes_above_random', '?')} / {len(probes)}."
+    ]
   for title, fig in figs:
     lines += ['', f'## {title}', '', f'![{title}]({fig})']
   if gifs:
@@ -181,10 +206,17 @@ def publish_ablation(runs: dict[str, str], out: str, command: str = '') -> list[
   base = sums['baseline']['mean_agent']
   table = []
   for k, s in sums.items():
-    table.append({'variant': k, 'step': s['step'], 'hours_of_play': s['hours_of_play'],
-                  'mean_agent': s['mean_agent'], 'drop': base - s['mean_agent'],
-                  'relative_drop': (base - s['mean_agent']) / base if base > 0 else math.nan,
-                  'probes': {p: r['success'] for p, r in s['probes']['agent'].items()}})
+    table.append({
+        'variant': k,
+        'step': s['step'],
+        'hours_of_play': s['hours_of_play'],
+        'mean_agent': s['mean_agent'],
+        'drop': base - s['mean_agent'],
+        'relative_drop': (base - s['mean_agent']) / base if base > 0 else math.nan,
+        'probes': {
+            p: r['success'] for p, r in s['probes']['agent'].items()
+        }
+    })
   with open(os.path.join(out, 'ablations.json'), 'w') as f:
     json.dump(table, f, indent=2)
   others = [r for r in table if r['variant'] != 'baseline']
@@ -196,9 +228,11 @@ def publish_ablation(runs: dict[str, str], out: str, command: str = '') -> list[
   fig.savefig(os.path.join(out, 'ablations.png'), dpi=110)
   plt.close(fig)
   probes = list(table[0]['probes'])
-  lines = ['# Ablations (Figure 3B)', '', f'Baseline mean probe success: {base:.3f}.', '',
-           '| variant | steps | hours of play | ' + ' | '.join(probes) +
-           ' | mean | drop vs baseline |', '|---' * (len(probes) + 5) + '|']
+  lines = [
+      '# Ablations (Figure 3B)', '', f'Baseline mean probe success: {base:.3f}.', '',
+      '| variant | steps | hours of play | ' + ' | '.join(probes) + ' | mean | drop vs baseline |',
+      '|---' * (len(probes) + 5) + '|'
+  ]
   for r in table:
     lines.append(f"| {r['variant']} | {r['step']:,} | {r['hours_of_play']:.1f} | " +
                  ' | '.join(f"{r['probes'][p]:.2f}" for p in probes) +
@@ -214,7 +248,9 @@ def publish_ablation(runs: dict[str, str], out: str, command: str = '') -> list[
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
   p.add_argument('--workdir', help='one evaluated run to publish')
-  p.add_argument('--ablation', nargs='+', metavar='VARIANT=DIR',
+  p.add_argument('--ablation',
+                 nargs='+',
+                 metavar='VARIANT=DIR',
                  help='evaluated runs to compare; one must be baseline=DIR')
   p.add_argument('--name', required=True, help='folder name under --root')
   p.add_argument('--root', default='experiments/results')

@@ -47,8 +47,10 @@ def _series(rows, key):
 
 def _train_loss_keys(rows):
   """Loss keys of the training rows: `loss/...` as the trainer logs them (or `train/loss...`)."""
-  return sorted({k for r in rows for k in r
-                 if (k.startswith('loss/') or k.startswith('train/')) and 'loss' in k})
+  return sorted({
+      k for r in rows for k in r
+      if (k.startswith('loss/') or k.startswith('train/')) and 'loss' in k
+  })
 
 
 def plot_losses(rows: list[dict], path: str) -> list[str]:
@@ -121,9 +123,11 @@ def accuracy_table(rows: list[dict]) -> list[str]:
   if last is None:
     return []
   where = 'validation' if prefix else 'training'
-  out = [f'## Accuracy per head ({where}, step {last.get("step")})', '',
-         'Base rate: always predicting the most common value on the same batches (cr: 0.5).', '',
-         '| head | accuracy | base rate | above base |', '|---|---|---|---|']
+  out = [
+      f'## Accuracy per head ({where}, step {last.get("step")})', '',
+      'Base rate: always predicting the most common value on the same batches (cr: 0.5).', '',
+      '| head | accuracy | base rate | above base |', '|---|---|---|---|'
+  ]
   for h in HEADS:
     acc = last.get(f'{prefix}acc/{h}')
     if acc is None:
@@ -157,8 +161,10 @@ def report_run(workdir: str) -> str:
   if rows:
     plot_losses(rows, os.path.join(out, 'losses.png'))
     last = rows[-1]
-    lines += ['## Training', '', f'{len(rows)} log rows; last step {last.get("step")}.', '',
-              '![losses](losses.png)', '', '| metric | last |', '|---|---|']
+    lines += [
+        '## Training', '', f'{len(rows)} log rows; last step {last.get("step")}.', '',
+        '![losses](losses.png)', '', '| metric | last |', '|---|---|'
+    ]
     for k in sorted(last):
       if isinstance(last[k], (int, float)):
         lines.append(f'| {k} | {last[k]:.4g} |')
@@ -170,11 +176,14 @@ def report_run(workdir: str) -> str:
     plot_probes(results, os.path.join(out, 'probes.png'))
     pols = [p for p in ('agent', 'expert', 'random') if p in results]
     probes = list(results[pols[0]].keys())
-    dec = (f"Agent decoding: {info['decoding']}" + (f", temperature {info['temperature']:g}"
-                                                     if info['decoding'] == 'sample' else '') + '.'
-           if 'decoding' in info else 'Agent decoding: not recorded (results written before it was).')
-    lines += ['## Probe tasks (success, 95% Wilson interval)', '', dec, '', '![probes](probes.png)', '',
-              '| probe | ' + ' | '.join(pols) + ' |', '|---' * (len(pols) + 1) + '|']
+    dec = (f"Agent decoding: {info['decoding']}" +
+           (f", temperature {info['temperature']:g}" if info['decoding'] == 'sample' else '') +
+           '.' if 'decoding' in info else
+           'Agent decoding: not recorded (results written before it was).')
+    lines += [
+        '## Probe tasks (success, 95% Wilson interval)', '', dec, '', '![probes](probes.png)', '',
+        '| probe | ' + ' | '.join(pols) + ' |', '|---' * (len(pols) + 1) + '|'
+    ]
     for probe in probes:
       lines.append(f'| {probe} | ' + ' | '.join(
           _fmt(results[p][probe]) if probe in results[p] else '-' for p in pols) + ' |')
@@ -211,12 +220,19 @@ def report_compare(workdirs: list[str], out: str) -> str:
     cfg_path = os.path.join(w, 'config.json')
     cfg = json.load(open(cfg_path)) if os.path.exists(cfg_path) else {}
     info = res.get('info', {})
-    pts.append(dict(run=w, params=info.get('params'), fraction=cfg.get('data', {}).get('fraction'),
-                    success=_mean_success(res), loss=(read_metrics(w) or [{}])[-1].get('val/loss')))
-  lines = ['# Comparison', '', '| run | params | data fraction | mean probe success | val loss |',
-           '|---|---|---|---|---|']
+    pts.append(
+        dict(run=w,
+             params=info.get('params'),
+             fraction=cfg.get('data', {}).get('fraction'),
+             success=_mean_success(res),
+             loss=(read_metrics(w) or [{}])[-1].get('val/loss')))
+  lines = [
+      '# Comparison', '', '| run | params | data fraction | mean probe success | val loss |',
+      '|---|---|---|---|---|'
+  ]
   for p in pts:
-    lines.append(f"| {p['run']} | {p['params']} | {p['fraction']} | {p['success']:.3f} | {p['loss']} |")
+    lines.append(
+        f"| {p['run']} | {p['params']} | {p['fraction']} | {p['success']:.3f} | {p['loss']} |")
   fig, axes = plt.subplots(1, 2, figsize=(8, 3))
   for ax, key, label in ((axes[0], 'params', 'parameters'), (axes[1], 'fraction', 'data fraction')):
     xs = [(p[key], p['success']) for p in pts if p[key] is not None]

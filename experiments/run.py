@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import time
 
-
-
 from experiments import common, evaluate, generate, report, train
 
 
@@ -25,8 +23,11 @@ def run(cfg, workdir: str) -> str:
     print(f'[{name}] ...', flush=True)
     t0 = time.time()
     info = fn(cfg, workdir)
-    stages.mark(name, seconds=round(time.time() - t0, 1),
-                **{k: v for k, v in (info or {}).items() if isinstance(v, (int, float, str))})
+    stages.mark(name,
+                seconds=round(time.time() - t0, 1),
+                **{
+                    k: v for k, v in (info or {}).items() if isinstance(v, (int, float, str))
+                })
   if not common.is_main():
     return ''
   path = report.report_run(workdir)

@@ -27,14 +27,21 @@ def env_config(cfg):
 def _disk_batches(cfg, path: str, seed: int, fraction: float = 1.0):
   from playhouse_mjx.datasets import loader, splits, writer
   table = writer.episode_table(path)
-  idx = splits.fraction(splits.base(table) if not (cfg.env.enable_drum or cfg.env.enable_clear)
-                        else range(len(table)), fraction, seed=cfg.data.seed)
+  idx = splits.fraction(splits.base(table)
+                        if not (cfg.env.enable_drum or cfg.env.enable_clear) else range(len(table)),
+                        fraction,
+                        seed=cfg.data.seed)
   if len(idx) == 0:
     raise SystemExit(f'error: no episodes selected from {path} (data.fraction={fraction})')
 
   def make(start_step: int):
-    return loader.Loader(path, batch_size=cfg.train.batch_size, seq_len=cfg.train.unroll,
-                         seed=seed, episodes=idx, start_step=start_step)
+    return loader.Loader(path,
+                         batch_size=cfg.train.batch_size,
+                         seq_len=cfg.train.unroll,
+                         seed=seed,
+                         episodes=idx,
+                         start_step=start_step)
+
   return make
 
 
@@ -63,6 +70,7 @@ def _stream_batches(cfg, seed: int):
     while True:
       batch, ss = st.next(ss)
       yield batch
+
   return make
 
 
@@ -81,8 +89,7 @@ def run(cfg, workdir: str, stop_at: int | None = None, time_limit: float | None 
     # Validation: a second stream with its own seed, restarted at the same key every time, so each
     # validation scores the same held-out episodes (never seen in training: the train seeds differ).
     make_val = _stream_batches(cfg, cfg.data.seed + 1_000_003)
-  _, summary = trainer.train(cfg, workdir, make, make_val, stop_at=stop_at,
-                             time_limit_s=time_limit)
+  _, summary = trainer.train(cfg, workdir, make, make_val, stop_at=stop_at, time_limit_s=time_limit)
   return summary
 
 

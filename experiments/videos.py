@@ -28,11 +28,17 @@ def _views(env):
   """One jitted function (compiled once per episode) from a batch-of-1 state to everything a frame
   shows: both camera images and the fields of the caption. Rendering op by op (eagerly) took
   minutes per GIF."""
+
   def views(states):
     s = jax.tree.map(lambda x: x[0], states)
     g = s.game
-    return dict(solver=env.render(s), human=env.render_human(s), setter_text=g.setter_text,
-                solver_text=g.solver_text, t=s.t, success=g.n_success > 0)
+    return dict(solver=env.render(s),
+                human=env.render_human(s),
+                setter_text=g.setter_text,
+                solver_text=g.solver_text,
+                t=s.t,
+                success=g.n_success > 0)
+
   return jax.jit(views)
 
 
@@ -43,9 +49,11 @@ def _frame(v: dict, decode) -> np.ndarray:
   hh = max(big.shape[0], human.shape[0])
   pad = lambda a: np.pad(a, ((0, hh - a.shape[0]), (0, 0), (0, 0)))
   img = np.concatenate([pad(big), np.zeros((hh, 6, 3), np.uint8), pad(human)], axis=1)
-  lines = [f'setter: {decode(np.asarray(v["setter_text"]))}',
-           f'solver: {decode(np.asarray(v["solver_text"]))}',
-           f't={int(v["t"])}  success={bool(v["success"])}']
+  lines = [
+      f'setter: {decode(np.asarray(v["setter_text"]))}',
+      f'solver: {decode(np.asarray(v["solver_text"]))}',
+      f't={int(v["t"])}  success={bool(v["success"])}'
+  ]
   return _caption(img, lines)
 
 

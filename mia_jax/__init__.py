@@ -15,6 +15,8 @@ from mia_jax.params import count_parameters
 from mia_jax.train_step import (TrainState, create_train_state, make_eval_step, make_optimizer,
                                 make_train_step)
 
-__all__ = ['MIA', 'TrainState', 'build_model', 'count_parameters', 'create_train_state',
-           'data_spec', 'example_batch', 'fake_batch', 'fake_batches', 'initial_carry',
-           'make_actor', 'make_eval_step', 'make_optimizer', 'make_train_step', 'parallel']
+__all__ = [
+    'MIA', 'TrainState', 'build_model', 'count_parameters', 'create_train_state', 'data_spec',
+    'example_batch', 'fake_batch', 'fake_batches', 'initial_carry', 'make_actor', 'make_eval_step',
+    'make_optimizer', 'make_train_step', 'parallel'
+]

@@ -34,9 +34,14 @@ def make_actor(config: ml_collections.ConfigDict) -> tuple[Callable, Callable]:
     v = {'params': params}
     carry1 = jax.tree.map(lambda x: x[None], carry)
     k_move, k_noop, k_text = jax.random.split(key, 3)
-    carry1, mem, moves, noop_logits = model.apply(
-        v, carry1, obs['rgb'][None], obs['text'][None].astype(jnp.int32), k_move, greedy,
-        temperature, method=MIA.observe)
+    carry1, mem, moves, noop_logits = model.apply(v,
+                                                  carry1,
+                                                  obs['rgb'][None],
+                                                  obs['text'][None].astype(jnp.int32),
+                                                  k_move,
+                                                  greedy,
+                                                  temperature,
+                                                  method=MIA.observe)
     text_noop = pick(noop_logits[0], k_noop, greedy, temperature)
 
     def token(tokens, xs):

@@ -22,8 +22,10 @@ class Checkpointer:
     self.every = int(every)
     from mia_jax import parallel
     parallel.barrier('checkpointer')  # Orbax's first cross-process collective is next
-    opts = ocp.CheckpointManagerOptions(max_to_keep=int(keep), save_interval_steps=1,
-                                        enable_async_checkpointing=bool(use_async), create=True)
+    opts = ocp.CheckpointManagerOptions(max_to_keep=int(keep),
+                                        save_interval_steps=1,
+                                        enable_async_checkpointing=bool(use_async),
+                                        create=True)
     self.manager = ocp.CheckpointManager(os.path.abspath(directory), options=opts)
 
   def latest_step(self):
@@ -38,8 +40,9 @@ class Checkpointer:
       return False
     if step in self.manager.all_steps():
       return False
-    self.manager.save(step, args=ocp.args.Composite(
-        state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(dict(meta, step=int(step)))))
+    self.manager.save(step,
+                      args=ocp.args.Composite(state=ocp.args.StandardSave(state),
+                                              meta=ocp.args.JsonSave(dict(meta, step=int(step)))))
     return True
 
   def restore(self, template, step: int | None = None):
@@ -49,8 +52,9 @@ class Checkpointer:
     if step is None:
       raise FileNotFoundError('no checkpoint to restore')
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
-    out = self.manager.restore(step, args=ocp.args.Composite(
-        state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()))
+    out = self.manager.restore(step,
+                               args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
+                                                       meta=ocp.args.JsonRestore()))
     return out['state'], dict(out['meta'])
 
   def wait(self):

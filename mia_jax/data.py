@@ -21,26 +21,34 @@ from playhouse_mjx import specs
 M = specs.MACRO
 
 
-def data_spec(config: ml_collections.ConfigDict, batch_size: int | None = None,
+def data_spec(config: ml_collections.ConfigDict,
+              batch_size: int | None = None,
               unroll: int | None = None) -> dict:
   """{name: jax.ShapeDtypeStruct} tree of one batch (defaults: config.train sizes)."""
   b = batch_size or config.train.batch_size
   k = unroll or config.train.unroll
   s = lambda shape, dt: jax.ShapeDtypeStruct((b, k) + tuple(shape), dt)
   return {
-      'obs': {'rgb': s((specs.IMG_H, specs.IMG_W, 3), jnp.uint8),
-              'text': s((specs.SETTER_TEXT_LEN,), jnp.int32)},
-      'action': {'move': s((M, 2), jnp.int32), 'look': s((M, 2), jnp.int32),
-                 'rotate': s((M, 3), jnp.int32), 'push_pull': s((M,), jnp.int32),
-                 'grab': s((M,), jnp.int32), 'move_noop': s((M,), jnp.int32),
-                 'text': s((specs.SOLVER_TEXT_LEN,), jnp.int32), 'text_noop': s((), jnp.int32)},
+      'obs': {
+          'rgb': s((specs.IMG_H, specs.IMG_W, 3), jnp.uint8),
+          'text': s((specs.SETTER_TEXT_LEN,), jnp.int32)
+      },
+      'action': {
+          'move': s((M, 2), jnp.int32),
+          'look': s((M, 2), jnp.int32),
+          'rotate': s((M, 3), jnp.int32),
+          'push_pull': s((M,), jnp.int32),
+          'grab': s((M,), jnp.int32),
+          'move_noop': s((M,), jnp.int32),
+          'text': s((specs.SOLVER_TEXT_LEN,), jnp.int32),
+          'text_noop': s((), jnp.int32)
+      },
       'is_first': s((), jnp.bool_),
       'mask': s((), jnp.bool_),
   }
 
 
-def example_batch(config: ml_collections.ConfigDict, batch_size: int = 1,
-                  unroll: int = 1) -> dict:
+def example_batch(config: ml_collections.ConfigDict, batch_size: int = 1, unroll: int = 1) -> dict:
   """All-zeros batch of the right shapes (for init)."""
   return jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), data_spec(config, batch_size, unroll))
 
@@ -53,7 +61,10 @@ def _tokens(key, shape, max_len, vocab=specs.VOCAB_SIZE):
   return jnp.where(jnp.arange(shape[-1]) < n, tok, 0).astype(jnp.int32)
 
 
-def fake_batch(config: ml_collections.ConfigDict, key: jax.Array, batch_size: int | None = None, unroll: int | None = None,
+def fake_batch(config: ml_collections.ConfigDict,
+               key: jax.Array,
+               batch_size: int | None = None,
+               unroll: int | None = None,
                pad_tail: int = 0):
   """A random but valid batch (same key -> same batch). The first step of each window starts
   an episode; the last `pad_tail` steps of every window are padding (mask False)."""
@@ -63,28 +74,35 @@ def fake_batch(config: ml_collections.ConfigDict, key: jax.Array, batch_size: in
   r = lambda shp, n: jax.random.randint(next(ks), shp, 0, n).astype(jnp.int32)
   a = spec['action']
   action = {
-      'move': r(a['move'].shape, specs.MOVE_BINS), 'look': r(a['look'].shape, specs.LOOK_BINS),
+      'move': r(a['move'].shape, specs.MOVE_BINS),
+      'look': r(a['look'].shape, specs.LOOK_BINS),
       'rotate': r(a['rotate'].shape, specs.TERNARY_BINS),
       'push_pull': r(a['push_pull'].shape, specs.TERNARY_BINS),
-      'grab': r(a['grab'].shape, 2), 'move_noop': r(a['move_noop'].shape, 2),
+      'grab': r(a['grab'].shape, 2),
+      'move_noop': r(a['move_noop'].shape, 2),
       'text': _tokens(next(ks), a['text'].shape, specs.SOLVER_TEXT_LEN),
       'text_noop': r(a['text_noop'].shape, 2),
   }
-  obs = {'rgb': jax.random.randint(next(ks), spec['obs']['rgb'].shape, 0, 256).astype(jnp.uint8),
-         'text': _tokens(next(ks), spec['obs']['text'].shape, 12)}
+  obs = {
+      'rgb': jax.random.randint(next(ks), spec['obs']['rgb'].shape, 0, 256).astype(jnp.uint8),
+      'text': _tokens(next(ks), spec['obs']['text'].shape, 12)
+  }
   is_first = jnp.zeros((b, k), bool).at[:, 0].set(True)
   mask = jnp.broadcast_to(jnp.arange(k) < k - pad_tail, (b, k))
   return {'obs': obs, 'action': action, 'is_first': is_first, 'mask': mask}
 
 
-def fake_batches(config: ml_collections.ConfigDict, seed: int = 0,
+def fake_batches(config: ml_collections.ConfigDict,
+                 seed: int = 0,
                  batch_size: int | None = None) -> Callable[[int], Iterator[dict]]:
   """`make_batches(start_step)` for the trainer: batch i is fake_batch(fold_in(seed, i)), so
   the data order is a pure function of the step (resume-exact). Yields numpy trees."""
+
   def make(start_step: int):
     base = jax.random.key(seed)
     step = start_step
     while True:
       yield jax.tree.map(np.asarray, fake_batch(config, jax.random.fold_in(base, step), batch_size))
       step += 1
+
   return make

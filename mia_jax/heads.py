@@ -80,7 +80,8 @@ class MovementPolicy(nn.Module):
     logits, out = {}, {}
 
     logits['move_noop'] = mlp(2, 'move_noop')(h)
-    out['move_noop'] = _choose(logits['move_noop'], a.get('move_noop'), keys[0], greedy, temperature)
+    out['move_noop'] = _choose(logits['move_noop'], a.get('move_noop'), keys[0], greedy,
+                               temperature)
     logits['grab'] = mlp(2, 'grab')(h)
     out['grab'] = _choose(logits['grab'], a.get('grab'), keys[1], greedy, temperature)
 
@@ -91,9 +92,11 @@ class MovementPolicy(nn.Module):
     look_embed = emb(specs.LOOK_BINS, 'look_embed')
     teacher_look = a.get('look')
     lx = mlp(specs.LOOK_BINS, 'look_x')(ctx)
-    look_x = _choose(lx, None if teacher_look is None else teacher_look[:, 0], keys[3], greedy, temperature)
+    look_x = _choose(lx, None if teacher_look is None else teacher_look[:, 0], keys[3], greedy,
+                     temperature)
     ly = mlp(specs.LOOK_BINS, 'look_y')(jnp.concatenate([ctx, look_embed(look_x)], -1))
-    look_y = _choose(ly, None if teacher_look is None else teacher_look[:, 1], keys[4], greedy, temperature)
+    look_y = _choose(ly, None if teacher_look is None else teacher_look[:, 1], keys[4], greedy,
+                     temperature)
     logits['look'] = jnp.stack([lx, ly], 1)
     out['look'] = jnp.stack([look_x, look_y], 1)
     ctx = jnp.concatenate([ctx, look_embed(out['look']).reshape(n, -1)], -1)
@@ -101,21 +104,27 @@ class MovementPolicy(nn.Module):
     # Recursive ternary head: 12 digits, each conditioned on all the previous ones.
     teacher_digits = None
     if 'rotate' in a:
-      teacher_digits = jnp.concatenate([specs.ternary_digits(a['rotate']).reshape(n, 9),
-                                        specs.ternary_digits(a['push_pull'])], -1)
+      teacher_digits = jnp.concatenate(
+          [specs.ternary_digits(a['rotate']).reshape(n, 9),
+           specs.ternary_digits(a['push_pull'])], -1)
     t = self.ternary_size
     base = nn.Dense(t, dtype=self.dtype, name='ternary_in')(ctx)
     teach = teacher_digits is not None
     tdig = (teacher_digits.T if teach else jnp.zeros((N_TERNARY, n), jnp.int32))
     # Keys are unused when teacher-forced or greedy; a fixed one keeps the scan's inputs uniform.
     tkeys = jax.random.split(keys[6] if key is not None else jax.random.key(0), N_TERNARY)
-    scan = nn.scan(_TernaryStep, variable_broadcast='params', split_rngs={'params': False},
+    scan = nn.scan(_TernaryStep,
+                   variable_broadcast='params',
+                   split_rngs={'params': False},
                    in_axes=(0, nn.broadcast))
     state = (jnp.zeros((n, t), jnp.float32), jnp.zeros((n, t), jnp.float32))
     carry0 = (state, jnp.full((n,), 3, jnp.int32))
-    _, (t_logits, digits) = scan(t, teach, greedy or key is None, temperature, self.dtype,
-                                 name='ternary')(
-        carry0, (jnp.arange(N_TERNARY), tdig, tkeys), base)
+    _, (t_logits, digits) = scan(t,
+                                 teach,
+                                 greedy or key is None,
+                                 temperature,
+                                 self.dtype,
+                                 name='ternary')(carry0, (jnp.arange(N_TERNARY), tdig, tkeys), base)
     t_logits = jnp.moveaxis(t_logits, 0, 1)  # [N, 12, 3]
     digits = jnp.moveaxis(digits, 0, 1)
     logits['rotate'] = t_logits[:, :9].reshape(n, 3, 3, 3)  # [N, axis, digit, 3]
@@ -142,8 +151,8 @@ class LanguagePolicy(nn.Module):
     """mem [N, M], tokens int [N, 25] -> logits [N, 25, VOCAB]."""
     n, length = tokens.shape
     cond = nn.Dense(self.width, dtype=self.dtype, name='cond')(mem)
-    tok = Embed(specs.VOCAB_SIZE, self.width, self.dtype, self.onehot_embed, name='embed')(
-        tokens[:, :-1])
+    tok = Embed(specs.VOCAB_SIZE, self.width, self.dtype, self.onehot_embed,
+                name='embed')(tokens[:, :-1])
     pos = self.param('pos', nn.initializers.normal(0.02), (length, self.width))
     x = jnp.concatenate([cond[:, None], tok], 1) + pos.astype(self.dtype)
     mask = jnp.tril(jnp.ones((length, length), bool))[None, None]

@@ -45,7 +45,8 @@ class Embed(nn.Module):
 
   @nn.compact
   def __call__(self, ids):
-    table = self.param('embedding', nn.initializers.variance_scaling(1.0, 'fan_in', 'normal', out_axis=0),
+    table = self.param('embedding',
+                       nn.initializers.variance_scaling(1.0, 'fan_in', 'normal', out_axis=0),
                        (self.num, self.features))
     if self.onehot:
       return jax.nn.one_hot(ids, self.num, dtype=self.dtype) @ table.astype(self.dtype)
@@ -60,8 +61,8 @@ class LSTMCell(nn.Module):
   @nn.compact
   def __call__(self, carry, x):
     c, h = carry
-    z = nn.Dense(4 * self.size, dtype=self.dtype, name='gates')(
-        jnp.concatenate([x.astype(self.dtype), h.astype(self.dtype)], -1)).astype(jnp.float32)
+    z = nn.Dense(4 * self.size, dtype=self.dtype, name='gates')(jnp.concatenate(
+        [x.astype(self.dtype), h.astype(self.dtype)], -1)).astype(jnp.float32)
     i, f, g, o = jnp.split(z, 4, axis=-1)
     c = jax.nn.sigmoid(f + 1.0) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
     h = jax.nn.sigmoid(o) * jnp.tanh(c)
@@ -70,8 +71,8 @@ class LSTMCell(nn.Module):
 
 def lstm_zeros(batch: int, sizes: Sequence[int]):
   """Zero state of an LSTM stack: a tuple of (c, h) per layer, float32 [batch, size]."""
-  return tuple((jnp.zeros((batch, s), jnp.float32), jnp.zeros((batch, s), jnp.float32))
-               for s in sizes)
+  return tuple(
+      (jnp.zeros((batch, s), jnp.float32), jnp.zeros((batch, s), jnp.float32)) for s in sizes)
 
 
 class _StackStep(nn.Module):
@@ -101,8 +102,11 @@ class LSTMStack(nn.Module):
 
   @nn.compact
   def __call__(self, carry, xs, resets):
-    scan = nn.scan(_StackStep, variable_broadcast='params', split_rngs={'params': False},
-                   in_axes=1, out_axes=1)
+    scan = nn.scan(_StackStep,
+                   variable_broadcast='params',
+                   split_rngs={'params': False},
+                   in_axes=1,
+                   out_axes=1)
     return scan(self.sizes, self.dtype, name='scan')(carry, (xs, resets))
 
 

@@ -79,7 +79,8 @@ def losses(out, batch, loss_cfg, burn_in: int = 0, cr_text=None):
   metrics['acc/move_noop'] = _masked_mean(_acc(mv['move_noop'], act['move_noop']), sub > 0)
   moving = sub * (1.0 - act['move_noop'].astype(jnp.float32))  # [B, K, 8]
   targets = {
-      'move': act['move'], 'look': act['look'],
+      'move': act['move'],
+      'look': act['look'],
       'rotate': specs.ternary_digits(act['rotate']),  # [B, K, 8, 3 axes, 3 digits]
       'push_pull': specs.ternary_digits(act['push_pull']),  # [B, K, 8, 3 digits]
       'grab': act['grab'],
@@ -106,8 +107,8 @@ def losses(out, batch, loss_cfg, burn_in: int = 0, cr_text=None):
   tmask = text_token_mask(tokens).astype(jnp.float32) * speaking[..., None]
   terms['text'] = (_nll(out['text'], tokens) * tmask).sum() / denom
   metrics['acc/text'] = _masked_mean(_acc(out['text'], tokens), tmask > 0)
-  metrics['base/text'] = _majority(tokens[..., None], (tmask > 0)[..., None],
-                                    out['text'].shape[-1], tokens.ndim)
+  metrics['base/text'] = _majority(tokens[..., None], (tmask > 0)[..., None], out['text'].shape[-1],
+                                   tokens.ndim)
 
   total = sum(loss_cfg[h] * v for h, v in terms.items())
   if 'cr_match' in out:
@@ -119,7 +120,8 @@ def losses(out, batch, loss_cfg, burn_in: int = 0, cr_text=None):
     terms['cr'] = ((pos * mm).sum() + (neg * mx).sum()) / denom
     total = total + loss_cfg.cr * terms['cr']
     correct = jnp.concatenate([(out['cr_match'] > 0).ravel(), (out['cr_mismatch'] <= 0).ravel()])
-    metrics['acc/cr'] = _masked_mean(correct.astype(jnp.float32), jnp.concatenate([mm.ravel(), mx.ravel()]))
+    metrics['acc/cr'] = _masked_mean(correct.astype(jnp.float32),
+                                     jnp.concatenate([mm.ravel(), mx.ravel()]))
   metrics.update({f'loss/{h}': v for h, v in terms.items()})
   metrics['loss/total'] = total
   return total, metrics

@@ -41,14 +41,18 @@ class MIA(nn.Module):
     c, dt = self.cfg, self.dtype
     w = c.width
     if c.use_vision:
-      self.vision = ResNet(tuple(c.vision_channels), tuple(c.vision_strides), c.vision_blocks, w, dt)
+      self.vision = ResNet(tuple(c.vision_channels), tuple(c.vision_strides), c.vision_blocks, w,
+                           dt)
       gh, gw = visual_grid(c)
       self.vis_pos = self.param('vis_pos', nn.initializers.normal(0.02), (gh * gw, w))
     if c.use_language:
       self.text_embed = Embed(specs.VOCAB_SIZE, w, dt, c.onehot_embed)
-      self.text_pos = self.param('text_pos', nn.initializers.normal(0.02), (specs.SETTER_TEXT_LEN, w))
+      self.text_pos = self.param('text_pos', nn.initializers.normal(0.02),
+                                 (specs.SETTER_TEXT_LEN, w))
     self.cls = self.param('cls', nn.initializers.normal(0.02), (2, w))
-    self.mmt = [Block(w, c.mmt_heads, c.mlp_ratio, dt, name=f'mmt_{i}') for i in range(c.mmt_layers)]
+    self.mmt = [
+        Block(w, c.mmt_heads, c.mlp_ratio, dt, name=f'mmt_{i}') for i in range(c.mmt_layers)
+    ]
     self.mmt_ln = nn.LayerNorm(dtype=dt)
     self.memory = LSTMStack(tuple(c.memory_sizes), dt)
     if c.hierarchical:
@@ -96,7 +100,8 @@ class MIA(nn.Module):
       return mem[:, None]
     n = mem.shape[0]
     xs = jnp.broadcast_to(mem[:, None], (n, specs.MACRO, mem.shape[-1]))
-    _, h = self.move_core(lstm_zeros(n, (self.cfg.move_lstm,)), xs, jnp.zeros((n, specs.MACRO), bool))
+    _, h = self.move_core(lstm_zeros(n, (self.cfg.move_lstm,)), xs, jnp.zeros((n, specs.MACRO),
+                                                                              bool))
     return h
 
   def core(self, carry, emb, is_first):
@@ -107,7 +112,8 @@ class MIA(nn.Module):
       feats = self.movement_features(mem.reshape(b * k, -1)).reshape(b, k, specs.MACRO, -1)
       return carry, mem, feats
     x = jnp.repeat(emb, specs.MACRO, axis=1)  # [B, 8K, E]: each frame seen on 8 agent steps
-    resets = jnp.zeros((b, k, specs.MACRO), bool).at[:, :, 0].set(is_first).reshape(b, k * specs.MACRO)
+    resets = jnp.zeros((b, k, specs.MACRO), bool).at[:, :,
+                                                     0].set(is_first).reshape(b, k * specs.MACRO)
     carry, mem = self.memory(carry, x, resets)
     mem = mem.reshape(b, k, specs.MACRO, -1)
     return carry, mem[:, :, 0], mem

@@ -73,9 +73,11 @@ def put_state(state, mesh: Mesh, axis_name: str = 'data'):
   sspec = state_specs(state, axis_name)
   if jax.process_count() == 1:
     return jax.tree.map(lambda x, s: jax.device_put(x, NamedSharding(mesh, s)), state, sspec)
+
   def put(x, s):
     host = np.asarray(x)
     return jax.make_array_from_callback(host.shape, NamedSharding(mesh, s), lambda i: host[i])
+
   return jax.tree.map(put, state, sspec)
 
 
@@ -96,11 +98,13 @@ def local_rows(batch, process_index: int | None = None, process_count: int | Non
   """Rows of a global batch that one process feeds: [p*B/P, (p+1)*B/P)."""
   p = jax.process_index() if process_index is None else process_index
   n = jax.process_count() if process_count is None else process_count
+
   def f(x):
     if x.shape[0] % n:
       raise ValueError(f'global batch size {x.shape[0]} is not divisible by {n} processes')
     b = x.shape[0] // n
     return x[p * b:(p + 1) * b]
+
   return jax.tree.map(f, batch)
 
 
@@ -119,7 +123,10 @@ def shard_map_step(step, mesh: Mesh, state=None, axis_name: str = 'data', donate
   train.carry_state is on so the carried memory state is sharded over rows; without it the
   whole state is replicated."""
   sspec = P() if state is None or state.carry is None else state_specs(state, axis_name)
-  f = jax.shard_map(step, mesh=mesh, in_specs=(sspec, P(axis_name)), out_specs=(sspec, P()),
+  f = jax.shard_map(step,
+                    mesh=mesh,
+                    in_specs=(sspec, P(axis_name)),
+                    out_specs=(sspec, P()),
                     check_vma=False)  # grads are pmean-ed explicitly
   return jax.jit(f, donate_argnums=(0,) if donate else ())
 
@@ -139,10 +146,12 @@ def pmap_step(step, axis_name: str = 'data', donate: bool = False):
 
 def split_batch(batch, n: int):
   """Global batch [B, ...] -> [n, B/n, ...] (device i gets rows i*B/n ...)."""
+
   def f(x):
     if x.shape[0] % n:
       raise ValueError(f'global batch size {x.shape[0]} is not divisible by {n} devices')
     return x.reshape((n, x.shape[0] // n) + x.shape[1:])
+
   return jax.tree.map(f, batch)
 
 

@@ -14,8 +14,7 @@ def abstract_params(config):
   batch = example_batch(config, 1, 1)
   carry = initial_carry(config, 1)
   text = batch['obs']['text']
-  return jax.eval_shape(lambda k: model.init(k, batch, carry, text)['params'],
-                        jax.random.key(0))
+  return jax.eval_shape(lambda k: model.init(k, batch, carry, text)['params'], jax.random.key(0))
 
 
 def count_parameters(config, by_module: bool = False):

@@ -34,15 +34,17 @@ class TrainState(flax.struct.PyTreeNode):
 def learning_rate(config: ml_collections.ConfigDict) -> optax.Schedule:
   t = config.train
   if t.decay == 'cosine':
-    return optax.warmup_cosine_decay_schedule(0.0, t.lr, max(t.warmup, 1), max(t.steps, t.warmup + 1),
-                                              t.lr * t.end_lr_frac)
+    return optax.warmup_cosine_decay_schedule(0.0, t.lr, max(t.warmup, 1),
+                                              max(t.steps, t.warmup + 1), t.lr * t.end_lr_frac)
   if t.decay == 'linear':
-    return optax.join_schedules([optax.linear_schedule(0.0, t.lr, max(t.warmup, 1)),
-                                 optax.linear_schedule(t.lr, t.lr * t.end_lr_frac,
-                                                       max(t.steps - t.warmup, 1))], [t.warmup])
+    return optax.join_schedules([
+        optax.linear_schedule(0.0, t.lr, max(t.warmup, 1)),
+        optax.linear_schedule(t.lr, t.lr * t.end_lr_frac, max(t.steps - t.warmup, 1))
+    ], [t.warmup])
   if t.decay == 'constant':
-    return optax.join_schedules([optax.linear_schedule(0.0, t.lr, max(t.warmup, 1)),
-                                 optax.constant_schedule(t.lr)], [t.warmup])
+    return optax.join_schedules(
+        [optax.linear_schedule(0.0, t.lr, max(t.warmup, 1)),
+         optax.constant_schedule(t.lr)], [t.warmup])
   raise ValueError(f"train.decay={t.decay!r}; valid: 'cosine', 'linear', 'constant'")
 
 
@@ -62,7 +64,8 @@ def init_params(config: ml_collections.ConfigDict, key: jax.Array) -> dict:
                     batch['obs']['text'])['params']
 
 
-def create_train_state(config: ml_collections.ConfigDict, key: jax.Array,
+def create_train_state(config: ml_collections.ConfigDict,
+                       key: jax.Array,
                        batch_size: int | None = None) -> TrainState:
   """Fresh state; with train.carry_state it holds a zero memory state for `batch_size` rows
   (default train.batch_size, the global batch)."""
@@ -147,11 +150,15 @@ def make_train_step(config: ml_collections.ConfigDict,
     params = optax.apply_updates(state.params, updates)
     keep = lambda new, old: jax.tree.map(lambda a, b_: jnp.where(finite, a, b_), new, old)
     new_carry = jax.lax.stop_gradient(_merge(new_carry))
-    new_state = state.replace(
-        step=state.step + finite.astype(jnp.int32),
-        params=keep(params, state.params), opt_state=keep(opt_state, state.opt_state),
-        carry=keep(new_carry, state.carry) if t.carry_state else state.carry)
-    metrics.update({'grad_norm': gnorm, 'lr': lr_fn(state.step), 'finite': finite.astype(jnp.float32)})
+    new_state = state.replace(step=state.step + finite.astype(jnp.int32),
+                              params=keep(params, state.params),
+                              opt_state=keep(opt_state, state.opt_state),
+                              carry=keep(new_carry, state.carry) if t.carry_state else state.carry)
+    metrics.update({
+        'grad_norm': gnorm,
+        'lr': lr_fn(state.step),
+        'finite': finite.astype(jnp.float32)
+    })
     return new_state, metrics
 
   return step

@@ -37,7 +37,7 @@ class DataExhausted(RuntimeError):
 
 
 _COMPILED = {}  # (config json, device ids, kind) -> jitted fn: a resumed run in the same process
-                # (tests, notebooks) reuses the compiled step instead of tracing it again.
+# (tests, notebooks) reuses the compiled step instead of tracing it again.
 
 
 def _cached(config, mesh, kind, build):
@@ -88,11 +88,14 @@ def _validate(eval_fn, params, make_val_batches, n, mesh):
   return {f'val/{k}': v / max(count, 1) for k, v in acc.items()}
 
 
-def train(config: ml_collections.ConfigDict, workdir: str,
+def train(config: ml_collections.ConfigDict,
+          workdir: str,
           make_batches: Callable[[int], Iterator[dict]],
           make_val_batches: Callable[[int], Iterator[dict]] | None = None,
-          devices: Sequence[jax.Device] | None = None, stop_at: int | None = None,
-          progress: bool = True, time_limit_s: float | None = None) -> tuple[TrainState, dict]:
+          devices: Sequence[jax.Device] | None = None,
+          stop_at: int | None = None,
+          progress: bool = True,
+          time_limit_s: float | None = None) -> tuple[TrainState, dict]:
   """Train to config.train.steps (or stop early at `stop_at`, saving a checkpoint there).
 
   `time_limit_s` stops (checkpoint, clean exit) at the first step after that many seconds of wall
@@ -120,15 +123,20 @@ def train(config: ml_collections.ConfigDict, workdir: str,
   if ckpt.latest_step() is not None:  # restored straight into the mesh layout (every process)
     state, meta = ckpt.restore(state)
     start, wall_before = int(meta['step']), float(meta.get('wall_s', 0.0))
-  step_fn = parallel.synced_first_call(_cached(
-      config, mesh, 'train', lambda: parallel.shard_map_step(
-          make_train_step(config, 'data'), mesh, state, donate=True)), 'train_step')
+  step_fn = parallel.synced_first_call(
+      _cached(
+          config, mesh, 'train', lambda: parallel.shard_map_step(
+              make_train_step(config, 'data'), mesh, state, donate=True)), 'train_step')
   eval_fn = None
   if make_val_batches is not None:
-    eval_fn = parallel.synced_first_call(_cached(
-        config, mesh, 'eval', lambda: jax.jit(jax.shard_map(
-            make_eval_step(config, 'data'), mesh=mesh, in_specs=(P(), P('data')), out_specs=P(),
-            check_vma=False))), 'eval_step')
+    eval_fn = parallel.synced_first_call(
+        _cached(
+            config, mesh, 'eval', lambda: jax.jit(
+                jax.shard_map(make_eval_step(config, 'data'),
+                              mesh=mesh,
+                              in_specs=(P(), P('data')),
+                              out_specs=P(),
+                              check_vma=False))), 'eval_step')
   end = t.steps if stop_at is None else min(stop_at, t.steps)
   frames_per_step = t.batch_size * t.unroll * specs.MACRO
   summary = {'start_step': start, 'stopped': 'done'}
@@ -201,7 +209,11 @@ def train(config: ml_collections.ConfigDict, workdir: str,
         log.flush()
         bar.set_postfix(loss=f"{last.get('loss/total', math.nan):.3f}")
       if is_ckpt:
-        ckpt.maybe_save(done, state, {'data_step': done, 'wall_s': wall_before + time.time() - wall0},
+        ckpt.maybe_save(done,
+                        state, {
+                            'data_step': done,
+                            'wall_s': wall_before + time.time() - wall0
+                        },
                         force=(done == end))
   except BaseException as e:
     # The summary travels with the exception (`e.summary`), with why the run stopped.
@@ -214,7 +226,11 @@ def train(config: ml_collections.ConfigDict, workdir: str,
         f.close()
     ckpt.close()
     summary['last_checkpoint'] = ckpt.latest_step()
-  summary.update({'end_step': end, 'metrics': last,
-                  'wall_s': wall_before + time.time() - wall0,
-                  'devices': n_dev, 'processes': jax.process_count()})
+  summary.update({
+      'end_step': end,
+      'metrics': last,
+      'wall_s': wall_before + time.time() - wall0,
+      'devices': n_dev,
+      'processes': jax.process_count()
+  })
   return state, summary

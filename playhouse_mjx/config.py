@@ -129,13 +129,14 @@ class _Checks:
     if not integer and not isinstance(v, (int, float)):
       self.fail(field, v, 'must be a number', f'set {self.where}.{field} to a float')
     if (lo is not None and v < lo) or (hi is not None and v > hi):
-      self.fail(field, v, f'must lie in [{lo}, {hi}]', f'choose {self.where}.{field} within that range')
+      self.fail(field, v, f'must lie in [{lo}, {hi}]',
+                f'choose {self.where}.{field} within that range')
     return v
 
   def steps_range(self, field, lo_min):
     v = self.cfg[field]
-    if (not isinstance(v, (tuple, list)) or len(v) != 2 or int(v[0]) < lo_min
-        or int(v[1]) < int(v[0])):
+    if (not isinstance(v, (tuple, list)) or len(v) != 2 or int(v[0]) < lo_min or
+        int(v[1]) < int(v[0])):
       self.fail(field, v, f'needs an inclusive range (lo, hi) with {lo_min} <= lo <= hi',
                 'e.g. (3, 10)')
 
@@ -172,13 +173,15 @@ def _check_house(c: _Checks) -> None:
                   cfg.door_width + 0.1)
   need_room = 3 * need_site + cfg.wall_thickness
   if cfg.room_size < need_room:
-    fail('room_size', cfg.room_size, f'must be >= {need_room:.2f} m so that the largest furniture '
-         f'(w {cat.MAX_FURN_W} m, depth {cat.MAX_FURN_D} m) and a door of door_width = '
-         f'{cfg.door_width} fit a third of a wall', 'raise room_size or lower door_width')
+    fail(
+        'room_size', cfg.room_size, f'must be >= {need_room:.2f} m so that the largest furniture '
+        f'(w {cat.MAX_FURN_W} m, depth {cat.MAX_FURN_D} m) and a door of door_width = '
+        f'{cfg.door_width} fit a third of a wall', 'raise room_size or lower door_width')
   geo = house_lib.geometry(cfg)
   if geo['arm_hi'] < geo['arm_lo']:
-    fail('room_size', cfg.room_size, 'leaves no free floor for the avatars between the middle '
-         'objects and the wall furniture', 'raise room_size or lower avatar_radius')
+    fail(
+        'room_size', cfg.room_size, 'leaves no free floor for the avatars between the middle '
+        'objects and the wall furniture', 'raise room_size or lower avatar_radius')
   num('max_furniture', 1, 64, True)
   fp = cfg.furniture_per_room
   if not (isinstance(fp, (tuple, list)) and len(fp) == 2 and all(isinstance(x, int) for x in fp)):
@@ -196,15 +199,17 @@ def _check_house(c: _Checks) -> None:
          'raise max_objects or lower num_objects')
   floor_spots = house_lib.FLOOR_SPOTS * cfg.min_rooms
   if cfg.num_objects > floor_spots:
-    fail('num_objects', cfg.num_objects, f'must be <= {floor_spots} (16 floor spots per room '
-         f'times min_rooms = {cfg.min_rooms}) so that every object always finds a place',
-         'lower num_objects or raise min_rooms')
+    fail(
+        'num_objects', cfg.num_objects, f'must be <= {floor_spots} (16 floor spots per room '
+        f'times min_rooms = {cfg.min_rooms}) so that every object always finds a place',
+        'lower num_objects or raise min_rooms')
   num('dt', 1e-3, 1.0)
   num('substeps', 1, 64, True)
   if cfg.max_speed * cfg.dt / cfg.substeps >= cfg.avatar_radius:
-    fail('substeps', cfg.substeps, f'must make max_speed * dt / substeps < avatar_radius '
-         f'({cfg.avatar_radius}) or the avatar could tunnel through walls',
-         'raise substeps or lower max_speed')
+    fail(
+        'substeps', cfg.substeps, f'must make max_speed * dt / substeps < avatar_radius '
+        f'({cfg.avatar_radius}) or the avatar could tunnel through walls',
+        'raise substeps or lower max_speed')
   num('max_speed', 0.0, 20.0)
   num('max_turn', 0.0, 50.0)
   num('max_pitch', 0.0, 1.55)
@@ -219,12 +224,12 @@ def _check_house(c: _Checks) -> None:
   num('push_speed', 0.0, 50.0)
   num('fov_y', 0.1, 3.0)
   num('fog_dist', 0.1, None)
-  for f in ('render_max_boxes', 'render_max_objects', 'render_max_spheres',
-            'render_max_obj_boxes', 'render_max_cylinders'):
+  for f in ('render_max_boxes', 'render_max_objects', 'render_max_spheres', 'render_max_obj_boxes',
+            'render_max_cylinders'):
     num(f, 1, None, True)
   hv = cfg.human_view
-  if not (isinstance(hv, (tuple, list)) and len(hv) == 2 and all(isinstance(x, int) and x >= 8
-                                                                  for x in hv)):
+  if not (isinstance(hv, (tuple, list)) and len(hv) == 2 and
+          all(isinstance(x, int) and x >= 8 for x in hv)):
     fail('human_view', hv, 'must be a pair of ints (H, W), each >= 8', 'e.g. (240, 320)')
   if cfg.human_camera not in ('chase', 'top'):
     fail('human_camera', cfg.human_camera, "must be 'chase' or 'top'", 'pick one of them')

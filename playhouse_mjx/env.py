@@ -30,7 +30,8 @@ from playhouse_mjx.language import game as game_lib
 class Playhouse:
   """The multi-room Playhouse. `game` overrides the language-game module (tests use stand-ins)."""
 
-  def __init__(self, cfg: ml_collections.ConfigDict | None = None,
+  def __init__(self,
+               cfg: ml_collections.ConfigDict | None = None,
                game: ModuleType | Any | None = None):
     cfg = config_lib.default_config() if cfg is None else cfg.copy_and_resolve_references()
     config_lib.validate(cfg)
@@ -60,31 +61,49 @@ class Playhouse:
     house, objects, solver, setter, obj_surf = house_lib.generate(k_house, cfg)
     game = self.game.empty_game()
     rgb = render_lib.render_solver(house, objects, solver, setter, cfg)
-    state = types.State(
-        house=house, objects=objects, solver=solver, setter=setter, game=game,
-        obs={'rgb': rgb, 'text': game.setter_text}, reward=jnp.zeros((), jnp.float32),
-        done=jnp.zeros((), bool), t=jnp.zeros((), jnp.int32), key=k_next,
-        metrics=self._zero_metrics(), info={'reset_surface': obj_surf})
+    state = types.State(house=house,
+                        objects=objects,
+                        solver=solver,
+                        setter=setter,
+                        game=game,
+                        obs={
+                            'rgb': rgb,
+                            'text': game.setter_text
+                        },
+                        reward=jnp.zeros((), jnp.float32),
+                        done=jnp.zeros((), bool),
+                        t=jnp.zeros((), jnp.int32),
+                        key=k_next,
+                        metrics=self._zero_metrics(),
+                        info={'reset_surface': obj_surf})
     game = self.game.init_game(k_game, state, cfg)
     return state.replace(game=game, obs={'rgb': rgb, 'text': game.setter_text})
 
   def _zero_metrics(self):
-    return {'grabbed': jnp.zeros((), bool), 'released': jnp.zeros((), bool),
-            'holding': jnp.zeros((), bool), 'n_falling': jnp.zeros((), jnp.int32),
-            'speed': jnp.zeros((), jnp.float32)}
+    return {
+        'grabbed': jnp.zeros((), bool),
+        'released': jnp.zeros((), bool),
+        'holding': jnp.zeros((), bool),
+        'n_falling': jnp.zeros((), jnp.int32),
+        'speed': jnp.zeros((), jnp.float32)
+    }
 
   def _physics_and_game(self, state: types.State, action: dict) -> types.State:
     cfg = self.cfg
     action = specs.clip_action(action)
-    objects, solver, metrics = physics.step(state.house, state.objects, state.solver,
-                                            state.setter, action, cfg)
+    objects, solver, metrics = physics.step(state.house, state.objects, state.solver, state.setter,
+                                            action, cfg)
     key, k_game = jax.random.split(state.key)
     t = state.t + 1
     state = state.replace(objects=objects, solver=solver, t=t, key=key, metrics=metrics)
     game, reward = self.game.step_game(state.game, state, action, k_game, cfg)
-    return state.replace(game=game, reward=jnp.asarray(reward, jnp.float32),
+    return state.replace(game=game,
+                         reward=jnp.asarray(reward, jnp.float32),
                          done=t >= cfg.episode_steps,
-                         obs={'rgb': state.obs['rgb'], 'text': game.setter_text})
+                         obs={
+                             'rgb': state.obs['rgb'],
+                             'text': game.setter_text
+                         })
 
   def step(self, state: types.State, action: dict[str, jax.Array]) -> types.State:
     """One env step. Renders obs['rgb'] unless cfg.render_every_step is False."""
@@ -98,13 +117,18 @@ class Playhouse:
 
     The returned state's reward is the sum of the 8 rewards; done is set if any step ended it.
     """
+
     def body(s, a):
       s = self._physics_and_game(s, a)
       return s, (s.reward, s.done)
 
     state, (rewards, dones) = jax.lax.scan(body, state, actions, length=specs.MACRO)
-    return state.replace(reward=jnp.sum(rewards), done=jnp.any(dones),
-                         obs={'rgb': self.render(state), 'text': state.obs['text']})
+    return state.replace(reward=jnp.sum(rewards),
+                         done=jnp.any(dones),
+                         obs={
+                             'rgb': self.render(state),
+                             'text': state.obs['text']
+                         })
 
   # --- cameras --------------------------------------------------------------------------------
   def render(self, state: types.State) -> jax.Array:

@@ -63,10 +63,12 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 # ---- policies ----------------------------------------------------------------------------------
 def _steps(env, states, carry, key, act_fn):
   """8 env steps (no rendering needed) with per-step actions from act_fn(states, carry, key)."""
+
   def body(sc, k):
     s, c = sc
     a, c = act_fn(s, c, k)
     return (jax.vmap(env.step)(s, a), c), None
+
   (states, carry), _ = jax.lax.scan(body, (states, carry), jax.random.split(key, specs.MACRO))
   return states, carry
 
@@ -80,12 +82,16 @@ class RandomPolicy:
     return jnp.zeros((batch_size,), jnp.int32)
 
   def advance(self, env, states, carry, key):
+
     def act(s, c, k):
       b = s.t.shape[0]
       ks = jax.random.split(k, len(specs.ACTION_SPEC))
-      a = {name: jax.random.randint(kk, (b,) + shape, 0, n, jnp.int32)
-           for kk, (name, (shape, n)) in zip(ks, specs.ACTION_SPEC.items())}
+      a = {
+          name: jax.random.randint(kk, (b,) + shape, 0, n, jnp.int32)
+          for kk, (name, (shape, n)) in zip(ks, specs.ACTION_SPEC.items())
+      }
       return a, c
+
     return _steps(env, states, carry, key, act)
 
 
@@ -107,9 +113,11 @@ class ExpertPolicy:
 
   def advance(self, env, states, carry, key):
     cfg = self.cfg if self.cfg is not None else env.cfg
+
     def act(s, c, k):
       ks = jax.random.split(k, s.t.shape[0])
       return jax.vmap(lambda es, st, kk: self.expert.act(es, st, kk, cfg))(c, s, ks)
+
     return _steps(env, states, carry, key, act)
 
 
@@ -139,7 +147,8 @@ class AgentPolicy:
     full = {}
     for name, (shape, _) in specs.ACTION_SPEC.items():
       if name == 'text':
-        full[name] = jnp.where(first[..., None], jnp.asarray(acts['text'], jnp.int32)[:, None, :], 0)
+        full[name] = jnp.where(first[..., None],
+                               jnp.asarray(acts['text'], jnp.int32)[:, None, :], 0)
       elif name == 'text_noop':
         full[name] = jnp.where(first, jnp.asarray(acts['text_noop'], jnp.int32)[:, None], 1)
       else:
@@ -188,11 +197,15 @@ def call_init(policy: Any, key: jax.Array, batch_size: int, states: Any, env: An
 
 def make_rollout(env: Any, policy: Any, n_chunk: int) -> Callable:
   """jitted (states, carry, key) -> (states, carry) over n_chunk macro steps."""
+
   def run(states, carry, key):
+
     def body(sc, k):
       return policy.advance(env, sc[0], sc[1], k), None
+
     (states, carry), _ = jax.lax.scan(body, (states, carry), jax.random.split(key, n_chunk))
     return states, carry
+
   return jax.jit(run)
 
 
@@ -209,7 +222,8 @@ def ensure_drum(key, state):
   o = jnp.argmax(jnp.where(ob.mask, foot, -1.0))
   dh = jnp.asarray(catalogue.OBJ_HALF, jnp.float32)[names.DRUM]
   bottom = ob.pos[o, 2] - ob.half[o, 2]
-  new = ob.replace(category=ob.category.at[o].set(names.DRUM), half=ob.half.at[o].set(dh),
+  new = ob.replace(category=ob.category.at[o].set(names.DRUM),
+                   half=ob.half.at[o].set(dh),
                    pos=ob.pos.at[o, 2].set(bottom + dh[2]))
   objects = jax.tree.map(lambda a, b: jnp.where(has | ~ob.mask.any(), a, b), ob, new)
   return state.replace(objects=objects)
@@ -260,9 +274,13 @@ def _gather(wins: dict, n_batches: int, batch_size: int) -> np.ndarray:
   return out.astype(bool)
 
 
-def evaluate(policy: Any, probes: str | Sequence[str] = probes_lib.PAPER_PROBES,
-             episodes: int = 100, key: jax.Array | None = None, batch_size: int | None = None,
-             env_config: ml_collections.ConfigDict | None = None, progress: bool = True,
+def evaluate(policy: Any,
+             probes: str | Sequence[str] = probes_lib.PAPER_PROBES,
+             episodes: int = 100,
+             key: jax.Array | None = None,
+             batch_size: int | None = None,
+             env_config: ml_collections.ConfigDict | None = None,
+             progress: bool = True,
              env_factory: Callable[[ml_collections.ConfigDict], Any] | None = None,
              outcomes: bool = False) -> dict:
   """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'seconds'}}.
@@ -312,8 +330,12 @@ def evaluate(policy: Any, probes: str | Sequence[str] = probes_lib.PAPER_PROBES,
       bar.close()
       won = _gather(wins, n_batches, batch_size)[:episodes]
       k = int(won.sum())
-      results[name] = {'success': k / episodes, 'ci95': wilson(k, episodes), 'n': int(episodes),
-                       'seconds': time.time() - t0}
+      results[name] = {
+          'success': k / episodes,
+          'ci95': wilson(k, episodes),
+          'n': int(episodes),
+          'seconds': time.time() - t0
+      }
       if outcomes:
         results[name]['won'] = [int(w) for w in won]
   return {p: results[p] for p in probes}
@@ -332,10 +354,12 @@ def write_report(results: dict, out: str, title: str = '') -> dict:
       r = results[p]
       w.writerow([p, f"{r['success']:.4f}", f"{r['ci95'][0]:.4f}", f"{r['ci95'][1]:.4f}", r['n']])
   with open(paths['md'], 'w') as f:
-    f.write((f'### {title}\n\n' if title else '') + '| probe | success | 95% CI | n |\n|---|---|---|---|\n')
+    f.write((f'### {title}\n\n' if title else '') +
+            '| probe | success | 95% CI | n |\n|---|---|---|---|\n')
     for p in names:
       r = results[p]
-      f.write(f"| {p} | {r['success']:.1%} | {r['ci95'][0]:.1%} – {r['ci95'][1]:.1%} | {r['n']} |\n")
+      f.write(
+          f"| {p} | {r['success']:.1%} | {r['ci95'][0]:.1%} – {r['ci95'][1]:.1%} | {r['n']} |\n")
   with open(paths['json'], 'w') as f:
     json.dump(results, f, indent=1)
   import matplotlib  # pylint: disable=g-import-not-at-top
@@ -358,7 +382,8 @@ def write_report(results: dict, out: str, title: str = '') -> dict:
 def main(argv=None):
   p = argparse.ArgumentParser(description='Evaluate a policy on the scripted probe tasks.')
   p.add_argument('--policy', choices=('random', 'expert'), default='random')
-  p.add_argument('--probes', default=','.join(probes_lib.PAPER_PROBES),
+  p.add_argument('--probes',
+                 default=','.join(probes_lib.PAPER_PROBES),
                  help=f'comma-separated, from: {",".join(probes_lib.PROBE_NAMES)}')
   p.add_argument('--episodes', type=int, default=100)
   p.add_argument('--batch-size', type=int, default=None)
@@ -371,7 +396,12 @@ def main(argv=None):
   cfg = config_lib.tiny_config() if a.config == 'tiny' else config_lib.default_config()
   policy = random_policy() if a.policy == 'random' else expert_policy()
   try:
-    res = evaluate(policy, a.probes, a.episodes, jax.random.key(a.seed), a.batch_size, cfg,
+    res = evaluate(policy,
+                   a.probes,
+                   a.episodes,
+                   jax.random.key(a.seed),
+                   a.batch_size,
+                   cfg,
                    progress=not a.no_progress)
   except ValueError as e:
     p.error(str(e))

@@ -35,10 +35,10 @@ def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
   """Hamilton product of quaternions (w, x, y, z) [..., 4]."""
   aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
   bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-  return jnp.stack([aw * bw - ax * bx - ay * by - az * bz,
-                    aw * bx + ax * bw + ay * bz - az * by,
-                    aw * by - ax * bz + ay * bw + az * bx,
-                    aw * bz + ax * by - ay * bx + az * bw], -1)
+  return jnp.stack([
+      aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw
+  ], -1)
 
 
 def quat_conj(q: jax.Array) -> jax.Array:
@@ -63,7 +63,8 @@ def quat_to_mat(q: jax.Array) -> jax.Array:
   return jnp.stack([
       jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
       jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-      jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+      jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)
+  ], -2)
 
 
 def world_half(quat: jax.Array, half: jax.Array) -> jax.Array:
@@ -75,8 +76,8 @@ def world_half(quat: jax.Array, half: jax.Array) -> jax.Array:
 def in_rect(xy: jax.Array, rect: jax.Array, margin: float = 0.0) -> jax.Array:
   """bool[...]: xy [..., >=2] inside rect [..., 4] = (x0, y0, x1, y1) shrunk by margin, edges
   included."""
-  return ((xy[..., 0] >= rect[..., 0] + margin) & (xy[..., 0] <= rect[..., 2] - margin)
-          & (xy[..., 1] >= rect[..., 1] + margin) & (xy[..., 1] <= rect[..., 3] - margin))
+  return ((xy[..., 0] >= rect[..., 0] + margin) & (xy[..., 0] <= rect[..., 2] - margin) &
+          (xy[..., 1] >= rect[..., 1] + margin) & (xy[..., 1] <= rect[..., 3] - margin))
 
 
 def dist_to_rect(xy: jax.Array, rect: jax.Array) -> jax.Array:
@@ -95,8 +96,8 @@ def room_index(house: types.House, x: jax.Array, y: jax.Array, margin: float = 0
   r = house.room_rect
   room = jnp.full(jnp.shape(x), -1, jnp.int32)
   for i in reversed(range(r.shape[0])):
-    ins = ((x >= r[i, 0] + margin) & (x < r[i, 2] - margin) & (y >= r[i, 1] + margin)
-           & (y < r[i, 3] - margin) & house.room_mask[i])
+    ins = ((x >= r[i, 0] + margin) & (x < r[i, 2] - margin) & (y >= r[i, 1] + margin) &
+           (y < r[i, 3] - margin) & house.room_mask[i])
     room = jnp.where(ins, i, room)
   return room
 

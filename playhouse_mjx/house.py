@@ -36,22 +36,24 @@ N_EDGES_INNER = 4
 # axis 0: the wall is the line x = const running along y; axis 1: y = const running along x.
 _INNER = [(0, 1, 0, 1), (1, 1, 1, 2), (0, 1, 1, 2), (1, 1, 0, 1)]
 # Outer edges: (cell, axis, coord, lo, hi).
-_OUTER = [(0, 1, 0, 0, 1), (0, 0, 0, 0, 1), (1, 1, 0, 1, 2), (1, 0, 2, 0, 1),
-          (2, 1, 2, 1, 2), (2, 0, 2, 1, 2), (3, 1, 2, 0, 1), (3, 0, 0, 1, 2)]
+_OUTER = [(0, 1, 0, 0, 1), (0, 0, 0, 0, 1), (1, 1, 0, 1, 2), (1, 0, 2, 0, 1), (2, 1, 2, 1, 2),
+          (2, 0, 2, 1, 2), (3, 1, 2, 0, 1), (3, 0, 0, 1, 2)]
 N_WALL_BOXES = 2 * (len(_INNER) + len(_OUTER))  # 24
 # Walls of a room in order S, E, N, W: inward normal n and along-wall unit u = rot90(-n).
 WALL_N = np.array([(0, 1), (-1, 0), (0, -1), (1, 0)], np.float32)
 WALL_U = np.array([(1, 0), (0, 1), (-1, 0), (0, -1)], np.float32)
 # Which inner edge (door slot) each wall of each chain cell sits on, -1 for outer walls.
-CELL_WALL_EDGE = np.array([[-1, 0, 3, -1], [-1, -1, 1, 0], [1, -1, -1, 2], [3, 2, -1, -1]], np.int32)
+CELL_WALL_EDGE = np.array([[-1, 0, 3, -1], [-1, -1, 1, 0], [1, -1, -1, 2], [3, 2, -1, -1]],
+                          np.int32)
 # Sites: corners SW, SE, NE, NW (signs) with their two candidate walls, then middles S, E, N, W.
 CORNER_SIGN = np.array([(-1, -1), (1, -1), (1, 1), (-1, 1)], np.float32)
 CORNER_WALLS = np.array([(0, 3), (0, 1), (2, 1), (2, 3)], np.int32)
 N_SITES = 8
 # Along-wall sign of each site's corner for each wall (0 for middle sites): dot(corner, u).
-SITE_WALL_SIGN = np.concatenate([CORNER_SIGN @ WALL_U.T, np.zeros((4, 4), np.float32)]).astype(np.float32)
+SITE_WALL_SIGN = np.concatenate([CORNER_SIGN @ WALL_U.T,
+                                 np.zeros((4, 4), np.float32)]).astype(np.float32)
 FLOOR_GRID = np.array([-0.6, -0.2, 0.2, 0.6], np.float32)
-FLOOR_SPOTS = len(FLOOR_GRID) ** 2
+FLOOR_SPOTS = len(FLOOR_GRID)**2
 FLOOR_SPOT_R = 0.19  # footprint half extent that fits a floor spot
 FURN_GAP = 0.03  # gap between furniture and walls
 
@@ -73,8 +75,13 @@ def _categorical(key, weights, shape):
 def sizes(cfg) -> dict:
   """Static slot counts of a house for this config."""
   R, F = cfg.max_rooms, cfg.max_furniture
-  return dict(R=R, D=N_EDGES_INNER, F=F, B=R + N_WALL_BOXES + F * cat.MAX_PARTS,
-              S=R + F * cat.MAX_SURFS, O=cfg.max_objects, P=R * FLOOR_SPOTS + F * cat.MAX_SPOTS)
+  return dict(R=R,
+              D=N_EDGES_INNER,
+              F=F,
+              B=R + N_WALL_BOXES + F * cat.MAX_PARTS,
+              S=R + F * cat.MAX_SURFS,
+              O=cfg.max_objects,
+              P=R * FLOOR_SPOTS + F * cat.MAX_SPOTS)
 
 
 def geometry(cfg) -> dict:
@@ -168,10 +175,11 @@ def _furniture(key, cfg, n, slot_cell, room_type, door):
   kind = _categorical(k3, jnp.asarray(cat.ROOM_FURN_W)[room_type][:, None, :], (R, N_SITES))
   corner_pick = _randint(k4, (R, 4), 0, 2)
   corner_wall = jnp.take_along_axis(jnp.asarray(CORNER_WALLS)[None].repeat(R, 0),
-                                    corner_pick[..., None], axis=2)[..., 0]
+                                    corner_pick[..., None],
+                                    axis=2)[..., 0]
   wall = jnp.concatenate([corner_wall, jnp.broadcast_to(jnp.arange(4), (R, 4))], axis=1)
-  colour = jnp.asarray(cat.FURNITURE_COLOURS)[
-      _randint(k5, (R, N_SITES), 0, len(cat.FURNITURE_COLOURS))]
+  colour = jnp.asarray(cat.FURNITURE_COLOURS)[_randint(k5, (R, N_SITES), 0,
+                                                       len(cat.FURNITURE_COLOURS))]
   # Placement in world coordinates per (room, site).
   cells = jnp.asarray(CELLS)[slot_cell].astype(jnp.float32)  # [R, 2]
   centre_room = (cells + 0.5) * cfg.room_size  # [R, 2]
@@ -180,7 +188,8 @@ def _furniture(key, cfg, n, slot_cell, room_type, door):
   u, nrm = jnp.asarray(WALL_U)[wall], jnp.asarray(WALL_N)[wall]  # [R, 8, 2]
   s_corner = jnp.asarray(SITE_WALL_SIGN)[jnp.arange(N_SITES)[None, :], wall]  # +-1 / 0
   along = s_corner * (a - FURN_GAP - wlen / 2)
-  centre2 = centre_room[:, None, :] + along[..., None] * u + (-a + FURN_GAP + dep / 2)[..., None] * nrm
+  centre2 = centre_room[:,
+                        None, :] + along[..., None] * u + (-a + FURN_GAP + dep / 2)[..., None] * nrm
   # Pack included (room, site) pairs into furniture slots, room-major.
   inc = include.reshape(-1)
   slot = jnp.cumsum(inc) - 1
@@ -193,8 +202,12 @@ def _furniture(key, cfg, n, slot_cell, room_type, door):
     return out.at[idx].set(x, mode='drop')
 
   room_of = jnp.broadcast_to(jnp.arange(R)[:, None], (R, N_SITES))
-  return dict(mask=pack(inc, False), kind=pack(kind, 0), wall=pack(wall, 0),
-              centre2=pack(centre2, 0.0), room=pack(room_of, -1), colour=pack(colour, 0))
+  return dict(mask=pack(inc, False),
+              kind=pack(kind, 0),
+              wall=pack(wall, 0),
+              centre2=pack(centre2, 0.0),
+              room=pack(room_of, -1),
+              colour=pack(colour, 0))
 
 
 def _furniture_geometry(fu):
@@ -206,7 +219,8 @@ def _furniture_geometry(fu):
   part_c = jnp.concatenate([pxy, pc[..., 2:]], -1)
   part_h = _swap_xy(ph, w)
   pcol = jnp.asarray(cat.FURN_PART_COLOUR)[kind]
-  part_rgb = jnp.where((pcol >= 0)[..., None], jnp.asarray(cat.COLOUR_RGB)[jnp.maximum(pcol, 0)],
+  part_rgb = jnp.where((pcol >= 0)[..., None],
+                       jnp.asarray(cat.COLOUR_RGB)[jnp.maximum(pcol, 0)],
                        jnp.asarray(cat.COLOUR_RGB)[fu['colour']][:, None, :])
   part_m = jnp.asarray(cat.FURN_PART_MASK)[kind] & m[:, None]
   sr = jnp.asarray(cat.FURN_SURF_RECT)[kind]  # [F, S, 4]
@@ -219,8 +233,10 @@ def _furniture_geometry(fu):
   qp = jnp.asarray(cat.FURN_SPOT_POS)[kind]
   spot_xy = _local_to_world(c2, w, qp[..., :2])
   spot = dict(pos=jnp.concatenate([spot_xy, qp[..., 2:]], -1),
-              r=jnp.asarray(cat.FURN_SPOT_R)[kind], h=jnp.asarray(cat.FURN_SPOT_H)[kind],
-              surf=jnp.asarray(cat.FURN_SPOT_SURF)[kind], mask=jnp.asarray(cat.FURN_SPOT_MASK)[kind] & m[:, None])
+              r=jnp.asarray(cat.FURN_SPOT_R)[kind],
+              h=jnp.asarray(cat.FURN_SPOT_H)[kind],
+              surf=jnp.asarray(cat.FURN_SPOT_SURF)[kind],
+              mask=jnp.asarray(cat.FURN_SPOT_MASK)[kind] & m[:, None])
   size = jnp.asarray(cat.FURN_SIZE)[kind]
   fhalf = _swap_xy(size[:, None, :] / 2, w)[:, 0]
   fcentre = jnp.concatenate([c2, size[:, 2:3] / 2], -1)
@@ -256,9 +272,14 @@ def _place_objects(key, cfg, spot_pos, spot_r, spot_h, spot_surf, spot_mask):
   pos = jnp.where(ok[:, None], jnp.concatenate([xy, z[:, None]], -1), 0.0)
   ang = turn.astype(jnp.float32) * (jnp.pi / 2)
   quat = jnp.stack([jnp.cos(ang / 2), jnp.zeros(O), jnp.zeros(O), jnp.sin(ang / 2)], -1)
-  return types.Objects(category=category, colour=colour, mask=ok, pos=pos.astype(jnp.float32),
-                       quat=quat.astype(jnp.float32), vel=jnp.zeros((O, 3), jnp.float32),
-                       half=half.astype(jnp.float32), resting=jnp.ones((O,), bool)), spot_surf[spot]
+  return types.Objects(category=category,
+                       colour=colour,
+                       mask=ok,
+                       pos=pos.astype(jnp.float32),
+                       quat=quat.astype(jnp.float32),
+                       vel=jnp.zeros((O, 3), jnp.float32),
+                       half=half.astype(jnp.float32),
+                       resting=jnp.ones((O,), bool)), spot_surf[spot]
 
 
 def generate(key: jax.Array, cfg):
@@ -277,8 +298,9 @@ def generate(key: jax.Array, cfg):
   door_c = []
   for e, (ax, c, lo, hi) in enumerate(_INNER):
     mid = (lo + hi) * L / 2 + door_off[e]
-    door_c.append(jnp.stack([jnp.asarray(c * L, jnp.float32), mid]) if ax == 0
-                  else jnp.stack([mid, jnp.asarray(c * L, jnp.float32)]))
+    door_c.append(
+        jnp.stack([jnp.asarray(c * L, jnp.float32), mid]) if ax ==
+        0 else jnp.stack([mid, jnp.asarray(c * L, jnp.float32)]))
   door_pos = jnp.stack(door_c).astype(jnp.float32)
   e = jnp.arange(4)
   door_rooms = jnp.stack([cell_room[e], cell_room[(e + 1) % 4]], -1).astype(jnp.int32)
@@ -296,9 +318,12 @@ def generate(key: jax.Array, cfg):
   box_center = jnp.concatenate([floor_c, wall_c, part_c.reshape(F * P, 3)]).astype(jnp.float32)
   box_half = jnp.concatenate([floor_h, wall_h, part_h.reshape(F * P, 3)]).astype(jnp.float32)
   box_rgb = jnp.concatenate([floor_rgb, wall_rgb, part_rgb.reshape(F * P, 3)]).astype(jnp.float32)
-  box_solid = jnp.concatenate([jnp.zeros(R, bool), jnp.ones(N_WALL_BOXES, bool), jnp.ones(F * P, bool)])
-  box_furn = jnp.concatenate([jnp.full(R + N_WALL_BOXES, -1, jnp.int32),
-                              jnp.repeat(jnp.arange(F, dtype=jnp.int32), P)])
+  box_solid = jnp.concatenate(
+      [jnp.zeros(R, bool), jnp.ones(N_WALL_BOXES, bool),
+       jnp.ones(F * P, bool)])
+  box_furn = jnp.concatenate(
+      [jnp.full(R + N_WALL_BOXES, -1, jnp.int32),
+       jnp.repeat(jnp.arange(F, dtype=jnp.int32), P)])
   box_mask = jnp.concatenate([room_mask, wall_m, part_m.reshape(-1)])
   # Surfaces: room floors (interior rectangles) then furniture surfaces.
   Sm = cat.MAX_SURFS
@@ -306,20 +331,37 @@ def generate(key: jax.Array, cfg):
   floor_rect = room_rect + jnp.asarray([wt2, wt2, -wt2, -wt2], jnp.float32)
   surf_rect = jnp.concatenate([floor_rect, fs_rect.reshape(F * Sm, 4)]).astype(jnp.float32)
   surf_z = jnp.concatenate([jnp.zeros(R), fs_z.reshape(-1)]).astype(jnp.float32)
-  surf_furn = jnp.concatenate([jnp.full(R, -1, jnp.int32), jnp.repeat(jnp.arange(F, dtype=jnp.int32), Sm)])
-  surf_room = jnp.concatenate([jnp.arange(R, dtype=jnp.int32), jnp.repeat(fu['room'], Sm)]).astype(jnp.int32)
+  surf_furn = jnp.concatenate(
+      [jnp.full(R, -1, jnp.int32),
+       jnp.repeat(jnp.arange(F, dtype=jnp.int32), Sm)])
+  surf_room = jnp.concatenate([jnp.arange(R, dtype=jnp.int32),
+                               jnp.repeat(fu['room'], Sm)]).astype(jnp.int32)
   surf_container = jnp.concatenate([jnp.zeros(R, bool), fs_in.reshape(-1)])
   surf_mask = jnp.concatenate([room_mask, fs_m.reshape(-1)])
-  house = types.House(
-      room_rect=room_rect.astype(jnp.float32), room_type=room_type.astype(jnp.int32), room_mask=room_mask,
-      door_pos=door_pos, door_rooms=door_rooms, door_mask=door,
-      box_center=box_center, box_half=box_half, box_rgb=box_rgb, box_solid=box_solid,
-      box_furn=box_furn, box_mask=box_mask,
-      furn_kind=fu['kind'].astype(jnp.int32), furn_room=fu['room'].astype(jnp.int32),
-      furn_center=fcentre.astype(jnp.float32), furn_half=fhalf.astype(jnp.float32),
-      furn_colour=fu['colour'].astype(jnp.int32), furn_mask=fu['mask'],
-      surf_rect=surf_rect, surf_z=surf_z, surf_furn=surf_furn, surf_room=surf_room,
-      surf_container=surf_container, surf_mask=surf_mask)
+  house = types.House(room_rect=room_rect.astype(jnp.float32),
+                      room_type=room_type.astype(jnp.int32),
+                      room_mask=room_mask,
+                      door_pos=door_pos,
+                      door_rooms=door_rooms,
+                      door_mask=door,
+                      box_center=box_center,
+                      box_half=box_half,
+                      box_rgb=box_rgb,
+                      box_solid=box_solid,
+                      box_furn=box_furn,
+                      box_mask=box_mask,
+                      furn_kind=fu['kind'].astype(jnp.int32),
+                      furn_room=fu['room'].astype(jnp.int32),
+                      furn_center=fcentre.astype(jnp.float32),
+                      furn_half=fhalf.astype(jnp.float32),
+                      furn_colour=fu['colour'].astype(jnp.int32),
+                      furn_mask=fu['mask'],
+                      surf_rect=surf_rect,
+                      surf_z=surf_z,
+                      surf_furn=surf_furn,
+                      surf_room=surf_room,
+                      surf_container=surf_container,
+                      surf_mask=surf_mask)
   # Object spots: floor grids of every room, then furniture spots.
   gx, gy = np.meshgrid(FLOOR_GRID, FLOOR_GRID, indexing='ij')
   grid = jnp.asarray(np.stack([gx.ravel(), gy.ravel()], -1))  # [16, 2]
@@ -329,8 +371,10 @@ def generate(key: jax.Array, cfg):
   spot_pos = jnp.concatenate([fl_pos, fspot['pos'].reshape(F * Q, 3)])
   spot_r = jnp.concatenate([jnp.full(R * FLOOR_SPOTS, FLOOR_SPOT_R), fspot['r'].reshape(-1)])
   spot_h = jnp.concatenate([jnp.full(R * FLOOR_SPOTS, 2.0), fspot['h'].reshape(-1)])
-  spot_surf = jnp.concatenate([jnp.repeat(jnp.arange(R), FLOOR_SPOTS),
-                               (R + jnp.arange(F)[:, None] * Sm + fspot['surf']).reshape(-1)])
+  spot_surf = jnp.concatenate([
+      jnp.repeat(jnp.arange(R), FLOOR_SPOTS),
+      (R + jnp.arange(F)[:, None] * Sm + fspot['surf']).reshape(-1)
+  ])
   spot_mask = jnp.concatenate([jnp.repeat(room_mask, FLOOR_SPOTS), fspot['mask'].reshape(-1)])
   objects, obj_surf = _place_objects(k_obj, cfg, spot_pos, spot_r, spot_h, spot_surf, spot_mask)
   # Avatars: solver and setter on opposite arms of the free plus in room 0.
@@ -339,13 +383,14 @@ def generate(key: jax.Array, cfg):
   solver_xy = centre_room[0] + g['arm'] * dirs[arm]
   setter_xy = centre_room[0] - g['arm'] * dirs[arm]
   d = solver_xy - setter_xy
-  solver = types.Solver(
-      pos=solver_xy.astype(jnp.float32),
-      yaw=jax.random.uniform(k_yaw, (), minval=-jnp.pi, maxval=jnp.pi),
-      pitch=jnp.zeros((), jnp.float32), vel=jnp.zeros((2,), jnp.float32),
-      held=jnp.full((), -1, jnp.int32),
-      hold_dist=jnp.asarray(sum(cfg.hold_dist) / 2, jnp.float32),
-      hold_quat=jnp.asarray([1, 0, 0, 0], jnp.float32), grab_prev=jnp.zeros((), bool))
+  solver = types.Solver(pos=solver_xy.astype(jnp.float32),
+                        yaw=jax.random.uniform(k_yaw, (), minval=-jnp.pi, maxval=jnp.pi),
+                        pitch=jnp.zeros((), jnp.float32),
+                        vel=jnp.zeros((2,), jnp.float32),
+                        held=jnp.full((), -1, jnp.int32),
+                        hold_dist=jnp.asarray(sum(cfg.hold_dist) / 2, jnp.float32),
+                        hold_quat=jnp.asarray([1, 0, 0, 0], jnp.float32),
+                        grab_prev=jnp.zeros((), bool))
   setter = types.Setter(pos=setter_xy.astype(jnp.float32),
                         yaw=jnp.arctan2(d[1], d[0]).astype(jnp.float32))
   return house, objects, solver, setter, obj_surf.astype(jnp.int32)

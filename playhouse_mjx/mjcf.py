@@ -14,9 +14,11 @@ import numpy as np
 
 from playhouse_mjx import catalogue as cat
 
-_AXIS_QUAT = {0: (0.70710678, 0, 0.70710678, 0),  # local z -> x
-              1: (0.70710678, -0.70710678, 0, 0),  # local z -> y
-              2: (1, 0, 0, 0)}
+_AXIS_QUAT = {
+    0: (0.70710678, 0, 0.70710678, 0),  # local z -> x
+    1: (0.70710678, -0.70710678, 0, 0),  # local z -> y
+    2: (1, 0, 0, 0)
+}
 
 
 def _f(v):
@@ -32,9 +34,11 @@ def house_xml(house, objects, cfg=None) -> str:
   h = {k: np.asarray(v) for k, v in vars(house).items()}
   o = {k: np.asarray(v) for k, v in vars(objects).items() if v is not None}
   R = h['room_rect'].shape[0]
-  out = ['<mujoco model="playhouse">', '<option gravity="0 0 -9.81"/>',
-         '<asset><material name="m" rgba="1 1 1 1"/></asset>', '<worldbody>',
-         '<light pos="5 5 8" dir="0 0 -1"/>']
+  out = [
+      '<mujoco model="playhouse">', '<option gravity="0 0 -9.81"/>',
+      '<asset><material name="m" rgba="1 1 1 1"/></asset>', '<worldbody>',
+      '<light pos="5 5 8" dir="0 0 -1"/>'
+  ]
   furn_geoms = {}
   for b in np.nonzero(h['box_mask'])[0]:
     c, hf, rgb, f = h['box_center'][b], h['box_half'][b], h['box_rgb'][b], int(h['box_furn'][b])
@@ -91,6 +95,6 @@ def max_penetration(house, objects, cfg=None):
   for c in d.contact[:d.ncon]:
     if -c.dist > worst:
       worst = -float(c.dist)
-      pair = (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom1),
-              mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom2))
+      pair = (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM,
+                                c.geom1), mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom2))
   return worst, pair

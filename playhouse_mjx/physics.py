@@ -97,9 +97,13 @@ def object_bottom(objects: types.Objects, i) -> jax.Array:
   return objects.pos[i, 2] - object_world_half(objects)[i, 2]
 
 
-_PERM = np.asarray([[[0, 0, 1], [1, 0, 0], [0, 1, 0]],  # long axis x -> prim-local z
-                    [[0, 1, 0], [0, 0, 1], [1, 0, 0]],  # long axis y
-                    [[1, 0, 0], [0, 1, 0], [0, 0, 1]]], np.float32)  # long axis z
+_PERM = np.asarray(
+    [
+        [[0, 0, 1], [1, 0, 0], [0, 1, 0]],  # long axis x -> prim-local z
+        [[0, 1, 0], [0, 0, 1], [1, 0, 0]],  # long axis y
+        [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+    ],
+    np.float32)  # long axis z
 
 
 def object_prims(objects: types.Objects):
@@ -116,9 +120,13 @@ def object_prims(objects: types.Objects):
   centre = objects.pos[:, None, :] + jnp.einsum('oij,okj->oki', r_obj, lp)
   pc = jnp.asarray(cat.OBJ_PRIM_COLOUR)[c]
   rgb_tab = jnp.asarray(cat.COLOUR_RGB)
-  rgb = jnp.where((pc >= 0)[..., None], rgb_tab[jnp.maximum(pc, 0)], rgb_tab[objects.colour][:, None, :])
-  return dict(type=jnp.asarray(cat.OBJ_PRIM_TYPE)[c], centre=centre, rot=rot,
-              size=jnp.asarray(cat.OBJ_PRIM_SIZE)[c], rgb=rgb,
+  rgb = jnp.where((pc >= 0)[..., None], rgb_tab[jnp.maximum(pc, 0)],
+                  rgb_tab[objects.colour][:, None, :])
+  return dict(type=jnp.asarray(cat.OBJ_PRIM_TYPE)[c],
+              centre=centre,
+              rot=rot,
+              size=jnp.asarray(cat.OBJ_PRIM_SIZE)[c],
+              rgb=rgb,
               mask=jnp.asarray(cat.OBJ_PRIM_MASK)[c] & objects.mask[:, None])
 
 
@@ -150,14 +158,20 @@ def avatar_capsules(setter: types.Setter, cfg):
   return body_c, body_r, jnp.maximum(body_h, 0.0), head_c, head_r
 
 
-def cast_ray(house: types.House, objects: types.Objects, origin, direction, setter=None, cfg=None,
+def cast_ray(house: types.House,
+             objects: types.Objects,
+             origin,
+             direction,
+             setter=None,
+             cfg=None,
              skip_object=-1):
   """First thing along a ray: (t f32, kind i32, index i32).
 
   kind 0 = nothing (t = BIG), 1 = static box (index into house.box_*), 2 = object (slot),
   3 = the setter avatar (needs `setter` and `cfg`). `skip_object` ignores one object slot.
   """
-  tb = jnp.where(house.box_mask, geo.ray_aabb(origin, direction, house.box_center, house.box_half), BIG)
+  tb = jnp.where(house.box_mask, geo.ray_aabb(origin, direction, house.box_center, house.box_half),
+                 BIG)
   to = jnp.min(ray_prims(origin, direction, object_prims(objects)), -1)
   to = jnp.where(jnp.arange(to.shape[0]) == skip_object, BIG, to)
   ib, io = jnp.argmin(tb), jnp.argmin(to)
@@ -190,7 +204,8 @@ def push_circle(p, r, house, solid):
     v = p - q
     dist = jnp.linalg.norm(v, axis=-1)
     outside = dist > EPS
-    push_out = jnp.where(outside[:, None], v / jnp.maximum(dist, EPS)[:, None] * (r - dist)[:, None], 0.0)
+    push_out = jnp.where(outside[:, None],
+                         v / jnp.maximum(dist, EPS)[:, None] * (r - dist)[:, None], 0.0)
     # centre inside a rectangle: leave along the axis of least penetration
     pen = h + r - jnp.abs(p - c)
     ax = jnp.argmin(pen, -1)
@@ -269,7 +284,8 @@ def support_height(pos, whalf, house, objects_free, all_pos, all_whalf):
   otop = all_pos[:, 2] + all_whalf[:, 2]
   n = pos.shape[0]
   xy_o = jnp.all((lo[:, None] < ohi[None]) & (hi[:, None] > olo[None]), -1)
-  ok_o = xy_o & objects_free[None] & ~jnp.eye(n, dtype=bool) & (otop[None] <= bottom[:, None] + REST_EPS)
+  ok_o = xy_o & objects_free[None] & ~jnp.eye(n, dtype=bool) & (otop[None]
+                                                                <= bottom[:, None] + REST_EPS)
   sup_o = jnp.max(jnp.where(ok_o, otop[None], -BIG), -1)
   return jnp.maximum(jnp.maximum(sup_b, sup_o), 0.0)
 
@@ -284,8 +300,9 @@ def settle_objects(objects, solver, house, cfg, released):
   pos = push_objects_out(objects.pos, whalf, house, solid, moving)
   _, hit = _boxes_overlap_3d(pos, whalf, house, solid)
   bad = moving & (jnp.any(hit, -1) | ~geo.inside_rooms(house, pos[:, :2]))
-  pos = jnp.where(bad[:, None], jnp.concatenate(
-      [jnp.broadcast_to(solver.pos, (pos.shape[0], 2)), pos[:, 2:]], -1), pos)
+  pos = jnp.where(
+      bad[:, None],
+      jnp.concatenate([jnp.broadcast_to(solver.pos, (pos.shape[0], 2)), pos[:, 2:]], -1), pos)
   sup = support_height(pos, whalf, house, free, pos, whalf)
   bottom = pos[:, 2] - whalf[:, 2]
   airborne = free & (bottom > sup + REST_EPS)
@@ -297,7 +314,8 @@ def settle_objects(objects, solver, house, cfg, released):
   vz = jnp.where(landed, 0.0, vz)
   pos = jnp.where(free[:, None], pos.at[:, 2].set(z_new), objects.pos)
   resting = jnp.where(free, ~airborne | landed, objects.resting)
-  vel = jnp.where(free[:, None], jnp.stack([jnp.zeros_like(vz), jnp.zeros_like(vz), vz], -1), objects.vel)
+  vel = jnp.where(free[:, None],
+                  jnp.stack([jnp.zeros_like(vz), jnp.zeros_like(vz), vz], -1), objects.vel)
   return objects.replace(pos=pos, vel=vel, resting=resting)
 
 
@@ -346,17 +364,22 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   hpos = o + dist * d
   hpos = hpos.at[2].set(jnp.maximum(hpos[2], whalf[2] + REST_EPS))
   is_held = (jnp.arange(objects.mask.shape[0]) == held) & holding
-  objects = objects.replace(
-      pos=jnp.where(is_held[:, None], hpos, objects.pos),
-      quat=jnp.where(is_held[:, None], wq, objects.quat),
-      vel=jnp.where((is_held | released)[:, None], 0.0, objects.vel),
-      resting=jnp.where(is_held | released, False, objects.resting))
-  solver = solver.replace(held=held.astype(jnp.int32), hold_dist=hold_dist, hold_quat=hold_quat,
+  objects = objects.replace(pos=jnp.where(is_held[:, None], hpos, objects.pos),
+                            quat=jnp.where(is_held[:, None], wq, objects.quat),
+                            vel=jnp.where((is_held | released)[:, None], 0.0, objects.vel),
+                            resting=jnp.where(is_held | released, False, objects.resting))
+  solver = solver.replace(held=held.astype(jnp.int32),
+                          hold_dist=hold_dist,
+                          hold_quat=hold_quat,
                           grab_prev=grab)
   objects = settle_objects(objects, solver, house, cfg, released)
-  metrics = {'grabbed': got, 'released': jnp.any(released), 'holding': holding,
-             'n_falling': jnp.sum(objects.mask & ~objects.resting & ~is_held).astype(jnp.int32),
-             'speed': jnp.linalg.norm(solver.vel)}
+  metrics = {
+      'grabbed': got,
+      'released': jnp.any(released),
+      'holding': holding,
+      'n_falling': jnp.sum(objects.mask & ~objects.resting & ~is_held).astype(jnp.int32),
+      'speed': jnp.linalg.norm(solver.vel)
+  }
   return objects, solver, metrics
 
 
@@ -370,7 +393,8 @@ def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
   """
   objs, house, solver = state.objects, state.house, state.solver
   finite = (jnp.all(jnp.isfinite(objs.pos), -1) & jnp.all(jnp.isfinite(objs.quat), -1))
-  nan = jnp.sum(objs.mask & ~finite) + jnp.sum(~jnp.isfinite(solver.pos)) + (~jnp.isfinite(solver.yaw))
+  nan = jnp.sum(objs.mask &
+                ~finite) + jnp.sum(~jnp.isfinite(solver.pos)) + (~jnp.isfinite(solver.yaw))
   free = objs.mask & (jnp.arange(objs.mask.shape[0]) != solver.held)
   whalf = object_world_half(objs)
   below = jnp.sum(free & (objs.pos[:, 2] - whalf[:, 2] < -tol))
@@ -384,6 +408,10 @@ def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
   dist = jnp.linalg.norm(solver.pos - q, axis=-1)
   sa = _solid_for_avatar(house, cfg)
   esc = jnp.any(sa & (dist < cfg.avatar_radius - tol)) | ~geo.inside_rooms(house, solver.pos)
-  return {'nan': nan.astype(jnp.int32), 'below_floor': below.astype(jnp.int32),
-          'outside_house': outside.astype(jnp.int32), 'in_solid': in_solid.astype(jnp.int32),
-          'avatar_escape': esc.astype(jnp.int32)}
+  return {
+      'nan': nan.astype(jnp.int32),
+      'below_floor': below.astype(jnp.int32),
+      'outside_house': outside.astype(jnp.int32),
+      'in_solid': in_solid.astype(jnp.int32),
+      'avatar_escape': esc.astype(jnp.int32)
+  }

@@ -26,25 +26,34 @@ from playhouse_mjx import specs
 from playhouse_mjx.language import prompts
 
 PROBES = {
-    'go': dict(variants=('go_obj', 'go_furn'), seconds=30),
-    'lift': dict(variants=('lift',), seconds=30),
-    'position': dict(variants=('position_on', 'position_in', 'position_near_obj',
-                               'position_near_furn'), seconds=60),
-    'color': dict(variants=('color',), seconds=20),
-    'count': dict(variants=('count_house',), seconds=40),
-    'exist': dict(variants=('exist_room', 'exist_on', 'exist_in', 'exist_house'), seconds=30),
-    'drum_color': dict(variants=('color',), seconds=20, drum=True),
-    'drum_lift': dict(variants=('lift',), seconds=30, drum=True),
-    'clear': dict(variants=('clear',), seconds=60, clear=True),
+    'go':
+        dict(variants=('go_obj', 'go_furn'), seconds=30),
+    'lift':
+        dict(variants=('lift',), seconds=30),
+    'position':
+        dict(variants=('position_on', 'position_in', 'position_near_obj', 'position_near_furn'),
+             seconds=60),
+    'color':
+        dict(variants=('color',), seconds=20),
+    'count':
+        dict(variants=('count_house',), seconds=40),
+    'exist':
+        dict(variants=('exist_room', 'exist_on', 'exist_in', 'exist_house'), seconds=30),
+    'drum_color':
+        dict(variants=('color',), seconds=20, drum=True),
+    'drum_lift':
+        dict(variants=('lift',), seconds=30, drum=True),
+    'clear':
+        dict(variants=('clear',), seconds=60, clear=True),
 }
 PROBE_NAMES = tuple(PROBES)
 PAPER_PROBES = ('go', 'lift', 'position', 'color', 'count', 'exist')  # Figure 3C
 
-
 DRUM_PROBES = tuple(n for n, p in PROBES.items() if p.get('drum'))
 CLEAR_PROBES = tuple(n for n, p in PROBES.items() if p.get('clear'))
 PROBE_STEPS = np.array([int(p['seconds'] * specs.STEP_HZ) for p in PROBES.values()], np.int32)
-VARIANT_MASKS = np.array([[v in p['variants'] for v in prompts.VARIANT_NAMES] for p in PROBES.values()])
+VARIANT_MASKS = np.array(
+    [[v in p['variants'] for v in prompts.VARIANT_NAMES] for p in PROBES.values()])
 
 
 def check_probe(name: str) -> None:

@@ -129,14 +129,21 @@ def _unpack_key(key, bits):
 
 
 # --- the per-frame scene ---------------------------------------------------------------------
-def _rows(m, centre=0.0, rot=np.eye(3, dtype=np.float32), inv_size=0.0, h=0.0, kind=K_SPHERE,
-          mode=M_FIXED, rgb=0.0):
+def _rows(m,
+          centre=0.0,
+          rot=np.eye(3, dtype=np.float32),
+          inv_size=0.0,
+          h=0.0,
+          kind=K_SPHERE,
+          mode=M_FIXED,
+          rgb=0.0):
   """m hit-table rows [m, 21]; each field is given per row ([m, ...]) or once for all rows."""
   fields = dict(centre=centre, rot=rot, inv_size=inv_size, h=h, kind=kind, mode=mode, rgb=rgb)
   shapes = dict(centre=(3,), rot=(3, 3), inv_size=(3,), h=(), kind=(), mode=(), rgb=(3,))
   return jnp.concatenate([
       jnp.broadcast_to(jnp.asarray(fields[f], jnp.float32), (m,) + shapes[f]).reshape(m, -1)
-      for f in _COLS], -1)
+      for f in _COLS
+  ], -1)
 
 
 def _pad(x, m):
@@ -166,10 +173,16 @@ def _object_pools(objects, obj_idx, obj_ok, eye, caps, multiple):
     rgb = rgb.reshape(-1, 3)
     ok = (jnp.asarray(tab['mask'])[c] & obj_ok[:, None]).reshape(-1)
     m = min(m, k * n_per)
-    _, sel = jax.lax.top_k(jnp.where(ok, -jnp.arange(k * n_per), -(10 ** 6)), m)
-    extra = {kk: jnp.asarray(tab[kk])[c].reshape((k * n_per,) + tab[kk].shape[2:])[sel]
-             for kk in tab if kk not in ('pos', 'col', 'mask')}
-    out = dict(centre=centre[sel], rgb=rgb[sel], ok=ok[sel], rot=jnp.repeat(rot, n_per, 0)[sel],
+    _, sel = jax.lax.top_k(jnp.where(ok, -jnp.arange(k * n_per), -(10**6)), m)
+    extra = {
+        kk: jnp.asarray(tab[kk])[c].reshape((k * n_per,) + tab[kk].shape[2:])[sel]
+        for kk in tab
+        if kk not in ('pos', 'col', 'mask')
+    }
+    out = dict(centre=centre[sel],
+               rgb=rgb[sel],
+               ok=ok[sel],
+               rot=jnp.repeat(rot, n_per, 0)[sel],
                **extra)
     return {kk: _pad(v, -(-m // multiple) * multiple) for kk, v in out.items()}
 
@@ -178,7 +191,7 @@ def _object_pools(objects, obj_idx, obj_ok, eye, caps, multiple):
   cy = take(cat.RENDER_CYL, cat.MAX_CYL, caps[2])
   cy['rot'] = jnp.einsum('mij,mjl->mil', cy['rot'], jnp.asarray(ph._PERM)[cy['axis']])
   sp['o'] = (eye[None] - sp['centre']).T  # spheres: world frame
-  sp['c'] = jnp.sum(sp['o'] ** 2, 0) - sp['r'] ** 2
+  sp['c'] = jnp.sum(sp['o']**2, 0) - sp['r']**2
   for p in (bx, cy):
     p['o'] = jnp.einsum('mji,mj->im', p['rot'], eye[None] - p['centre'])
     p['rt'] = jnp.transpose(p['rot'], (2, 1, 0))  # rt[i, j] = rot[j, i]
@@ -186,10 +199,9 @@ def _object_pools(objects, obj_idx, obj_ok, eye, caps, multiple):
   inv = lambda x: 1.0 / jnp.maximum(x, 1e-6)
   rows = jnp.concatenate([
       _rows(sp['ok'].shape[0], sp['centre'], sp['rot'], kind=K_SPHERE, rgb=sp['rgb']),
-      _rows(bx['ok'].shape[0], bx['centre'], bx['rot'], inv(bx['half']), kind=K_BOX,
-            rgb=bx['rgb']),
-      _rows(cy['ok'].shape[0], cy['centre'], cy['rot'], h=cy['h'], kind=K_CYLINDER,
-            rgb=cy['rgb'])], 0)
+      _rows(bx['ok'].shape[0], bx['centre'], bx['rot'], inv(bx['half']), kind=K_BOX, rgb=bx['rgb']),
+      _rows(cy['ok'].shape[0], cy['centre'], cy['rot'], h=cy['h'], kind=K_CYLINDER, rgb=cy['rgb'])
+  ], 0)
   return sp, bx, cy, rows
 
 
@@ -219,11 +231,10 @@ def _nearest(init, d, g, boxes, prims, bits):
   assert all(c % g == 0 for c in counts[1:]), counts
   per = [-(-c // g) for c in counts]
   first = (b0, p0, p0 + counts[1], p0 + counts[1] + counts[2])
-  xs = (jnp.arange(g), _split(lo, g), _split(hi, g), _split(bok, g),
-        _split(sp['o'], g), _split(sp['c'], g), _split(sp['ok'], g),
-        _split(bx['rt'], g), _split(bx['lo'], g), _split(bx['hi'], g), _split(bx['ok'], g),
-        _split(cy['rt'], g), _split(cy['o'], g), _split(cy['r'], g), _split(cy['h'], g),
-        _split(cy['ok'], g))
+  xs = (jnp.arange(g), _split(lo, g), _split(hi, g), _split(bok, g), _split(sp['o'], g),
+        _split(sp['c'], g), _split(sp['ok'], g), _split(bx['rt'], g), _split(bx['lo'], g),
+        _split(bx['hi'], g), _split(bx['ok'], g), _split(cy['rt'], g), _split(cy['o'], g),
+        _split(cy['r'], g), _split(cy['h'], g), _split(cy['ok'], g))
 
   def local(rt, m):  # ray directions in primitive m's frame
     return tuple(rt[i, 0, m] * d[0] + rt[i, 1, m] * d[1] + rt[i, 2, m] * d[2] for i in range(3))
@@ -259,19 +270,24 @@ def _shade(row, p, d, tt, hit, house, cfg):
   ax = jnp.where((q[0] >= q[1]) & (q[0] >= q[2]), 0, jnp.where(q[1] >= q[2], 1, 2))
   cap = jnp.abs(pl[2]) >= h - 1e-4
   n_box = [jnp.where(ax == i, jnp.sign(pl[i]), 0.0) for i in range(3)]
-  n_cyl = [jnp.where(cap, 0.0, pl[0]), jnp.where(cap, 0.0, pl[1]),
-           jnp.where(cap, jnp.sign(pl[2]), 0.0)]
+  n_cyl = [
+      jnp.where(cap, 0.0, pl[0]),
+      jnp.where(cap, 0.0, pl[1]),
+      jnp.where(cap, jnp.sign(pl[2]), 0.0)
+  ]
   n_capsule = pl[:2] + [pl[2] - jnp.clip(pl[2], -h, h)]
   n_plane = [0.0, 0.0, 1.0]
-  nl = [jnp.select([kind == K_SPHERE, kind == K_BOX, kind == K_CYLINDER, kind == K_CAPSULE],
-                   [pl[i], n_box[i], n_cyl[i], n_capsule[i]], n_plane[i]) for i in range(3)]
+  nl = [
+      jnp.select([kind == K_SPHERE, kind == K_BOX, kind == K_CYLINDER, kind == K_CAPSULE],
+                 [pl[i], n_box[i], n_cyl[i], n_capsule[i]], n_plane[i]) for i in range(3)
+  ]
   n = [rot[i][0] * nl[0] + rot[i][1] * nl[1] + rot[i][2] * nl[2] for i in range(3)]
   # light: ambient + lambert + head light, dimmed by fog. One expression ending in a division:
   # XLA then computes it once per pixel, not once per colour channel.
   length = jnp.maximum(jnp.sqrt(geo.dot3(n, n)), 1e-6)
   fog = 0.35 * jnp.clip(tt / cfg.fog_dist, 0.0, 1.0)
-  light = ((0.38 * length + 0.42 * jnp.maximum(geo.dot3(n, LIGHT), 0.0)
-            + 0.25 * jnp.maximum(-geo.dot3(n, d), 0.0)) * (1 - fog)) / length
+  light = ((0.38 * length + 0.42 * jnp.maximum(geo.dot3(n, LIGHT), 0.0) +
+            0.25 * jnp.maximum(-geo.dot3(n, d), 0.0)) * (1 - fog)) / length
   # colour: the row's, or the room's (walls: the room on the side seen from, one step along the
   # face normal, n_box: walls are world axis-aligned boxes; floor: checkered). Channels are the
   # last axis from here on.
@@ -285,20 +301,33 @@ def _shade(row, p, d, tt, hit, house, cfg):
     c_floor = jnp.where(room == i, jnp.asarray(cat.ROOM_FLOOR_RGB)[t], c_floor)
   checker = (jnp.floor(p[0] * 2) + jnp.floor(p[1] * 2)) % 2
   c_floor = c_floor * (0.94 + 0.06 * checker)[:, None]
-  c = jnp.where((mode == M_FIXED)[:, None], row[:, 18:21],
-                jnp.where(wall[:, None], c_wall, c_floor))
+  c = jnp.where((mode == M_FIXED)[:, None], row[:, 18:21], jnp.where(wall[:, None], c_wall,
+                                                                     c_floor))
   rgb = jnp.where(hit[:, None], c * light[:, None] + FOG_RGB * fog[:, None], SKY_RGB)
   return jnp.clip(rgb, 0.0, 1.0)
 
 
-def trace(house: types.House, objects: types.Objects, setter: types.Setter, eye, dirs, cfg,
-          box_idx, box_ok, obj_idx, obj_ok, ceiling=True, solver=None, pools=None):
+def trace(house: types.House,
+          objects: types.Objects,
+          setter: types.Setter,
+          eye,
+          dirs,
+          cfg,
+          box_idx,
+          box_ok,
+          obj_idx,
+          obj_ok,
+          ceiling=True,
+          solver=None,
+          pools=None):
   """Shade rays (eye [3], dirs [3, N]) against the chosen boxes and objects: rgb f32[N, 3]."""
   d = (dirs[0], dirs[1], dirs[2])
   # hit ids: floor 0, ceiling 1, static boxes, object primitives, avatars (also the tie order)
   k_o = obj_idx.shape[0]
-  caps = [k_o * n if pools is None else min(p, k_o * n)
-          for p, n in zip(pools or (0, 0, 0), (cat.MAX_SPH, cat.MAX_BOXP, cat.MAX_CYL))]
+  caps = [
+      k_o * n if pools is None else min(p, k_o * n)
+      for p, n in zip(pools or (0, 0, 0), (cat.MAX_SPH, cat.MAX_BOXP, cat.MAX_CYL))
+  ]
   g = _groups(max(box_idx.shape[0], *caps))
   kb = -(-box_idx.shape[0] // g) * g
   sp, bx, cy, prim_rows = _object_pools(objects, obj_idx, obj_ok, eye, caps, g)
@@ -315,12 +344,16 @@ def trace(house: types.House, objects: types.Objects, setter: types.Setter, eye,
   t_ceil = jnp.where((d[2] > 1e-6) & ceiling & (eye[2] < cfg.wall_height),
                      (cfg.wall_height - eye[2]) / dz, BIG)
   init = jnp.minimum(_key(t_floor, 0, bits), _key(t_ceil, 1, bits))
-  rows = [_rows(1, kind=K_PLANE, mode=M_FLOOR),
-          _rows(1, rot=np.diag([1.0, -1.0, -1.0]), kind=K_PLANE, rgb=CEILING_RGB),
-          _rows(kb, _pad(bc, kb), inv_size=1.0 / jnp.maximum(_pad(bh, kb), 1e-6), kind=K_BOX,
-                mode=jnp.where(_pad(house.box_furn[box_idx], kb) < 0, M_WALL, M_FIXED),
-                rgb=_pad(house.box_rgb[box_idx], kb)),
-          prim_rows]
+  rows = [
+      _rows(1, kind=K_PLANE, mode=M_FLOOR),
+      _rows(1, rot=np.diag([1.0, -1.0, -1.0]), kind=K_PLANE, rgb=CEILING_RGB),
+      _rows(kb,
+            _pad(bc, kb),
+            inv_size=1.0 / jnp.maximum(_pad(bh, kb), 1e-6),
+            kind=K_BOX,
+            mode=jnp.where(_pad(house.box_furn[box_idx], kb) < 0, M_WALL, M_FIXED),
+            rgb=_pad(house.box_rgb[box_idx], kb)), prim_rows
+  ]
   for i, (av, body_rgb) in enumerate(avatars):
     c_b, r_b, h_b, c_h, r_h = ph.avatar_capsules(av, cfg)
     ob, oh = eye - c_b, eye - c_h
@@ -328,10 +361,12 @@ def trace(house: types.House, objects: types.Objects, setter: types.Setter, eye,
     t_h = geo.ray_sphere(oh, jnp.sum(oh * oh) - r_h * r_h, d)
     init = jnp.minimum(init, _key(t_b, a0 + 2 * i, bits))
     init = jnp.minimum(init, _key(t_h, a0 + 2 * i + 1, bits))
-    rows += [_rows(1, c_b, h=h_b, kind=K_CAPSULE, rgb=body_rgb),
-             _rows(1, c_h, kind=K_SPHERE, rgb=cat.SETTER_HEAD_RGB)]
-  key = _nearest(init, d, g, (2, (bc - bh - eye).T, (bc + bh - eye).T, box_ok),
-                 (p0, sp, bx, cy), bits)
+    rows += [
+        _rows(1, c_b, h=h_b, kind=K_CAPSULE, rgb=body_rgb),
+        _rows(1, c_h, kind=K_SPHERE, rgb=cat.SETTER_HEAD_RGB)
+    ]
+  key = _nearest(init, d, g, (2, (bc - bh - eye).T, (bc + bh - eye).T, box_ok), (p0, sp, bx, cy),
+                 bits)
   t, hit_id = _unpack_key(key, bits)
   hit = t < BIG / 2
   tt = jnp.where(hit, t, 0.0)
@@ -387,6 +422,16 @@ def render_human(state: types.State, cfg, mode=None) -> jax.Array:
   nb = house.box_center.shape[0] - house.room_rect.shape[0]
   bi, bok = _select_boxes(house, eye, None, nb)
   oi, ook = _select_objects(objects, eye, None, objects.mask.shape[0])
-  rgb = trace(house, objects, state.setter, eye, dirs, cfg, bi, bok, oi, ook, ceiling=False,
+  rgb = trace(house,
+              objects,
+              state.setter,
+              eye,
+              dirs,
+              cfg,
+              bi,
+              bok,
+              oi,
+              ook,
+              ceiling=False,
               solver=solver)
   return _to_u8(rgb, h, w)

@@ -46,16 +46,26 @@ OBS_SPEC = {
 
 def noop_action(batch_shape: tuple[int, ...] = ()) -> dict[str, jax.Array]:
   """An action that does nothing: still bins, grab released, no movement, no utterance."""
-  still = {'move': MOVE_STILL, 'look': LOOK_STILL, 'rotate': TERNARY_STILL,
-           'push_pull': TERNARY_STILL, 'grab': 0, 'move_noop': 1, 'text': 0, 'text_noop': 1}
-  return {k: jnp.full(batch_shape + shape, still[k], jnp.int32)
-          for k, (shape, _) in ACTION_SPEC.items()}
+  still = {
+      'move': MOVE_STILL,
+      'look': LOOK_STILL,
+      'rotate': TERNARY_STILL,
+      'push_pull': TERNARY_STILL,
+      'grab': 0,
+      'move_noop': 1,
+      'text': 0,
+      'text_noop': 1
+  }
+  return {
+      k: jnp.full(batch_shape + shape, still[k], jnp.int32) for k, (shape, _) in ACTION_SPEC.items()
+  }
 
 
 def clip_action(action: dict[str, jax.Array]) -> dict[str, jax.Array]:
   """Clip every field into its valid range (out-of-range actions are clipped, never NaN)."""
-  return {k: jnp.clip(jnp.asarray(action[k], jnp.int32), 0, n - 1)
-          for k, (_, n) in ACTION_SPEC.items()}
+  return {
+      k: jnp.clip(jnp.asarray(action[k], jnp.int32), 0, n - 1) for k, (_, n) in ACTION_SPEC.items()
+  }
 
 
 def bin_to_unit(b: jax.Array, n: int) -> jax.Array:
@@ -65,7 +75,8 @@ def bin_to_unit(b: jax.Array, n: int) -> jax.Array:
 
 def unit_to_bin(x: jax.Array, n: int) -> jax.Array:
   """Value in [-1, 1] -> nearest bin index in [0, n)."""
-  return jnp.clip(jnp.round((jnp.clip(x, -1, 1) + 1.0) * ((n - 1) / 2.0)), 0, n - 1).astype(jnp.int32)
+  return jnp.clip(jnp.round((jnp.clip(x, -1, 1) + 1.0) * ((n - 1) / 2.0)), 0,
+                  n - 1).astype(jnp.int32)
 
 
 def ternary_to_unit(code: jax.Array) -> jax.Array:

@@ -7,8 +7,8 @@ os.environ.setdefault('JAX_PLATFORMS', 'cpu')
 
 import jax  # noqa: E402
 
-_CACHE = os.environ.get('MIA_TEST_JAX_CACHE', os.path.join(os.path.dirname(__file__), '..',
-                                                           '.pytest_cache', 'jax'))
+_CACHE = os.environ.get('MIA_TEST_JAX_CACHE',
+                        os.path.join(os.path.dirname(__file__), '..', '.pytest_cache', 'jax'))
 jax.config.update('jax_compilation_cache_dir', os.path.abspath(_CACHE))
 jax.config.update('jax_persistent_cache_min_compile_time_secs', 1.0)
 jax.config.update('jax_persistent_cache_min_entry_size_bytes', 0)

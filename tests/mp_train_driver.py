@@ -20,8 +20,14 @@ import numpy as np  # noqa: E402
 def config(steps: int):
   from experiments.configs import mia
   c = mia.get_config('tiny')
-  c.train.update(batch_size=8, unroll=2, steps=steps, warmup=1, lr=3e-3, log_every=1,
-                 ckpt_every=2, keep=3)
+  c.train.update(batch_size=8,
+                 unroll=2,
+                 steps=steps,
+                 warmup=1,
+                 lr=3e-3,
+                 log_every=1,
+                 ckpt_every=2,
+                 keep=3)
   return c
 
 
@@ -50,12 +56,19 @@ def main():
   def make(start):
     for b in make_global(start):
       yield parallel.local_rows(b)
+
   state, summary = trainer.train(c, a.workdir, make, stop_at=a.stop_at, progress=False)
-  leaves = [np.asarray(jax.device_get(x), np.float32).ravel() for x in jax.tree.leaves(state.params)]
+  leaves = [
+      np.asarray(jax.device_get(x), np.float32).ravel() for x in jax.tree.leaves(state.params)
+  ]
   if parallel.is_main():
     np.savez(os.path.join(a.workdir, 'params.npz'), flat=np.concatenate(leaves))
-  print('SUMMARY', jax.process_index(), summary['start_step'], summary['end_step'],
-        summary['processes'], flush=True)
+  print('SUMMARY',
+        jax.process_index(),
+        summary['start_step'],
+        summary['end_step'],
+        summary['processes'],
+        flush=True)
 
 
 if __name__ == '__main__':

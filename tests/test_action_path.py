@@ -67,7 +67,8 @@ def test_greedy_actor_is_the_argmax_of_the_training_forward():
   for name in ('move_noop', 'grab', 'move', 'look'):
     np.testing.assert_array_equal(argmax(mv[name]), acts[name], err_msg=name)
   for name in ('rotate', 'push_pull'):
-    np.testing.assert_array_equal(argmax(mv[name]), np.asarray(specs.ternary_digits(acts[name])),
+    np.testing.assert_array_equal(argmax(mv[name]),
+                                  np.asarray(specs.ternary_digits(acts[name])),
                                   err_msg=name)
   np.testing.assert_array_equal(argmax(out['text_noop']), acts['text_noop'])
   # Text: teacher forcing on the actor's own utterance reproduces it up to its stop token.

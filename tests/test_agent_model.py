@@ -10,8 +10,18 @@ from mia_jax import losses as L
 from mia_jax.train_step import shift_batch
 from playhouse_mjx import specs
 
-PAPER_M = {'baseline': 57, 'no_language': 56, 'no_vision': 52, 'no_cr': 56, 'flat': 66,
-           'low_res': 57, 'size_5m': 5, 'size_16m': 16, 'size_56m': 56, 'size_121m': 121}
+PAPER_M = {
+    'baseline': 57,
+    'no_language': 56,
+    'no_vision': 52,
+    'no_cr': 56,
+    'flat': 66,
+    'low_res': 57,
+    'size_5m': 5,
+    'size_16m': 16,
+    'size_56m': 56,
+    'size_121m': 121
+}
 
 
 def tiny(**model):
@@ -45,9 +55,17 @@ def test_unknown_variant_and_bad_config_raise():
     mia_jax.build_model(c)
 
 
-@pytest.mark.parametrize('model', [{}, {'hierarchical': False}, {'use_vision': False},
-                                   {'use_language': False}, {'use_cr': False},
-                                   {'vision_strides': (1, 1, 2, 2)}])
+@pytest.mark.parametrize('model', [{}, {
+    'hierarchical': False
+}, {
+    'use_vision': False
+}, {
+    'use_language': False
+}, {
+    'use_cr': False
+}, {
+    'vision_strides': (1, 1, 2, 2)
+}])
 def test_forward_output_shapes(model):
   c = tiny(**model)
   b, k = 2, 3
@@ -98,6 +116,7 @@ def loss_fn():
     cr = shift_batch(batch['obs']['text'], None)
     out, _ = net.apply({'params': params}, batch, mia_jax.initial_carry(c, 2), cr)
     return L.losses(out, batch, c.loss, 0, cr)[1]
+
   return c, f
 
 
@@ -106,14 +125,16 @@ def test_padding_steps_contribute_nothing(loss_fn):
   a = mia_jax.fake_batch(c, jax.random.key(1), pad_tail=1)
   b = mia_jax.fake_batch(c, jax.random.key(2), pad_tail=1)
   pad = ~a['mask']
-  mix = jax.tree.map(lambda x, y: jnp.where(pad.reshape(pad.shape + (1,) * (x.ndim - 2)), y, x), a, b)
+  mix = jax.tree.map(lambda x, y: jnp.where(pad.reshape(pad.shape + (1,) * (x.ndim - 2)), y, x), a,
+                     b)
   mix['mask'], mix['is_first'] = a['mask'], a['is_first']
   ma, mm = f(a), f(mix)
   for k in ma:
     if k.startswith('loss/'):
       np.testing.assert_allclose(ma[k], mm[k], rtol=1e-5, atol=1e-6, err_msg=k)
   # ...while changing a valid step does change the losses (the test can fail).
-  valid = jax.tree.map(lambda x, y: jnp.where(pad.reshape(pad.shape + (1,) * (x.ndim - 2)), x, y), a, b)
+  valid = jax.tree.map(lambda x, y: jnp.where(pad.reshape(pad.shape + (1,) * (x.ndim - 2)), x, y),
+                       a, b)
   valid['mask'], valid['is_first'] = a['mask'], a['is_first']
   assert abs(float(f(valid)['loss/total']) - float(ma['loss/total'])) > 1e-3
   assert all(np.isfinite(float(v)) for v in ma.values())
@@ -135,8 +156,10 @@ def _actor_inputs(n):
   c = tiny()
   init_carry, act = mia_jax.make_actor(c)
   params = mia_jax.create_train_state(c, jax.random.key(0)).params
-  obs = {'rgb': jax.random.randint(jax.random.key(1), (n, 72, 96, 3), 0, 256).astype(jnp.uint8),
-         'text': jnp.tile(jnp.arange(32)[None] % 7, (n, 1)).astype(jnp.int32)}
+  obs = {
+      'rgb': jax.random.randint(jax.random.key(1), (n, 72, 96, 3), 0, 256).astype(jnp.uint8),
+      'text': jnp.tile(jnp.arange(32)[None] % 7, (n, 1)).astype(jnp.int32)
+  }
   return init_carry, act, params, obs
 
 

@@ -53,9 +53,11 @@ SCRIPT = textwrap.dedent('''
 
 @pytest.mark.slow  # three compiles on 4 fake devices: ~3 CPU-minutes
 def test_single_shard_map_pmap_agree():
-  env = dict(os.environ, XLA_FLAGS='--xla_force_host_platform_device_count=4',
-             JAX_PLATFORMS='cpu')
-  out = subprocess.run([sys.executable, '-c', SCRIPT], env=env, capture_output=True, text=True,
+  env = dict(os.environ, XLA_FLAGS='--xla_force_host_platform_device_count=4', JAX_PLATFORMS='cpu')
+  out = subprocess.run([sys.executable, '-c', SCRIPT],
+                       env=env,
+                       capture_output=True,
+                       text=True,
                        timeout=900)
   assert out.returncode == 0, out.stderr[-4000:]
   line = [l for l in out.stdout.splitlines() if l.startswith('RESULT')][0].split()

@@ -48,7 +48,8 @@ def test_non_finite_step_leaves_state_unchanged(stepper):
   new, m = step(bad, mia_jax.fake_batch(c, jax.random.key(1)))
   assert float(m['finite']) == 0.0
   assert int(new.step) == 0
-  same = jax.tree.map(lambda a, b: bool(jnp.array_equal(a, b, equal_nan=True)), new.params, bad.params)
+  same = jax.tree.map(lambda a, b: bool(jnp.array_equal(a, b, equal_nan=True)), new.params,
+                      bad.params)
   assert all(jax.tree.leaves(same))
 
 
@@ -59,10 +60,12 @@ def test_resume_is_exact(tmp_path):
 
   def batches(tag):
     make = mia_jax.fake_batches(c, seed=7)
+
     def f(start):
       for i, b in enumerate(make(start)):
         seen[tag].append(start + i)
         yield b
+
     return f
 
   straight, _ = trainer.train(c, str(tmp_path / 'a'), batches('a'), progress=False)
@@ -102,19 +105,25 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path):
   """A wall-clock limit ends the run early but cleanly: checkpointed, logged, resumable."""
   c = tiny()
   c.train.update(steps=50, ckpt_every=100, keep=2, log_every=100)
-  _, s = trainer.train(c, str(tmp_path), mia_jax.fake_batches(c, seed=1), progress=False,
+  _, s = trainer.train(c,
+                       str(tmp_path),
+                       mia_jax.fake_batches(c, seed=1),
+                       progress=False,
                        time_limit_s=0.0)
   assert s['end_step'] == 1 and s['last_checkpoint'] == 1 and 'time limit' in s['stopped']
   rows = [json.loads(l) for l in open(tmp_path / 'metrics.jsonl')]
   assert [r['step'] for r in rows] == [1]
-  _, s2 = trainer.train(c, str(tmp_path), mia_jax.fake_batches(c, seed=1), progress=False,
+  _, s2 = trainer.train(c,
+                        str(tmp_path),
+                        mia_jax.fake_batches(c, seed=1),
+                        progress=False,
                         stop_at=3)
   assert s2['start_step'] == 1 and s2['end_step'] == 3
 
 
 @pytest.mark.parametrize('how', ['exhausted', 'raises'])
-def test_a_broken_data_iterator_leaves_closed_logs_and_a_restorable_checkpoint(tmp_path, how,
-                                                                               monkeypatch):
+def test_a_broken_data_iterator_leaves_closed_logs_and_a_restorable_checkpoint(
+    tmp_path, how, monkeypatch):
   """The loop ends on the data (exhausted at step 3, or an error there): the exception reaches the
   caller with the summary, the log, TensorBoard writer and checkpointer are closed, metrics.jsonl
   holds whole rows, and the step-2 checkpoint restores."""
@@ -123,7 +132,9 @@ def test_a_broken_data_iterator_leaves_closed_logs_and_a_restorable_checkpoint(t
   opened = []
 
   def recording(cls):
+
     class Recording(cls):
+
       def __init__(self, *a, **k):
         super().__init__(*a, **k)
         self.closed_by_test = False
@@ -132,6 +143,7 @@ def test_a_broken_data_iterator_leaves_closed_logs_and_a_restorable_checkpoint(t
       def close(self):
         self.closed_by_test = True
         return super().close()
+
     return Recording
 
   def recording_open(*a, **k):
@@ -165,6 +177,9 @@ def test_a_broken_data_iterator_leaves_closed_logs_and_a_restorable_checkpoint(t
   rows = [json.loads(l) for l in open(tmp_path / 'metrics.jsonl')]
   assert [r['step'] for r in rows] == [1, 2, 3]
   # resume: the checkpoint of step 2 restores and training continues from it
-  _, s2 = trainer.train(c, str(tmp_path), mia_jax.fake_batches(c, seed=3), progress=False,
+  _, s2 = trainer.train(c,
+                        str(tmp_path),
+                        mia_jax.fake_batches(c, seed=3),
+                        progress=False,
                         stop_at=4)
   assert s2['start_step'] == 2 and s2['end_step'] == 4 and s2['stopped'] == 'done'

@@ -124,7 +124,8 @@ def test_game_answers_which_question_only(twins):
   step = jax.jit(lambda gm, a: game_lib.step_game(gm, st, a, jax.random.key(1), cfg))
   for utter in (None, 'ok, i will do it'):  # silence, or speech that is no question: no reply
     g2, r = step(gi, _say(utter))
-    assert bool(g2.extra['ambiguous']) and (np.asarray(g2.setter_text) == np.asarray(gi.setter_text)).all()
+    assert bool(g2.extra['ambiguous']) and (np.asarray(g2.setter_text) == np.asarray(
+        gi.setter_text)).all()
     assert int(g2.prompt) == int(gi.prompt) and float(r) == 0.0
   g2, r = step(gi, _say('which ball ?'))
   assert not bool(g2.extra['ambiguous'])
@@ -153,13 +154,15 @@ def test_expert_asks_gets_the_reply_and_lifts():
   st0 = carry[0]
 
   def one(c):
+
     def body(c, _):
       st, es, key = c
       key, k = jax.random.split(key)
       a, es = runner.ex.act(es, st, k)
       nxt = runner.env.step(st, a)
-      return (nxt, es, key), (a['text_noop'], a['text'], a['move_noop'], nxt.game.extra['ambiguous'],
-                              nxt.game.setter_text, nxt.game.n_success)
+      return (nxt, es, key), (a['text_noop'], a['text'], a['move_noop'],
+                              nxt.game.extra['ambiguous'], nxt.game.setter_text, nxt.game.n_success)
+
     st, es, key, _ = c
     return jax.lax.scan(body, (st, es, key), None, length=cfg.instr_timeout)[1]
 
@@ -169,7 +172,8 @@ def test_expert_asks_gets_the_reply_and_lifts():
     assert len(spoke), 'the expert never asked'
     t_ask = spoke[0]
     assert 'which' in tk.decode(said[b, t_ask]).split(), tk.decode(said[b, t_ask])
-    assert amb_t[b, :t_ask].all() and not amb_t[b, t_ask:].any(), 'the reply comes on the question step'
+    assert amb_t[
+        b, :t_ask].all() and not amb_t[b, t_ask:].any(), 'the reply comes on the question step'
     assert move_noop[b, :t_ask + 1].all(), 'the expert waits for the reply before acting'
     assert (setter_t[b, t_ask] == np.asarray(st0.game.extra['clarify'][b])).all()
     assert tk.decode(setter_t[b, t_ask]) != tk.decode(st0.game.setter_text[b])

@@ -45,8 +45,10 @@ def test_round_trip_equal(ds_dir):
     assert len(steps) == STEPS == int(ep['episode_metadata']['num_steps'])
     for t in (0, 1, 37, STEPS - 1):
       got = steps[t]
-      np.testing.assert_array_equal(got['observation']['rgb'], want['steps']['observation']['rgb'][t])
-      np.testing.assert_array_equal(got['observation']['text'], want['steps']['observation']['text'][t])
+      np.testing.assert_array_equal(got['observation']['rgb'],
+                                    want['steps']['observation']['rgb'][t])
+      np.testing.assert_array_equal(got['observation']['text'],
+                                    want['steps']['observation']['text'][t])
       for k in specs.ACTION_SPEC:
         np.testing.assert_array_equal(got['action'][k], want['steps']['action'][k][t])
       for k in features.PRIVILEGED_SPEC:
@@ -93,7 +95,10 @@ def test_deterministic_and_resume_after_interrupt(ds_dir, tmp_path):
 
   d = str(tmp_path / 'resumed')
   with pytest.raises(KeyboardInterrupt):
-    fake.write_fake_dataset(d, episodes=5, shard_size=2, episode_steps=STEPS,
+    fake.write_fake_dataset(d,
+                            episodes=5,
+                            shard_size=2,
+                            episode_steps=STEPS,
                             generate_hook=crash_on_shard1)
   assert _files(d) == [writer.shard_name(0, 3)]
   assert not os.path.exists(os.path.join(d, 'dataset_info.json'))
@@ -101,7 +106,11 @@ def test_deterministic_and_resume_after_interrupt(ds_dir, tmp_path):
     writer.open_dataset(d)
   open(os.path.join(d, '.' + writer.shard_name(1, 3) + '.tmp'), 'wb').write(b'half a shard')
   calls.clear()
-  fake.write_fake_dataset(d, episodes=5, shard_size=2, episode_steps=STEPS, generate_hook=lambda ids: calls.append(ids[0]))
+  fake.write_fake_dataset(d,
+                          episodes=5,
+                          shard_size=2,
+                          episode_steps=STEPS,
+                          generate_hook=lambda ids: calls.append(ids[0]))
   assert min(calls) >= writer.MAX_TRIES * 2  # shard 0 was not generated again
   _same_shards(d, ds_dir)  # same bytes as the uninterrupted run
   assert len(writer.open_dataset(d)) == 5
@@ -139,8 +148,12 @@ def test_bad_paths_and_versions(ds_dir, tmp_path):
   with pytest.raises(writer.DatasetError, match='version'):
     fake.write_fake_dataset(str(old), episodes=5, shard_size=2, episode_steps=STEPS)
   with pytest.raises(writer.DatasetError, match='--episodes'):
-    writer.write_dataset(str(tmp_path / 'z'), lambda ids: [], num_episodes=0, shard_size=1,
-                         batch_size=1, args={})
+    writer.write_dataset(str(tmp_path / 'z'),
+                         lambda ids: [],
+                         num_episodes=0,
+                         shard_size=1,
+                         batch_size=1,
+                         args={})
 
 
 def test_stats_table(ds_dir):
@@ -162,8 +175,11 @@ def _table(n=200):
   for i in range(n):
     drum = i % 5 == 0
     clear = i % 7 == 0
-    out.append({'num_steps': int(rng.integers(3000, 4500)), 'has_drum': drum,
-                'prompts': ['clear' if clear else 'lift', 'go']})
+    out.append({
+        'num_steps': int(rng.integers(3000, 4500)),
+        'has_drum': drum,
+        'prompts': ['clear' if clear else 'lift', 'go']
+    })
   return out
 
 
@@ -201,8 +217,10 @@ def test_splits_nested_and_sized():
 def test_cli(tmp_path, capsys):
   from playhouse_mjx.datasets import generate
   out = str(tmp_path / 'cli')
-  argv = ['--out', out, '--episodes', '3', '--env', 'fake', '--shard-size', '2', '--batch', '2',
-          '--episode-steps', '40', '--seed', '3', '--jax-cache', '']
+  argv = [
+      '--out', out, '--episodes', '3', '--env', 'fake', '--shard-size', '2', '--batch', '2',
+      '--episode-steps', '40', '--seed', '3', '--jax-cache', ''
+  ]
   assert generate.main(argv) == 0
   printed = capsys.readouterr().out
   assert 'Idling proportion' in printed and 'play-hours per wall-hour' in printed
@@ -214,5 +232,6 @@ def test_cli(tmp_path, capsys):
   assert generate.main(argv[:3] + ['4'] + argv[4:]) == 2  # other arguments than on disk
   assert 'other arguments' in capsys.readouterr().err
   assert generate.main(['--out', out, '--episodes', '0', '--env', 'fake']) == 2
-  assert generate.main(['--out', str(tmp_path / 'x'), '--episodes', '1', '--env', 'fake',
-                        '--episode-steps', '4']) == 2
+  assert generate.main(
+      ['--out',
+       str(tmp_path / 'x'), '--episodes', '1', '--env', 'fake', '--episode-steps', '4']) == 2

@@ -23,9 +23,13 @@ def episodes(ds_dir):
   out = []
   for i in range(len(src)):
     rows = [src[i]['steps'][t] for t in range(STEPS)]
-    out.append({'rgb': np.stack([r['observation']['rgb'] for r in rows]),
-                'text': np.stack([r['observation']['text'] for r in rows]),
-                'action': {k: np.stack([r['action'][k] for r in rows]) for k in specs.ACTION_SPEC}})
+    out.append({
+        'rgb': np.stack([r['observation']['rgb'] for r in rows]),
+        'text': np.stack([r['observation']['text'] for r in rows]),
+        'action': {
+            k: np.stack([r['action'][k] for r in rows]) for k in specs.ACTION_SPEC
+        }
+    })
   return out
 
 
@@ -34,7 +38,9 @@ def test_shapes_and_dtypes(ds_dir):
   b = next(ld)
   want = windows.batch_spec(4, K)
   got = jax.tree.map(lambda x: (x.shape, x.dtype), b)
-  assert got == jax.tree.map(lambda sd: (sd[0], np.dtype(sd[1])), want, is_leaf=lambda x: isinstance(x, tuple))
+  assert got == jax.tree.map(lambda sd: (sd[0], np.dtype(sd[1])),
+                             want,
+                             is_leaf=lambda x: isinstance(x, tuple))
 
 
 def test_window_contents_offsets_masks(ds_dir, episodes):

@@ -29,7 +29,8 @@ def test_shapes_and_dtypes(st):
   (b,), ss = _run(st, jax.random.PRNGKey(0), 1)
   want = windows.batch_spec(B, K)
   got = jax.tree.map(lambda x: (x.shape, np.dtype(x.dtype)), b)
-  assert got == jax.tree.map(lambda sd: (sd[0], np.dtype(sd[1])), want,
+  assert got == jax.tree.map(lambda sd: (sd[0], np.dtype(sd[1])),
+                             want,
                              is_leaf=lambda x: isinstance(x, tuple))
   assert int(ss.calls) == 1
   assert b['is_first'][:, 0].all() and not b['is_first'][:, 1:4].any()

@@ -46,9 +46,14 @@ def test_workdir_keeps_its_config_and_refuses_another(tmp_path):
 
 def test_misspelt_key_fails_before_any_work(tmp_path):
   w = tmp_path / 'w'
-  p = subprocess.run([sys.executable, '-m', 'experiments.run', '--workdir', str(w), '--config',
-                      'experiments/configs/mia.py:tiny', '--config.train.stepz=3'],
-                     cwd=ROOT, capture_output=True, text=True, timeout=120)
+  p = subprocess.run([
+      sys.executable, '-m', 'experiments.run', '--workdir',
+      str(w), '--config', 'experiments/configs/mia.py:tiny', '--config.train.stepz=3'
+  ],
+                     cwd=ROOT,
+                     capture_output=True,
+                     text=True,
+                     timeout=120)
   assert p.returncode != 0
   assert 'stepz' in p.stderr and 'Traceback' not in p.stderr
   assert not w.exists()
@@ -65,10 +70,22 @@ def _fake_run(w, frac, success):
   os.makedirs(os.path.join(w, 'eval'), exist_ok=True)
   with open(os.path.join(w, 'metrics.jsonl'), 'w') as f:
     for step in (10, 20, 30):
-      f.write(json.dumps({'step': step, 'loss/total': 3.0 / step, 'val/loss/total': 4.0 / step}) + '\n')
+      f.write(
+          json.dumps({
+              'step': step,
+              'loss/total': 3.0 / step,
+              'val/loss/total': 4.0 / step
+          }) + '\n')
     f.write('{"step": 40, "train/lo')  # a line cut by a crash is skipped
-  res = {pol: {p: {'success': s, 'ci95': [max(0, s - .1), min(1, s + .1)], 'n': 10}
-               for p in ('go', 'lift')} for pol, s in (('agent', success), ('expert', 1.0), ('random', 0.0))}
+  res = {
+      pol: {
+          p: {
+              'success': s,
+              'ci95': [max(0, s - .1), min(1, s + .1)],
+              'n': 10
+          } for p in ('go', 'lift')
+      } for pol, s in (('agent', success), ('expert', 1.0), ('random', 0.0))
+  }
   res['info'] = {'params': int(1e6 / frac)}
   with open(os.path.join(w, 'eval', 'results.json'), 'w') as f:
     json.dump(res, f)
@@ -98,8 +115,17 @@ def test_publish_run_and_ablation(tmp_path):
   for name, s in (('baseline', 0.6), ('no_cr', 0.45), ('flat', 0.3)):
     w = str(tmp_path / name)
     _fake_run(w, 1.0, s)
-    cfg = {'variant': name, 'train': {'batch_size': 32, 'unroll': 16},
-           'data': {'source': 'stream', 'env': 'tiny'}}
+    cfg = {
+        'variant': name,
+        'train': {
+            'batch_size': 32,
+            'unroll': 16
+        },
+        'data': {
+            'source': 'stream',
+            'env': 'tiny'
+        }
+    }
     json.dump(cfg, open(os.path.join(w, 'config.json'), 'w'))
     res = json.load(open(os.path.join(w, 'eval', 'results.json')))
     res['info'].update(step=100, device='FakeGPU', episodes=10)
@@ -107,9 +133,16 @@ def test_publish_run_and_ablation(tmp_path):
     runs[name] = w
   with open(os.path.join(runs['baseline'], 'metrics.jsonl'), 'a') as f:
     f.write('\n' + json.dumps({'step': 100, 'loss/total': 0.1, 'wall_s': 120.0}) + '\n')
-  json.dump([{'step': s, 'frames': s * 4096, 'hours': s * 4096 / 54000, 'mean': s / 200,
-              'probes': {'go': s / 100, 'lift': 0.0}} for s in (50, 100)],
-            open(os.path.join(runs['baseline'], 'eval', 'curve.json'), 'w'))
+  json.dump([{
+      'step': s,
+      'frames': s * 4096,
+      'hours': s * 4096 / 54000,
+      'mean': s / 200,
+      'probes': {
+          'go': s / 100,
+          'lift': 0.0
+      }
+  } for s in (50, 100)], open(os.path.join(runs['baseline'], 'eval', 'curve.json'), 'w'))
   out = tmp_path / 'results'
   publish.main(['--workdir', runs['baseline'], '--name', 'b', '--root', str(out)])
   s = json.load(open(out / 'b' / 'summary.json'))
@@ -120,14 +153,22 @@ def test_publish_run_and_ablation(tmp_path):
   md = open(out / 'b' / 'README.md').read()
   assert '0.600' in md and 'curve.png' in md and (out / 'b' / 'curve.png').stat().st_size > 1000
   # the curve stopped before the evaluated step 100 was scored: publish adds that point
-  json.dump([{'step': 50, 'frames': 50 * 4096, 'hours': 1.0, 'mean': 0.25,
-              'probes': {'go': 0.5, 'lift': 0.0}}],
-            open(os.path.join(runs['baseline'], 'eval', 'curve.json'), 'w'))
+  json.dump([{
+      'step': 50,
+      'frames': 50 * 4096,
+      'hours': 1.0,
+      'mean': 0.25,
+      'probes': {
+          'go': 0.5,
+          'lift': 0.0
+      }
+  }], open(os.path.join(runs['baseline'], 'eval', 'curve.json'), 'w'))
   publish.main(['--workdir', runs['baseline'], '--name', 'b2', '--root', str(out)])
   curve = json.load(open(out / 'b2' / 'curve.json'))
   assert [c['step'] for c in curve] == [50, 100] and abs(curve[1]['mean'] - s['mean_agent']) < 1e-9
-  publish.main(['--ablation', *(f'{k}={w}' for k, w in runs.items()), '--name', 'abl',
-                '--root', str(out)])
+  publish.main(
+      ['--ablation', *(f'{k}={w}' for k, w in runs.items()), '--name', 'abl', '--root',
+       str(out)])
   table = {r['variant']: r for r in json.load(open(out / 'abl' / 'ablations.json'))}
   assert abs(table['flat']['drop'] - 0.3) < 1e-9 and abs(table['no_cr']['drop'] - 0.15) < 1e-9
   assert (out / 'abl' / 'ablations.png').stat().st_size > 1000
@@ -145,9 +186,11 @@ def test_learning_curve_scores_earlier_checkpoints_with_curve_episodes(tmp_path,
   monkeypatch.setattr(evaluate, 'checkpoint_steps', lambda c, w: [200, 400, 600])
   monkeypatch.setattr(evaluate, 'load_params', lambda c, w, step: ({'w': step}, step))
   monkeypatch.setattr(evaluate, 'agent_policy', lambda c, p: p)
+
   def fake_evaluate(policy, probes, episodes, key, batch_size, ecfg):
     calls.append((policy['w'], episodes, batch_size))
     return {p: {'success': policy['w'] / 1000} for p in probes}
+
   monkeypatch.setattr(ev, 'evaluate', fake_evaluate)
   known = {600: {p: {'success': 0.9} for p in cfg.eval.probes}}
   path = str(tmp_path / 'curve.json')
@@ -161,9 +204,14 @@ def test_learning_curve_scores_earlier_checkpoints_with_curve_episodes(tmp_path,
 def test_env_tree_is_set_from_the_command_line_and_checked_before_work(tmp_path):
   """`--config.env.X` sets a Playhouse field; a bad value stops before the workdir is made."""
   w = tmp_path / 'w'
-  p = subprocess.run([sys.executable, '-m', 'experiments.generate', '--workdir', str(w), '--config',
-                      'experiments/configs/mia.py:tiny', '--config.env.num_objects=99'],
-                     cwd=ROOT, capture_output=True, text=True, timeout=120)
+  p = subprocess.run([
+      sys.executable, '-m', 'experiments.generate', '--workdir',
+      str(w), '--config', 'experiments/configs/mia.py:tiny', '--config.env.num_objects=99'
+  ],
+                     cwd=ROOT,
+                     capture_output=True,
+                     text=True,
+                     timeout=120)
   assert p.returncode != 0
   assert 'config.env.num_objects' in p.stderr and 'Traceback' not in p.stderr
   assert not w.exists()

@@ -24,8 +24,12 @@ GAMES = 8
 POSITION_GAMES = 24
 POOLED_MIN = 0.97
 # prompt -> game ids lost by the earlier expert (bench_expert_gate.py --config tiny --games 256).
-FORMER_FAILURES = {'position': [7, 77, 100, 144, 151, 190, 200, 208, 246], 'bring': [195],
-                   'together': [4, 117, 221], 'show': [243]}
+FORMER_FAILURES = {
+    'position': [7, 77, 100, 144, 151, 190, 200, 208, 246],
+    'bring': [195],
+    'together': [4, 117, 221],
+    'show': [243]
+}
 
 
 def test_expert_passes_small_gate():
@@ -40,8 +44,9 @@ def test_expert_passes_small_gate():
   masks = np.stack([gate.prompt_variants(n) for n, _ in games])
   out = runner(keys, masks)
   ok, success = out['ok'].astype(bool), out['success'].astype(bool)
-  lost = [g for g, o, s in zip(games[n_sampled:], ok[n_sampled:], success[n_sampled:])
-          if o and not s]
+  lost = [
+      g for g, o, s in zip(games[n_sampled:], ok[n_sampled:], success[n_sampled:]) if o and not s
+  ]
   assert ok[n_sampled:].sum() >= 0.8 * (len(games) - n_sampled), 'former failures now infeasible'
   assert not lost, ('former failures lost again', lost)
   ok, success = ok[:n_sampled], success[:n_sampled]

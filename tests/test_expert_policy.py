@@ -68,10 +68,10 @@ def test_door_table_and_rooms():
   assert int(geometry.room_of(st.house, jnp.array([-3.0, 1.0]))) == 0  # outside: nearest room
   # The straight line from room 0's middle to behind the table crosses its footprint.
   fc, fh, fm = st.house.furn_center, st.house.furn_half, st.house.furn_mask
-  assert bool(geometry.segment_hits_boxes(jnp.array([2.5, 2.5]), jnp.array([2.5, 5.2]), fc, fh, fm,
-                                          0.25))
-  assert not bool(geometry.segment_hits_boxes(jnp.array([0.5, 2.5]), jnp.array([4.5, 2.5]), fc, fh,
-                                              fm, 0.25))
+  assert bool(
+      geometry.segment_hits_boxes(jnp.array([2.5, 2.5]), jnp.array([2.5, 5.2]), fc, fh, fm, 0.25))
+  assert not bool(
+      geometry.segment_hits_boxes(jnp.array([0.5, 2.5]), jnp.array([4.5, 2.5]), fc, fh, fm, 0.25))
 
 
 def test_actions_follow_the_contract(rollout):
@@ -96,8 +96,8 @@ def test_go_lift_and_answer(rollout):
   assert len(spoke) == 1 and spoke[0] % specs.MACRO == 0 and spoke[0] >= CFG.expert_look_steps
 
 
-@pytest.mark.parametrize('i,obj,rel,obj2,furn', [
-    (2, 0, R.REL_IN, -1, 1), (3, 2, R.REL_NEAR, 1, -1), (4, 1, R.REL_ON, -1, 0)])
+@pytest.mark.parametrize('i,obj,rel,obj2,furn', [(2, 0, R.REL_IN, -1, 1), (3, 2, R.REL_NEAR, 1, -1),
+                                                 (4, 1, R.REL_ON, -1, 0)])
 def test_placements_hold_after_release(rollout, i, obj, rel, obj2, furn):
   (st, _), (_, held, opos) = rollout
   t = _first_release(held, i)
@@ -146,8 +146,9 @@ def test_noise_and_pauses_still_solve():
   assert int(st.solver.held[0]) == 1 and float(st.objects.pos[0, 1, 2]) > 1.0
   assert (np.asarray(acts['text_noop'][1]) == 0).sum() == 1
   import os
-  _golden(os.path.join(os.path.dirname(__file__), 'data', 'expert_actions_noisy.npz'),
-          {k: np.asarray(v) for k, v in acts.items()})
+  _golden(os.path.join(os.path.dirname(__file__), 'data', 'expert_actions_noisy.npz'), {
+      k: np.asarray(v) for k, v in acts.items()
+  })
 
 
 def test_rotate_keeps_a_held_object_upright():
@@ -163,6 +164,7 @@ def test_rotate_keeps_a_held_object_upright():
   upright = C.upright_quat(jnp.float32(0.0))
 
   def run(use_rotate):
+
     def body(c, ly):
       objs, sv = c
       lx = jnp.float32(0.3)
@@ -173,6 +175,7 @@ def test_rotate_keeps_a_held_object_upright():
       objs, sv, _ = physics.step(st.house, objs, sv, st.setter, a, CFG)
       tilt = 2 * jnp.arccos(jnp.clip(jnp.abs(jnp.dot(objs.quat[1], upright)), 0, 1))
       return (objs, sv), tilt
+
     looks = jnp.concatenate([jnp.full((20,), -0.3), jnp.zeros((10,)), jnp.full((10,), 0.2)])
     return jax.lax.scan(body, (st.objects, solver), looks)[1]
 
@@ -227,7 +230,8 @@ def test_setter_fit_promises_an_expert_spot():
   st = M.make_state(CFG, P.PROMPT_ID['position'], [1, -1, 1, 1])
   k1, k2, k3 = jax.random.split(jax.random.PRNGKey(0), 3)
   n = 256
-  other_xy = jax.random.uniform(k1, (n, 2), minval=jnp.array([9.35, 2.25]),
+  other_xy = jax.random.uniform(k1, (n, 2),
+                                minval=jnp.array([9.35, 2.25]),
                                 maxval=jnp.array([9.85, 2.75]))
   other_half = jax.random.uniform(k2, (n, 3), minval=0.03, maxval=0.15)
   mine_half = jax.random.uniform(k3, (n, 3), minval=0.03, maxval=0.2)
@@ -262,8 +266,8 @@ def test_approach_point_has_a_clear_last_leg():
   goal, front = jnp.array([9.0, 2.5]), jnp.array([0.28, -0.96])
   radius = float(CFG.avatar_radius)
   inflate = radius + 0.03
-  hits = lambda a, b: bool(G.segment_hits_boxes(a, b, h.furn_center, h.furn_half, h.furn_mask,
-                                                inflate))
+  hits = lambda a, b: bool(
+      G.segment_hits_boxes(a, b, h.furn_center, h.furn_half, h.furn_mask, inflate))
   plain = goal + front * 0.7
   assert hits(plain, goal)  # the old approach point: its last leg clips the box's corner
   pt, ok = jax.jit(PO._approach)(h, jnp.int32(1), plain, goal, front, radius, inflate)
@@ -287,5 +291,6 @@ def test_actions_match_the_recorded_episode(rollout):
   refactor of `act` must not change an episode; tests/data/expert_actions.npz)."""
   import os
   acts = rollout[1][0]
-  _golden(os.path.join(os.path.dirname(__file__), 'data', 'expert_actions.npz'),
-          {k: np.asarray(v) for k, v in acts.items()})
+  _golden(os.path.join(os.path.dirname(__file__), 'data', 'expert_actions.npz'), {
+      k: np.asarray(v) for k, v in acts.items()
+  })

@@ -27,14 +27,16 @@ def _slot(x, y):
   return CELLS.index((x, y))
 
 
-@pytest.mark.parametrize('xy, cell', [
-    ((2.0, 2.0), (0, 0)),
-    ((5.0, 2.0), (1, 0)),  # shared west/east edge: the +x room
-    ((2.0, 5.0), (0, 1)),  # shared south/north edge: the +y room
-    ((5.0, 5.0), (1, 1)),  # the middle corner: the +x, +y room
-    ((0.0, 0.0), (0, 0)),  # outer south-west corner: in the house
-    ((4.999, 4.999), (0, 0)),
-])
+@pytest.mark.parametrize(
+    'xy, cell',
+    [
+        ((2.0, 2.0), (0, 0)),
+        ((5.0, 2.0), (1, 0)),  # shared west/east edge: the +x room
+        ((2.0, 5.0), (0, 1)),  # shared south/north edge: the +y room
+        ((5.0, 5.0), (1, 1)),  # the middle corner: the +x, +y room
+        ((0.0, 0.0), (0, 0)),  # outer south-west corner: in the house
+        ((4.999, 4.999), (0, 0)),
+    ])
 def test_room_of_edges_go_to_the_plus_side(xy, cell):
   h = _grid_house()
   assert int(geo.room_of(h, jnp.asarray(xy))) == _slot(*cell)
@@ -94,14 +96,16 @@ def test_doors_join_the_two_rooms_they_name():
     c = geo.room_centres(house)
     a, b = house.door_rooms[:, 0], house.door_rooms[:, 1]
     v = c[jnp.maximum(b, 0)] - c[jnp.maximum(a, 0)]
-    n = jnp.where(jnp.abs(v[:, :1]) >= jnp.abs(v[:, 1:]), jnp.asarray([[1.0, 0.0]]),
-                  jnp.asarray([[0.0, 1.0]])) * jnp.sign(jnp.sum(v, -1, keepdims=True))
+    n = jnp.where(
+        jnp.abs(v[:, :1]) >= jnp.abs(v[:, 1:]), jnp.asarray([[1.0, 0.0]]), jnp.asarray(
+            [[0.0, 1.0]])) * jnp.sign(jnp.sum(v, -1, keepdims=True))
     p = house.door_pos
-    return (geo.room_of(house, p), geo.room_of(house, p - 0.2 * n),
-            geo.room_of(house, p + 0.2 * n), a, b, house.door_mask)
+    return (geo.room_of(house, p), geo.room_of(house, p - 0.2 * n), geo.room_of(house, p + 0.2 * n),
+            a, b, house.door_mask)
 
-  at, side_a, side_b, a, b, m = map(np.asarray, jax.jit(jax.vmap(doors))(
-      jax.random.split(jax.random.PRNGKey(3), 16)))
+  at, side_a, side_b, a, b, m = map(
+      np.asarray,
+      jax.jit(jax.vmap(doors))(jax.random.split(jax.random.PRNGKey(3), 16)))
   assert m.sum() >= 16
   np.testing.assert_array_equal(side_a[m], a[m])
   np.testing.assert_array_equal(side_b[m], b[m])
@@ -125,17 +129,20 @@ def test_quaternions_are_rotations():
   qa, qb = geo.quat_from_rotvec(v), geo.quat_from_rotvec(w)
   ra, rb = geo.quat_to_mat(qa), geo.quat_to_mat(qb)
   np.testing.assert_allclose(np.asarray(ra @ jnp.swapaxes(ra, -1, -2)),
-                             np.broadcast_to(np.eye(3), (8, 3, 3)), atol=1e-5)
+                             np.broadcast_to(np.eye(3), (8, 3, 3)),
+                             atol=1e-5)
   np.testing.assert_allclose(np.asarray(geo.quat_to_mat(geo.quat_mul(qa, qb))),
-                             np.asarray(ra @ rb), atol=1e-5)
+                             np.asarray(ra @ rb),
+                             atol=1e-5)
   np.testing.assert_allclose(np.asarray(geo.quat_to_mat(geo.quat_mul(qa, geo.quat_conj(qa)))),
-                             np.broadcast_to(np.eye(3), (8, 3, 3)), atol=1e-5)
+                             np.broadcast_to(np.eye(3), (8, 3, 3)),
+                             atol=1e-5)
   # a quarter turn about z maps x to y
   q = geo.quat_from_rotvec(jnp.asarray([0.0, 0.0, np.pi / 2]))
-  np.testing.assert_allclose(np.asarray(geo.quat_to_mat(q) @ jnp.asarray([1.0, 0, 0])),
-                             [0, 1, 0], atol=1e-6)
-  np.testing.assert_allclose(np.asarray(geo.world_half(q, jnp.asarray([1.0, 2.0, 3.0]))),
-                             [2, 1, 3], atol=1e-6)
+  np.testing.assert_allclose(np.asarray(geo.quat_to_mat(q) @ jnp.asarray([1.0, 0, 0])), [0, 1, 0],
+                             atol=1e-6)
+  np.testing.assert_allclose(np.asarray(geo.world_half(q, jnp.asarray([1.0, 2.0, 3.0]))), [2, 1, 3],
+                             atol=1e-6)
 
 
 def test_ray_box_hits_the_first_face_and_misses_cleanly():
@@ -176,7 +183,9 @@ def test_ray_sphere_cylinder_and_capsule_distances():
   np.testing.assert_allclose(np.asarray(geo.ray_cylinder_local(o, down, r, h, flat)), [2.0, 1.5],
                              atol=1e-5)
   side_o, east = jnp.asarray([-2.0, 0.0, 0.9]), jnp.asarray([1.0, 0.0, 0.0])
-  np.testing.assert_allclose(float(geo.ray_cylinder_local(side_o, east, r, h, True)), 1.5, atol=1e-5)
+  np.testing.assert_allclose(float(geo.ray_cylinder_local(side_o, east, r, h, True)),
+                             1.5,
+                             atol=1e-5)
   # past the flat cap's rim the cylinder is missed, the capsule's round cap is not
   o2 = jnp.asarray([-2.0, 0.0, 1.2])
   assert float(geo.ray_cylinder_local(o2, east, r, h, True)) == geo.BIG

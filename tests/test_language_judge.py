@@ -23,9 +23,12 @@ NOOP = specs.noop_action()
 
 def _game(prompt, args, accept=(-1, -1, -1, -1)):
   g = game_lib.empty_game()
-  return g.replace(prompt=jnp.int32(P[prompt]), args=jnp.asarray(args, jnp.int32),
-                   extra={**g.extra, 'accept': jnp.asarray(accept, jnp.int32),
-                          'timeout': jnp.int32(CFG.instr_timeout)})
+  return g.replace(prompt=jnp.int32(P[prompt]),
+                   args=jnp.asarray(args, jnp.int32),
+                   extra={
+                       **g.extra, 'accept': jnp.asarray(accept, jnp.int32),
+                       'timeout': jnp.int32(CFG.instr_timeout)
+                   })
 
 
 def _with(st, o=None, pos=None, held=None, solver=None, yaw=None):
@@ -79,7 +82,8 @@ def test_lift_height_and_held():
 def _top_of(f):
   s = int(np.argmax((np.asarray(ST.house.surf_furn) == f) & np.asarray(ST.house.surf_mask)))
   r = np.asarray(ST.house.surf_rect[s])
-  return np.array([(r[0] + r[2]) / 2, (r[1] + r[3]) / 2, float(ST.house.surf_z[s])]), bool(ST.house.surf_container[s])
+  return np.array([(r[0] + r[2]) / 2, (r[1] + r[3]) / 2,
+                   float(ST.house.surf_z[s])]), bool(ST.house.surf_container[s])
 
 
 def test_position_on_in_near_and_not_while_held():
@@ -165,7 +169,10 @@ def test_game_chains_success_gap_and_next_instruction():
   g, _ = step(g, ST, NOOP, jax.random.key(7))
   assert int(g.prompt) >= 0 and int(g.n_instr) == 2 and not bool(g.success)
   # episode budget spent (CFG: 2 instructions): a time-out ends it, nothing new comes
-  g = g.replace(t_instr=jnp.int32(CFG.instr_timeout - 1), extra={**g.extra, 'timeout': jnp.int32(CFG.instr_timeout)})
+  g = g.replace(t_instr=jnp.int32(CFG.instr_timeout - 1),
+                extra={
+                    **g.extra, 'timeout': jnp.int32(CFG.instr_timeout)
+                })
   g, r = step(g, ST, NOOP, jax.random.key(8))
   assert int(g.prompt) == -1 and not bool(g.success) and float(r) == 0.0
   for t in range(CFG.instr_gap + 2):

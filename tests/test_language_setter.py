@@ -38,7 +38,8 @@ def _facts(st):
   rtype = np.where(room >= 0, np.asarray(st.house.room_type)[np.maximum(room, 0)], -1)
   furn, cont = map(np.asarray, rel.support_furniture(st.house, ob))
   fkind = np.where(furn >= 0, np.asarray(st.house.furn_kind)[np.maximum(furn, 0)], -1)
-  return np.asarray(ob.category), np.asarray(ob.colour), np.asarray(ob.mask), rtype, furn, cont, fkind
+  return np.asarray(ob.category), np.asarray(ob.colour), np.asarray(
+      ob.mask), rtype, furn, cont, fkind
 
 
 def _descriptions(st, o):
@@ -48,7 +49,9 @@ def _descriptions(st, o):
   if rtype[o] >= 0:
     out += [f'the {b} in the {names.ROOM_WORDS[rtype[o]]}' for b in base]
   if furn[o] >= 0:
-    out += [f'the {b} {"in" if cont[o] else "on"} the {names.FURNITURE_NAMES[fkind[o]]}' for b in base]
+    out += [
+        f'the {b} {"in" if cont[o] else "on"} the {names.FURNITURE_NAMES[fkind[o]]}' for b in base
+    ]
   return out
 
 
@@ -84,13 +87,14 @@ def test_object_references_are_unique(samples):
     n_obj = int(np.asarray(st.objects.mask).sum())
     for i in range(N):
       p = prompts.PROMPTS[g.prompt[i]]
-      if p not in ('lift', 'bring', 'show', 'color', 'where', 'position', 'together') and not (
-          p == 'go' and g.args[i, 0] >= 0):
+      if p not in ('lift', 'bring', 'show', 'color', 'where', 'position',
+                   'together') and not (p == 'go' and g.args[i, 0] >= 0):
         continue
       o = int(g.args[i, 0])
       s = tk.decode(g.setter_text[i])
       if g.extra['ambiguous'][i]:  # named by the bare category on purpose (cfg.clarify_prob)
-        assert p != 'color' and re.search(r'\bthe ' + names.OBJECT_NAMES[st.objects.category[o]] + r'\b', s), s
+        assert p != 'color' and re.search(
+            r'\bthe ' + names.OBJECT_NAMES[st.objects.category[o]] + r'\b', s), s
         s = tk.decode(g.extra['clarify'][i])  # the unique expression comes with the reply
       cands = [d for d in _descriptions(st, o) if re.search(re.escape(d) + r'\b', s)]
       assert cands, (s, _descriptions(st, o))
@@ -159,8 +163,10 @@ def test_answer_tokens_are_judged_correct(samples):
 
 def _golden_games(games):
   """name -> array of every leaf of each game (a pytree of batched Game fields)."""
-  return {f'{i}{jax.tree_util.keystr(path)}': np.asarray(x) for i, g in enumerate(games)
-          for path, x in jax.tree_util.tree_flatten_with_path(g)[0]}
+  return {
+      f'{i}{jax.tree_util.keystr(path)}': np.asarray(x) for i, g in enumerate(games)
+      for path, x in jax.tree_util.tree_flatten_with_path(g)[0]
+  }
 
 
 def test_instructions_match_the_recorded_ones(samples):

@@ -46,12 +46,17 @@ def test_generator_words_are_single_pieces_or_known():
 def test_assemble_equals_encode_for_many_templates():
   rng = random.Random(0)
   assemble = jax.jit(lx.assemble)
-  phrases = ['the red duck', 'the teddy in the kitchen', 'the blue table', 'an apple',
-             'red balls', 'living room', 'hey,', 'please', 'the grey clock on the bookshelf', '']
+  phrases = [
+      'the red duck', 'the teddy in the kitchen', 'the blue table', 'an apple', 'red balls',
+      'living room', 'hey,', 'please', 'the grey clock on the bookshelf', ''
+  ]
   for _ in range(60):
     tpl = rng.randrange(lx.TPL.shape[0])
     fill = {s: rng.choice(phrases) for s in lx.SLOTS}
-    ids_fill = {s: (jnp.asarray(tk.encode(v, lx.L)), jnp.int32(len(tk.encode_list(v)))) for s, v in fill.items()}
+    ids_fill = {
+        s: (jnp.asarray(tk.encode(v, lx.L)), jnp.int32(len(tk.encode_list(v))))
+        for s, v in fill.items()
+    }
     got, n = assemble(jnp.int32(tpl), ids_fill)
     text = lx.render_text(tpl, fill)
     want = tk.encode(text, specs.SETTER_TEXT_LEN)
@@ -63,4 +68,5 @@ def test_concat_truncates_without_overflow():
   a = (jnp.arange(1, 17, dtype=jnp.int32), jnp.int32(16))
   out, n = lx.concat([a, a, a], 20)
   assert int(n) == 20
-  assert (np.asarray(out[:16]) == np.arange(1, 17)).all() and (np.asarray(out[16:]) == [1, 2, 3, 4]).all()
+  assert (np.asarray(out[:16]) == np.arange(1, 17)).all() and (np.asarray(out[16:]) == [1, 2, 3, 4
+                                                                                       ]).all()

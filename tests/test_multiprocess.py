@@ -29,8 +29,12 @@ def _env(devices: int) -> dict:
 
 
 def _one_process(argv: list[str], devices: int = 4) -> str:
-  out = subprocess.run([sys.executable] + argv, env=_env(devices), capture_output=True,
-                       text=True, timeout=TIMEOUT, cwd=ROOT)
+  out = subprocess.run([sys.executable] + argv,
+                       env=_env(devices),
+                       capture_output=True,
+                       text=True,
+                       timeout=TIMEOUT,
+                       cwd=ROOT)
   assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
   return out.stdout
 
@@ -70,8 +74,7 @@ def test_free_port_and_launcher_flags():
 
 def test_bad_process_flags_say_what_to_fix():
   from experiments import common
-  for args, why in (((None, 2, 0), '--coordinator missing'),
-                    (('localhost', 2, 0), 'HOST:PORT'),
+  for args, why in (((None, 2, 0), '--coordinator missing'), (('localhost', 2, 0), 'HOST:PORT'),
                     (('127.0.0.1:1', 2, 2), r'--process_id=2 must be in \[0')):
     with pytest.raises(ValueError, match=why):
       common.initialize(*args)
@@ -123,8 +126,10 @@ def test_two_processes_evaluate_like_one(tmp_path, capfd):
   script.write_text(EVAL)
   one = _one_process([str(script)], devices=1)
   two = _two_processes([str(script)], capfd)
-  res = lambda text, i: next(l.split(f'RESULT {i} ', 1)[1] for l in text.splitlines()
-                             if l.startswith((f'RESULT {i} ', f'[p{i}] RESULT {i} ')))
+  res = lambda text, i: next(
+      l.split(f'RESULT {i} ', 1)[1]
+      for l in text.splitlines()
+      if l.startswith((f'RESULT {i} ', f'[p{i}] RESULT {i} ')))
   ref = json.loads(res(one, 0))
   assert all(len(w) == 5 for w in ref.values()), ref  # 3 batches of 2: process 0 runs 2, 1 runs 1
   assert json.loads(res(two, 0)) == ref and json.loads(res(two, 1)) == ref

@@ -19,19 +19,27 @@ import time
 
 import pytest
 
-CHROMIUM, DRIVER = shutil.which('chromium') or '/usr/bin/chromium', shutil.which('chromedriver') or '/usr/bin/chromedriver'
+CHROMIUM, DRIVER = shutil.which('chromium') or '/usr/bin/chromium', shutil.which(
+    'chromedriver') or '/usr/bin/chromedriver'
 # CI (.ci/run) installs the browser and sets MIA_REQUIRE_BROWSER=1, so there a missing browser fails.
 pytestmark = pytest.mark.skipif(
-    not (os.path.exists(CHROMIUM) and os.path.exists(DRIVER)) and not os.environ.get('MIA_REQUIRE_BROWSER'),
-    reason='needs Debian chromium and chromium-driver (apt-get install -y chromium chromium-driver)')
+    not (os.path.exists(CHROMIUM) and os.path.exists(DRIVER)) and
+    not os.environ.get('MIA_REQUIRE_BROWSER'),
+    reason='needs Debian chromium and chromium-driver (apt-get install -y chromium chromium-driver)'
+)
 ENV = os.environ.get('PLAY_E2E_ENV', 'fake')
 START_TIMEOUT = 60 if ENV == 'fake' else 900
 
 
 def _start_server(out_dir, *extra):
-  cmd = [sys.executable, '-m', 'experiments.play', '--env', ENV, '--port', '0', '--out', out_dir,
-         '--third-person-hz', '2', *extra]
-  proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+  cmd = [
+      sys.executable, '-m', 'experiments.play', '--env', ENV, '--port', '0', '--out', out_dir,
+      '--third-person-hz', '2', *extra
+  ]
+  proc = subprocess.Popen(cmd,
+                          stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT,
+                          text=True,
                           cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
   t0 = time.time()
   lines = []
@@ -168,6 +176,6 @@ def test_setter_session_end_to_end(tmp_path):
   # The human solver's W key: forward at full speed, no strafe, no look (the fake expert moves at
   # random, so this exact action is the human's).
   acts = [steps[t]['action'] for t in range(len(steps))]
-  assert any(a['move'].tolist() == [50, 100] and a['look'].tolist() == [25, 25] and a['move_noop'] == 0
-             for a in acts), 'the human solver\'s forward steps are recorded'
-
+  assert any(
+      a['move'].tolist() == [50, 100] and a['look'].tolist() == [25, 25] and a['move_noop'] == 0
+      for a in acts), 'the human solver\'s forward steps are recorded'

@@ -64,8 +64,9 @@ def test_setter_flow_records_episode_and_judgement(fake_backend, tmp_path):
   batch = next(loader.Loader(os.path.join(rec.dir, recorder.EPISODES), batch_size=1, seq_len=2))
   assert batch['mask'].shape == (1, 2) and batch['mask'].any()
   meta = ds[0]['episode_metadata']
-  assert 'lift the red duck' in [str(u, 'utf-8') if isinstance(u, bytes) else str(u)
-                                 for u in meta['setter_utterances']]
+  assert 'lift the red duck' in [
+      str(u, 'utf-8') if isinstance(u, bytes) else str(u) for u in meta['setter_utterances']
+  ]
 
 
 def test_solver_mode_human_controls_and_speech(fake_backend, tmp_path):
@@ -120,8 +121,13 @@ def test_app_ignores_malformed_messages(fake_backend, tmp_path):
 
 
 def test_controls_quantise_and_never_fail():
-  a = controls.action_from_controls({'move': [-1, 1], 'look': [1, -1], 'rotate': [1, 0, -1],
-                                     'push_pull': -1, 'grab': 1})
+  a = controls.action_from_controls({
+      'move': [-1, 1],
+      'look': [1, -1],
+      'rotate': [1, 0, -1],
+      'push_pull': -1,
+      'grab': 1
+  })
   assert a['move'].tolist() == [0, 100] and a['look'].tolist() == [50, 0]
   assert a['rotate'].tolist() == [26, 13, 0] and int(a['push_pull']) == 0 and int(a['grab']) == 1
   b = controls.action_from_controls({'move': [float('nan'), 7], 'look': None, 'rotate': 'abc'})
@@ -147,7 +153,8 @@ def test_grounding_on_fake_houses():
   o = int(np.flatnonzero(f['active'])[0])
   cat, col = names.OBJECT_NAMES[f['cat'][o]], names.COLOUR_NAMES[f['col'][o]]
   g = grounding.ground(f'What colour is the {col} {cat}?', f)
-  assert g.kind == 'color' and f['cat'][g.args[0]] == f['cat'][o] and f['col'][g.args[0]] == f['col'][o]
+  assert g.kind == 'color' and f['cat'][g.args[0]] == f['cat'][o] and f['col'][
+      g.args[0]] == f['col'][o]
   assert prompts.ANSWERS[g.answer] == ('colour', int(f['col'][g.args[0]]))
   fk = names.FURNITURE_NAMES[f['furn_kind'][0]]
   g = grounding.ground(f'please put the {col} {cat} on the {fk}', f)
@@ -188,6 +195,7 @@ def test_bad_choices_name_the_option():
 
 
 # --- the fused live tick: same game as the per-call path, one jitted call ---------------------------
+
 
 def _random_agent():
   """A tiny MIA agent with random weights (shapes from eval_shape: no slow init)."""
@@ -249,7 +257,8 @@ def test_fused_tick_is_the_per_call_game(tmp_path, solver, mode):
   want = _reference(b, s0, key0, n, human, ctrl, mode == 'setter', said)
   assert len(rec.steps) == n
   for i, (got, ref) in enumerate(zip(rec.steps, want)):
-    flat_g, flat_r = jax.tree_util.tree_leaves_with_path(got), jax.tree_util.tree_leaves_with_path(ref)
+    flat_g, flat_r = jax.tree_util.tree_leaves_with_path(got), jax.tree_util.tree_leaves_with_path(
+        ref)
     assert [p for p, _ in flat_g] == [p for p, _ in flat_r]
     for (path, x), (_, y) in zip(flat_g, flat_r):
       assert x.dtype == y.dtype and x.shape == y.shape, (i, path)
@@ -266,7 +275,10 @@ def test_view_process_renders_and_falls_back(tmp_path):
   import io
   from PIL import Image
   from experiments.play_app import viewer
-  b = backend_lib.Backend('fake', 'expert', third_person_size=(144, 192), third_person_worker='process')
+  b = backend_lib.Backend('fake',
+                          'expert',
+                          third_person_size=(144, 192),
+                          third_person_worker='process')
   try:
     s, _ = _session(b, tmp_path)
     assert b.view is not None

@@ -36,8 +36,10 @@ def env():
 
 @pytest.fixture(scope='module')
 def fns(env):
-  return dict(reset=jax.jit(jax.vmap(env.reset)), step=jax.jit(jax.vmap(env.step)),
-              macro=jax.jit(jax.vmap(env.macro_step)), reset1=jax.jit(env.reset),
+  return dict(reset=jax.jit(jax.vmap(env.reset)),
+              step=jax.jit(jax.vmap(env.step)),
+              macro=jax.jit(jax.vmap(env.macro_step)),
+              reset1=jax.jit(env.reset),
               step1=jax.jit(env.step))
 
 
@@ -142,8 +144,10 @@ def test_render_every_step_false_keeps_rgb():
 
 def test_out_of_range_actions_clipped_no_nan(env, fns):
   s = fns['reset'](jax.random.split(jax.random.PRNGKey(5), B))
-  wild = {k: jnp.full((B,) + shape, v, jnp.int32) for v in (-10**6, 10**6)
-          for k, (shape, _) in specs.ACTION_SPEC.items()}
+  wild = {
+      k: jnp.full((B,) + shape, v, jnp.int32) for v in (-10**6, 10**6)
+      for k, (shape, _) in specs.ACTION_SPEC.items()
+  }
   for v in (-10**6, 10**6, 7):
     a = {k: jnp.full((B,) + shape, v, jnp.int32) for k, (shape, _) in specs.ACTION_SPEC.items()}
     for _ in range(3):

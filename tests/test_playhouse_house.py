@@ -29,7 +29,8 @@ def _checks(key, cfg):
     reach = (reach.astype(jnp.int32) @ adj.astype(jnp.int32)) > 0
   out['disconnected'] = jnp.sum(house.room_mask & ~reach[0])
   out['n_rooms'] = jnp.sum(house.room_mask)
-  out['door_bad_rooms'] = jnp.sum(dm & ~(house.room_mask[jnp.maximum(a, 0)] & house.room_mask[jnp.maximum(b, 0)]))
+  out['door_bad_rooms'] = jnp.sum(
+      dm & ~(house.room_mask[jnp.maximum(a, 0)] & house.room_mask[jnp.maximum(b, 0)]))
   # the avatar fits through every door: a circle at the door centre touches no solid box
   solid = house.box_mask & house.box_solid
   c2, h2 = house.box_center[:, :2], house.box_half[:, :2]
@@ -38,7 +39,8 @@ def _checks(key, cfg):
     q = jnp.clip(p, c2 - h2, c2 + h2)
     return jnp.any(solid & (jnp.linalg.norm(p - q, axis=-1) < r - TOL))
 
-  out['door_blocked'] = jnp.sum(dm & jax.vmap(lambda p: circle_hits(p, cfg.avatar_radius))(house.door_pos))
+  out['door_blocked'] = jnp.sum(dm & jax.vmap(lambda p: circle_hits(p, cfg.avatar_radius))
+                                (house.door_pos))
   # furniture: inside its room, no overlap with other furniture, not in front of doors
   fm = house.furn_mask
   fr = house.room_rect[jnp.maximum(house.furn_room, 0)]
@@ -53,8 +55,10 @@ def _checks(key, cfg):
   # door approach: door_width x 1.2 m on both sides of each door
   dp = house.door_pos
   ap_h = jnp.full((4, 2), 1.2)
-  ap_h = jnp.where(jnp.asarray([True, False, True, False])[:, None],  # x = const walls
-                   jnp.asarray([1.2, cfg.door_width / 2]), jnp.asarray([cfg.door_width / 2, 1.2]))
+  ap_h = jnp.where(
+      jnp.asarray([True, False, True, False])[:, None],  # x = const walls
+      jnp.asarray([1.2, cfg.door_width / 2]),
+      jnp.asarray([cfg.door_width / 2, 1.2]))
   alo, ahi = dp - ap_h, dp + ap_h
   fov = jnp.all((lo[:, None] < ahi[None] - TOL) & (hi[:, None] > alo[None] + TOL), -1)
   out['furn_in_door_approach'] = jnp.sum(fov & fm[:, None] & dm[None])
@@ -82,7 +86,8 @@ def _checks(key, cfg):
   def reachable(p_obj, h_obj, valid):
     xy = p_obj[None, :2] + cand
     eye = jnp.concatenate([xy, jnp.full((xy.shape[0], 1), cfg.eye_height)], -1)
-    free = ~jax.vmap(lambda p: circle_hits(p, cfg.avatar_radius))(xy) & geo.inside_rooms(house, xy, wt2 + cfg.avatar_radius)
+    free = ~jax.vmap(lambda p: circle_hits(p, cfg.avatar_radius))(xy) & geo.inside_rooms(
+        house, xy, wt2 + cfg.avatar_radius)
     dvec = p_obj[None] - eye
     dist = jnp.linalg.norm(dvec, axis=-1)
     u = dvec / dist[:, None]
@@ -109,11 +114,11 @@ def stats():
   return {k: np.asarray(v) for k, v in res.items()}
 
 
-@pytest.mark.parametrize('name', ['disconnected', 'door_bad_rooms', 'door_blocked', 'furn_outside_room',
-                                  'furn_overlap', 'furn_in_door_approach', 'obj_outside',
-                                  'obj_below_floor', 'obj_in_solid', 'obj_overlap', 'obj_floating',
-                                  'obj_unreachable', 'solver_blocked', 'setter_blocked',
-                                  'extra_objects'])
+@pytest.mark.parametrize('name', [
+    'disconnected', 'door_bad_rooms', 'door_blocked', 'furn_outside_room', 'furn_overlap',
+    'furn_in_door_approach', 'obj_outside', 'obj_below_floor', 'obj_in_solid', 'obj_overlap',
+    'obj_floating', 'obj_unreachable', 'solver_blocked', 'setter_blocked', 'extra_objects'
+])
 def test_invariant_holds_on_1000_keys(stats, name):
   bad = np.nonzero(stats[name])[0]
   assert len(bad) == 0, f'{name} violated for {len(bad)} of {N_KEYS} keys, e.g. key #{bad[:5]}'

@@ -28,9 +28,12 @@ def step():
 
 def _act(move=(50, 50), look=(25, 25), rotate=(13, 13, 13), push_pull=13, grab=0, noop=0):
   a = specs.noop_action()
-  a.update(move=jnp.asarray(move, jnp.int32), look=jnp.asarray(look, jnp.int32),
-           rotate=jnp.asarray(rotate, jnp.int32), push_pull=jnp.asarray(push_pull, jnp.int32),
-           grab=jnp.asarray(grab, jnp.int32), move_noop=jnp.asarray(noop, jnp.int32))
+  a.update(move=jnp.asarray(move, jnp.int32),
+           look=jnp.asarray(look, jnp.int32),
+           rotate=jnp.asarray(rotate, jnp.int32),
+           push_pull=jnp.asarray(push_pull, jnp.int32),
+           grab=jnp.asarray(grab, jnp.int32),
+           move_noop=jnp.asarray(noop, jnp.int32))
   return a
 
 
@@ -91,7 +94,8 @@ def test_grab_hold_rotate_push_release_rest(world, step):
   s = solver.replace(pos=jnp.asarray(p[:2] + np.array([0.0, 0.0]), jnp.float32))
   room_c = np.asarray(house.room_rect[0]).reshape(2, 2).mean(0)
   away = p[:2] - room_c
-  dirn = -away / max(np.linalg.norm(away), 1e-6) if np.linalg.norm(away) > 0.05 else np.array([1.0, 0])
+  dirn = -away / max(np.linalg.norm(away), 1e-6) if np.linalg.norm(away) > 0.05 else np.array(
+      [1.0, 0])
   s = s.replace(pos=jnp.asarray(p[:2] + 1.0 * np.array([1.0, 0.0]), jnp.float32))
   if _circle_clear(house, s.pos) < CFG.avatar_radius:
     s = s.replace(pos=jnp.asarray(p[:2] + 1.0 * dirn, jnp.float32))
@@ -103,7 +107,8 @@ def test_grab_hold_rotate_push_release_rest(world, step):
   q0, d0 = np.asarray(objs.quat[i]), float(s.hold_dist)
   # held: follows the view (look up a bit), turns with rotate, moves out with push
   for _ in range(8):
-    objs, s, m = step(house, objs, s, setter, _act(grab=1, rotate=(26, 13, 0), push_pull=26, look=(25, 35)))
+    objs, s, m = step(house, objs, s, setter,
+                      _act(grab=1, rotate=(26, 13, 0), push_pull=26, look=(25, 35)))
   assert int(s.held) == i and bool(m['holding'])
   assert float(s.hold_dist) > d0 and float(s.hold_dist) <= CFG.hold_dist[1] + 1e-6
   assert np.abs(np.asarray(objs.quat[i]) - q0).max() > 0.1
@@ -131,7 +136,8 @@ def test_grab_hold_rotate_push_release_rest(world, step):
 def _drop(house, objs, i, xy, z_above, solver, setter, step):
   """Put object i (upright) above xy and let it fall."""
   pos = objs.pos.at[i].set(jnp.asarray([xy[0], xy[1], z_above], jnp.float32))
-  objs = objs.replace(pos=pos, quat=objs.quat.at[i].set(jnp.asarray([1.0, 0, 0, 0])),
+  objs = objs.replace(pos=pos,
+                      quat=objs.quat.at[i].set(jnp.asarray([1.0, 0, 0, 0])),
                       resting=objs.resting.at[i].set(False))
   for _ in range(40):
     objs, solver, _ = step(house, objs, solver, setter, _act())
@@ -161,7 +167,8 @@ def test_released_object_rests_on_furniture_or_in_container(world, step, kind_na
   i = int(np.nonzero(np.asarray(objs.category) == cat.OBJECT_NAMES.index('block'))[0][0]) \
       if np.any(np.asarray(objs.category) == cat.OBJECT_NAMES.index('block')) else 0
   objs = objs.replace(category=objs.category.at[i].set(cat.OBJECT_NAMES.index('block')),
-                      half=objs.half.at[i].set(jnp.asarray(cat.OBJ_HALF[cat.OBJECT_NAMES.index('block')])),
+                      half=objs.half.at[i].set(
+                          jnp.asarray(cat.OBJ_HALF[cat.OBJECT_NAMES.index('block')])),
                       mask=objs.mask.at[i].set(True))
   xy = rect.reshape(2, 2).mean(0)
   # clear the spot of other objects so the block lands on the surface itself
@@ -170,7 +177,8 @@ def test_released_object_rests_on_furniture_or_in_container(world, step, kind_na
   objs = objs.replace(mask=jnp.asarray(~others & np.asarray(objs.mask)))
   objs = _drop(house, objs, i, xy, z + 0.8, solver, setter, step)
   assert bool(objs.resting[i])
-  assert abs(float(ph.object_bottom(objs, i)) - z) < 2e-3, (kind_name, float(ph.object_bottom(objs, i)), z)
+  assert abs(float(ph.object_bottom(objs, i)) - z) < 2e-3, (kind_name,
+                                                            float(ph.object_bottom(objs, i)), z)
   np.testing.assert_allclose(np.asarray(objs.pos[i, :2]), xy, atol=1e-5)
 
 
@@ -202,8 +210,17 @@ def test_dropped_object_never_inside_wall(world, step):
   wall = int(np.nonzero(np.asarray(house.box_mask[R:R + 24]))[0][0]) + R
   c = np.asarray(house.box_center[wall])
   objs = _drop(house, objs, 0, c[:2], 1.0, solver, setter, step)
-  v = ph.violations(types.State(house=house, objects=objs, solver=solver, setter=setter, game=None,
-                                obs={}, reward=0.0, done=False, t=0, key=None), CFG)
+  v = ph.violations(
+      types.State(house=house,
+                  objects=objs,
+                  solver=solver,
+                  setter=setter,
+                  game=None,
+                  obs={},
+                  reward=0.0,
+                  done=False,
+                  t=0,
+                  key=None), CFG)
   assert int(v['in_solid']) == 0 and int(v['outside_house']) == 0 and bool(objs.resting[0])
 
 
@@ -221,8 +238,10 @@ def test_small_soak_random_actions():
 
     def body(s, k):
       ks = jax.random.split(k, 8)
-      a = {name: jax.random.randint(ks[i], (n,) + shape, 0, nv)
-           for i, (name, (shape, nv)) in enumerate(specs.ACTION_SPEC.items())}
+      a = {
+          name: jax.random.randint(ks[i], (n,) + shape, 0, nv)
+          for i, (name, (shape, nv)) in enumerate(specs.ACTION_SPEC.items())
+      }
       # grab held for stretches (so objects get carried), forward-biased movement
       a['grab'] = (jax.random.uniform(ks[6], (n,)) < 0.7).astype(jnp.int32)
       a['move_noop'] = (jax.random.uniform(ks[7], (n,)) < 0.1).astype(jnp.int32)

@@ -29,8 +29,13 @@ class StillEnv:
   def _step(self, state, action):
     key, k = jax.random.split(state.key)
     g, r = game_lib.step_game(state.game, state, specs.clip_action(action), k, self.cfg)
-    return state.replace(game=g, reward=r, t=state.t + 1, key=key,
-                         obs={**state.obs, 'text': g.setter_text})
+    return state.replace(game=g,
+                         reward=r,
+                         t=state.t + 1,
+                         key=key,
+                         obs={
+                             **state.obs, 'text': g.setter_text
+                         })
 
   def step(self, state, action):
     return self._step(state, action)
@@ -53,9 +58,11 @@ class Answerer:
     b = states.t.shape[0]
     a = specs.noop_action((b,))
     a['text'] = jax.vmap(answers.answer_tokens)(states.game, jax.random.split(key, b))
+
     def body(s, i):
       quiet = ((carry > 0) | (i > 0)).astype(jnp.int32)
       return jax.vmap(env.step)(s, {**a, 'text_noop': quiet}), None
+
     states = jax.lax.scan(body, states, jnp.arange(specs.MACRO))[0]
     return states, carry + 1
 
@@ -79,10 +86,12 @@ def test_probe_config_and_masks():
   assert cfg.episode_steps == probes.probe_steps('drum_lift') == 450
   assert probes.probe_config('clear').enable_clear
   m = probes.variant_mask('position')
-  assert {prompts.VARIANT_NAMES[i] for i in np.nonzero(m)[0]} == set(probes.PROBES['position']['variants'])
+  assert {prompts.VARIANT_NAMES[i] for i in np.nonzero(m)[0]
+         } == set(probes.PROBES['position']['variants'])
   assert probes.variant_mask('').all()
   g = probes.group_config(['go', 'drum_color'])
-  assert g.enable_drum and g.episode_steps == max(probes.probe_steps('go'), probes.probe_steps('drum_color'))
+  assert g.enable_drum and g.episode_steps == max(probes.probe_steps('go'),
+                                                  probes.probe_steps('drum_color'))
 
 
 def test_bad_arguments_list_valid_values():
@@ -98,8 +107,14 @@ def test_bad_arguments_list_valid_values():
 
 def test_evaluate_pipeline_scores_and_reports(tmp_path):
   cfg = config.tiny_config()
-  res = ev.evaluate(Answerer(), probes=('color', 'count', 'exist', 'lift'), episodes=6, batch_size=4,
-                    env_config=cfg, progress=False, env_factory=StillEnv, key=jax.random.key(1))
+  res = ev.evaluate(Answerer(),
+                    probes=('color', 'count', 'exist', 'lift'),
+                    episodes=6,
+                    batch_size=4,
+                    env_config=cfg,
+                    progress=False,
+                    env_factory=StillEnv,
+                    key=jax.random.key(1))
   assert list(res) == ['color', 'count', 'exist', 'lift']
   for p in ('color', 'count', 'exist'):
     assert res[p]['success'] == 1.0 and res[p]['n'] == 6, (p, res[p])
@@ -118,13 +133,18 @@ def test_agent_policy_speaks_on_first_step_and_carries_state():
 
   def act_fn(params, carry, obs, key):
     b = obs['text'].shape[0]
-    a = {k: v for k, v in specs.noop_action((b, specs.MACRO)).items() if k not in ('text', 'text_noop')}
+    a = {
+        k: v
+        for k, v in specs.noop_action((b, specs.MACRO)).items()
+        if k not in ('text', 'text_noop')
+    }
     a['text'] = jnp.broadcast_to(yes, (b, 25))
     a['text_noop'] = jnp.zeros((b,), jnp.int32)
     assert obs['rgb'].shape == (b, specs.IMG_H, specs.IMG_W, 3)
     return a, carry + params
 
-  pol = ev.agent_policy(act_fn, jnp.int32(1), lambda batch_size: jnp.zeros((batch_size,), jnp.int32))
+  pol = ev.agent_policy(act_fn, jnp.int32(1), lambda batch_size: jnp.zeros(
+      (batch_size,), jnp.int32))
   cfg = probes.group_config(['exist'], config.tiny_config())
   env = StillEnv(cfg)
   reset = jax.jit(jax.vmap(lambda k: ev.reset_probe(env, k, probes.PROBE_NAMES.index('exist'))))

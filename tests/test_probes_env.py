@@ -15,8 +15,13 @@ pytestmark = pytest.mark.slow
 
 
 def test_random_policy_at_most_10_percent():
-  res = ev.evaluate(ev.random_policy(), probes.PAPER_PROBES, episodes=12, batch_size=12,
-                    env_config=config.tiny_config(), progress=False, key=jax.random.key(0))
+  res = ev.evaluate(ev.random_policy(),
+                    probes.PAPER_PROBES,
+                    episodes=12,
+                    batch_size=12,
+                    env_config=config.tiny_config(),
+                    progress=False,
+                    key=jax.random.key(0))
   for name, r in res.items():
     assert r['success'] <= 0.10, (name, r)
 
@@ -24,7 +29,12 @@ def test_random_policy_at_most_10_percent():
 def test_expert_at_least_95_percent():
   # default house: on the tiny one the expert's position success was 11/12 and 13/16 in our runs
   # (misses of drops into containers), 97/100 on the default house (benchmarks/results).
-  res = ev.evaluate(ev.expert_policy(), probes.PAPER_PROBES, episodes=12, batch_size=12,
-                    env_config=config.default_config(), progress=False, key=jax.random.key(0))
+  res = ev.evaluate(ev.expert_policy(),
+                    probes.PAPER_PROBES,
+                    episodes=12,
+                    batch_size=12,
+                    env_config=config.default_config(),
+                    progress=False,
+                    key=jax.random.key(0))
   for name, r in res.items():
     assert r['success'] >= 0.95, (name, r)

@@ -107,8 +107,8 @@ def _flag_calls(fn_or_src, namespace: dict, fv: flags.FlagValues, argv: list[str
       continue
     call = node.value
     f = call.func
-    if not (isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name)
-            and f.value.id in ('flags', 'config_flags')):
+    if not (isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and
+            f.value.id in ('flags', 'config_flags')):
       continue
     call.keywords.append(ast.keyword('flag_values', ast.Name('_fv', ast.Load())))
     if f.value.id == 'config_flags':  # overrides come from this argv, not sys.argv
@@ -128,8 +128,11 @@ def _main_block(module) -> str:
 
 
 def _short(e: BaseException) -> str:
-  lines = [l.strip() for l in str(e.args[0] if isinstance(e, KeyError) and e.args else e)
-           .splitlines() if l.strip()]
+  lines = [
+      l.strip()
+      for l in str(e.args[0] if isinstance(e, KeyError) and e.args else e).splitlines()
+      if l.strip()
+  ]
   msg = lines[0] if lines else type(e).__name__
   if len(lines) > 1 and lines[-1] != lines[0]:
     msg += ' ... ' + lines[-1]  # e.g. the get_config error at the end of a traceback
@@ -139,7 +142,8 @@ def _short(e: BaseException) -> str:
 def _missing_fields(args: list[str]) -> list[str]:
   """The `--config.a.b` overrides in `args` that name no field of the --config file's config."""
   path = next((a.split('=', 1)[1] if '=' in a else args[i + 1]
-               for i, a in enumerate(args) if re.match(r'--?config(=|$)', a)), None)
+               for i, a in enumerate(args)
+               if re.match(r'--?config(=|$)', a)), None)
   if path is None:
     return []
   argv = ['x', f'--config={path}']  # the config alone, no overrides
@@ -181,8 +185,8 @@ def resolve(module_name: str, args: list[str]):
         common.validate(cfg)
     except (Exception, SystemExit) as e:  # noqa: BLE001
       missing = _missing_fields(args) if isinstance(e, (AttributeError, KeyError)) else []
-      raise ValueError(f'no config field {", ".join(missing)} ({_short(e)})' if missing
-                       else _short(e)) from None
+      raise ValueError(
+          f'no config field {", ".join(missing)} ({_short(e)})' if missing else _short(e)) from None
     if rest[1:]:
       raise ValueError(f'stray arguments {rest[1:]} (the launcher ignores them)')
     return cfg
@@ -191,13 +195,15 @@ def resolve(module_name: str, args: list[str]):
 
     def parse_then_stop(self, a=None, namespace=None):
       raise _Parsed(real(self, a, namespace))
+
     argparse.ArgumentParser.parse_args = parse_then_stop
     try:
       module.main(args)
     except _Parsed as p:
       return p.args[0]
     except SystemExit as e:
-      raise ValueError(f'argparse refused the arguments (exit {e.code}; its message is above)') from None
+      raise ValueError(
+          f'argparse refused the arguments (exit {e.code}; its message is above)') from None
     finally:
       argparse.ArgumentParser.parse_args = real
     raise ValueError('main() returned without parsing arguments')
@@ -207,8 +213,10 @@ def resolve(module_name: str, args: list[str]):
 def test_readme_commands_found():
   mods = [m for m, _, _ in COMMANDS]
   assert len(COMMANDS) >= 10, COMMANDS
-  assert {'experiments.run', 'experiments.train', 'experiments.evaluate', 'experiments.report',
-          'experiments.publish', 'experiments.play', 'experiments.generate'} <= set(mods)
+  assert {
+      'experiments.run', 'experiments.train', 'experiments.evaluate', 'experiments.report',
+      'experiments.publish', 'experiments.play', 'experiments.generate'
+  } <= set(mods)
   cmds = [c for _, _, c in COMMANDS]
   assert any('mia.py:no_cr' in c for c in cmds)  # the for loop was expanded
   assert any('scaling.py:size_16m,frac_0.25' in c and '--config.data.dir=' in c for c in cmds)
@@ -238,13 +246,18 @@ def test_extractor_and_checker_catch_mistakes(monkeypatch):
       ''')
   got = readme_commands(md)
   assert [(m, a) for m, a, _ in got] == [
-      ('experiments.run', ['--config', 'experiments/configs/mia.py:tiny', '--workdir', 'runs/tiny']),
+      ('experiments.run', ['--config', 'experiments/configs/mia.py:tiny', '--workdir',
+                           'runs/tiny']),
       ('experiments.run', ['--config', 'experiments/configs/mia.py:cpu', '--workdir', 'runs/cpu']),
-      ('experiments.train', ['--config', 'experiments/configs/mia.py:tiny', '--workdir', 'w'])]
+      ('experiments.train', ['--config', 'experiments/configs/mia.py:tiny', '--workdir', 'w'])
+  ]
   base = ['--config', 'experiments/configs/mia.py:tiny', '--workdir', 'w']
-  assert resolve('experiments.train', base + ['--config.train.steps=7', '--time_limit=5']).train.steps == 7
-  for bad, why in (([], 'workdir'), (['--config.train.stepz=3'], 'no config field config.train.stepz'),
-                   (['--config.train.steps=abc'], 'abc'), (['--config.data.fraction=2'], 'data.fraction'),
+  assert resolve('experiments.train',
+                 base + ['--config.train.steps=7', '--time_limit=5']).train.steps == 7
+  for bad, why in (([], 'workdir'), (['--config.train.stepz=3'],
+                                     'no config field config.train.stepz'),
+                   (['--config.train.steps=abc'], 'abc'), (['--config.data.fraction=2'],
+                                                           'data.fraction'),
                    (['--time_limitt=5'], 'time_limitt'), (['--curve'], 'curve')):
     with pytest.raises(ValueError, match=why):
       resolve('experiments.train', (base if bad else base[:2]) + bad)

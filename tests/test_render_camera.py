@@ -30,23 +30,31 @@ def scene():
   yaw = 0.0 if outer_east else np.pi
   centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2], np.float32)
   fwd = np.array([np.cos(yaw), np.sin(yaw)], np.float32)
-  solver = solver.replace(pos=jnp.asarray(centre), yaw=jnp.asarray(yaw, jnp.float32),
+  solver = solver.replace(pos=jnp.asarray(centre),
+                          yaw=jnp.asarray(yaw, jnp.float32),
                           pitch=jnp.zeros((), jnp.float32))
   setter = setter.replace(pos=jnp.asarray(centre - 1.5 * fwd))
   objects = objects.replace(mask=jnp.zeros_like(objects.mask))
   eye = np.asarray(physics.eye_pos(solver, cfg))
   fwd3 = np.array([fwd[0], fwd[1], 0.0], np.float32)
   wall_dist = (x1 - centre[0]) if outer_east else (centre[0] - x0)
-  return dict(cfg=cfg, house=house, objects=objects, solver=solver, setter=setter, eye=eye,
-              fwd=fwd3, wall_dist=float(wall_dist))
+  return dict(cfg=cfg,
+              house=house,
+              objects=objects,
+              solver=solver,
+              setter=setter,
+              eye=eye,
+              fwd=fwd3,
+              wall_dist=float(wall_dist))
 
 
 def _place(objects, slot, pos, colour):
-  return objects.replace(
-      category=objects.category.at[slot].set(BALL), colour=objects.colour.at[slot].set(colour),
-      mask=objects.mask.at[slot].set(True), pos=objects.pos.at[slot].set(jnp.asarray(pos)),
-      quat=objects.quat.at[slot].set(jnp.asarray([1.0, 0, 0, 0])),
-      half=objects.half.at[slot].set(jnp.asarray(cat.OBJ_HALF[BALL])))
+  return objects.replace(category=objects.category.at[slot].set(BALL),
+                         colour=objects.colour.at[slot].set(colour),
+                         mask=objects.mask.at[slot].set(True),
+                         pos=objects.pos.at[slot].set(jnp.asarray(pos)),
+                         quat=objects.quat.at[slot].set(jnp.asarray([1.0, 0, 0, 0])),
+                         half=objects.half.at[slot].set(jnp.asarray(cat.OBJ_HALF[BALL])))
 
 
 def _image(s, objects, house=None):
@@ -93,8 +101,9 @@ def test_nearer_object_hides_farther_one(scene):
   for c_near, c_far in ((CYAN, PURPLE), (PURPLE, CYAN)):
     objects = _place(_place(s['objects'], 0, near, c_near), 1, far, c_far)
     img = _image(s, objects)
-    np.testing.assert_allclose(_centre(img), np.tile(_expected_centre(c_near, 1.2 - r, s['cfg']),
-                                                     (4, 1)), atol=3)
+    np.testing.assert_allclose(_centre(img),
+                               np.tile(_expected_centre(c_near, 1.2 - r, s['cfg']), (4, 1)),
+                               atol=3)
 
 
 def test_wall_hides_object_behind_it(scene):

@@ -22,43 +22,92 @@ VARIANTS = ('baseline', *ABLATIONS, 'low_res', 'size_5m', 'size_16m', 'size_56m'
 
 
 def _model():
-  return ml_collections.ConfigDict(dict(
-      use_vision=True, use_language=True, use_cr=True, hierarchical=True,
-      vision_channels=(32, 64, 128, 320), vision_strides=(1, 1, 2, 2), vision_blocks=2,
-      width=512, mmt_layers=4, mmt_heads=8, mlp_ratio=4,
-      memory_sizes=(1024, 1024), move_lstm=1024,
-      head_hidden=(512,), action_embed=32, ternary_lstm=128,
-      lang_width=256, lang_layers=4, lang_heads=8,
-      cr_hidden=(512,),
-      onehot_embed=False,  # True: vocab lookups as one-hot matmuls (see mia_jax.layers.Embed)
-  ))
+  return ml_collections.ConfigDict(
+      dict(
+          use_vision=True,
+          use_language=True,
+          use_cr=True,
+          hierarchical=True,
+          vision_channels=(32, 64, 128, 320),
+          vision_strides=(1, 1, 2, 2),
+          vision_blocks=2,
+          width=512,
+          mmt_layers=4,
+          mmt_heads=8,
+          mlp_ratio=4,
+          memory_sizes=(1024, 1024),
+          move_lstm=1024,
+          head_hidden=(512,),
+          action_embed=32,
+          ternary_lstm=128,
+          lang_width=256,
+          lang_layers=4,
+          lang_heads=8,
+          cr_hidden=(512,),
+          onehot_embed=False,  # True: vocab lookups as one-hot matmuls (see mia_jax.layers.Embed)
+      ))
 
 
 def _base():
   c = ml_collections.ConfigDict()
   c.variant = 'baseline'
   c.model = _model()
-  c.loss = ml_collections.ConfigDict(dict(
-      move_noop=1.0, move=1.0, look=1.0, rotate=1.0, push_pull=1.0, grab=1.0,
-      text_noop=1.0, text=1.0, cr=1.0))
-  c.train = ml_collections.ConfigDict(dict(
-      steps=100_000, batch_size=32, unroll=16, lr=3e-4, warmup=1_000, decay='cosine',
-      end_lr_frac=0.1, weight_decay=0.01, clip=1.0, b1=0.9, b2=0.95, bf16=True, grad_accum=1,
-      carry_state=False, burn_in=0, ckpt_every=2_000, keep=3, log_every=100, val_every=2_000,
-      val_batches=8, seed=0, async_ckpt=True,
-      text_rows=1.0))  # share of macro steps the language policy trains on (speaking first)
+  c.loss = ml_collections.ConfigDict(
+      dict(move_noop=1.0,
+           move=1.0,
+           look=1.0,
+           rotate=1.0,
+           push_pull=1.0,
+           grab=1.0,
+           text_noop=1.0,
+           text=1.0,
+           cr=1.0))
+  c.train = ml_collections.ConfigDict(
+      dict(steps=100_000,
+           batch_size=32,
+           unroll=16,
+           lr=3e-4,
+           warmup=1_000,
+           decay='cosine',
+           end_lr_frac=0.1,
+           weight_decay=0.01,
+           clip=1.0,
+           b1=0.9,
+           b2=0.95,
+           bf16=True,
+           grad_accum=1,
+           carry_state=False,
+           burn_in=0,
+           ckpt_every=2_000,
+           keep=3,
+           log_every=100,
+           val_every=2_000,
+           val_batches=8,
+           seed=0,
+           async_ckpt=True,
+           text_rows=1.0))  # share of macro steps the language policy trains on (speaking first)
   # The Playhouse config of the run's data and probes (its house, episode length, drum / clear
   # switches, expert knobs): `--config.env.num_objects=8` etc.; validated before any work.
   c.env = env_config.default_config()
-  c.data = ml_collections.ConfigDict(dict(
-      source='disk', episodes=10_000, val_episodes=200, fraction=1.0, seed=0,
-      dir='',  # where generate writes / train reads the data sets; '' = WORKDIR/data
-      gen_batch=8))  # episodes generated in parallel (one vmapped batch) by generate
-  c.eval = ml_collections.ConfigDict(dict(
-      probes=('go', 'lift', 'position', 'color', 'count', 'exist'), episodes=100, batch_size=32,
-      decoding='sample', temperature=1.0,  # 'sample' softmax(logits / temperature) or 'greedy'
-      seed=1234, videos=2,  # probes with GIFs (agent and expert)
-      curve_episodes=0))  # episodes per probe at earlier checkpoints (--curve); 0 = episodes
+  c.data = ml_collections.ConfigDict(
+      dict(
+          source='disk',
+          episodes=10_000,
+          val_episodes=200,
+          fraction=1.0,
+          seed=0,
+          dir='',  # where generate writes / train reads the data sets; '' = WORKDIR/data
+          gen_batch=8))  # episodes generated in parallel (one vmapped batch) by generate
+  c.eval = ml_collections.ConfigDict(
+      dict(
+          probes=('go', 'lift', 'position', 'color', 'count', 'exist'),
+          episodes=100,
+          batch_size=32,
+          decoding='sample',
+          temperature=1.0,  # 'sample' softmax(logits / temperature) or 'greedy'
+          seed=1234,
+          videos=2,  # probes with GIFs (agent and expert)
+          curve_episodes=0))  # episodes per probe at earlier checkpoints (--curve); 0 = episodes
   return c
 
 
@@ -105,8 +154,17 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     m.vision_blocks = 1
     m.mmt_layers = 1
     m.action_embed, m.ternary_lstm = 8, 16
-    c.train.update(steps=200, batch_size=4, unroll=4, lr=1e-3, warmup=20, bf16=False,
-                   ckpt_every=100, keep=2, log_every=20, val_every=100, val_batches=2,
+    c.train.update(steps=200,
+                   batch_size=4,
+                   unroll=4,
+                   lr=1e-3,
+                   warmup=20,
+                   bf16=False,
+                   ckpt_every=100,
+                   keep=2,
+                   log_every=20,
+                   val_every=100,
+                   val_batches=2,
                    text_rows=0.25)
     c.env = env_config.tiny_config()
     c.data.update(episodes=16, val_episodes=4)
@@ -130,8 +188,17 @@ def _cpu(c):
   m = c.model
   m.vision_strides, m.vision_blocks, m.mmt_layers = (2, 2, 2, 2), 1, 1  # 96x72 -> 6x5 tokens
   m.action_embed, m.ternary_lstm = 8, 16
-  c.train.update(steps=100_000, batch_size=8, unroll=8, lr=1e-3, warmup=100, bf16=False,
-                 ckpt_every=200, keep=10, log_every=25, val_every=200, val_batches=4,
+  c.train.update(steps=100_000,
+                 batch_size=8,
+                 unroll=8,
+                 lr=1e-3,
+                 warmup=100,
+                 bf16=False,
+                 ckpt_every=200,
+                 keep=10,
+                 log_every=25,
+                 val_every=200,
+                 val_batches=4,
                  text_rows=0.25)
   c.env = env_config.tiny_config()
   c.data.update(episodes=500, val_episodes=50, gen_batch=100, dir='runs/data_cpu')
@@ -145,15 +212,22 @@ def _overfit(c):
   c.train.update(steps=3_000, lr=1e-3, warmup=20, decay='constant', weight_decay=0.0)
   c.env = env_config.tiny_config()
   c.eval.update(decoding='greedy')  # greedy is always replayed; 'sample' adds a sampled replay
-  c.overfit = ml_collections.ConfigDict(dict(
-      episodes=2, target_acc=0.99, check_every=50, compare_macro=8, progress=True))
+  c.overfit = ml_collections.ConfigDict(
+      dict(episodes=2, target_acc=0.99, check_every=50, compare_macro=8, progress=True))
 
 
 def _gpu(c):
   """Baseline-sized, bf16, streamed from the expert on the device (issue 7): one GPU, chained
   <=10-minute calls (`scripts/gpu_issue7.sh`); `steps` is an upper bound, calls stop on time."""
-  c.train.update(steps=3_000, batch_size=32, unroll=16, warmup=200, ckpt_every=500, keep=4,
-                 log_every=50, val_every=500, val_batches=4)
+  c.train.update(steps=3_000,
+                 batch_size=32,
+                 unroll=16,
+                 warmup=200,
+                 ckpt_every=500,
+                 keep=4,
+                 log_every=50,
+                 val_every=500,
+                 val_batches=4)
   c.env = env_config.tiny_config()
   c.data.update(source='stream', episodes=2_000, val_episodes=50)
   c.eval.update(episodes=100, batch_size=100)  # one vmapped batch per probe on the GPU

@@ -19,7 +19,8 @@ def get_config(arg: str | None = None):
     size, frac = arg.split(',')
     fraction = float(frac.removeprefix('frac_'))
   except ValueError:
-    raise ValueError(f'scaling config wants "SIZE,frac_F", got {arg!r}; e.g. size_16m,frac_0.25') from None
+    raise ValueError(
+        f'scaling config wants "SIZE,frac_F", got {arg!r}; e.g. size_16m,frac_0.25') from None
   if size not in SIZES:
     raise ValueError(f'unknown size {size!r}; valid: {", ".join(SIZES)}')
   if fraction not in FRACTIONS:

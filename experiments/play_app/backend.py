@@ -48,12 +48,16 @@ SOLVERS = ('expert', 'agent', 'human')
 def as_action(a: dict) -> dict:
   """Any contract action -> numpy int32 fields, so every solver feeds the jitted step the same
   input types (a human taking over from the expert mid-game must not trigger a recompilation)."""
-  return {k: np.asarray(a[k], np.int32).reshape(shape) for k, (shape, _) in specs.ACTION_SPEC.items()}
+  return {
+      k: np.asarray(a[k], np.int32).reshape(shape) for k, (shape, _) in specs.ACTION_SPEC.items()
+  }
 
 
 def as_action_jnp(a: dict) -> dict:
   """`as_action` inside jit (int32, contract shapes)."""
-  return {k: jnp.asarray(a[k], jnp.int32).reshape(shape) for k, (shape, _) in specs.ACTION_SPEC.items()}
+  return {
+      k: jnp.asarray(a[k], jnp.int32).reshape(shape) for k, (shape, _) in specs.ACTION_SPEC.items()
+  }
 
 
 def commit(tree):
@@ -66,8 +70,10 @@ def commit(tree):
 def view_signature(state) -> jax.Array:
   """f32[n]: everything the third-person view depends on within an episode (avatars, objects);
   the server skips re-rendering it while this is unchanged (a still scene)."""
-  parts = [state.solver.pos, state.solver.yaw, state.solver.pitch, state.solver.held,
-           state.setter.pos, state.setter.yaw]
+  parts = [
+      state.solver.pos, state.solver.yaw, state.solver.pitch, state.solver.held, state.setter.pos,
+      state.setter.yaw
+  ]
   if state.objects is not None:
     parts += [state.objects.pos, state.objects.quat, state.objects.mask]
   return jnp.concatenate([jnp.ravel(jnp.asarray(x, jnp.float32)) for x in parts])
@@ -168,14 +174,17 @@ class AgentSolver:
   def init_carry(self, state) -> dict:
     del state
     carry = jax.tree.map(lambda x: x[0], self._init_actor(1))
-    queue = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(
-        self._actor, self.params, carry, self._obs_spec(), jax.random.PRNGKey(0))[0])
+    queue = jax.tree.map(
+        lambda x: jnp.zeros(x.shape, x.dtype),
+        jax.eval_shape(self._actor, self.params, carry, self._obs_spec(), jax.random.PRNGKey(0))[0])
     return {'carry': carry, 'queue': queue, 'has_queue': jnp.zeros((), bool)}
 
   @staticmethod
   def _obs_spec():
-    return {'rgb': jax.ShapeDtypeStruct((specs.IMG_H, specs.IMG_W, 3), jnp.uint8),
-            'text': jax.ShapeDtypeStruct((specs.SETTER_TEXT_LEN,), jnp.int32)}
+    return {
+        'rgb': jax.ShapeDtypeStruct((specs.IMG_H, specs.IMG_W, 3), jnp.uint8),
+        'text': jax.ShapeDtypeStruct((specs.SETTER_TEXT_LEN,), jnp.int32)
+    }
 
   def aux(self):
     return self.params
@@ -184,8 +193,8 @@ class AgentSolver:
     i = state.t % specs.MACRO
     fresh = (i == 0) | ~sc['has_queue']
     obs = {'rgb': state.obs['rgb'], 'text': state.obs['text']}
-    queue, carry = jax.lax.cond(fresh, lambda: self._actor(params, sc['carry'], obs, key),
-                                lambda: (sc['queue'], sc['carry']))
+    queue, carry = jax.lax.cond(fresh, lambda: self._actor(params, sc['carry'], obs, key), lambda:
+                                (sc['queue'], sc['carry']))
     i = jnp.where(fresh, 0, i)
     a = {k: queue[k][i] if k in specs.MOVEMENT_KEYS else queue[k] for k in specs.ACTION_SPEC}
     a = as_action_jnp(a)
@@ -204,8 +213,10 @@ class AgentSolver:
       obs = {'rgb': state.obs['rgb'], 'text': state.obs['text']}
       acts, self.carry = self._act(self.params, self.carry, obs, key)
       self.queue, self.first, i = jax.device_get(acts), True, 0 if self.queue is None else i
-    a = {k: np.asarray(self.queue[k][i] if k in specs.MOVEMENT_KEYS else self.queue[k], np.int32)
-         for k in specs.ACTION_SPEC}
+    a = {
+        k: np.asarray(self.queue[k][i] if k in specs.MOVEMENT_KEYS else self.queue[k], np.int32)
+        for k in specs.ACTION_SPEC
+    }
     if not self.first:  # the agent speaks on its high-level step only
       a['text_noop'] = np.asarray(1, np.int32)
       a['text'] = np.zeros_like(a['text'])
@@ -238,9 +249,14 @@ class Backend:
   the caller; 'auto' = process for a real house on a CPU. Call `close()` to stop the child.
   """
 
-  def __init__(self, env_name: str = 'tiny', solver: str = 'expert', checkpoint: str | None = None,
-               episode_steps: int | None = None, third_person_size: tuple[int, int] | None = None,
-               agent: AgentSolver | None = None, third_person_worker: str = 'auto'):
+  def __init__(self,
+               env_name: str = 'tiny',
+               solver: str = 'expert',
+               checkpoint: str | None = None,
+               episode_steps: int | None = None,
+               third_person_size: tuple[int, int] | None = None,
+               agent: AgentSolver | None = None,
+               third_person_worker: str = 'auto'):
     if solver not in SOLVERS:
       raise PlayError(f'solver {solver!r}: choose one of {", ".join(SOLVERS)}')
     if third_person_worker not in VIEW_WORKERS:
@@ -256,7 +272,8 @@ class Backend:
     self.third_person_size = tuple(third_person_size or self.cfg.human_view)
     self.third_person = third_person_fn(self.env, self.cfg, self.is_fake, self.third_person_size)
     if third_person_worker == 'auto':
-      third_person_worker = 'thread' if self.is_fake or jax.default_backend() != 'cpu' else 'process'
+      third_person_worker = 'thread' if self.is_fake or jax.default_backend(
+      ) != 'cpu' else 'process'
     self.view = None
     if third_person_worker == 'process':
       self.view = viewer.ViewProcess(env_name, episode_steps, self.third_person_size)
@@ -268,7 +285,8 @@ class Backend:
     else:
       self.solver = None
     self.solver_name = 'human' if self.solver is None else (
-        f'agent:{checkpoint or "random weights"}' if isinstance(self.solver, AgentSolver) else 'expert')
+        f'agent:{checkpoint or "random weights"}'
+        if isinstance(self.solver, AgentSolver) else 'expert')
 
   def third_person_jpeg(self, state, quality: int = 85) -> bytes:
     """The people's view of `state` as a JPEG (blocking: call it from a worker thread). If the
@@ -282,8 +300,9 @@ class Backend:
 
   def _drop_view(self, err) -> None:
     import logging  # pylint: disable=g-import-not-at-top
-    logging.getLogger('play').warning('third-person view process failed (%s); rendering it in '
-                                      'the server from now on', err)
+    logging.getLogger('play').warning(
+        'third-person view process failed (%s); rendering it in '
+        'the server from now on', err)
     view, self.view, self.third_person_worker = self.view, None, 'thread'
     view.close()
 
@@ -306,14 +325,19 @@ class Backend:
     if self.solver is None:
       action = human_action
     else:
-      action, scarry = jax.lax.cond(
-          use_human, lambda: (human_action, scarry),
-          lambda: self.solver.act_pure(aux, scarry, state, key))
+      action, scarry = jax.lax.cond(use_human, lambda: (human_action, scarry),
+                                    lambda: self.solver.act_pure(aux, scarry, state, key))
     nxt = self._step_human_setter(state, action) if human_setter else self.env.step(state, action)
     record = recorder_lib.step_record(state, action, nxt, jnp)
-    record['next'] = {'rgb': nxt.obs['rgb'], 'text': nxt.obs['text'], 'reward': nxt.reward,
-                      'done': nxt.done, 't': nxt.t, 'held': nxt.solver.held,
-                      'view': view_signature(nxt)}
+    record['next'] = {
+        'rgb': nxt.obs['rgb'],
+        'text': nxt.obs['text'],
+        'reward': nxt.reward,
+        'done': nxt.done,
+        't': nxt.t,
+        'held': nxt.solver.held,
+        'view': view_signature(nxt)
+    }
     return nxt, scarry, record
 
   # --- the human setter's game ------------------------------------------------------------------
@@ -343,10 +367,17 @@ class Backend:
       hit = (g0.prompt >= 0) & ~g0.success & (dwell >= need)
     else:
       dwell, hit = g0.dwell, jnp.zeros((), bool)
-    game = g0.replace(solver_text=solver_text, t_instr=g0.t_instr + 1, dwell=dwell,
-                      success=g0.success | hit, n_success=g0.n_success + hit.astype(jnp.int32))
-    return nxt.replace(game=game, reward=hit.astype(jnp.float32),
-                       obs={'rgb': nxt.obs['rgb'], 'text': g0.setter_text})
+    game = g0.replace(solver_text=solver_text,
+                      t_instr=g0.t_instr + 1,
+                      dwell=dwell,
+                      success=g0.success | hit,
+                      n_success=g0.n_success + hit.astype(jnp.int32))
+    return nxt.replace(game=game,
+                       reward=hit.astype(jnp.float32),
+                       obs={
+                           'rgb': nxt.obs['rgb'],
+                           'text': g0.setter_text
+                       })
 
   @staticmethod
   def set_instruction(state, ids: np.ndarray, grounded, new: bool = True):
@@ -362,10 +393,15 @@ class Backend:
       extra = dict(extra, accept=i32(grounded.accept))
     if isinstance(extra, dict) and 'ambiguous' in extra:  # a human's words need no clarification
       extra = dict(extra, ambiguous=jnp.asarray(np.asarray(False)))
-    game = g.replace(prompt=i32(grounded.prompt), args=i32(grounded.args), answer=i32(grounded.answer),
-                     setter_text=i32(ids), t_instr=i32(0), dwell=i32(0),
+    game = g.replace(prompt=i32(grounded.prompt),
+                     args=i32(grounded.args),
+                     answer=i32(grounded.answer),
+                     setter_text=i32(ids),
+                     t_instr=i32(0),
+                     dwell=i32(0),
                      n_instr=g.n_instr + 1 if new else g.n_instr,
-                     success=jnp.asarray(np.asarray(False)), extra=extra)
+                     success=jnp.asarray(np.asarray(False)),
+                     extra=extra)
     return commit(state.replace(game=game, obs={'rgb': state.obs['rgb'], 'text': i32(ids)}))
 
   # --- start-up ----------------------------------------------------------------------------------
@@ -389,12 +425,20 @@ class Backend:
     if human_setter:
       from experiments.play_app import grounding  # pylint: disable=g-import-not-at-top
       g = grounding.Grounded(-1, [-1] * 4, -1, [-1] * 4, 'other', '')
-      state = self.set_instruction(state, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), g, new=False)
+      state = self.set_instruction(state,
+                                   np.zeros((specs.SETTER_TEXT_LEN,), np.int32),
+                                   g,
+                                   new=False)
       state = self.set_instruction(state, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), g)
       if not self.is_fake:
         grounding.scene_facts(state)
-    out = self.tick(self.solver_aux(), state, scarry, key, as_action(specs.noop_action()),
-                    np.asarray(self.solver is None), human_setter=human_setter)
+    out = self.tick(self.solver_aux(),
+                    state,
+                    scarry,
+                    key,
+                    as_action(specs.noop_action()),
+                    np.asarray(self.solver is None),
+                    human_setter=human_setter)
     jax.device_get(out[2])
     times['tick'] = time.time() - t
     t = time.time()

@@ -28,13 +28,14 @@ RULES = (
     ('count', r'\bhow many\b|\bcount\b|\bnumber of\b'),
     ('what_on', r'\bwhat\b.*\b(on|in)\b|\bname something\b'),
     ('where', r'\bwhere\b'),
-    ('exist', r'\bis there\b|\bare there\b|\bdo we have\b|\bdoes\b.*\bhave\b|\bcan you (find|see) an?\b'),
+    ('exist',
+     r'\bis there\b|\bare there\b|\bdo we have\b|\bdoes\b.*\bhave\b|\bcan you (find|see) an?\b'),
     ('together', r'\btogether\b|\bside by side\b|\bgroup\b'),
     ('clear', r'\bclear\b|\bempty\b|\btidy\b|\beverything off\b|\ball the things off\b'),
     ('bring', r'\bbring\b|\bgive me\b|\bfetch\b|\bget me\b|\bcome here with\b'),
     ('show', r'\bshow\b|\blet me see\b|\bhold\b.*\bup\b'),
     ('position', r'\b(put|place|set|drop|move)\b.*\b(on|onto|in|into|inside|near|next to|beside|by|'
-                 r'close to|under|underneath|below|beneath)\b'),
+     r'close to|under|underneath|below|beneath)\b'),
     ('lift', r'\blift\b|\bpick\b|\bgrab\b|\braise\b|\bhold\b'),
     ('go', r'\bgo\b|\bwalk\b|\bhead\b|\bmove\b|\bapproach\b|\benter\b|\bget close\b|\bfind\b'),
 )
@@ -51,7 +52,8 @@ class Grounded:
 
 
 def _norm(text: str) -> list[str]:
-  text = text.lower().replace('colour', 'colour').replace("what's", 'what is').replace("where's", 'where is')
+  text = text.lower().replace('colour', 'colour').replace("what's",
+                                                          'what is').replace("where's", 'where is')
   return re.sub(r"[^a-z0-9' ]+", ' ', text).split()
 
 
@@ -61,8 +63,9 @@ def _vocab():
   for i, w in enumerate(names.OBJECT_NAMES):
     out += [(tuple(w.split()), 'cat', i), (tuple(P.plural(w).split()), 'cat', i)]
   for i, w in enumerate(names.COLOUR_NAMES):
-    out += [((w,), 'col', i)] + [((s,), 'col', i) for s in names.COLOUR_SYNONYMS.get(w, ())
-                                 if s not in names.COLOUR_NAMES]
+    out += [((w,), 'col', i)] + [
+        ((s,), 'col', i) for s in names.COLOUR_SYNONYMS.get(w, ()) if s not in names.COLOUR_NAMES
+    ]
   for i, w in enumerate(names.FURNITURE_NAMES):
     out += [(tuple(w.split()), 'furn', i), (tuple(P.plural(w).split()), 'furn', i)]
   for i, (w, short) in enumerate(zip(names.ROOM_WORDS, names.ROOM_NAMES)):
@@ -96,11 +99,24 @@ def scene_facts(state) -> dict | None:
   sc = _scene_fn()(state)
   h, ob = state.house, state.objects
   f = jax.device_get({
-      'cat': ob.category, 'col': ob.colour, 'pos': ob.pos, 'active': sc['active'],
-      'room': sc['room'], 'rtype': sc['rtype'], 'furn': sc['furn'], 'cont': sc['cont'],
-      'fkind': sc['fkind'], 'furn_kind': h.furn_kind, 'furn_col': h.furn_colour,
-      'furn_mask': h.furn_mask, 'furn_rtype': sc['f_rtype'], 'furn_center': h.furn_center,
-      'room_type': h.room_type, 'room_mask': h.room_mask, 'solver_pos': state.solver.pos})
+      'cat': ob.category,
+      'col': ob.colour,
+      'pos': ob.pos,
+      'active': sc['active'],
+      'room': sc['room'],
+      'rtype': sc['rtype'],
+      'furn': sc['furn'],
+      'cont': sc['cont'],
+      'fkind': sc['fkind'],
+      'furn_kind': h.furn_kind,
+      'furn_col': h.furn_colour,
+      'furn_mask': h.furn_mask,
+      'furn_rtype': sc['f_rtype'],
+      'furn_center': h.furn_center,
+      'room_type': h.room_type,
+      'room_mask': h.room_mask,
+      'solver_pos': state.solver.pos
+  })
   del setter
   return {k: np.asarray(v) for k, v in f.items()}
 
@@ -146,7 +162,8 @@ def _pick(mask, pos, solver_pos, what):
   if idx.size == 1:
     return int(idx[0]), ''
   d = np.linalg.norm(pos[idx, :2] - solver_pos[None], axis=-1)
-  return int(idx[np.argmin(d)]), f'{idx.size} things match "{what}"; taking the nearest to the solver'
+  return int(
+      idx[np.argmin(d)]), f'{idx.size} things match "{what}"; taking the nearest to the solver'
 
 
 def _object(ph: _Phrase, f, exclude=-1):
@@ -162,7 +179,8 @@ def _object(ph: _Phrase, f, exclude=-1):
     mask &= f['rtype'] == room[3]
   if furn is not None:
     mask &= f['fkind'] == furn[3]
-  what = ' '.join(x for x in [names.COLOUR_NAMES[col] if col >= 0 else '', names.OBJECT_NAMES[cat]] if x)
+  what = ' '.join(
+      x for x in [names.COLOUR_NAMES[col] if col >= 0 else '', names.OBJECT_NAMES[cat]] if x)
   return _pick(mask, f['pos'], f['solver_pos'], what)
 
 

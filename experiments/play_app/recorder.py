@@ -32,11 +32,17 @@ def privileged(state, xp=np) -> dict:
   `xp` is numpy (host) or jax.numpy (inside the play server's jitted tick).
   """
   s, g = state.solver, state.game
-  return {'solver_pos': xp.asarray(s.pos, xp.float32), 'solver_yaw': xp.asarray(s.yaw, xp.float32),
-          'solver_pitch': xp.asarray(s.pitch, xp.float32), 'held': xp.asarray(s.held, xp.int32),
-          'prompt': xp.asarray(g.prompt, xp.int32), 'n_instr': xp.asarray(g.n_instr, xp.int32),
-          'n_success': xp.asarray(g.n_success, xp.int32), 'success': xp.asarray(g.success, bool),
-          'reward': xp.asarray(state.reward, xp.float32)}
+  return {
+      'solver_pos': xp.asarray(s.pos, xp.float32),
+      'solver_yaw': xp.asarray(s.yaw, xp.float32),
+      'solver_pitch': xp.asarray(s.pitch, xp.float32),
+      'held': xp.asarray(s.held, xp.int32),
+      'prompt': xp.asarray(g.prompt, xp.int32),
+      'n_instr': xp.asarray(g.n_instr, xp.int32),
+      'n_success': xp.asarray(g.n_success, xp.int32),
+      'success': xp.asarray(g.success, bool),
+      'reward': xp.asarray(state.reward, xp.float32)
+  }
 
 
 def step_record(state, action: dict, nxt, xp=np) -> dict:
@@ -46,13 +52,21 @@ def step_record(state, action: dict, nxt, xp=np) -> dict:
   device-to-host copy per step brings back everything the recorder needs.
   """
   return {
-      'observation': {'rgb': xp.asarray(state.obs['rgb'], xp.uint8),
-                      'text': xp.asarray(state.obs['text'], xp.int32)},
-      'action': {k: xp.asarray(action[k], xp.int32) for k in specs.ACTION_SPEC},
+      'observation': {
+          'rgb': xp.asarray(state.obs['rgb'], xp.uint8),
+          'text': xp.asarray(state.obs['text'], xp.int32)
+      },
+      'action': {
+          k: xp.asarray(action[k], xp.int32) for k in specs.ACTION_SPEC
+      },
       'privileged': privileged(state, xp),
-      'post': {'done': xp.asarray(nxt.done, bool), 'n_instr': xp.asarray(nxt.game.n_instr, xp.int32),
-               'n_success': xp.asarray(nxt.game.n_success, xp.int32),
-               'prompt': xp.asarray(nxt.game.prompt, xp.int32)}}
+      'post': {
+          'done': xp.asarray(nxt.done, bool),
+          'n_instr': xp.asarray(nxt.game.n_instr, xp.int32),
+          'n_success': xp.asarray(nxt.game.n_success, xp.int32),
+          'prompt': xp.asarray(nxt.game.prompt, xp.int32)
+      }
+  }
 
 
 RECORD_KEYS = ('observation', 'action', 'privileged', 'post')
@@ -110,14 +124,22 @@ class SessionRecorder:
     index, self.episode_index = self.episode_index, self.episode_index + 1
     return steps, index
 
-  def write_episode(self, steps: list, index: int, *, seed: int, env_name: str,
+  def write_episode(self,
+                    steps: list,
+                    index: int,
+                    *,
+                    seed: int,
+                    env_name: str,
                     has_drum: bool = False) -> str:
     """One taken episode as a shard (call in `take_episode` order, from one thread at a time)."""
     from playhouse_mjx.datasets import features as feat  # pylint: disable=g-import-not-at-top
     from playhouse_mjx.datasets import rollout, stats, writer  # pylint: disable=g-import-not-at-top
     raw = {k: _stack([s[k] for s in steps]) for k in ('observation', 'action', 'privileged', 'post')}
     raw['post']['done'][-1] = True  # the episode ends here (time limit, or the session stopped)
-    ep, _ = rollout.to_episode(raw, seed=seed, episode_id=index, env_name=env_name,
+    ep, _ = rollout.to_episode(raw,
+                               seed=seed,
+                               episode_id=index,
+                               env_name=env_name,
                                has_drum=has_drum)
     record = feat.episode_features().serialize_example(ep)
     ddir = os.path.join(self.dir, EPISODES)
@@ -128,13 +150,27 @@ class SessionRecorder:
         os.replace(old, os.path.join(ddir, writer.shard_name(j, n)))
     path = os.path.join(ddir, writer.shard_name(n - 1, n))
     writer._write_records(path, [record])  # pylint: disable=protected-access
-    self.shards.append({'episodes': 1, 'dropped': 0, 'bytes': os.path.getsize(path),
-                        'episode_ids': [index],
-                        'summaries': [stats.episode_summary(ep['episode_metadata'])]})
-    prog = {'version': feat.VERSION, 'args': {'session': self.session_id, 'env': env_name, 'seed': seed},
-            'shards': {str(j): s for j, s in enumerate(self.shards)}}
+    self.shards.append({
+        'episodes': 1,
+        'dropped': 0,
+        'bytes': os.path.getsize(path),
+        'episode_ids': [index],
+        'summaries': [stats.episode_summary(ep['episode_metadata'])]
+    })
+    prog = {
+        'version': feat.VERSION,
+        'args': {
+            'session': self.session_id,
+            'env': env_name,
+            'seed': seed
+        },
+        'shards': {
+            str(j): s for j, s in enumerate(self.shards)
+        }
+    }
     writer._write_json(os.path.join(ddir, writer.PROGRESS), prog)  # pylint: disable=protected-access
-    writer.write_info(ddir, [1] * n, sum(s['bytes'] for s in self.shards),
+    writer.write_info(ddir, [1] * n,
+                      sum(s['bytes'] for s in self.shards),
                       description=f'MIA Playhouse human session {self.session_id}')
     return path
 
@@ -166,7 +202,20 @@ def summarize(out_dir: str) -> dict:
     sel = [r for r in rows if k == 'all' or r.get('kind', 'other') == k]
     n, s = len(sel), sum(r['human'] == 'success' for r in sel)
     lo, hi = wilson(s, n)
-    out.append({'kind': k, 'n': n, 'success': s, 'rate': s / n if n else 0.0, 'lo': lo, 'hi': hi,
-                'scripted_agree': sum(bool(r.get('scripted_success')) == (r['human'] == 'success')
-                                      for r in sel)})
+    out.append({
+        'kind':
+            k,
+        'n':
+            n,
+        'success':
+            s,
+        'rate':
+            s / n if n else 0.0,
+        'lo':
+            lo,
+        'hi':
+            hi,
+        'scripted_agree':
+            sum(bool(r.get('scripted_success')) == (r['human'] == 'success') for r in sel)
+    })
   return {'rows': out, 'sessions': len(glob.glob(os.path.join(out_dir, '*', 'session.json')))}

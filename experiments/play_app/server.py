@@ -47,15 +47,19 @@ VIEW_SOLVER, VIEW_THIRD = 0, 1
 MACRO = 8  # specs.MACRO (not imported: the server module stays free of the env's imports)
 log = logging.getLogger('play')
 
-
 jpeg = viewer.jpeg
 
 
 class App:
   """Holds the session, the clients and the loop task (one game per server)."""
 
-  def __init__(self, session, out_dir: str, hz: float = 15.0, third_person_hz: float = 4.0,
-               max_lag_s: float = 0.5, max_lead_s: float | None = None):
+  def __init__(self,
+               session,
+               out_dir: str,
+               hz: float = 15.0,
+               third_person_hz: float = 4.0,
+               max_lag_s: float = 0.5,
+               max_lead_s: float | None = None):
     self.session, self.out_dir = session, out_dir
     self.hz, self.third_person_hz = float(hz), float(third_person_hz)
     self.max_lag_s = float(max_lag_s)
@@ -194,8 +198,9 @@ class App:
         n, t_rate, views0 = 0, now, self.n_views
         behind = self.session.should_run() and self.rate < 0.9 * self.hz
         if behind != self.behind:
-          log.warning('game loop %s: %.1f Hz of %.1f (mean tick %.1f ms)', 'below real time' if behind
-                      else 'back to real time', self.rate, self.hz, self.tick_ms)
+          log.warning('game loop %s: %.1f Hz of %.1f (mean tick %.1f ms)',
+                      'below real time' if behind else 'back to real time', self.rate, self.hz,
+                      self.tick_ms)
         self.behind = behind
 
   def tick_frame(self) -> bytes | None:
@@ -239,14 +244,21 @@ class App:
         asyncio.ensure_future(self.broadcast_bytes(bytes([VIEW_THIRD]) + f.result()))
       else:
         self.view_key = None
+
     fut.add_done_callback(done)
 
   def status(self, session_status: dict | None = None) -> dict:
     st = dict(session_status or self.session.status())
-    st.update(rate_hz=round(self.rate, 1), target_hz=self.hz, realtime=not self.behind,
-              tick_ms=round(self.tick_ms, 1), third_person_hz=round(self.view_rate, 1),
-              third_person_ms=round(1000 * self.view_cost), compile_s=self.compile_times,
-              error=self.error, out_dir=self.out_dir, session_dir=self.session.rec.dir)
+    st.update(rate_hz=round(self.rate, 1),
+              target_hz=self.hz,
+              realtime=not self.behind,
+              tick_ms=round(self.tick_ms, 1),
+              third_person_hz=round(self.view_rate, 1),
+              third_person_ms=round(1000 * self.view_cost),
+              compile_s=self.compile_times,
+              error=self.error,
+              out_dir=self.out_dir,
+              session_dir=self.session.rec.dir)
     return st
 
   # --- sending ----------------------------------------------------------------------------------
@@ -275,7 +287,8 @@ class App:
     return web.json_response(self.status())
 
   async def summary(self, request):
-    summ = await asyncio.get_running_loop().run_in_executor(None, recorder_lib.summarize, self.out_dir)
+    summ = await asyncio.get_running_loop().run_in_executor(None, recorder_lib.summarize,
+                                                            self.out_dir)
     if request.query.get('format') == 'json':
       return web.json_response(summ)
     return web.Response(text=summary_html(summ, self.out_dir), content_type='text/html')
@@ -286,8 +299,13 @@ class App:
     role = self.session.join(request.query.get('role', ''))
     self.clients[ws] = role
     try:
-      await ws.send_str(json.dumps({'type': 'hello', 'role': role, 'mode': self.session.mode,
-                                    'history': self.session.conversation[-200:]}))
+      await ws.send_str(
+          json.dumps({
+              'type': 'hello',
+              'role': role,
+              'mode': self.session.mode,
+              'history': self.session.conversation[-200:]
+          }))
       await ws.send_str(json.dumps(self.status()))
       async for msg in ws:
         if msg.type != WSMsgType.TEXT:
@@ -333,8 +351,12 @@ def summary_html(summ: dict, out_dir: str) -> str:
 <p><a href="/">back to the game</a></p></body></html>'''
 
 
-def make_app(session, out_dir: str, hz: float = 15.0, third_person_hz: float = 4.0,
-             max_lag_s: float = 0.5, max_lead_s: float | None = None) -> web.Application:
+def make_app(session,
+             out_dir: str,
+             hz: float = 15.0,
+             third_person_hz: float = 4.0,
+             max_lag_s: float = 0.5,
+             max_lead_s: float | None = None) -> web.Application:
   a = App(session, out_dir, hz, third_person_hz, max_lag_s, max_lead_s)
   app = web.Application()
   app['play'] = a

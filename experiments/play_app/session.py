@@ -133,8 +133,14 @@ class Session:
     self.events.append(ev)
 
   def _line(self, who: str, text: str, note: str = '') -> None:
-    line = {'type': 'line', 'who': who, 'text': text, 'note': note, 'step': self._t(),
-            'episode': self.episode}
+    line = {
+        'type': 'line',
+        'who': who,
+        'text': text,
+        'note': note,
+        'step': self._t(),
+        'episode': self.episode
+    }
     self.conversation.append(line)
     self._event(line)
 
@@ -161,13 +167,21 @@ class Session:
     self.state = self.backend.reset(jax.random.fold_in(jax.random.PRNGKey(self.seed), self.episode))
     if self.human_setter:  # the human speaks first: silence the scripted setter's opening line
       none = grounding.Grounded(-1, [-1] * 4, -1, [-1] * 4, 'other', '')
-      self.state = self.backend.set_instruction(
-          self.state, np.zeros((specs.SETTER_TEXT_LEN,), np.int32), none, new=False)
+      self.state = self.backend.set_instruction(self.state,
+                                                np.zeros((specs.SETTER_TEXT_LEN,), np.int32),
+                                                none,
+                                                new=False)
     self.scarry = self.backend.init_solver_carry(self.state)
     st = self.state
-    self.host = {'rgb': np.asarray(st.obs['rgb']), 'text': np.asarray(st.obs['text']),
-                 'reward': np.float32(0), 'done': np.bool_(False), 't': np.asarray(st.t),
-                 'held': np.asarray(st.solver.held), 'view': None}
+    self.host = {
+        'rgb': np.asarray(st.obs['rgb']),
+        'text': np.asarray(st.obs['text']),
+        'reward': np.float32(0),
+        'done': np.bool_(False),
+        't': np.asarray(st.t),
+        'held': np.asarray(st.solver.held),
+        'view': None
+    }
     self.prev_setter_text = np.zeros((specs.SETTER_TEXT_LEN,), np.int32)
     self._line('system', f'episode {self.episode} starts', '')
 
@@ -197,8 +211,14 @@ class Session:
         self._event({'type': 'notice', 'text': f'episode {ep} could not be saved: {err}'})
         continue
       self._event({'type': 'saved', 'path': path, 'why': why, 'episode': ep})
-      line = {'type': 'line', 'who': 'system', 'text': f'episode {ep} saved ({why})', 'note': path,
-              'step': t, 'episode': ep}
+      line = {
+          'type': 'line',
+          'who': 'system',
+          'text': f'episode {ep} saved ({why})',
+          'note': path,
+          'step': t,
+          'episode': ep
+      }
       self.conversation.append(line)
       self._event(line)
 
@@ -218,12 +238,23 @@ class Session:
     g = grounding.ground(enc.kept, facts)
     self.state = self.backend.set_instruction(self.state, enc.ids, g)
     self.prev_setter_text = enc.ids
-    note = '; '.join(x for x in (enc.notice, g.note if self.backend.solver_name == 'expert' else '') if x)
-    self.interactions.append({'id': len(self.interactions), 'episode': self.episode,
-                              'episode_id': self.rec.episode_index, 'text': enc.kept,
-                              'typed': text[:textio.MAX_CHARS], 'kind': g.kind, 'prompt': g.prompt,
-                              'args': g.args, 'note': note, 'step': self._t(), 'solver_said': [],
-                              'scripted_success': False, 'human': None})
+    note = '; '.join(
+        x for x in (enc.notice, g.note if self.backend.solver_name == 'expert' else '') if x)
+    self.interactions.append({
+        'id': len(self.interactions),
+        'episode': self.episode,
+        'episode_id': self.rec.episode_index,
+        'text': enc.kept,
+        'typed': text[:textio.MAX_CHARS],
+        'kind': g.kind,
+        'prompt': g.prompt,
+        'args': g.args,
+        'note': note,
+        'step': self._t(),
+        'solver_said': [],
+        'scripted_success': False,
+        'human': None
+    })
     self._line('setter', enc.kept, note)
     self._event({'type': 'interaction', 'id': len(self.interactions) - 1, 'kind': g.kind})
     if enc.notice:
@@ -240,8 +271,12 @@ class Session:
       self._event({'type': 'notice', 'text': 'nothing to judge yet: type an instruction first'})
       return
     target['human'] = j['verdict']
-    row = dict(target, session=self.rec.session_id, judged_step=self._t(),
-               solver=self.backend.solver_name, env=self.backend.env_name, mode=self.mode,
+    row = dict(target,
+               session=self.rec.session_id,
+               judged_step=self._t(),
+               solver=self.backend.solver_name,
+               env=self.backend.env_name,
+               mode=self.mode,
                time=time.time())
     self.rec.add_judgement(row)
     self._event({'type': 'judged', 'id': target['id'], 'verdict': j['verdict']})
@@ -277,9 +312,13 @@ class Session:
           self._event({'type': 'notice', 'text': enc.notice})
       action = backend_lib.as_action(controls_lib.action_from_controls(ctrl, ids))
     t0 = self._phase('host_in', t0)
-    self.state, self.scarry, record = self.backend.tick(
-        self.backend.solver_aux(), self.state, self.scarry, k, action, np.asarray(human_solver),
-        human_setter=self.human_setter)
+    self.state, self.scarry, record = self.backend.tick(self.backend.solver_aux(),
+                                                        self.state,
+                                                        self.scarry,
+                                                        k,
+                                                        action,
+                                                        np.asarray(human_solver),
+                                                        human_setter=self.human_setter)
     t0 = self._phase('dispatch', t0)
     record = jax.device_get(record)  # waits for the step: the device time lands here
     t0 = self._phase('device', t0)
@@ -307,17 +346,25 @@ class Session:
     self.prev_setter_text = text
     if float(nxt['reward']) > 0:  # the scripted judge's success step (both modes)
       self._line('system', 'scripted judge: success', '')
-      if self.human_setter and self.interactions and self.interactions[-1]['episode'] == self.episode:
+      if self.human_setter and self.interactions and self.interactions[-1][
+          'episode'] == self.episode:
         self.interactions[-1]['scripted_success'] = True
 
   def status(self) -> dict:
-    return {'type': 'status', 'ready': self.ready, 'mode': self.mode, 'episode': self.episode,
-            'step': self._t(), 'episode_steps': int(self.backend.cfg.episode_steps),
-            'solver': 'human' if self.human_solver else self.backend.solver_name,
-            'clients': dict(self.clients), 'env': self.backend.env_name,
-            'holding': int(self.host.get('held', -1)) >= 0,
-            'open_interactions': [x['id'] for x in self.interactions if x['human'] is None],
-            'recorded_steps': self.rec.num_steps}
+    return {
+        'type': 'status',
+        'ready': self.ready,
+        'mode': self.mode,
+        'episode': self.episode,
+        'step': self._t(),
+        'episode_steps': int(self.backend.cfg.episode_steps),
+        'solver': 'human' if self.human_solver else self.backend.solver_name,
+        'clients': dict(self.clients),
+        'env': self.backend.env_name,
+        'holding': int(self.host.get('held', -1)) >= 0,
+        'open_interactions': [x['id'] for x in self.interactions if x['human'] is None],
+        'recorded_steps': self.rec.num_steps
+    }
 
   def close(self) -> None:
     """Save whatever is buffered and wait for the writes (server shutdown)."""

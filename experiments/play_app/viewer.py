@@ -65,7 +65,8 @@ def _child(fd: int, spec: dict) -> None:
       return
     t0 = time.perf_counter()
     try:
-      reply = (True, jpeg(np.asarray(render(state)), int(spec['quality'])), time.perf_counter() - t0)
+      reply = (True, jpeg(np.asarray(render(state)),
+                          int(spec['quality'])), time.perf_counter() - t0)
     except Exception as e:  # pylint: disable=broad-except
       reply = (False, f'{type(e).__name__}: {e}', 0.0)
     try:
@@ -82,14 +83,24 @@ class ViewProcess:
 
   def __init__(self, env_name: str, episode_steps, size, quality: int = 85, nice: int = NICE):
     ours, theirs = socket.socketpair()
-    spec = {'env': env_name, 'episode_steps': episode_steps, 'size': list(size), 'quality': quality,
-            'nice': nice}
+    spec = {
+        'env': env_name,
+        'episode_steps': episode_steps,
+        'size': list(size),
+        'quality': quality,
+        'nice': nice
+    }
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join(x for x in (root, env.get('PYTHONPATH', '')) if x)
-    self.proc = subprocess.Popen(
-        [sys.executable, '-m', 'experiments.play_app.viewer', str(theirs.fileno()), json.dumps(spec)],
-        pass_fds=(theirs.fileno(),), env=env, stdin=subprocess.DEVNULL)
+    self.proc = subprocess.Popen([
+        sys.executable, '-m', 'experiments.play_app.viewer',
+        str(theirs.fileno()),
+        json.dumps(spec)
+    ],
+                                 pass_fds=(theirs.fileno(),),
+                                 env=env,
+                                 stdin=subprocess.DEVNULL)
     theirs.close()
     self.conn = Connection(ours.detach())
     self.lock = threading.Lock()

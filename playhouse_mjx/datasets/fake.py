@@ -32,7 +32,8 @@ class FakeEnv:
     s = state.solver
     r = 128 + 100 * jnp.sin(xx / 17.0 + s.yaw * 3.0)
     g = 128 + 100 * jnp.cos(yy / 11.0 + s.pos[0])
-    b = jnp.where((jnp.abs(xx - 48 - 20 * jnp.sin(s.pos[1])) < 8) & (jnp.abs(yy - 36) < 8), 250.0, 40.0)
+    b = jnp.where((jnp.abs(xx - 48 - 20 * jnp.sin(s.pos[1])) < 8) & (jnp.abs(yy - 36) < 8), 250.0,
+                  40.0)
     return jnp.stack([r, g, b], -1).astype(jnp.uint8)
 
   def _obs(self, state: types.State) -> dict:
@@ -42,18 +43,39 @@ class FakeEnv:
     k_fail, k_next = jax.random.split(key)
     fails = jax.random.uniform(k_fail) < self.fail_prob
     z = jnp.zeros((), jnp.int32)
-    game = types.Game(
-        prompt=jnp.int32(-1), args=jnp.full((4,), -1, jnp.int32), answer=jnp.int32(-1),
-        setter_text=jnp.zeros((specs.SETTER_TEXT_LEN,), jnp.int32),
-        solver_text=jnp.zeros((specs.SOLVER_TEXT_LEN,), jnp.int32),
-        t_instr=z, dwell=z, n_instr=z, n_success=z, success=jnp.bool_(False),
-        extra={'fails': fails, 'due': jnp.int32(1 << 30)})
-    solver = types.Solver(pos=jnp.zeros((2,)), yaw=jnp.float32(0), pitch=jnp.float32(0),
-                          vel=jnp.zeros((2,)), held=jnp.int32(-1), hold_dist=jnp.float32(1),
-                          hold_quat=jnp.array([1.0, 0, 0, 0]), grab_prev=jnp.bool_(False))
+    game = types.Game(prompt=jnp.int32(-1),
+                      args=jnp.full((4,), -1, jnp.int32),
+                      answer=jnp.int32(-1),
+                      setter_text=jnp.zeros((specs.SETTER_TEXT_LEN,), jnp.int32),
+                      solver_text=jnp.zeros((specs.SOLVER_TEXT_LEN,), jnp.int32),
+                      t_instr=z,
+                      dwell=z,
+                      n_instr=z,
+                      n_success=z,
+                      success=jnp.bool_(False),
+                      extra={
+                          'fails': fails,
+                          'due': jnp.int32(1 << 30)
+                      })
+    solver = types.Solver(pos=jnp.zeros((2,)),
+                          yaw=jnp.float32(0),
+                          pitch=jnp.float32(0),
+                          vel=jnp.zeros((2,)),
+                          held=jnp.int32(-1),
+                          hold_dist=jnp.float32(1),
+                          hold_quat=jnp.array([1.0, 0, 0, 0]),
+                          grab_prev=jnp.bool_(False))
     setter = types.Setter(pos=jnp.ones((2,)), yaw=jnp.float32(0))
-    st = types.State(house=None, objects=None, solver=solver, setter=setter, game=game,
-                     obs={}, reward=jnp.float32(0), done=jnp.bool_(False), t=z, key=k_next)
+    st = types.State(house=None,
+                     objects=None,
+                     solver=solver,
+                     setter=setter,
+                     game=game,
+                     obs={},
+                     reward=jnp.float32(0),
+                     done=jnp.bool_(False),
+                     t=z,
+                     key=k_next)
     return st.replace(obs=self._obs(st))
 
   def step(self, state: types.State, action: dict) -> types.State:
@@ -76,19 +98,28 @@ class FakeEnv:
     text = jnp.zeros((specs.SETTER_TEXT_LEN,), jnp.int32).at[:6].set(words)
     due = t + jax.random.randint(k_due, (), 5, self.instr_every - 5)
     said = action['text_noop'] == 0
-    game = g.replace(
-        prompt=jnp.where(new, words[0] % 5, g.prompt),
-        setter_text=jnp.where(new, text, g.setter_text),
-        solver_text=jnp.where(said, action['text'], g.solver_text),
-        t_instr=jnp.where(new, 0, g.t_instr + 1),
-        n_instr=g.n_instr + new.astype(jnp.int32), n_success=n_success,
-        success=jnp.where(new, False, g.success | hit),
-        extra={'fails': g.extra['fails'], 'due': jnp.where(new, due, g.extra['due'])})
+    game = g.replace(prompt=jnp.where(new, words[0] % 5, g.prompt),
+                     setter_text=jnp.where(new, text, g.setter_text),
+                     solver_text=jnp.where(said, action['text'], g.solver_text),
+                     t_instr=jnp.where(new, 0, g.t_instr + 1),
+                     n_instr=g.n_instr + new.astype(jnp.int32),
+                     n_success=n_success,
+                     success=jnp.where(new, False, g.success | hit),
+                     extra={
+                         'fails': g.extra['fails'],
+                         'due': jnp.where(new, due, g.extra['due'])
+                     })
     solver = s.replace(pos=pos, yaw=yaw, held=held)
-    st = state.replace(solver=solver, game=game, reward=hit.astype(jnp.float32), t=t, key=key,
+    st = state.replace(solver=solver,
+                       game=game,
+                       reward=hit.astype(jnp.float32),
+                       t=t,
+                       key=key,
                        done=t >= self.cfg.episode_steps)
-    obs = {'rgb': self.render(st) if self.cfg.render_every_step else state.obs['rgb'],
-           'text': game.setter_text}
+    obs = {
+        'rgb': self.render(st) if self.cfg.render_every_step else state.obs['rgb'],
+        'text': game.setter_text
+    }
     return st.replace(obs=obs)
 
 
@@ -133,11 +164,19 @@ def fake_rollout(episode_steps: int = 80, batch_size: int = 4):
   """A cached `Rollout` of the fake env/expert (so tests compile it once)."""
   from playhouse_mjx.datasets import rollout
   cfg = fake_config(episode_steps)
-  return rollout.Rollout(FakeEnv(cfg), FakeExpert, batch_size=batch_size, chunk=min(64, episode_steps))
+  return rollout.Rollout(FakeEnv(cfg),
+                         FakeExpert,
+                         batch_size=batch_size,
+                         chunk=min(64, episode_steps))
 
 
-def write_fake_dataset(out_dir: str, episodes: int = 6, shard_size: int = 2, batch_size: int = 4,
-                       episode_steps: int = 80, seed: int = 0, generate_hook=None) -> dict:
+def write_fake_dataset(out_dir: str,
+                       episodes: int = 6,
+                       shard_size: int = 2,
+                       batch_size: int = 4,
+                       episode_steps: int = 80,
+                       seed: int = 0,
+                       generate_hook=None) -> dict:
   """Write a small dataset of fake episodes with the real writer; returns its stats table.
 
   `generate_hook(ids)`, if given, is called before each rollout batch (tests use it to interrupt).
@@ -151,5 +190,9 @@ def write_fake_dataset(out_dir: str, episodes: int = 6, shard_size: int = 2, bat
     return rollout.rollout_episodes(ro, seed, ids, env_name='fake')
 
   args = {'seed': seed, 'env': 'fake', 'episode_steps': episode_steps, 'batch': batch_size}
-  return writer.write_dataset(out_dir, gen, num_episodes=episodes, shard_size=shard_size,
-                              batch_size=batch_size, args=args)
+  return writer.write_dataset(out_dir,
+                              gen,
+                              num_episodes=episodes,
+                              shard_size=shard_size,
+                              batch_size=batch_size,
+                              args=args)

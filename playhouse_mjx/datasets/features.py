@@ -57,13 +57,19 @@ def _t(shape, dtype, **kw):
 
 def episode_features() -> tfds.features.FeaturesDict:
   """The `FeaturesDict` of one episode (RLDS layout)."""
-  obs = {'rgb': _t(specs.OBS_SPEC['rgb'][0], np.uint8, encoding='zlib'),
-         'text': _t(specs.OBS_SPEC['text'][0], np.int32)}
+  obs = {
+      'rgb': _t(specs.OBS_SPEC['rgb'][0], np.uint8, encoding='zlib'),
+      'text': _t(specs.OBS_SPEC['text'][0], np.int32)
+  }
   action = {k: _t(shape, np.int32) for k, (shape, _) in specs.ACTION_SPEC.items()}
   priv = {k: _t(shape, dt) for k, (shape, dt) in PRIVILEGED_SPEC.items()}
   steps = tfds.features.Dataset({
-      'observation': obs, 'action': action, 'privileged': priv,
-      'is_first': _t((), np.bool_), 'is_last': _t((), np.bool_), 'is_terminal': _t((), np.bool_),
+      'observation': obs,
+      'action': action,
+      'privileged': priv,
+      'is_first': _t((), np.bool_),
+      'is_last': _t((), np.bool_),
+      'is_terminal': _t((), np.bool_),
   })
   meta = {k: _t(shape, dt) for k, (shape, dt) in METADATA_SPEC.items()}
   return tfds.features.FeaturesDict({'steps': steps, 'episode_metadata': meta})

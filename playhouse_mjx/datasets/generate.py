@@ -18,7 +18,10 @@ ENVS = ('tiny', 'default', 'fake')
 JAX_CACHE = os.path.expanduser('~/.cache/playhouse_mjx/jax')
 
 
-def make_config(env: str, drum: bool = False, clear: bool = False, episode_steps: int | None = None):
+def make_config(env: str,
+                drum: bool = False,
+                clear: bool = False,
+                episode_steps: int | None = None):
   import playhouse_mjx as ph
   if env not in ENVS:
     raise ValueError(f'--env must be one of {ENVS}, got {env!r}')
@@ -55,8 +58,10 @@ def parse_args(argv=None):
   p.add_argument('--batch', type=int, default=8, help='episodes rolled out in parallel')
   p.add_argument('--chunk', type=int, default=150, help='env steps per jitted scan chunk')
   p.add_argument('--episode-steps', type=int, default=None, help='override cfg.episode_steps')
-  p.add_argument('--jax-cache', default=JAX_CACHE,
-                 help="persistent XLA compilation cache (a resumed run skips the compile); '' = off")
+  p.add_argument(
+      '--jax-cache',
+      default=JAX_CACHE,
+      help="persistent XLA compilation cache (a resumed run skips the compile); '' = off")
   return p.parse_args(argv)
 
 
@@ -67,12 +72,27 @@ def main(argv=None) -> int:
   except ValueError as e:
     print(f'error: {e}', file=sys.stderr)
     return 2
-  return generate(cfg, a.out, episodes=a.episodes, seed=a.seed, env_name=a.env, batch=a.batch,
-                  shard_size=a.shard_size, chunk=a.chunk, jax_cache=a.jax_cache)
+  return generate(cfg,
+                  a.out,
+                  episodes=a.episodes,
+                  seed=a.seed,
+                  env_name=a.env,
+                  batch=a.batch,
+                  shard_size=a.shard_size,
+                  chunk=a.chunk,
+                  jax_cache=a.jax_cache)
 
 
-def generate(cfg, out: str, *, episodes: int, seed: int, env_name: str, batch: int = 8,
-             shard_size: int = 16, chunk: int = 150, jax_cache: str = JAX_CACHE) -> int:
+def generate(cfg,
+             out: str,
+             *,
+             episodes: int,
+             seed: int,
+             env_name: str,
+             batch: int = 8,
+             shard_size: int = 16,
+             chunk: int = 150,
+             jax_cache: str = JAX_CACHE) -> int:
   """Write (or continue) the data set of `episodes` expert episodes of env config `cfg` to `out`;
   0 on success, 2 (message on stderr) on a bad argument, 130 on Ctrl-C.
 
@@ -89,9 +109,14 @@ def generate(cfg, out: str, *, episodes: int, seed: int, env_name: str, batch: i
     print(f'error: episode_steps must be >= 8 for a data set, got {cfg.episode_steps}',
           file=sys.stderr)
     return 2
-  run_args = {'seed': seed, 'env': env_name, 'drum': bool(cfg.enable_drum),
-              'clear': bool(cfg.enable_clear), 'episode_steps': int(cfg.episode_steps),
-              'batch': batch}
+  run_args = {
+      'seed': seed,
+      'env': env_name,
+      'drum': bool(cfg.enable_drum),
+      'clear': bool(cfg.enable_clear),
+      'episode_steps': int(cfg.episode_steps),
+      'batch': batch
+  }
   if env_name == 'custom':
     run_args['env_config'] = json.loads(cfg.to_json())
   try:
@@ -106,8 +131,13 @@ def generate(cfg, out: str, *, episodes: int, seed: int, env_name: str, batch: i
   bar = tqdm(total=episodes, initial=done, unit='ep', desc='episodes')
   t0 = time.time()
   try:
-    table = writer.write_dataset(out, gen, num_episodes=episodes, shard_size=shard_size,
-                                 batch_size=batch, args=run_args, on_episodes=bar.update)
+    table = writer.write_dataset(out,
+                                 gen,
+                                 num_episodes=episodes,
+                                 shard_size=shard_size,
+                                 batch_size=batch,
+                                 args=run_args,
+                                 on_episodes=bar.update)
   except writer.DatasetError as e:
     bar.close()
     print(f'error: {e}', file=sys.stderr)

@@ -33,9 +33,14 @@ M = specs.MACRO
 def _from_parsed(ep: dict) -> dict:
   """One parsed (not decoded) episode -> the loader's compact arrays (frames stay zlib bytes)."""
   st = ep['steps']
-  return {'rgb': list(st['observation']['rgb']), 'text': np.asarray(st['observation']['text'], np.int32),
-          'action': {k: np.asarray(st['action'][k], np.int32) for k in specs.ACTION_SPEC},
-          'length': int(st['is_first'].shape[0])}
+  return {
+      'rgb': list(st['observation']['rgb']),
+      'text': np.asarray(st['observation']['text'], np.int32),
+      'action': {
+          k: np.asarray(st['action'][k], np.int32) for k in specs.ACTION_SPEC
+      },
+      'length': int(st['is_first'].shape[0])
+  }
 
 
 def _stack_episode(ep: dict) -> dict:
@@ -43,18 +48,30 @@ def _stack_episode(ep: dict) -> dict:
   steps = ep['steps']
   rows = [steps[t] for t in range(len(steps))]
   act = {k: np.stack([r['action'][k] for r in rows]).astype(np.int32) for k in specs.ACTION_SPEC}
-  return {'rgb': [r['observation']['rgb'] for r in rows],  # zlib bytes per step
-          'text': np.stack([r['observation']['text'] for r in rows]).astype(np.int32),
-          'action': act, 'length': len(rows)}
+  return {
+      'rgb': [r['observation']['rgb'] for r in rows],  # zlib bytes per step
+      'text': np.stack([r['observation']['text'] for r in rows]).astype(np.int32),
+      'action': act,
+      'length': len(rows)
+  }
 
 
 class Loader:
   """Iterator of training batches (see module doc); `next(loader)` -> batch dict of numpy."""
 
-  def __init__(self, path_or_source, *, batch_size: int, seq_len: int, seed: int = 0,
-               episodes: Sequence[int] | None = None, start_step: int = 0,
-               process_index: int | None = None, process_count: int | None = None,
-               cache_episodes: int = 64, pool_size: int | None = None, pool_batches: int = 1):
+  def __init__(self,
+               path_or_source,
+               *,
+               batch_size: int,
+               seq_len: int,
+               seed: int = 0,
+               episodes: Sequence[int] | None = None,
+               start_step: int = 0,
+               process_index: int | None = None,
+               process_count: int | None = None,
+               cache_episodes: int = 64,
+               pool_size: int | None = None,
+               pool_batches: int = 1):
     self.pi = jax.process_index() if process_index is None else int(process_index)
     self.pc = jax.process_count() if process_count is None else int(process_count)
     if not 0 <= self.pi < self.pc:
@@ -165,10 +182,12 @@ class Loader:
 def split_for_devices(batch: dict, n_devices: int | None = None) -> dict:
   """[B, ...] -> [n_devices, B / n_devices, ...] (for jax.pmap over the local devices)."""
   n = jax.local_device_count() if n_devices is None else n_devices
+
   def f(x):
     if x.shape[0] % n:
       raise ValueError(f'local batch {x.shape[0]} is not divisible by {n} devices')
     return x.reshape((n, x.shape[0] // n) + x.shape[1:])
+
   return jax.tree.map(f, batch)
 
 
@@ -182,7 +201,13 @@ def make_batches(path_or_source, *, batch_size: int, seq_len: int, seed: int = 0
 
   Batch i is the same whatever `start_step` the iterator was made with: resume is exact.
   """
+
   def make(start_step: int = 0):
-    return Loader(path_or_source, batch_size=batch_size, seq_len=seq_len, seed=seed,
-                  start_step=start_step, **kw)
+    return Loader(path_or_source,
+                  batch_size=batch_size,
+                  seq_len=seq_len,
+                  seed=seed,
+                  start_step=start_step,
+                  **kw)
+
   return make

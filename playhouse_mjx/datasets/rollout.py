@@ -27,11 +27,17 @@ def episode_key(seed: int, episode_id: int) -> jax.Array:
 
 def _privileged(state) -> dict:
   s, g = state.solver, state.game
-  return {'solver_pos': s.pos.astype(jnp.float32), 'solver_yaw': s.yaw.astype(jnp.float32),
-          'solver_pitch': s.pitch.astype(jnp.float32), 'held': s.held.astype(jnp.int32),
-          'prompt': g.prompt.astype(jnp.int32), 'n_instr': g.n_instr.astype(jnp.int32),
-          'n_success': g.n_success.astype(jnp.int32), 'success': g.success.astype(bool),
-          'reward': state.reward.astype(jnp.float32)}
+  return {
+      'solver_pos': s.pos.astype(jnp.float32),
+      'solver_yaw': s.yaw.astype(jnp.float32),
+      'solver_pitch': s.pitch.astype(jnp.float32),
+      'held': s.held.astype(jnp.int32),
+      'prompt': g.prompt.astype(jnp.int32),
+      'n_instr': g.n_instr.astype(jnp.int32),
+      'n_success': g.n_success.astype(jnp.int32),
+      'success': g.success.astype(bool),
+      'reward': state.reward.astype(jnp.float32)
+  }
 
 
 def _has_drum(state) -> jax.Array:
@@ -65,10 +71,20 @@ class Rollout:
     action, estate = self.expert.act(estate, state, k_act)
     action = specs.clip_action(action)
     nxt = self.env.step(state, action)
-    out = {'observation': {'rgb': state.obs['rgb'], 'text': state.obs['text']},
-           'action': action, 'privileged': _privileged(state),
-           'post': {'done': nxt.done, 'n_instr': nxt.game.n_instr, 'n_success': nxt.game.n_success,
-                    'prompt': nxt.game.prompt}}
+    out = {
+        'observation': {
+            'rgb': state.obs['rgb'],
+            'text': state.obs['text']
+        },
+        'action': action,
+        'privileged': _privileged(state),
+        'post': {
+            'done': nxt.done,
+            'n_instr': nxt.game.n_instr,
+            'n_success': nxt.game.n_success,
+            'prompt': nxt.game.prompt
+        }
+    }
     return (nxt, estate, key), out
 
   def _chunk_one(self, carry):
@@ -99,13 +115,19 @@ def _episode_length(done: np.ndarray) -> int:
 
 
 def _is_idle(action: dict) -> np.ndarray:
-  still = ((action['move'] == specs.MOVE_STILL).all(-1) & (action['look'] == specs.LOOK_STILL).all(-1)
-           & (action['rotate'] == specs.TERNARY_STILL).all(-1)
-           & (action['push_pull'] == specs.TERNARY_STILL))
+  still = ((action['move'] == specs.MOVE_STILL).all(-1) &
+           (action['look'] == specs.LOOK_STILL).all(-1) &
+           (action['rotate'] == specs.TERNARY_STILL).all(-1) &
+           (action['push_pull'] == specs.TERNARY_STILL))
   return ((action['move_noop'] == 1) | still) & (action['text_noop'] == 1)
 
 
-def to_episode(raw: dict, *, seed: int, episode_id: int, env_name: str, has_drum: bool,
+def to_episode(raw: dict,
+               *,
+               seed: int,
+               episode_id: int,
+               env_name: str,
+               has_drum: bool,
                decode: Callable[[np.ndarray], str] | None = None,
                instr_timeout: int | None = None) -> tuple[dict, bool]:
   """Trim one raw rollout at done and build the RLDS episode dict; returns (episode, expert_ok).
@@ -133,7 +155,8 @@ def to_episode(raw: dict, *, seed: int, episode_id: int, env_name: str, has_drum
   prompt_ids = post['prompt'][starts].astype(np.int32) if total else np.zeros((0,), np.int32)
   # Utterances: the setter's text changes (it is sticky); the solver speaks when text_noop == 0.
   txt = st['observation']['text']
-  changed = np.any(txt != np.concatenate([np.zeros_like(txt[:1]), txt[:-1]]), axis=-1) & (txt != 0).any(-1)
+  changed = np.any(txt != np.concatenate([np.zeros_like(txt[:1]), txt[:-1]]),
+                   axis=-1) & (txt != 0).any(-1)
   setter_t = np.flatnonzero(changed)
   solver_t = np.flatnonzero(st['action']['text_noop'] == 0)
   cut = np.zeros((total,), bool)
@@ -142,16 +165,36 @@ def to_episode(raw: dict, *, seed: int, episode_id: int, env_name: str, has_drum
   ok = bool(L) and all(sc or c for sc, c in zip(succ, cut))
   flags = np.zeros((L,), bool)
   meta = {
-      'seed': np.int64(seed), 'episode_id': np.int64(episode_id), 'env': env_name,
-      'num_steps': np.int32(L), 'prompt_ids': prompt_ids,
-      'prompts': np.array([text_lib.prompt_name(int(p)) for p in prompt_ids], dtype=object),
-      'instr_success': np.array(succ, bool), 'instr_cut': cut,
-      'instr_steps': np.array(took, np.int32),
-      'setter_utterances': np.array([decode(txt[t]) for t in setter_t], dtype=object),
-      'setter_utterance_steps': setter_t.astype(np.int32),
-      'solver_utterances': np.array([decode(st['action']['text'][t]) for t in solver_t], dtype=object),
-      'solver_utterance_steps': solver_t.astype(np.int32),
-      'idle_steps': np.int32(_is_idle(st['action']).sum()), 'has_drum': np.bool_(has_drum),
+      'seed':
+          np.int64(seed),
+      'episode_id':
+          np.int64(episode_id),
+      'env':
+          env_name,
+      'num_steps':
+          np.int32(L),
+      'prompt_ids':
+          prompt_ids,
+      'prompts':
+          np.array([text_lib.prompt_name(int(p)) for p in prompt_ids], dtype=object),
+      'instr_success':
+          np.array(succ, bool),
+      'instr_cut':
+          cut,
+      'instr_steps':
+          np.array(took, np.int32),
+      'setter_utterances':
+          np.array([decode(txt[t]) for t in setter_t], dtype=object),
+      'setter_utterance_steps':
+          setter_t.astype(np.int32),
+      'solver_utterances':
+          np.array([decode(st['action']['text'][t]) for t in solver_t], dtype=object),
+      'solver_utterance_steps':
+          solver_t.astype(np.int32),
+      'idle_steps':
+          np.int32(_is_idle(st['action']).sum()),
+      'has_drum':
+          np.bool_(has_drum),
   }
   st['is_first'] = flags.copy()
   st['is_last'] = flags.copy()
@@ -162,7 +205,11 @@ def to_episode(raw: dict, *, seed: int, episode_id: int, env_name: str, has_drum
   return {'steps': st, 'episode_metadata': meta}, ok
 
 
-def rollout_episodes(rollout: Rollout, seed: int, episode_ids: Sequence[int], *, env_name: str,
+def rollout_episodes(rollout: Rollout,
+                     seed: int,
+                     episode_ids: Sequence[int],
+                     *,
+                     env_name: str,
                      decode=None) -> list[tuple[dict, bool]]:
   """Run the ids in batches of rollout.batch_size (the last batch padded with extra ids)."""
   out = []
@@ -174,7 +221,12 @@ def rollout_episodes(rollout: Rollout, seed: int, episode_ids: Sequence[int], *,
     keys = jax.vmap(functools.partial(episode_key, seed))(jnp.asarray(pad, jnp.uint32))
     raws, drum = rollout.run(keys)
     for j, eid in enumerate(part):
-      out.append(to_episode(raws[j], seed=seed, episode_id=eid, env_name=env_name,
-                            has_drum=bool(drum[j]), decode=decode,
-                            instr_timeout=rollout.env.cfg.instr_timeout))
+      out.append(
+          to_episode(raws[j],
+                     seed=seed,
+                     episode_id=eid,
+                     env_name=env_name,
+                     has_drum=bool(drum[j]),
+                     decode=decode,
+                     instr_timeout=rollout.env.cfg.instr_timeout))
   return out

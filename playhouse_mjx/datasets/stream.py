@@ -49,7 +49,8 @@ class Stream:
     self.batch_size, self.seq_len, self.offsets = batch_size, seq_len, offsets
     self.episode_steps = int(env.cfg.episode_steps)
     if self.episode_steps < 2 * M:
-      raise ValueError(f'cfg.episode_steps ({self.episode_steps}) must be >= {2 * M} for the stream')
+      raise ValueError(
+          f'cfg.episode_steps ({self.episode_steps}) must be >= {2 * M} for the stream')
     self.render_here = not bool(env.cfg.render_every_step)
     self.next = jax.jit(self._next)
     self.init = self._init  # cheap: shapes only
@@ -99,8 +100,11 @@ class Stream:
     keys = jax.random.split(key, self.batch_size)
     shapes = jax.eval_shape(jax.vmap(self._new_episode), keys)
     state, estate, _ = jax.tree.map(_placeholder, shapes)
-    return StreamState(env=state, expert=estate, key=keys,
-                       first=jnp.ones((self.batch_size,), bool), calls=jnp.int32(0))
+    return StreamState(env=state,
+                       expert=estate,
+                       key=keys,
+                       first=jnp.ones((self.batch_size,), bool),
+                       calls=jnp.int32(0))
 
   def _macro(self, ss: StreamState, _):
     need = ss.first  # envs to (re)start before this macro step
@@ -122,8 +126,15 @@ class Stream:
     acts = out['act']  # each [B, K, 8, ...]
     action = {k: acts[k] for k in windows.MOVEMENT_KEYS}
     action['text'], action['text_noop'] = windows.macro_text(acts['text'], acts['text_noop'], jnp)
-    batch = {'obs': {'rgb': out['rgb'], 'text': out['text']}, 'action': action,
-             'is_first': out['is_first'], 'mask': out['mask']}
+    batch = {
+        'obs': {
+            'rgb': out['rgb'],
+            'text': out['text']
+        },
+        'action': action,
+        'is_first': out['is_first'],
+        'mask': out['mask']
+    }
     return batch, ss.replace(calls=ss.calls + 1)
 
 
@@ -133,9 +144,11 @@ def make_batches(st: Stream, seed: int = 0, as_numpy: bool = True):
   The stream restarted at `start_step` uses key fold_in(PRNGKey(seed), start_step): fresh,
   deterministic data, not a bit-exact continuation (checkpoint the StreamState for that).
   """
+
   def make(start_step: int = 0):
     ss = st.init(jax.random.fold_in(jax.random.PRNGKey(seed), start_step))
     while True:
       batch, ss = st.next(ss)
       yield jax.device_get(batch) if as_numpy else batch
+
   return make

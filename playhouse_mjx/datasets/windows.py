@@ -28,13 +28,22 @@ def macro_text(text, text_noop, xp=np):
 def batch_spec(batch_size: int, seq_len: int) -> dict:
   """name -> (shape, dtype) of one training batch (the format the agent consumes)."""
   B, K, M = batch_size, seq_len, specs.MACRO
-  act = {k: ((B, K, M) + shape, np.int32) for k, (shape, _) in specs.ACTION_SPEC.items()
-         if k in MOVEMENT_KEYS}
+  act = {
+      k: ((B, K, M) + shape, np.int32)
+      for k, (shape, _) in specs.ACTION_SPEC.items()
+      if k in MOVEMENT_KEYS
+  }
   act['text'] = ((B, K, specs.SOLVER_TEXT_LEN), np.int32)
   act['text_noop'] = ((B, K), np.int32)
-  return {'obs': {'rgb': ((B, K) + specs.OBS_SPEC['rgb'][0], np.uint8),
-                  'text': ((B, K, specs.SETTER_TEXT_LEN), np.int32)},
-          'action': act, 'is_first': ((B, K), np.bool_), 'mask': ((B, K), np.bool_)}
+  return {
+      'obs': {
+          'rgb': ((B, K) + specs.OBS_SPEC['rgb'][0], np.uint8),
+          'text': ((B, K, specs.SETTER_TEXT_LEN), np.int32)
+      },
+      'action': act,
+      'is_first': ((B, K), np.bool_),
+      'mask': ((B, K), np.bool_)
+  }
 
 
 @functools.lru_cache(maxsize=None)
@@ -53,5 +62,8 @@ def empty_batch(batch_size: int, seq_len: int) -> dict:
       return np.full(shape, noop[path[1]], dt)
     return np.zeros(shape, dt)
 
-  return {g: ({k: fill((g, k), v) for k, v in sub.items()} if isinstance(sub, dict)
-              else fill((g,), sub)) for g, sub in spec.items()}
+  return {
+      g: ({
+          k: fill((g, k), v) for k, v in sub.items()
+      } if isinstance(sub, dict) else fill((g,), sub)) for g, sub in spec.items()
+  }

@@ -62,7 +62,8 @@ def _write_records(path: str, records: Sequence[bytes]) -> None:
 def check_out_dir(out_dir: str, args: dict) -> dict | None:
   """Validate `out_dir` for writing; returns the existing progress (resume) or None (fresh)."""
   if os.path.exists(out_dir) and not os.path.isdir(out_dir):
-    raise DatasetError(f'--out {out_dir!r} is a file; give a directory (new or from an earlier run)')
+    raise DatasetError(
+        f'--out {out_dir!r} is a file; give a directory (new or from an earlier run)')
   parent = os.path.dirname(os.path.abspath(out_dir))
   if not os.path.isdir(parent):
     raise DatasetError(f'--out {out_dir!r}: parent directory {parent!r} does not exist')
@@ -87,25 +88,39 @@ def check_out_dir(out_dir: str, args: dict) -> dict | None:
   return prog
 
 
-def write_info(out_dir: str, shard_lengths: list[int], num_bytes: int, description: str = '') -> None:
+def write_info(out_dir: str,
+               shard_lengths: list[int],
+               num_bytes: int,
+               description: str = '') -> None:
   """Write dataset_info.json/features.json so TFDS can open `out_dir` without TensorFlow."""
-  ident = tfds.core.dataset_info.DatasetIdentity(
-      name=feat.DATASET_NAME, version=tfds.core.Version(feat.VERSION), data_dir=out_dir,
-      module_name='playhouse_mjx.datasets')
-  info = tfds.core.DatasetInfo(builder=ident, description=description,
+  ident = tfds.core.dataset_info.DatasetIdentity(name=feat.DATASET_NAME,
+                                                 version=tfds.core.Version(feat.VERSION),
+                                                 data_dir=out_dir,
+                                                 module_name='playhouse_mjx.datasets')
+  info = tfds.core.DatasetInfo(builder=ident,
+                               description=description,
                                features=feat.episode_features())
-  split = tfds.core.SplitInfo(
-      name=feat.SPLIT, shard_lengths=list(shard_lengths), num_bytes=int(num_bytes),
-      filename_template=tfds.core.ShardedFileTemplate(
-          data_dir=out_dir, template=FILE_TEMPLATE, dataset_name=feat.DATASET_NAME,
-          split=feat.SPLIT, filetype_suffix='array_record'))
+  split = tfds.core.SplitInfo(name=feat.SPLIT,
+                              shard_lengths=list(shard_lengths),
+                              num_bytes=int(num_bytes),
+                              filename_template=tfds.core.ShardedFileTemplate(
+                                  data_dir=out_dir,
+                                  template=FILE_TEMPLATE,
+                                  dataset_name=feat.DATASET_NAME,
+                                  split=feat.SPLIT,
+                                  filetype_suffix='array_record'))
   info.set_splits(tfds.core.SplitDict([split]))
   info.set_file_format('array_record')
   info.write_to_directory(out_dir)
 
 
-def write_dataset(out_dir: str, generate: Callable[[list[int]], list[tuple[dict, bool]]], *,
-                  num_episodes: int, shard_size: int, batch_size: int, args: dict,
+def write_dataset(out_dir: str,
+                  generate: Callable[[list[int]], list[tuple[dict, bool]]],
+                  *,
+                  num_episodes: int,
+                  shard_size: int,
+                  batch_size: int,
+                  args: dict,
                   on_episodes: Callable[[int], None] | None = None) -> dict:
   """Generate and write `num_episodes` kept episodes in shards; resumable. Returns the stats table.
 
@@ -147,9 +162,12 @@ def write_dataset(out_dir: str, generate: Callable[[list[int]], list[tuple[dict,
     path = os.path.join(out_dir, shard_name(j, n_shards))
     _write_records(path, records)
     prog['shards'][str(j)] = {
-        'episodes': len(kept), 'dropped': dropped, 'bytes': os.path.getsize(path),
+        'episodes': len(kept),
+        'dropped': dropped,
+        'bytes': os.path.getsize(path),
         'episode_ids': [int(ep['episode_metadata']['episode_id']) for ep in kept],
-        'summaries': [stats_lib.episode_summary(ep['episode_metadata']) for ep in kept]}
+        'summaries': [stats_lib.episode_summary(ep['episode_metadata']) for ep in kept]
+    }
     _write_json(os.path.join(out_dir, PROGRESS), prog)
     if on_episodes:
       on_episodes(len(kept))
@@ -160,7 +178,8 @@ def finalize(out_dir: str, prog: dict) -> dict:
   """Write the TFDS metadata and the statistics table once every shard is on disk."""
   shards = [prog['shards'][str(j)] for j in range(len(prog['shards']))]
   num_bytes = sum(s['bytes'] for s in shards)
-  write_info(out_dir, [s['episodes'] for s in shards], num_bytes,
+  write_info(out_dir, [s['episodes'] for s in shards],
+             num_bytes,
              description=f"MIA Playhouse expert demonstrations, args={prog['args']}")
   summaries = [x for s in shards for x in s['summaries']]
   t = stats_lib.table(summaries, dropped=sum(s['dropped'] for s in shards), num_bytes=num_bytes)
@@ -199,9 +218,10 @@ def open_dataset(path: str, decoders=None, raw: bool = False):
   with open(info_path) as f:
     info = json.load(f)
   if info.get('name') != feat.DATASET_NAME or info.get('version') != feat.VERSION:
-    raise DatasetError(f"{path!r} holds dataset {info.get('name')!r} version "
-                       f"{info.get('version')!r}; this code reads {feat.DATASET_NAME!r} version "
-                       f'{feat.VERSION}. Regenerate it with `python -m playhouse_mjx.datasets.generate`.')
+    raise DatasetError(
+        f"{path!r} holds dataset {info.get('name')!r} version "
+        f"{info.get('version')!r}; this code reads {feat.DATASET_NAME!r} version "
+        f'{feat.VERSION}. Regenerate it with `python -m playhouse_mjx.datasets.generate`.')
   builder = tfds.builder_from_directory(path)
   if raw:
     return builder.as_data_source(split=feat.SPLIT,
@@ -209,5 +229,7 @@ def open_dataset(path: str, decoders=None, raw: bool = False):
   return builder.as_data_source(split=feat.SPLIT, decoders=decoders)
 
 
-__all__ = ['DatasetError', 'write_dataset', 'open_dataset', 'finalize', 'episode_table',
-           'check_out_dir', 'shard_name']
+__all__ = [
+    'DatasetError', 'write_dataset', 'open_dataset', 'finalize', 'episode_table', 'check_out_dir',
+    'shard_name'
+]

@@ -31,7 +31,9 @@ def init(state: State, cfg: ml_collections.ConfigDict | None = None) -> ExpertSt
   return policy.init(state, _cfg(cfg))
 
 
-def act(estate: ExpertState, state: State, key: jax.Array,
+def act(estate: ExpertState,
+        state: State,
+        key: jax.Array,
         cfg: ml_collections.ConfigDict | None = None) -> tuple[dict, ExpertState]:
   """(action, estate): the expert's contract action for this step."""
   return policy.act(estate, state, key, _cfg(cfg))

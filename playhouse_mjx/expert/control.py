@@ -35,7 +35,7 @@ def aim_angles(eye: jax.Array, target: jax.Array) -> tuple[jax.Array, jax.Array]
   """(yaw, pitch) of the ray from eye (3-D) to target (3-D)."""
   d = target - eye
   yaw = jnp.arctan2(d[1], d[0])
-  pitch = jnp.arctan2(d[2], jnp.sqrt(d[0] ** 2 + d[1] ** 2) + 1e-6)
+  pitch = jnp.arctan2(d[2], jnp.sqrt(d[0]**2 + d[1]**2) + 1e-6)
   return yaw, pitch
 
 
@@ -50,8 +50,13 @@ def look_values(yaw: jax.Array, pitch: jax.Array, want_yaw: jax.Array, want_pitc
   return lx, ly
 
 
-def move_values(pos: jax.Array, yaw: jax.Array, vel: jax.Array, goal: jax.Array,
-                max_speed: float, dt: float, gain: float = 2.0) -> tuple[jax.Array, jax.Array]:
+def move_values(pos: jax.Array,
+                yaw: jax.Array,
+                vel: jax.Array,
+                goal: jax.Array,
+                max_speed: float,
+                dt: float,
+                gain: float = 2.0) -> tuple[jax.Array, jax.Array]:
   """Body-frame move values in [-1, 1] towards goal (2-D), slowing down as it nears.
 
   Wanted velocity = gain * error, capped at max_speed; the value asks for that velocity (a
@@ -103,8 +108,13 @@ def rotate_values(hold_quat: jax.Array, yaw: jax.Array, pitch: jax.Array, target
   return jnp.clip(rotvec / (rot_speed * dt), -1.0, 1.0)
 
 
-def encode(move_xy: jax.Array, look_xy: jax.Array, push: jax.Array, grab: jax.Array,
-           move_noop: jax.Array, text: jax.Array, text_noop: jax.Array,
+def encode(move_xy: jax.Array,
+           look_xy: jax.Array,
+           push: jax.Array,
+           grab: jax.Array,
+           move_noop: jax.Array,
+           text: jax.Array,
+           text_noop: jax.Array,
            rotate: jax.Array | None = None) -> dict[str, jax.Array]:
   """Unit values -> one contract action (all int32, every field at its spec shape)."""
   rot = jnp.zeros((3,), jnp.float32) if rotate is None else jnp.asarray(rotate, jnp.float32)

@@ -52,13 +52,21 @@ def force_instruction(state, key, cfg, mask):
   g = state.game
   ok = s['ok']
   pick = lambda new, old: jnp.where(ok, new, old)
-  game = g.replace(
-      prompt=pick(s['prompt'], -1), args=pick(s['args'], g.args), answer=pick(s['answer'], g.answer),
-      setter_text=pick(s['text'], g.setter_text), t_instr=jnp.zeros((), jnp.int32),
-      dwell=jnp.zeros((), jnp.int32), n_instr=ok.astype(jnp.int32), success=jnp.zeros((), bool),
-      extra={**g.extra, 'accept': pick(s['accept'], g.extra['accept']),
-             'variant': pick(s['variant'], g.extra['variant']), 'tpl': pick(s['tpl'], g.extra['tpl']),
-             'ambiguous': s['ambiguous'] & ok, 'clarify': pick(s['clarify'], g.extra['clarify'])})
+  game = g.replace(prompt=pick(s['prompt'], -1),
+                   args=pick(s['args'], g.args),
+                   answer=pick(s['answer'], g.answer),
+                   setter_text=pick(s['text'], g.setter_text),
+                   t_instr=jnp.zeros((), jnp.int32),
+                   dwell=jnp.zeros((), jnp.int32),
+                   n_instr=ok.astype(jnp.int32),
+                   success=jnp.zeros((), bool),
+                   extra={
+                       **g.extra, 'accept': pick(s['accept'], g.extra['accept']),
+                       'variant': pick(s['variant'], g.extra['variant']),
+                       'tpl': pick(s['tpl'], g.extra['tpl']),
+                       'ambiguous': s['ambiguous'] & ok,
+                       'clarify': pick(s['clarify'], g.extra['clarify'])
+                   })
   return state.replace(game=game, obs={**state.obs, 'text': game.setter_text}), ok
 
 
@@ -93,6 +101,7 @@ class Runner:
     return (state, self.ex.init(state), k_act, jnp.full((), -1, jnp.int32)), ok
 
   def _chunk_one(self, carry):
+
     def body(c, _):
       st, es, key, t_end = c
       key, k = jax.random.split(key)
@@ -101,6 +110,7 @@ class Runner:
       ended = (st.game.prompt >= 0) & (nxt.game.prompt < 0)
       t_end = jnp.where(ended & (t_end < 0), st.t + 1, t_end)
       return (nxt, es, key, t_end), None
+
     return jax.lax.scan(body, carry, None, length=self.chunk)[0]
 
   def __call__(self, keys, masks) -> dict:
@@ -113,9 +123,14 @@ class Runner:
       if bool(jnp.all((carry[3] >= 0) | ~ok)):
         break
     st, t_end = carry[0], carry[3]
-    out = jax.device_get({'ok': ok, 'success': st.game.n_success > 0, 't_end': t_end,
-                          'variant': st.game.extra['variant'], 'args': st.game.args,
-                          'ambiguous': ambiguous})
+    out = jax.device_get({
+        'ok': ok,
+        'success': st.game.n_success > 0,
+        't_end': t_end,
+        'variant': st.game.extra['variant'],
+        'args': st.game.args,
+        'ambiguous': ambiguous
+    })
     out['steps'] = done
     return out
 
@@ -130,20 +145,35 @@ def summarise(name: str, out: dict, ids: np.ndarray, seconds: float) -> dict:
   per_var = {}
   for v in np.unique(va[valid]):
     m = valid & (va == v)
-    per_var[P.VARIANT_NAMES[int(v)]] = {'games': int(m.sum()), 'success': round(float(sc[m].mean()), 4)}
+    per_var[P.VARIANT_NAMES[int(v)]] = {
+        'games': int(m.sum()),
+        'success': round(float(sc[m].mean()), 4)
+    }
   ended = valid & (te >= 0) & sc
   amb = valid & out.get('ambiguous', np.zeros_like(valid)).astype(bool)
-  return {'prompt': name, 'games': n_valid, 'infeasible': int((~valid).sum()),
-          'success': round(float(sc[valid].mean()), 4) if n_valid else None,
-          'n_failures': int(len(fails)), 'failures': fails[:20].tolist(), 'by_variant': per_var,
-          'mean_steps_to_success': round(float(te[ended].mean()), 1) if ended.any() else None,
-          'ambiguous': int(amb.sum()),
-          'ambiguous_success': round(float(sc[amb].mean()), 4) if amb.any() else None,
-          'seconds': round(seconds, 1)}
+  return {
+      'prompt': name,
+      'games': n_valid,
+      'infeasible': int((~valid).sum()),
+      'success': round(float(sc[valid].mean()), 4) if n_valid else None,
+      'n_failures': int(len(fails)),
+      'failures': fails[:20].tolist(),
+      'by_variant': per_var,
+      'mean_steps_to_success': round(float(te[ended].mean()), 1) if ended.any() else None,
+      'ambiguous': int(amb.sum()),
+      'ambiguous_success': round(float(sc[amb].mean()), 4) if amb.any() else None,
+      'seconds': round(seconds, 1)
+  }
 
 
-def evaluate(cfg, prompts=None, games: int = 16, batch: int = 256, seed: int = 0, steps=None,
-             runner: Runner | None = None, log=None) -> list[dict]:
+def evaluate(cfg,
+             prompts=None,
+             games: int = 16,
+             batch: int = 256,
+             seed: int = 0,
+             steps=None,
+             runner: Runner | None = None,
+             log=None) -> list[dict]:
   """Gate rows (see `summarise`) for each prompt type; `log(row)` is called as each finishes."""
   if games < 1 or batch < 1:
     raise ValueError(f'games ({games}) and batch ({batch}) must be >= 1')

@@ -17,14 +17,13 @@ from playhouse_mjx.types import House
 
 BIG = 1e6
 
-
 room_centres = geo.room_centres
 
 
 def room_of(house: House, p: jax.Array) -> jax.Array:
   """Room slot i32[] of the point p (x, y[, z]) by `geometry.room_of` (half-open cells); the room
   with the nearest centre if p is in none (the expert always plans from some room)."""
-  d = jnp.sum((room_centres(house) - p[:2]) ** 2, axis=-1)
+  d = jnp.sum((room_centres(house) - p[:2])**2, axis=-1)
   nearest = jnp.argmin(jnp.where(house.room_mask, d, BIG)).astype(jnp.int32)
   r = geo.room_of(house, p)
   return jnp.where(r >= 0, r, nearest)
@@ -74,12 +73,17 @@ def door_normal(house: House, door: jax.Array, room: jax.Array) -> jax.Array:
   c = room_centres(house)
   v = c[other] - c[room]
   along_x = jnp.abs(v[0]) >= jnp.abs(v[1])
-  return jnp.where(along_x, jnp.array([1.0, 0.0]) * jnp.sign(v[0]),
+  return jnp.where(along_x,
+                   jnp.array([1.0, 0.0]) * jnp.sign(v[0]),
                    jnp.array([0.0, 1.0]) * jnp.sign(v[1]))
 
 
-def route_waypoint(house: House, next_door: jax.Array, p: jax.Array, goal: jax.Array,
-                   approach: float = 0.8, lane: float = 0.22) -> tuple[jax.Array, jax.Array]:
+def route_waypoint(house: House,
+                   next_door: jax.Array,
+                   p: jax.Array,
+                   goal: jax.Array,
+                   approach: float = 0.8,
+                   lane: float = 0.22) -> tuple[jax.Array, jax.Array]:
   """Next 2-D way-point from p towards goal: the goal itself in the same room, else the near-side
   approach of the next door, then straight through it once lined up with the doorway.
 
@@ -132,8 +136,9 @@ def segment_hits_boxes(p: jax.Array, q: jax.Array, centre: jax.Array, half: jax.
   in_slab = (p[None, :] >= lo) & (p[None, :] <= hi)
   par_out = jnp.any(par[None, :] & ~in_slab, axis=-1)
   crosses = (tmax >= tmin) & (tmin <= 1.0) & (tmax >= 0.0) & ~par_out
-  corners = jnp.stack([lo, hi, jnp.stack([lo[:, 0], hi[:, 1]], -1),
-                       jnp.stack([hi[:, 0], lo[:, 1]], -1)], 1)  # [N, 4, 2]
+  corners = jnp.stack(
+      [lo, hi, jnp.stack([lo[:, 0], hi[:, 1]], -1),
+       jnp.stack([hi[:, 0], lo[:, 1]], -1)], 1)  # [N, 4, 2]
   near = jnp.minimum(jnp.min(_point_segment_dist(corners, p, q), -1), _point_rect_dist(q, lo, hi))
   # Only footprints entered from outside count: one p already stands within is ignored, so the
   # expert can always walk out of one it brushed against.
@@ -153,5 +158,6 @@ def exit_distance(p: jax.Array, u: jax.Array, centre: jax.Array, half: jax.Array
 def clamp_to_room(house: House, room: jax.Array, p: jax.Array, margin: float) -> jax.Array:
   """Clamp p into room `room`'s rectangle shrunk by margin."""
   r = house.room_rect[room]
-  return jnp.stack([jnp.clip(p[0], r[0] + margin, r[2] - margin),
-                    jnp.clip(p[1], r[1] + margin, r[3] - margin)])
+  return jnp.stack(
+      [jnp.clip(p[0], r[0] + margin, r[2] - margin),
+       jnp.clip(p[1], r[1] + margin, r[3] - margin)])

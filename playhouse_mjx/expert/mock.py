@@ -21,34 +21,67 @@ DOOR_Y, DOOR_HALF = 2.5, 0.6
 def make_state(cfg, prompt: int, args, solver_pos=(2.5, 1.5), solver_yaw=0.0) -> types.State:
   f32 = lambda x: jnp.asarray(x, jnp.float32)
   i32 = lambda x: jnp.asarray(x, jnp.int32)
-  house = types.House(
-      room_rect=f32([[0, 0, 5, 5], [5, 0, 10, 5]]), room_type=i32([0, 1]),
-      room_mask=jnp.array([True, True]),
-      door_pos=f32([[5.0, DOOR_Y]]), door_rooms=i32([[0, 1]]), door_mask=jnp.array([True]),
-      box_center=jnp.zeros((1, 3)), box_half=jnp.zeros((1, 3)), box_rgb=jnp.zeros((1, 3)),
-      box_solid=jnp.array([False]), box_furn=i32([-1]), box_mask=jnp.array([False]),
-      furn_kind=i32([0, 9]), furn_room=i32([0, 1]),
-      furn_center=f32([[2.5, 4.55, 0.375], [9.6, 2.5, 0.15]]),
-      furn_half=f32([[0.6, 0.4, 0.375], [0.3, 0.3, 0.15]]), furn_colour=i32([0, 1]),
-      furn_mask=jnp.array([True, True]),
-      surf_rect=f32([[0, 0, 5, 5], [5, 0, 10, 5], [1.9, 4.15, 3.1, 4.95], [9.35, 2.25, 9.85, 2.75]]),
-      surf_z=f32([0.0, 0.0, 0.75, 0.02]), surf_furn=i32([-1, -1, 0, 1]), surf_room=i32([0, 1, 0, 1]),
-      surf_container=jnp.array([False, False, False, True]), surf_mask=jnp.array([True] * 4))
-  objects = types.Objects(
-      category=i32([0, 1, 2]), colour=i32([0, 1, 2]), mask=jnp.array([True] * 3),
-      pos=f32([[2.7, 4.5, 0.85], [7.0, 1.0, 0.1], [8.0, 4.0, 0.1]]),
-      quat=jnp.tile(f32([1, 0, 0, 0]), (3, 1)), vel=jnp.zeros((3, 3)),
-      half=f32([[0.1, 0.1, 0.1]] * 3), resting=jnp.array([True] * 3))
-  solver = types.Solver(pos=f32(solver_pos), yaw=f32(solver_yaw), pitch=f32(0.0), vel=jnp.zeros(2),
-                        held=i32(-1), hold_dist=f32(1.0), hold_quat=f32([1, 0, 0, 0]),
+  house = types.House(room_rect=f32([[0, 0, 5, 5], [5, 0, 10, 5]]),
+                      room_type=i32([0, 1]),
+                      room_mask=jnp.array([True, True]),
+                      door_pos=f32([[5.0, DOOR_Y]]),
+                      door_rooms=i32([[0, 1]]),
+                      door_mask=jnp.array([True]),
+                      box_center=jnp.zeros((1, 3)),
+                      box_half=jnp.zeros((1, 3)),
+                      box_rgb=jnp.zeros((1, 3)),
+                      box_solid=jnp.array([False]),
+                      box_furn=i32([-1]),
+                      box_mask=jnp.array([False]),
+                      furn_kind=i32([0, 9]),
+                      furn_room=i32([0, 1]),
+                      furn_center=f32([[2.5, 4.55, 0.375], [9.6, 2.5, 0.15]]),
+                      furn_half=f32([[0.6, 0.4, 0.375], [0.3, 0.3, 0.15]]),
+                      furn_colour=i32([0, 1]),
+                      furn_mask=jnp.array([True, True]),
+                      surf_rect=f32([[0, 0, 5, 5], [5, 0, 10, 5], [1.9, 4.15, 3.1, 4.95],
+                                     [9.35, 2.25, 9.85, 2.75]]),
+                      surf_z=f32([0.0, 0.0, 0.75, 0.02]),
+                      surf_furn=i32([-1, -1, 0, 1]),
+                      surf_room=i32([0, 1, 0, 1]),
+                      surf_container=jnp.array([False, False, False, True]),
+                      surf_mask=jnp.array([True] * 4))
+  objects = types.Objects(category=i32([0, 1, 2]),
+                          colour=i32([0, 1, 2]),
+                          mask=jnp.array([True] * 3),
+                          pos=f32([[2.7, 4.5, 0.85], [7.0, 1.0, 0.1], [8.0, 4.0, 0.1]]),
+                          quat=jnp.tile(f32([1, 0, 0, 0]), (3, 1)),
+                          vel=jnp.zeros((3, 3)),
+                          half=f32([[0.1, 0.1, 0.1]] * 3),
+                          resting=jnp.array([True] * 3))
+  solver = types.Solver(pos=f32(solver_pos),
+                        yaw=f32(solver_yaw),
+                        pitch=f32(0.0),
+                        vel=jnp.zeros(2),
+                        held=i32(-1),
+                        hold_dist=f32(1.0),
+                        hold_quat=f32([1, 0, 0, 0]),
                         grab_prev=jnp.array(False))
-  game = types.Game(prompt=i32(prompt), args=i32(args), answer=i32(-1),
-                    setter_text=jnp.zeros(32, jnp.int32), solver_text=jnp.zeros(25, jnp.int32),
-                    t_instr=i32(0), dwell=i32(0), n_instr=i32(1), n_success=i32(0),
-                    success=jnp.array(False), extra={})
-  return types.State(house=house, objects=objects, solver=solver,
-                     setter=types.Setter(pos=f32([4.0, 1.0]), yaw=f32(0.0)), game=game,
-                     obs={}, reward=f32(0), done=jnp.array(False), t=i32(0),
+  game = types.Game(prompt=i32(prompt),
+                    args=i32(args),
+                    answer=i32(-1),
+                    setter_text=jnp.zeros(32, jnp.int32),
+                    solver_text=jnp.zeros(25, jnp.int32),
+                    t_instr=i32(0),
+                    dwell=i32(0),
+                    n_instr=i32(1),
+                    n_success=i32(0),
+                    success=jnp.array(False),
+                    extra={})
+  return types.State(house=house,
+                     objects=objects,
+                     solver=solver,
+                     setter=types.Setter(pos=f32([4.0, 1.0]), yaw=f32(0.0)),
+                     game=game,
+                     obs={},
+                     reward=f32(0),
+                     done=jnp.array(False),
+                     t=i32(0),
                      key=jax.random.PRNGKey(0))
 
 
@@ -87,15 +120,20 @@ def step(state: types.State, action: dict, cfg) -> types.State:
   dropped = (s.held >= 0) & (held < 0)
 
   def land(p, half_z):
-    inside = ((p[0] >= h.surf_rect[:, 0]) & (p[0] <= h.surf_rect[:, 2]) & (p[1] >= h.surf_rect[:, 1])
-              & (p[1] <= h.surf_rect[:, 3]) & (h.surf_z <= p[2]))
+    inside = ((p[0] >= h.surf_rect[:, 0]) & (p[0] <= h.surf_rect[:, 2]) &
+              (p[1] >= h.surf_rect[:, 1]) & (p[1] <= h.surf_rect[:, 3]) & (h.surf_z <= p[2]))
     z = jnp.max(jnp.where(inside, h.surf_z, 0.0))
     return p.at[2].set(z + half_z)
 
   idx = jnp.maximum(s.held, 0)
   pos = jnp.where(dropped & (jnp.arange(3) == idx)[:, None], land(pos[idx], o.half[idx, 2]), pos)
-  solver = s.replace(pos=new, yaw=yaw, pitch=pitch, vel=vel, held=held.astype(jnp.int32),
-                     hold_dist=hold_dist, grab_prev=grab)
+  solver = s.replace(pos=new,
+                     yaw=yaw,
+                     pitch=pitch,
+                     vel=vel,
+                     held=held.astype(jnp.int32),
+                     hold_dist=hold_dist,
+                     grab_prev=grab)
   g = state.game
   said = a['text_noop'] == 0
   game = g.replace(solver_text=jnp.where(said, a['text'], g.solver_text), t_instr=g.t_instr + 1)

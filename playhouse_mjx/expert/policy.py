@@ -54,13 +54,18 @@ class ExpertState:
 def init(state: State, cfg) -> ExpertState:
   """Expert memory for a fresh episode: precomputes the room/door graph of the house."""
   del cfg
-  return ExpertState(
-      next_door=G.next_door_table(state.house),
-      instr=jnp.full((), -1, jnp.int32), wait=jnp.zeros((), jnp.int32),
-      released=jnp.zeros((), bool), settle=jnp.zeros((), jnp.int32),
-      looked=jnp.zeros((), jnp.int32), spoken=jnp.zeros((), bool),
-      retries=jnp.zeros((), jnp.int32), stuck=jnp.zeros((), jnp.int32), noise_left=jnp.zeros((), jnp.int32),
-      noise_val=jnp.zeros((4,), jnp.float32), t_act=jnp.zeros((), jnp.int32))
+  return ExpertState(next_door=G.next_door_table(state.house),
+                     instr=jnp.full((), -1, jnp.int32),
+                     wait=jnp.zeros((), jnp.int32),
+                     released=jnp.zeros((), bool),
+                     settle=jnp.zeros((), jnp.int32),
+                     looked=jnp.zeros((), jnp.int32),
+                     spoken=jnp.zeros((), bool),
+                     retries=jnp.zeros((), jnp.int32),
+                     stuck=jnp.zeros((), jnp.int32),
+                     noise_left=jnp.zeros((), jnp.int32),
+                     noise_val=jnp.zeros((4,), jnp.float32),
+                     t_act=jnp.zeros((), jnp.int32))
 
 
 def _answer_tokens(game, key):
@@ -70,7 +75,8 @@ def _answer_tokens(game, key):
 
 def _clarify_tokens(category, key):
   """A clarifying question ("which ball?", int32[25])."""
-  return jnp.asarray(answers.clarify_tokens(category, key), jnp.int32).reshape(specs.SOLVER_TEXT_LEN)
+  return jnp.asarray(answers.clarify_tokens(category, key),
+                     jnp.int32).reshape(specs.SOLVER_TEXT_LEN)
 
 
 class _W:
@@ -106,21 +112,40 @@ def act(es: ExpertState, state: State, key: jax.Array, cfg) -> tuple[dict, Exper
 def _start(es: ExpertState, state: State, key: jax.Array, cfg) -> _W:
   """The config's numbers (static), the step's keys and the parts of the state every pass reads."""
   k_wait, k_idle, k_noise, k_nlen, k_nval, k_text = jax.random.split(key, 6)
-  return _W(
-      es=es, state=state, cfg=cfg,
-      radius=float(cfg.avatar_radius), eye_h=float(cfg.eye_height), reach=float(cfg.reach),
-      hold_lo=float(cfg.hold_dist[0]), hold_hi=float(cfg.hold_dist[1]), dt=float(cfg.dt),
-      max_speed=float(cfg.max_speed), max_turn=float(cfg.max_turn),
-      max_pitch=float(cfg.max_pitch), push_speed=float(cfg.push_speed),
-      rot_speed=float(cfg.rot_speed),
-      react_lo=int(cfg.expert_react_steps[0]), react_hi=int(cfg.expert_react_steps[1]),
-      idle_prob=float(cfg.expert_idle_prob), noise_prob=float(cfg.expert_noise_prob),
-      noise_lo=int(cfg.expert_noise_steps[0]), noise_hi=int(cfg.expert_noise_steps[1]),
-      look_steps=int(cfg.expert_look_steps), scan_steps=int(cfg.expert_scan_steps),
-      settle_steps=int(cfg.expert_settle_steps),
-      k_wait=k_wait, k_idle=k_idle, k_noise=k_noise, k_nlen=k_nlen, k_nval=k_nval, k_text=k_text,
-      k_clar=jax.random.fold_in(k_text, 1),
-      house=state.house, objs=state.objects, sv=state.solver, g=state.game)
+  return _W(es=es,
+            state=state,
+            cfg=cfg,
+            radius=float(cfg.avatar_radius),
+            eye_h=float(cfg.eye_height),
+            reach=float(cfg.reach),
+            hold_lo=float(cfg.hold_dist[0]),
+            hold_hi=float(cfg.hold_dist[1]),
+            dt=float(cfg.dt),
+            max_speed=float(cfg.max_speed),
+            max_turn=float(cfg.max_turn),
+            max_pitch=float(cfg.max_pitch),
+            push_speed=float(cfg.push_speed),
+            rot_speed=float(cfg.rot_speed),
+            react_lo=int(cfg.expert_react_steps[0]),
+            react_hi=int(cfg.expert_react_steps[1]),
+            idle_prob=float(cfg.expert_idle_prob),
+            noise_prob=float(cfg.expert_noise_prob),
+            noise_lo=int(cfg.expert_noise_steps[0]),
+            noise_hi=int(cfg.expert_noise_steps[1]),
+            look_steps=int(cfg.expert_look_steps),
+            scan_steps=int(cfg.expert_scan_steps),
+            settle_steps=int(cfg.expert_settle_steps),
+            k_wait=k_wait,
+            k_idle=k_idle,
+            k_noise=k_noise,
+            k_nlen=k_nlen,
+            k_nval=k_nval,
+            k_text=k_text,
+            k_clar=jax.random.fold_in(k_text, 1),
+            house=state.house,
+            objs=state.objects,
+            sv=state.solver,
+            g=state.game)
 
 
 def _new_instruction(w: _W) -> _W:
@@ -128,13 +153,16 @@ def _new_instruction(w: _W) -> _W:
   es, g = w.es, w.g
   new = (g.prompt >= 0) & (g.n_instr != es.instr)
   zero = jnp.zeros((), jnp.int32)
-  es = es.replace(
-      instr=jnp.where(new, g.n_instr, es.instr),
-      wait=jnp.where(new, jax.random.randint(w.k_wait, (), w.react_lo, w.react_hi + 1), es.wait),
-      released=jnp.where(new, False, es.released), settle=jnp.where(new, zero, es.settle),
-      looked=jnp.where(new, zero, es.looked), spoken=jnp.where(new, False, es.spoken),
-      retries=jnp.where(new, zero, es.retries), stuck=jnp.where(new, zero, es.stuck),
-      t_act=jnp.where(new, zero, es.t_act))
+  es = es.replace(instr=jnp.where(new, g.n_instr, es.instr),
+                  wait=jnp.where(new, jax.random.randint(w.k_wait, (), w.react_lo, w.react_hi + 1),
+                                 es.wait),
+                  released=jnp.where(new, False, es.released),
+                  settle=jnp.where(new, zero, es.settle),
+                  looked=jnp.where(new, zero, es.looked),
+                  spoken=jnp.where(new, False, es.spoken),
+                  retries=jnp.where(new, zero, es.retries),
+                  stuck=jnp.where(new, zero, es.stuck),
+                  t_act=jnp.where(new, zero, es.t_act))
   return _W(w, es=es)
 
 
@@ -156,15 +184,28 @@ def _what_now(w: _W) -> _W:
   es = es.replace(released=es.released & ~retry)
   fetching = wants_obj & ~holding_it & ~es.released & ~g.success
   carrying = holding_it & ~g.success
-  finished = (g.success | es.spoken | (mode == K.IDLE)
-              | ((mode == K.CLEAR) & ~wants_obj & (held < 0)))
+  finished = (g.success | es.spoken | (mode == K.IDLE) | ((mode == K.CLEAR) & ~wants_obj &
+                                                          (held < 0)))
   holds_up = (mode == K.LIFT) | (mode == K.SHOW)
   # Referent geometry.
   ref_look = T.look_point(w.state, task.ref_kind, task.ref_idx, w.eye_h)
   ref_furn = T.referent_furniture(w.state, task.ref_kind, task.ref_idx)
-  return _W(w, es=es, task=task, pos=pos, eye=eye, held=held, n_obj=n_obj, mode=mode, obj=obj,
-            holding_it=holding_it, fetching=fetching, carrying=carrying, finished=finished,
-            holds_up=holds_up, ref_look=ref_look, ref_furn=ref_furn)
+  return _W(w,
+            es=es,
+            task=task,
+            pos=pos,
+            eye=eye,
+            held=held,
+            n_obj=n_obj,
+            mode=mode,
+            obj=obj,
+            holding_it=holding_it,
+            fetching=fetching,
+            carrying=carrying,
+            finished=finished,
+            holds_up=holds_up,
+            ref_look=ref_look,
+            ref_furn=ref_furn)
 
 
 def _fetch_target(w: _W) -> _W:
@@ -202,10 +243,17 @@ def _carry_target(w: _W) -> _W:
   half_z = physics.object_world_half(objs)[w.obj, 2]
   held_s = jnp.maximum(held, 0)
   turn_now = T.nearest_turn(T.heading(objs.quat[held_s]))
-  drop, drop_stand, drop_front, place_turn, place_clear = _drop_point(
-      w.state, w.task, w.ref_look, w.ref_furn, half_z, w.radius, w.eye_h, turn_now)
-  return _W(w, held_s=held_s, turn_now=turn_now, drop=drop, drop_stand=drop_stand,
-            drop_front=drop_front, place_turn=place_turn, place_clear=place_clear)
+  drop, drop_stand, drop_front, place_turn, place_clear = _drop_point(w.state, w.task, w.ref_look,
+                                                                      w.ref_furn, half_z, w.radius,
+                                                                      w.eye_h, turn_now)
+  return _W(w,
+            held_s=held_s,
+            turn_now=turn_now,
+            drop=drop,
+            drop_stand=drop_stand,
+            drop_front=drop_front,
+            place_turn=place_turn,
+            place_clear=place_clear)
 
 
 def _goal(w: _W) -> _W:
@@ -304,8 +352,8 @@ def _hands(w: _W) -> _W:
   err_xy = jnp.linalg.norm(held_pos[:2] - drop[:2])
   near_drop = jnp.linalg.norm(w.goal - w.pos) < 0.35  # goal = drop stand (moved off the setter)
   held_top = held_pos[2] + physics.object_world_half(objs)[jnp.maximum(held, 0), 2]
-  under_ok = ((task.rel != T.UNDER)
-              | (held_top < R.under_height(house, jnp.maximum(w.ref_furn, 0)) - 0.05))
+  under_ok = ((task.rel != T.UNDER) |
+              (held_top < R.under_height(house, jnp.maximum(w.ref_furn, 0)) - 0.05))
   # Hold the object upright and axis-aligned (turned as the drop spot needs for on / in): it keeps
   # its pose in the view frame otherwise, so it tilts whenever the solver looks up or down.
   placing = (task.rel == T.ON) | (task.rel == T.IN)
@@ -313,17 +361,26 @@ def _hands(w: _W) -> _W:
   held_s = w.held_s
   want_q = C.upright_quat(T.snap_heading(T.heading(objs.quat[held_s]), turn))
   upright = 2.0 * jnp.arccos(jnp.clip(jnp.abs(jnp.dot(objs.quat[held_s], want_q)), 0.0, 1.0)) < 0.05
-  at_drop = (w.carrying & ~w.holds_up & near_drop & (err_xy < _drop_tol(task, w.place_clear))
-             & under_ok
-             & (jnp.abs(held_pos[2] - drop[2]) < 0.1) & (e_yaw < 0.1) & (e_pitch < 0.1) & upright)
+  at_drop = (w.carrying & ~w.holds_up & near_drop & (err_xy < _drop_tol(task, w.place_clear)) &
+             under_ok & (jnp.abs(held_pos[2] - drop[2]) < 0.1) & (e_yaw < 0.1) & (e_pitch < 0.1) &
+             upright)
   grab = jnp.where(w.holding_it & ~at_drop, 1, jnp.where(press, 1, 0))
   grab = jnp.where(wrong, 0, grab)
   want_hd = jnp.clip(jnp.linalg.norm(drop - w.eye), w.hold_lo, w.hold_hi)
   want_hd = jnp.where(w.holds_up, jnp.clip(1.0, w.hold_lo, w.hold_hi), want_hd)
   push = jnp.where(w.holding_it, jnp.clip((want_hd - sv.hold_dist) / (w.push_speed * w.dt), -1, 1),
                    0.0)
-  return _W(w, e_yaw=e_yaw, e_pitch=e_pitch, press=press, wrong=wrong, blocked_view=blocked_view,
-            give_up=give_up, want_q=want_q, at_drop=at_drop, grab=grab, push=push)
+  return _W(w,
+            e_yaw=e_yaw,
+            e_pitch=e_pitch,
+            press=press,
+            wrong=wrong,
+            blocked_view=blocked_view,
+            give_up=give_up,
+            want_q=want_q,
+            at_drop=at_drop,
+            grab=grab,
+            push=push)
 
 
 def _speak(w: _W) -> _W:
@@ -367,8 +424,16 @@ def _idle_and_noise(w: _W) -> _W:
   lx = jnp.where(noisy, noise_val[2], w.lx)
   ly = jnp.where(noisy, noise_val[3], w.ly)
   grab = jnp.where(noisy, jnp.where(w.holding_it, 1, 0), w.grab)
-  return _W(w, idle=idle, noise_left=noise_left, noise_val=noise_val, noisy=noisy, mx=mx, my=my,
-            lx=lx, ly=ly, grab=grab)
+  return _W(w,
+            idle=idle,
+            noise_left=noise_left,
+            noise_val=noise_val,
+            noisy=noisy,
+            mx=mx,
+            my=my,
+            lx=lx,
+            ly=ly,
+            grab=grab)
 
 
 def _emit(w: _W) -> tuple[dict, ExpertState]:
@@ -388,15 +453,16 @@ def _emit(w: _W) -> tuple[dict, ExpertState]:
   action = C.encode(jnp.stack([mx, my]), jnp.stack([lx, ly]), push, grab, move_noop, w.text,
                     ~(w.say | w.ask), rot)
   released_now = w.at_drop & ~idle & ~noisy
-  es = es.replace(
-      wait=jnp.maximum(es.wait - 1, 0),
-      released=es.released | released_now,
-      settle=jnp.where(released_now, 0, es.settle + 1),
-      looked=w.looked, spoken=es.spoken | w.say,
-      retries=es.retries + (w.wrong | w.give_up).astype(jnp.int32),
-      stuck=jnp.where(w.give_up | ~w.blocked_view, 0, es.stuck + 1),
-      noise_left=w.noise_left, noise_val=w.noise_val,
-      t_act=es.t_act + (~idle).astype(jnp.int32))
+  es = es.replace(wait=jnp.maximum(es.wait - 1, 0),
+                  released=es.released | released_now,
+                  settle=jnp.where(released_now, 0, es.settle + 1),
+                  looked=w.looked,
+                  spoken=es.spoken | w.say,
+                  retries=es.retries + (w.wrong | w.give_up).astype(jnp.int32),
+                  stuck=jnp.where(w.give_up | ~w.blocked_view, 0, es.stuck + 1),
+                  noise_left=w.noise_left,
+                  noise_val=w.noise_val,
+                  t_act=es.t_act + (~idle).astype(jnp.int32))
   return action, es
 
 
@@ -435,8 +501,12 @@ def _near_setter(state: State, dist: float) -> jax.Array:
   return state.setter.pos + u * dist
 
 
-def _avoid_setter(state: State, goal: jax.Array, front: jax.Array, exempt: jax.Array,
-                  radius: float, clear: float = 0.7) -> jax.Array:
+def _avoid_setter(state: State,
+                  goal: jax.Array,
+                  front: jax.Array,
+                  exempt: jax.Array,
+                  radius: float,
+                  clear: float = 0.7) -> jax.Array:
   """Move a stand point out of the setter's body: sideways along the furniture front (the nearer
   side first, then the other), else further out in front; the first such point the avatar fits at
   (off furniture: a point inside a neighbour's footprint would leave the route planner circling
@@ -446,12 +516,13 @@ def _avoid_setter(state: State, goal: jax.Array, front: jax.Array, exempt: jax.A
   along = jnp.dot(d, tangent)
   side = jnp.where(along >= 0, 1.0, -1.0)
   room = G.room_of(state.house, goal)
-  cands = jnp.stack([goal + tangent * side * (clear - jnp.abs(along)),
-                     goal - tangent * side * (clear + jnp.abs(along)),
-                     goal + front * (clear + 0.05)])
+  cands = jnp.stack([
+      goal + tangent * side * (clear - jnp.abs(along)),
+      goal - tangent * side * (clear + jnp.abs(along)), goal + front * (clear + 0.05)
+  ])
   cands = jax.vmap(lambda q: G.clamp_to_room(state.house, room, q, 0.3))(cands)
-  ok = (T.spots_free(state.house, room, cands, radius - 0.02)
-        & (jnp.linalg.norm(cands - state.setter.pos, axis=-1) >= clear - 0.05))
+  ok = (T.spots_free(state.house, room, cands, radius - 0.02) &
+        (jnp.linalg.norm(cands - state.setter.pos, axis=-1) >= clear - 0.05))
   shifted = cands[jnp.where(jnp.any(ok), jnp.argmax(ok), 0)]
   too_close = (jnp.linalg.norm(d) < clear) & ~exempt
   return jnp.where(too_close, shifted, goal)
@@ -506,8 +577,10 @@ def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, 
   rect = house.surf_rect[s2c]
   m = 0.04 + jnp.max(physics.object_world_half(objs)[o2, :2])
   beside = p2[:2] + away * 0.3
-  beside = jnp.stack([jnp.clip(beside[0], rect[0] + m, jnp.maximum(rect[2] - m, rect[0] + m)),
-                      jnp.clip(beside[1], rect[1] + m, jnp.maximum(rect[3] - m, rect[1] + m))])
+  beside = jnp.stack([
+      jnp.clip(beside[0], rect[0] + m, jnp.maximum(rect[2] - m, rect[0] + m)),
+      jnp.clip(beside[1], rect[1] + m, jnp.maximum(rect[3] - m, rect[1] + m))
+  ])
   on_furn2 = (s2 >= 0) & (f2 >= 0)
   s2_top = jnp.where(house.surf_container[s2c], top_of(house, f2), house.surf_z[s2c])
   near_o_pt = jnp.where(on_furn2, up(beside, s2_top + half_z + 0.1),
@@ -535,7 +608,7 @@ def _drop_point(state: State, task: K.Task, ref_look, ref_furn, half_z, radius, 
   ub = R.under_height(house, f) - 0.09
   hc = drop[2]
   need = (eye_h - hc) * 0.1 / jnp.maximum(ub - hc, 0.02) + 0.15
-  far = jnp.sqrt(jnp.maximum(1.55 ** 2 - (eye_h - hc) ** 2, 0.0))
+  far = jnp.sqrt(jnp.maximum(1.55**2 - (eye_h - hc)**2, 0.0))
   d_min = 0.1 + radius + 0.08
   d_under = jnp.clip(jnp.maximum(need, 0.8), d_min, jnp.maximum(far, d_min))
   under_stand = G.clamp_to_room(house, house.furn_room[f], drop[:2] + u_under * d_under,
@@ -567,4 +640,3 @@ def top_of(house, f):
   """Height of the top of furniture f's bounding box (0 for -1)."""
   fs = jnp.maximum(f, 0)
   return jnp.where(f >= 0, house.furn_center[fs, 2] + house.furn_half[fs, 2], 0.0)
-

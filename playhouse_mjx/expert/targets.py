@@ -27,8 +27,8 @@ def furniture_under(house: House, p: jax.Array, margin: float = 0.02) -> jax.Arr
   The smallest such footprint wins (a box on a table belongs to the box).
   """
   c, h = house.furn_center, house.furn_half
-  inside = (jnp.all(jnp.abs(p[None, :2] - c[:, :2]) <= h[:, :2] + margin, axis=-1)
-            & (p[2] >= c[:, 2] - h[:, 2] - 0.05) & house.furn_mask)
+  inside = (jnp.all(jnp.abs(p[None, :2] - c[:, :2]) <= h[:, :2] + margin, axis=-1) &
+            (p[2] >= c[:, 2] - h[:, 2] - 0.05) & house.furn_mask)
   area = jnp.where(inside, h[:, 0] * h[:, 1], geometry.BIG)
   f = jnp.argmin(area).astype(jnp.int32)
   return jnp.where(jnp.any(inside), f, -1)
@@ -43,14 +43,16 @@ def front_dir(house: House, f: jax.Array) -> jax.Array:
   room = jnp.maximum(house.furn_room[f], 0)
   r = house.room_rect[room]
   c, h = house.furn_center[f], house.furn_half[f]
-  gaps = jnp.stack([c[0] - h[0] - r[0], r[2] - (c[0] + h[0]),
-                    c[1] - h[1] - r[1], r[3] - (c[1] + h[1])])  # west, east, south, north
+  gaps = jnp.stack(
+      [c[0] - h[0] - r[0], r[2] - (c[0] + h[0]), c[1] - h[1] - r[1],
+       r[3] - (c[1] + h[1])])  # west, east, south, north
   depth = jnp.asarray(cat.FURN_SIZE)[jnp.clip(house.furn_kind[f], 0, len(cat.FURN_SIZE) - 1), 1] / 2
   dx, dy = jnp.abs(h[0] - depth), jnp.abs(h[1] - depth)
   square = jnp.abs(h[0] - h[1]) < 0.02
-  allow = jnp.where(square, jnp.array([True] * 4),
-                    jnp.where(dx < dy, jnp.array([True, True, False, False]),
-                              jnp.array([False, False, True, True])))
+  allow = jnp.where(
+      square, jnp.array([True] * 4),
+      jnp.where(dx < dy, jnp.array([True, True, False, False]),
+                jnp.array([False, False, True, True])))
   dirs = jnp.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
   return dirs[jnp.argmin(jnp.where(allow, gaps, BIG))]
 
@@ -105,7 +107,8 @@ def look_point(state: State, kind: jax.Array, idx: jax.Array, eye_height: float)
       objs.pos[oi],
       fc + jnp.array([0.0, 0.0, 1.0]) * house.furn_half[fi, 2] * 0.5,
       surface_point(house, si),
-      jnp.concatenate([geometry.room_centres(house)[ri], jnp.array([0.6])]),
+      jnp.concatenate([geometry.room_centres(house)[ri],
+                       jnp.array([0.6])]),
       jnp.concatenate([state.setter.pos, jnp.array([eye_height * 0.8])]),
   ])
   return pts[jnp.clip(kind, 0, 5)]
@@ -154,8 +157,8 @@ def ceiling(house: House, p: jax.Array, above: jax.Array) -> tuple[jax.Array, ja
   return z[b], b.astype(jnp.int32)
 
 
-def clear_view_distance(house: House, p: jax.Array, top: jax.Array, u: jax.Array,
-                        eye_h: float, reach: float) -> jax.Array:
+def clear_view_distance(house: House, p: jax.Array, top: jax.Array, u: jax.Array, eye_h: float,
+                        reach: float) -> jax.Array:
   """Horizontal distance from p along u the eye must stand back so that the ray from the eye to p
   passes below the board over p (0 when nothing is overhead below eye height), capped so p stays
   within reach. Why: on a low bookshelf shelf the board above hides what lies deep in it."""
@@ -163,7 +166,7 @@ def clear_view_distance(house: House, p: jax.Array, top: jax.Array, u: jax.Array
   e = geometry.exit_distance(p, u, house.box_center[b], house.box_half[b])
   drop = eye_h - p[2]
   need = drop * (e + 0.03) / jnp.maximum(ceil_z - 0.04 - p[2], 0.02) + 0.1
-  far = jnp.sqrt(jnp.maximum((reach - 0.15) ** 2 - drop ** 2, 0.0))
+  far = jnp.sqrt(jnp.maximum((reach - 0.15)**2 - drop**2, 0.0))
   return jnp.where(ceil_z < eye_h, jnp.minimum(need, far), 0.0)
 
 
@@ -172,8 +175,8 @@ def spots_free(house: House, room: jax.Array, spots: jax.Array, radius: float) -
   footprint (both with the avatar radius and 5 cm to spare)."""
   r = house.room_rect[jnp.maximum(room, 0)]
   m = radius + 0.05
-  in_room = ((spots[:, 0] > r[0] + m) & (spots[:, 0] < r[2] - m) & (spots[:, 1] > r[1] + m)
-             & (spots[:, 1] < r[3] - m))
+  in_room = ((spots[:, 0] > r[0] + m) & (spots[:, 0] < r[2] - m) & (spots[:, 1] > r[1] + m) &
+             (spots[:, 1] < r[3] - m))
   lo = house.furn_center[None, :, :2] - house.furn_half[None, :, :2] - m
   hi = house.furn_center[None, :, :2] + house.furn_half[None, :, :2] + m
   inside = jnp.all((spots[:, None, :] > lo) & (spots[:, None, :] < hi), -1) & house.furn_mask[None]
@@ -204,7 +207,7 @@ def rim_view(house: House, p: jax.Array, f: jax.Array, radius: float, eye_h: flo
   rim = c[2] + h[2]
   d_max = (eye_h - p[2]) * e_in / jnp.maximum(rim + 0.03 - p[2], 0.02)
   d_min = e_out + radius + 0.07
-  d_reach = jnp.sqrt(jnp.maximum((reach - 0.15) ** 2 - (eye_h - p[2]) ** 2, 0.0))
+  d_reach = jnp.sqrt(jnp.maximum((reach - 0.15)**2 - (eye_h - p[2])**2, 0.0))
   d_hi = jnp.minimum(d_max - 0.03, d_reach)
   d = jnp.clip(e_out + radius + gap, d_min, jnp.maximum(d_hi, d_min))
   spots = p[None, :2] + dirs * d[:, None]

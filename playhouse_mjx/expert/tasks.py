@@ -70,8 +70,9 @@ def decode(state: State) -> Task:
   on_it = R.furniture_objects(state.house, state.objects, on_furn)
   match_on = jnp.argmax(on_it & (state.objects.category == a[0]) &
                         ((a[1] < 0) | (state.objects.colour == a[1]))).astype(jnp.int32)
-  match_on = jnp.where(jnp.any(on_it & (state.objects.category == a[0]) &
-                               ((a[1] < 0) | (state.objects.colour == a[1]))), match_on, -1)
+  match_on = jnp.where(
+      jnp.any(on_it & (state.objects.category == a[0]) &
+              ((a[1] < 0) | (state.objects.colour == a[1]))), match_on, -1)
   match = jnp.where(on_furn >= 0, match_on, match)
   q_kind = jnp.where(match >= 0, T.OBJECT,
                      jnp.where(on_furn >= 0, T.FURNITURE, jnp.where(a[3] >= 0, T.ROOM, T.NONE)))
@@ -99,6 +100,9 @@ def decode(state: State) -> Task:
   cols = [jnp.stack([jnp.asarray(r[c]).astype(jnp.int32) for r in rows]) for c in range(6)]
   k = jnp.clip(p, 0, len(P.PROMPTS) - 1)
   active = p >= 0
-  return Task(mode=jnp.where(active, cols[0][k], IDLE), obj=jnp.where(active, cols[1][k], -1),
-              ref_kind=cols[2][k], ref_idx=cols[3][k], rel=cols[4][k],
+  return Task(mode=jnp.where(active, cols[0][k], IDLE),
+              obj=jnp.where(active, cols[1][k], -1),
+              ref_kind=cols[2][k],
+              ref_idx=cols[3][k],
+              rel=cols[4][k],
               scan=cols[5][k].astype(bool))

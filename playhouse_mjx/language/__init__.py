@@ -11,6 +11,8 @@ from playhouse_mjx.language.answers import answer_tokens, answer_tokens_for, cla
 from playhouse_mjx.language.judge import JUDGE_VERSION
 from playhouse_mjx.language.game import empty_game, init_game, step_game
 
-__all__ = ['ANSWERS', 'INSTRUCTIONS', 'PROMPTS', 'QUESTIONS', 'RELATIONS', 'VARIANT_NAMES',
-           'answer_id', 'answer_kind', 'answer_words', 'decode', 'encode', 'answer_tokens',
-           'answer_tokens_for', 'clarify_tokens', 'JUDGE_VERSION', 'empty_game', 'init_game', 'step_game']
+__all__ = [
+    'ANSWERS', 'INSTRUCTIONS', 'PROMPTS', 'QUESTIONS', 'RELATIONS', 'VARIANT_NAMES', 'answer_id',
+    'answer_kind', 'answer_words', 'decode', 'encode', 'answer_tokens', 'answer_tokens_for',
+    'clarify_tokens', 'JUDGE_VERSION', 'empty_game', 'init_game', 'step_game'
+]

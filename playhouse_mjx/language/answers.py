@@ -39,16 +39,21 @@ _N = len(prompts.ANSWERS)
 TPL_FIRST = np.array([lx.ANSWER_TPL_FIRST[_group(a)] for a in range(_N)], np.int32)
 TPL_COUNT = np.array([lx.ANSWER_TPL_COUNT[_group(a)] for a in range(_N)], np.int32)
 WORD = lx._table([_word(a) for a in range(_N)])  # pylint: disable=protected-access
-WORD_ART = lx._table([(prompts.article(_word(a)) + ' ' + _word(a)) if _word(a) else ''  # pylint: disable=protected-access
-                      for a in range(_N)])
+WORD_ART = lx._table([
+    (prompts.article(_word(a)) + ' ' + _word(a)) if _word(a) else ''  # pylint: disable=protected-access
+    for a in range(_N)
+])
 
 
 def answer_tokens_for(answer: jax.Array, key: jax.Array) -> jax.Array:
   """Paraphrased utterance (i32[25]) saying answer id `answer` (zeros if answer < 0)."""
   a = jnp.maximum(answer, 0)
-  tpl = jnp.asarray(TPL_FIRST)[a] + jax.random.randint(key, (), 0, 1 << 20) % jnp.asarray(TPL_COUNT)[a]
-  ids, _ = lx.assemble(tpl, {'a': lx.row(WORD, a), 'a_art': lx.row(WORD_ART, a)},
-                       specs.SOLVER_TEXT_LEN)
+  tpl = jnp.asarray(TPL_FIRST)[a] + jax.random.randint(key,
+                                                       (), 0, 1 << 20) % jnp.asarray(TPL_COUNT)[a]
+  ids, _ = lx.assemble(tpl, {
+      'a': lx.row(WORD, a),
+      'a_art': lx.row(WORD_ART, a)
+  }, specs.SOLVER_TEXT_LEN)
   return jnp.where(answer >= 0, ids, 0)
 
 
@@ -59,7 +64,7 @@ def answer_tokens(game: types.Game, key: jax.Array) -> jax.Array:
 
 def clarify_tokens(category: jax.Array, key: jax.Array) -> jax.Array:
   """A clarifying question (i32[25]) about object category `category`: "which ball?" and the like."""
-  tpl = (lx.ANSWER_TPL_FIRST['clarify']
-         + jax.random.randint(key, (), 0, 1 << 20) % lx.ANSWER_TPL_COUNT['clarify'])
+  tpl = (lx.ANSWER_TPL_FIRST['clarify'] +
+         jax.random.randint(key, (), 0, 1 << 20) % lx.ANSWER_TPL_COUNT['clarify'])
   ids, _ = lx.assemble(tpl, {'a': lx.row(lx.OBJ, jnp.maximum(category, 0))}, specs.SOLVER_TEXT_LEN)
   return ids

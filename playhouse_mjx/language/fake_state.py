@@ -13,8 +13,14 @@ from playhouse_mjx import types
 from playhouse_mjx.language import names
 
 
-def fake_state(seed: int, n_rooms: int = 2, n_furn: int = 5, n_obj: int = 8,
-               max_rooms: int = 4, max_furn: int = 8, max_obj: int = 12, game=None) -> types.State:
+def fake_state(seed: int,
+               n_rooms: int = 2,
+               n_furn: int = 5,
+               n_obj: int = 8,
+               max_rooms: int = 4,
+               max_furn: int = 8,
+               max_obj: int = 12,
+               game=None) -> types.State:
   rng = np.random.default_rng(seed)
   R, F, O, S = max_rooms, max_furn, max_obj, max_rooms + max_furn
   room_rect = np.zeros((R, 4), np.float32)
@@ -50,7 +56,8 @@ def fake_state(seed: int, n_rooms: int = 2, n_furn: int = 5, n_obj: int = 8,
     surf_furn[s], surf_room[s], surf_container[s], surf_mask[s] = f, r, cont, True
   furn_mask = np.arange(F) < n_furn
   furn_colour = rng.integers(len(names.COLOUR_NAMES), size=F).astype(np.int32)
-  cat = rng.integers(len(names.OBJECT_NAMES) - (1 if names.DRUM >= 0 else 0), size=O).astype(np.int32)
+  cat = rng.integers(len(names.OBJECT_NAMES) - (1 if names.DRUM >= 0 else 0),
+                     size=O).astype(np.int32)
   cat[cat >= names.DRUM] += 1 if names.DRUM >= 0 else 0
   colour = rng.integers(len(names.COLOUR_NAMES), size=O).astype(np.int32)
   half = np.full((O, 3), 0.08, np.float32)
@@ -60,33 +67,66 @@ def fake_state(seed: int, n_rooms: int = 2, n_furn: int = 5, n_obj: int = 8,
     s = int(rng.choice(live))
     x0, y0, x1, y1 = surf_rect[s]
     m = 0.5 if s < max_rooms else 0.1
-    pos[o] = (rng.uniform(x0 + m, x1 - m), rng.uniform(y0 + m, min(y1 - m, 3.5) if s < max_rooms else y1 - m),
-              surf_z[s] + half[o, 2])
+    pos[o] = (rng.uniform(x0 + m, x1 - m),
+              rng.uniform(y0 + m,
+                          min(y1 - m, 3.5) if s < max_rooms else y1 - m), surf_z[s] + half[o, 2])
   mask = np.arange(O) < n_obj
   quat = np.tile(np.array([1, 0, 0, 0], np.float32), (O, 1))
   B = 1
-  house = types.House(
-      room_rect=room_rect, room_type=room_type, room_mask=np.arange(R) < n_rooms,
-      door_pos=np.zeros((2, 2), np.float32), door_rooms=np.zeros((2, 2), np.int32),
-      door_mask=np.zeros((2,), bool), box_center=np.zeros((B, 3), np.float32),
-      box_half=np.zeros((B, 3), np.float32), box_rgb=np.zeros((B, 3), np.float32),
-      box_solid=np.zeros((B,), bool), box_furn=np.zeros((B,), np.int32), box_mask=np.zeros((B,), bool),
-      furn_kind=furn_kind, furn_room=furn_room, furn_center=furn_center, furn_half=furn_half,
-      furn_colour=furn_colour, furn_mask=furn_mask, surf_rect=surf_rect, surf_z=surf_z,
-      surf_furn=surf_furn, surf_room=surf_room, surf_container=surf_container, surf_mask=surf_mask)
-  objects = types.Objects(category=cat, colour=colour, mask=mask, pos=pos, quat=quat,
-                          vel=np.zeros((O, 3), np.float32), half=half, resting=np.ones((O,), bool))
-  solver = types.Solver(pos=np.array([1.0, 1.0], np.float32), yaw=np.float32(0.0),
-                        pitch=np.float32(0.0), vel=np.zeros(2, np.float32), held=np.int32(-1),
-                        hold_dist=np.float32(1.0), hold_quat=np.array([1, 0, 0, 0], np.float32),
+  house = types.House(room_rect=room_rect,
+                      room_type=room_type,
+                      room_mask=np.arange(R) < n_rooms,
+                      door_pos=np.zeros((2, 2), np.float32),
+                      door_rooms=np.zeros((2, 2), np.int32),
+                      door_mask=np.zeros((2,), bool),
+                      box_center=np.zeros((B, 3), np.float32),
+                      box_half=np.zeros((B, 3), np.float32),
+                      box_rgb=np.zeros((B, 3), np.float32),
+                      box_solid=np.zeros((B,), bool),
+                      box_furn=np.zeros((B,), np.int32),
+                      box_mask=np.zeros((B,), bool),
+                      furn_kind=furn_kind,
+                      furn_room=furn_room,
+                      furn_center=furn_center,
+                      furn_half=furn_half,
+                      furn_colour=furn_colour,
+                      furn_mask=furn_mask,
+                      surf_rect=surf_rect,
+                      surf_z=surf_z,
+                      surf_furn=surf_furn,
+                      surf_room=surf_room,
+                      surf_container=surf_container,
+                      surf_mask=surf_mask)
+  objects = types.Objects(category=cat,
+                          colour=colour,
+                          mask=mask,
+                          pos=pos,
+                          quat=quat,
+                          vel=np.zeros((O, 3), np.float32),
+                          half=half,
+                          resting=np.ones((O,), bool))
+  solver = types.Solver(pos=np.array([1.0, 1.0], np.float32),
+                        yaw=np.float32(0.0),
+                        pitch=np.float32(0.0),
+                        vel=np.zeros(2, np.float32),
+                        held=np.int32(-1),
+                        hold_dist=np.float32(1.0),
+                        hold_quat=np.array([1, 0, 0, 0], np.float32),
                         grab_prev=np.bool_(False))
   setter = types.Setter(pos=np.array([2.5, 2.5], np.float32), yaw=np.float32(np.pi))
   from playhouse_mjx.language import game as game_lib  # pylint: disable=g-import-not-at-top
-  st = types.State(house=house, objects=objects, solver=solver, setter=setter,
+  st = types.State(house=house,
+                   objects=objects,
+                   solver=solver,
+                   setter=setter,
                    game=game if game is not None else game_lib.empty_game(),
-                   obs={'rgb': np.zeros((specs.IMG_H, specs.IMG_W, 3), np.uint8),
-                        'text': np.zeros((specs.SETTER_TEXT_LEN,), np.int32)},
-                   reward=np.float32(0), done=np.bool_(False), t=np.int32(0),
+                   obs={
+                       'rgb': np.zeros((specs.IMG_H, specs.IMG_W, 3), np.uint8),
+                       'text': np.zeros((specs.SETTER_TEXT_LEN,), np.int32)
+                   },
+                   reward=np.float32(0),
+                   done=np.bool_(False),
+                   t=np.int32(0),
                    key=np.zeros((2,), np.uint32))
   import jax  # pylint: disable=g-import-not-at-top
   return jax.tree.map(jnp.asarray, st)

@@ -29,10 +29,15 @@ from playhouse_mjx.language import setter
 
 
 def _extra() -> dict:
-  return {'accept': jnp.full((4,), -1, jnp.int32), 'variant': jnp.full((), -1, jnp.int32),
-          'tpl': jnp.full((), -1, jnp.int32), 'gap': jnp.zeros((), jnp.int32),
-          'timeout': jnp.zeros((), jnp.int32), 'ambiguous': jnp.zeros((), jnp.bool_),
-          'clarify': jnp.zeros((specs.SETTER_TEXT_LEN,), jnp.int32)}
+  return {
+      'accept': jnp.full((4,), -1, jnp.int32),
+      'variant': jnp.full((), -1, jnp.int32),
+      'tpl': jnp.full((), -1, jnp.int32),
+      'gap': jnp.zeros((), jnp.int32),
+      'timeout': jnp.zeros((), jnp.int32),
+      'ambiguous': jnp.zeros((), jnp.bool_),
+      'clarify': jnp.zeros((specs.SETTER_TEXT_LEN,), jnp.int32)
+  }
 
 
 def empty_game() -> types.Game:
@@ -62,24 +67,31 @@ def _probe(cfg) -> str:
 def _new_instruction(game: types.Game, key, state: types.State, cfg, probe_id=None) -> types.Game:
   if probe_id is None:
     p = _probe(cfg)
-    mask, probe_mode, drum_only = jnp.asarray(probes.variant_mask(p)), bool(p), p in probes.DRUM_PROBES
+    mask, probe_mode, drum_only = jnp.asarray(
+        probes.variant_mask(p)), bool(p), p in probes.DRUM_PROBES
   else:
     mask = jnp.asarray(probes.VARIANT_MASKS)[probe_id]
     probe_mode = True
-    drum_only = jnp.isin(probe_id, jnp.asarray([probes.PROBE_NAMES.index(d) for d in probes.DRUM_PROBES]))
+    drum_only = jnp.isin(probe_id,
+                         jnp.asarray([probes.PROBE_NAMES.index(d) for d in probes.DRUM_PROBES]))
   s = setter.sample_instruction(key, state, cfg, mask, probe_mode=probe_mode, drum_only=drum_only)
   ok = s['ok']
   pick = lambda new, old: jnp.where(ok, new, old)
-  return game.replace(
-      prompt=pick(s['prompt'], game.prompt), args=pick(s['args'], game.args),
-      answer=pick(s['answer'], game.answer), setter_text=pick(s['text'], game.setter_text),
-      t_instr=pick(0, game.t_instr), dwell=pick(0, game.dwell),
-      n_instr=game.n_instr + ok.astype(jnp.int32), success=pick(False, game.success),
-      extra={**game.extra, 'accept': pick(s['accept'], game.extra['accept']),
-             'variant': pick(s['variant'], game.extra['variant']),
-             'tpl': pick(s['tpl'], game.extra['tpl']),
-             'ambiguous': pick(s['ambiguous'], game.extra['ambiguous']),
-             'clarify': pick(s['clarify'], game.extra['clarify'])})
+  return game.replace(prompt=pick(s['prompt'], game.prompt),
+                      args=pick(s['args'], game.args),
+                      answer=pick(s['answer'], game.answer),
+                      setter_text=pick(s['text'], game.setter_text),
+                      t_instr=pick(0, game.t_instr),
+                      dwell=pick(0, game.dwell),
+                      n_instr=game.n_instr + ok.astype(jnp.int32),
+                      success=pick(False, game.success),
+                      extra={
+                          **game.extra, 'accept': pick(s['accept'], game.extra['accept']),
+                          'variant': pick(s['variant'], game.extra['variant']),
+                          'tpl': pick(s['tpl'], game.extra['tpl']),
+                          'ambiguous': pick(s['ambiguous'], game.extra['ambiguous']),
+                          'clarify': pick(s['clarify'], game.extra['clarify'])
+                      })
 
 
 def init_game(key: jax.Array, state: types.State, cfg, probe_id=None) -> types.Game:
@@ -117,12 +129,18 @@ def step_game(game: types.Game, state: types.State, action: dict, key: jax.Array
   lost = active & ~won & (failed | (t_instr >= game.extra['timeout']))
   ended = won | lost
   gap = jnp.where(ended, cfg.instr_gap, jnp.maximum(game.extra['gap'] - 1, 0))
-  game = game.replace(
-      solver_text=solver_text, dwell=jnp.where(ended, 0, dwell), t_instr=t_instr,
-      prompt=jnp.where(ended, -1, game.prompt), n_success=game.n_success + won.astype(jnp.int32),
-      success=jnp.where(ended, won, game.success),
-      setter_text=jnp.where(asked & ~ended, game.extra['clarify'], game.setter_text),
-      extra={**game.extra, 'gap': gap, 'ambiguous': game.extra['ambiguous'] & ~asked & ~ended})
+  game = game.replace(solver_text=solver_text,
+                      dwell=jnp.where(ended, 0, dwell),
+                      t_instr=t_instr,
+                      prompt=jnp.where(ended, -1, game.prompt),
+                      n_success=game.n_success + won.astype(jnp.int32),
+                      success=jnp.where(ended, won, game.success),
+                      setter_text=jnp.where(asked & ~ended, game.extra['clarify'],
+                                            game.setter_text),
+                      extra={
+                          **game.extra, 'gap': gap,
+                          'ambiguous': game.extra['ambiguous'] & ~asked & ~ended
+                      })
   want = (game.prompt < 0) & ~ended & (gap <= 0) & (game.n_instr < cfg.instr_per_episode)
   fresh = _new_instruction(game, key, state, cfg)
   game = jax.tree.map(lambda a, b: jnp.where(want, a, b), fresh, game)

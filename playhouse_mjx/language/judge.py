@@ -42,8 +42,15 @@ LIFT_Z = 0.8
 BRING_DIST = 1.5
 TOGETHER_DIST = 0.6
 SHOW_DIST, SHOW_FACING = 3.5, 0.7
-DWELL = np.array([{'go': 8, 'lift': 8, 'position': 4, 'bring': 4, 'together': 4, 'show': 8,
-                   'clear': 4}.get(p, 1) for p in prompts.PROMPTS], np.int32)
+DWELL = np.array([{
+    'go': 8,
+    'lift': 8,
+    'position': 4,
+    'bring': 4,
+    'together': 4,
+    'show': 8,
+    'clear': 4
+}.get(p, 1) for p in prompts.PROMPTS], np.int32)
 P = prompts.PROMPT_ID
 N_ANS = len(prompts.ANSWERS)
 LF = 6  # max tokens of one answer form
@@ -74,7 +81,8 @@ def mentioned(text: jax.Array) -> jax.Array:
   ar = jnp.arange(LF)
   fid, flen = jnp.asarray(FORM_IDS), jnp.asarray(FORM_LEN)
   eq = (win[None, :, :LF] == fid[:, None, :]) | (ar[None, None, :] >= flen[:, None, None])
-  nxt = jnp.take_along_axis(win[None, :, :], jnp.broadcast_to(flen[:, None, None], (fid.shape[0], T, 1)), -1)[..., 0]
+  nxt = jnp.take_along_axis(win[None, :, :],
+                            jnp.broadcast_to(flen[:, None, None], (fid.shape[0], T, 1)), -1)[..., 0]
   ws = jnp.asarray(WORD_START)
   hit = eq.all(-1) & ws[nxt] & ws[win[None, :, 0]] & (win[None, :, 0] != 0)
   return jnp.zeros((N_ANS,), bool).at[jnp.asarray(FORM_ANS)].max(hit.any(-1))
@@ -115,11 +123,13 @@ def condition(game: types.Game, state: types.State, action: dict):
   """(holds bool[], failed bool[]) of the active instruction on this step (see module doc)."""
   h, ob, so, se = state.house, state.objects, state.solver, state.setter
   a = game.args
-  o, o2, f, r = jnp.maximum(a[0], 0), jnp.maximum(a[1], 0), jnp.maximum(a[2], 0), jnp.maximum(a[3], 0)
+  o, o2, f, r = jnp.maximum(a[0], 0), jnp.maximum(a[1], 0), jnp.maximum(a[2],
+                                                                        0), jnp.maximum(a[3], 0)
   held = so.held
   opos = ob.pos[o]
   # go
-  go_obj = (jnp.linalg.norm(so.pos - opos[:2]) <= GO_DIST) & _bearing_ok(so.pos, so.yaw, opos[:2], GO_FACING)
+  go_obj = (jnp.linalg.norm(so.pos - opos[:2]) <= GO_DIST) & _bearing_ok(
+      so.pos, so.yaw, opos[:2], GO_FACING)
   fp = rel.footprint(h, f)
   go_furn = (rel.dist_to_rect(so.pos, fp) <= GO_FURN_DIST) & _bearing_ok(
       so.pos, so.yaw, h.furn_center[f, :2], GO_FACING)
@@ -127,15 +137,16 @@ def condition(game: types.Game, state: types.State, action: dict):
   go = jnp.where(a[0] >= 0, go_obj, jnp.where(a[2] >= 0, go_furn, go_room))
   # lift / show
   lifted = (held == a[0]) & (a[0] >= 0) & (opos[2] >= LIFT_Z)
-  in_view = ((jnp.linalg.norm(opos[:2] - se.pos) <= SHOW_DIST) & _bearing_ok(se.pos, se.yaw, opos[:2], SHOW_FACING)
-             & (rel.room_of(h, opos[:2]) == rel.room_of(h, se.pos)))
+  in_view = ((jnp.linalg.norm(opos[:2] - se.pos) <= SHOW_DIST) &
+             _bearing_ok(se.pos, se.yaw, opos[:2], SHOW_FACING) &
+             (rel.room_of(h, opos[:2]) == rel.room_of(h, se.pos)))
   show = lifted & in_view
   # position / together / bring / clear
   free = (held != a[0]) & ob.resting[o]
   position = rel.relation_holds(h, ob, a[0], a[3], a[1], a[2]) & free
   bring = jnp.linalg.norm(opos[:2] - se.pos) <= BRING_DIST
-  together = ((jnp.linalg.norm(opos[:2] - ob.pos[o2, :2]) <= TOGETHER_DIST) & free
-              & (held != a[1]) & ob.resting[o2] & (a[1] >= 0))
+  together = ((jnp.linalg.norm(opos[:2] - ob.pos[o2, :2]) <= TOGETHER_DIST) & free &
+              (held != a[1]) & ob.resting[o2] & (a[1] >= 0))
   clear = ~rel.furniture_objects(h, ob, a[2]).any() & (held < 0) & (a[2] >= 0)
   # questions: judged on the first utterance
   spoke = (jnp.asarray(action['text_noop']) == 0) & (jnp.asarray(action['text']) != 0).any()

@@ -107,7 +107,8 @@ SEG = _table(LIT_TEXT)
 N_LIT = len(LIT_TEXT)
 # Slot codes map to rows N_LIT + slot in the per-utterance piece table.
 TPL = np.where(_codes >= 10_000, _codes - 10_000 + N_LIT, _codes).astype(np.int32)
-VARIANT_TPL_FIRST = np.array([int(np.argmax(TPL_VARIANT == v)) for v in range(len(prompts.VARIANTS))])
+VARIANT_TPL_FIRST = np.array(
+    [int(np.argmax(TPL_VARIANT == v)) for v in range(len(prompts.VARIANTS))])
 VARIANT_TPL_COUNT = np.array([int((TPL_VARIANT == v).sum()) for v in range(len(prompts.VARIANTS))])
 ANSWER_TPL_COUNT = {k: len(t) for k, t in prompts.ANSWER_TEMPLATES.items()}
 
@@ -157,6 +158,8 @@ def render_text(tpl: int, fillers: dict) -> str:
   if variant >= 0:
     prompt = prompts.VARIANTS[prompts.VARIANT_NAMES[variant]][0]
     t = '{pre} ' + t + ('' if prompt in prompts.QUESTIONS else ' {suf}')
-  words = [fillers.get(w[1:-1], '') if w.startswith('{') and w[1:-1] in SLOTS else w
-           for w in t.split(' ')]
+  words = [
+      fillers.get(w[1:-1], '') if w.startswith('{') and w[1:-1] in SLOTS else w
+      for w in t.split(' ')
+  ]
   return tokenizer.join_words(' '.join(words).split(' '))

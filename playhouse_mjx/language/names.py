@@ -11,10 +11,10 @@ _FALLBACK_OBJECTS = ('duck', 'ball', 'book', 'cup', 'plate', 'teddy bear', 'heli
                      'aeroplane', 'car', 'train', 'robot', 'banana', 'apple', 'carrot', 'clock',
                      'lamp', 'bottle', 'block', 'hat', 'boat', 'rocket', 'dinosaur', 'giraffe',
                      'chair toy', 'drum')
-_FALLBACK_COLOURS = ('red', 'green', 'blue', 'yellow', 'orange', 'purple', 'pink', 'white',
-                     'black', 'brown', 'grey', 'cyan')
-_FALLBACK_FURNITURE = ('table', 'bookshelf', 'bed', 'sofa', 'chair', 'stool', 'cabinet',
-                       'counter', 'bathtub', 'box', 'basket', 'shelf')
+_FALLBACK_COLOURS = ('red', 'green', 'blue', 'yellow', 'orange', 'purple', 'pink', 'white', 'black',
+                     'brown', 'grey', 'cyan')
+_FALLBACK_FURNITURE = ('table', 'bookshelf', 'bed', 'sofa', 'chair', 'stool', 'cabinet', 'counter',
+                       'bathtub', 'box', 'basket', 'shelf')
 _FALLBACK_ROOMS = ('living room', 'bedroom', 'kitchen', 'bathroom')
 
 
@@ -39,8 +39,17 @@ MAX_COUNT = len(NUMBER_WORDS) - 1
 # Extra accepted words for colours (judge normalisation); keys are catalogue colour names. Only
 # single words that name no other colour (so "light blue" for cyan is not here: it says "blue").
 COLOUR_SYNONYMS = {
-    'grey': ('gray',), 'gray': ('grey',), 'purple': ('violet', 'lilac'), 'cyan': ('turquoise', 'aqua'), 'pink': ('magenta',), 'brown': ('tan',), 'red': ('crimson',),
-    'orange': ('amber',), 'white': ('ivory',), 'yellow': ('golden',), 'green': ('lime',),
+    'grey': ('gray',),
+    'gray': ('grey',),
+    'purple': ('violet', 'lilac'),
+    'cyan': ('turquoise', 'aqua'),
+    'pink': ('magenta',),
+    'brown': ('tan',),
+    'red': ('crimson',),
+    'orange': ('amber',),
+    'white': ('ivory',),
+    'yellow': ('golden',),
+    'green': ('lime',),
     'blue': ('navy',),
 }
 # Containers: furniture kinds objects go *in* (also found from House.surf_container at run time).

@@ -35,8 +35,8 @@ from __future__ import annotations
 
 from playhouse_mjx.language import names
 
-PROMPTS = ('go', 'lift', 'position', 'bring', 'together', 'show', 'clear',
-           'color', 'count', 'exist', 'where', 'what_on')
+PROMPTS = ('go', 'lift', 'position', 'bring', 'together', 'show', 'clear', 'color', 'count',
+           'exist', 'where', 'what_on')
 PROMPT_ID = {p: i for i, p in enumerate(PROMPTS)}
 INSTRUCTIONS = PROMPTS[:7]
 QUESTIONS = PROMPTS[7:]
@@ -46,12 +46,12 @@ REL_ID = {r: i for i, r in enumerate(RELATIONS)}
 # variant name -> (prompt, templates). A prompt picks one feasible variant, then a template.
 VARIANTS = {
     'go_obj': ('go', ('go to {o}', 'walk over to {o}', 'go over to {o}', 'move to {o}',
-                      'head to {o}', 'find {o} and go to it', 'go and stand by {o}',
-                      'approach {o}', 'get close to {o}', 'go next to {o}')),
+                      'head to {o}', 'find {o} and go to it', 'go and stand by {o}', 'approach {o}',
+                      'get close to {o}', 'go next to {o}')),
     'go_furn': ('go', ('go to {f}', 'walk over to {f}', 'go stand next to {f}', 'head over to {f}',
                        'move to {f}', 'approach {f}', 'go near {f}', 'walk to {f}')),
-    'go_room': ('go', ('go to the {r}', 'walk into the {r}', 'head to the {r}',
-                       'go into the {r}', 'move to the {r}', 'enter the {r}')),
+    'go_room': ('go', ('go to the {r}', 'walk into the {r}', 'head to the {r}', 'go into the {r}',
+                       'move to the {r}', 'enter the {r}')),
     'lift': ('lift', ('lift {o}', 'pick up {o}', 'pick {o} up', 'lift up {o}', 'grab {o}',
                       'take {o} and lift it', 'raise {o}', 'hold {o} in the air',
                       'pick up {o} and hold it', 'get {o} and lift it up')),
@@ -61,15 +61,15 @@ VARIANTS = {
     'position_in': ('position', ('put {o} in {f}', 'place {o} inside {f}', 'put {o} into {f}',
                                  'drop {o} in {f}', 'take {o} and put it in {f}',
                                  'move {o} into {f}', 'can you put {o} in {f} ?')),
-    'position_near_obj': ('position', ('put {o} near {o2}', 'place {o} next to {o2}',
-                                       'move {o} close to {o2}', 'put {o} beside {o2}',
-                                       'take {o} and put it near {o2}', 'put {o} by {o2}')),
-    'position_near_furn': ('position', ('put {o} near {f}', 'place {o} next to {f}',
-                                        'move {o} close to {f}', 'put {o} beside {f}',
-                                        'take {o} and drop it near {f}', 'put {o} by {f}')),
-    'position_under': ('position', ('put {o} under {f}', 'place {o} underneath {f}',
-                                    'move {o} below {f}', 'put {o} beneath {f}',
-                                    'take {o} and put it under {f}')),
+    'position_near_obj':
+        ('position', ('put {o} near {o2}', 'place {o} next to {o2}', 'move {o} close to {o2}',
+                      'put {o} beside {o2}', 'take {o} and put it near {o2}', 'put {o} by {o2}')),
+    'position_near_furn':
+        ('position', ('put {o} near {f}', 'place {o} next to {f}', 'move {o} close to {f}',
+                      'put {o} beside {f}', 'take {o} and drop it near {f}', 'put {o} by {f}')),
+    'position_under':
+        ('position', ('put {o} under {f}', 'place {o} underneath {f}', 'move {o} below {f}',
+                      'put {o} beneath {f}', 'take {o} and put it under {f}')),
     'bring': ('bring', ('bring me {o}', 'bring {o} to me', 'give me {o}', 'fetch {o}',
                         'bring {o} over here', 'get me {o}', 'can you bring me {o} ?',
                         'i want {o} , bring it to me', 'come here with {o}')),
@@ -77,12 +77,12 @@ VARIANTS = {
                               'put {o} next to {o2}', 'place {o} and {o2} side by side',
                               'move {o} and {o2} close together', 'group {o} with {o2}',
                               'put {o} together with {o2}')),
-    'show': ('show', ('show me {o}', 'hold up {o}', 'hold {o} up', 'let me see {o}',
-                      'show {o} to me', 'hold {o} up so i can see it', 'lift {o} up for me to see',
-                      'can you show me {o} ?')),
+    'show': ('show',
+             ('show me {o}', 'hold up {o}', 'hold {o} up', 'let me see {o}', 'show {o} to me',
+              'hold {o} up so i can see it', 'lift {o} up for me to see', 'can you show me {o} ?')),
     'clear': ('clear', ('clear {f}', 'clear off {f}', 'take everything off {f}',
-                        'remove everything from {f}', 'empty {f}', 'tidy up {f}',
-                        'make {f} empty', 'take all the things off {f}')),
+                        'remove everything from {f}', 'empty {f}', 'tidy up {f}', 'make {f} empty',
+                        'take all the things off {f}')),
     'color': ('color', ('what colour is {o} ?', 'what color is {o} ?', 'tell me the colour of {o}',
                         'what is the color of {o} ?', 'which colour is {o} ?',
                         'can you tell me what colour {o} is ?', 'what colour do you see on {o} ?',
@@ -90,9 +90,10 @@ VARIANTS = {
     'count_house': ('count', ('how many {xs} are there ?', 'count the {xs}',
                               'how many {xs} are in the house ?', 'how many {xs} can you find ?',
                               'tell me how many {xs} there are', 'what is the number of {xs} ?')),
-    'count_room': ('count', ('how many {xs} are in the {r} ?', 'count the {xs} in the {r}',
-                             'how many {xs} are there in the {r} ?',
-                             'tell me how many {xs} are in the {r}', 'in the {r} , how many {xs} are there ?')),
+    'count_room':
+        ('count', ('how many {xs} are in the {r} ?', 'count the {xs} in the {r}',
+                   'how many {xs} are there in the {r} ?', 'tell me how many {xs} are in the {r}',
+                   'in the {r} , how many {xs} are there ?')),
     'exist_room': ('exist', ('is there {x} in the {r} ?', 'is there {x} anywhere in the {r} ?',
                              'can you find {x} in the {r} ?', 'tell me if there is {x} in the {r}',
                              'does the {r} have {x} ?', 'in the {r} , is there {x} ?')),
@@ -105,8 +106,9 @@ VARIANTS = {
     'exist_house': ('exist', ('is there {x} in the house ?', 'is there {x} anywhere ?',
                               'tell me whether there is {x} in the house', 'do we have {x} ?',
                               'can you find {x} somewhere ?')),
-    'where': ('where', ('where is {o} ?', 'tell me where {o} is', 'where can i find {o} ?',
-                        'do you know where {o} is ?', 'where did {o} go ?', 'find {o} , where is it ?')),
+    'where':
+        ('where', ('where is {o} ?', 'tell me where {o} is', 'where can i find {o} ?',
+                   'do you know where {o} is ?', 'where did {o} go ?', 'find {o} , where is it ?')),
     'what_on': ('what_on', ('what is on {f} ?', 'what is on top of {f} ?', 'tell me what is on {f}',
                             'what do you see on {f} ?', 'name something on {f}',
                             'what can you find on {f} ?', 'what have we got on {f} ?')),
@@ -130,12 +132,11 @@ CLARIFY_PREFIX = ('', '', 'i mean', 'sorry,')
 
 # ---- answers ---------------------------------------------------------------------------------
 # ANSWERS[i] = (kind, value index). Kinds group answers the judge treats as mutually exclusive.
-ANSWERS = (tuple(('colour', i) for i in range(len(names.COLOUR_NAMES)))
-           + tuple(('number', i) for i in range(names.MAX_COUNT + 1))
-           + (('yesno', 1), ('yesno', 0))
-           + tuple(('object', i) for i in range(len(names.OBJECT_NAMES)))
-           + tuple(('place', i) for i in range(len(names.FURNITURE_NAMES)))
-           + tuple(('place', len(names.FURNITURE_NAMES) + i) for i in range(len(names.ROOM_NAMES))))
+ANSWERS = (tuple(('colour', i) for i in range(len(names.COLOUR_NAMES))) + tuple(
+    ('number', i) for i in range(names.MAX_COUNT + 1)) + (('yesno', 1), ('yesno', 0)) + tuple(
+        ('object', i) for i in range(len(names.OBJECT_NAMES))) + tuple(
+            ('place', i) for i in range(len(names.FURNITURE_NAMES))) + tuple(
+                ('place', len(names.FURNITURE_NAMES) + i) for i in range(len(names.ROOM_NAMES))))
 ANSWER_KINDS = ('colour', 'number', 'yesno', 'object', 'place')
 
 

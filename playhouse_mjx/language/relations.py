@@ -94,7 +94,8 @@ def relation_holds(house, objects, obj, rel, obj2, furn) -> jax.Array:
   """bool[]: object slot `obj` stands in relation `rel` to `furn` (on/in/under) or `obj2`/`furn` (near)."""
   on = on_furniture(house, objects, furn)[obj]
   inn = in_furniture(house, objects, furn)[obj]
-  near_o = near_point(objects, objects.pos[jnp.maximum(obj2, 0), :2])[obj] & (obj2 >= 0) & (obj2 != obj)
+  near_o = near_point(objects, objects.pos[jnp.maximum(obj2, 0), :2])[obj] & (obj2 >= 0) & (obj2
+                                                                                            != obj)
   near_f = near_furniture(house, objects, jnp.maximum(furn, 0))[obj] & (furn >= 0)
   under = under_furniture(house, objects, jnp.maximum(furn, 0))[obj]
   near = jnp.where(obj2 >= 0, near_o, near_f)

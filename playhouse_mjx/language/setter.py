@@ -37,7 +37,8 @@ GO_MIN_DIST = 4.0  # m: go/bring targets start this far, or 0.7 x the farthest c
 UNDER_KINDS = tuple(i for i, n in enumerate(names.FURNITURE_NAMES)
                     if n in ('table', 'desk', 'stool', 'chair', 'coffee table', 'dining table'))
 V = prompts.VARIANT_ID
-_PROMPT_OF_VARIANT = np.array([prompts.PROMPT_ID[prompts.VARIANTS[v][0]] for v in prompts.VARIANT_NAMES])
+_PROMPT_OF_VARIANT = np.array(
+    [prompts.PROMPT_ID[prompts.VARIANTS[v][0]] for v in prompts.VARIANT_NAMES])
 _VARIANTS_PER_PROMPT = np.bincount(_PROMPT_OF_VARIANT, minlength=len(prompts.PROMPTS))
 A_COL = prompts.ANSWER_OFFSET['colour']
 A_NUM = prompts.ANSWER_OFFSET['number']
@@ -45,7 +46,6 @@ A_YES, A_NO = prompts.answer_id('yes', 1), prompts.answer_id('no', 0)
 A_OBJ = prompts.ANSWER_OFFSET['object']
 A_FURN = prompts.ANSWER_OFFSET['place']
 A_ROOM = prompts.ANSWER_OFFSET['place'] + len(names.FURNITURE_NAMES)
-
 
 FIT_CLEARANCE = 0.02  # m: room all round a placement needs (the expert's release precision)
 
@@ -65,8 +65,8 @@ def _standing_on(house: types.House, objects: types.Objects, s, skip):
   r, z = house.surf_rect[s], house.surf_z[s]
   wh = rel.world_half(objects)
   top, bot = objects.pos[:, 2] + wh[:, 2], objects.pos[:, 2] - wh[:, 2]
-  over = jnp.all((objects.pos[:, :2] + wh[:, :2] > r[None, :2])
-                 & (objects.pos[:, :2] - wh[:, :2] < r[None, 2:]), -1)
+  over = jnp.all((objects.pos[:, :2] + wh[:, :2] > r[None, :2]) &
+                 (objects.pos[:, :2] - wh[:, :2] < r[None, 2:]), -1)
   on = objects.mask & ~skip & (top > z + 0.02) & (bot < z + 1.0) & over
   lo = jnp.min(jnp.where(on[:, None], objects.pos[:, :2] - wh[:, :2], 1e3), 0)
   hi = jnp.max(jnp.where(on[:, None], objects.pos[:, :2] + wh[:, :2], -1e3), 0)
@@ -103,20 +103,26 @@ def placement(house: types.House, objects: types.Objects, s, obj, skip, prefer=-
   def cands(k):
     """[9, 2] candidate centres for turn k."""
     l, h = lo[k], hi[k]
-    return jnp.stack([mid, l, h, jnp.stack([l[0], h[1]]), jnp.stack([h[0], l[1]]),
-                      jnp.stack([sx[0], mid[1]]), jnp.stack([sx[1], mid[1]]),
-                      jnp.stack([mid[0], sy[0]]), jnp.stack([mid[0], sy[1]])])
+    return jnp.stack([
+        mid, l, h,
+        jnp.stack([l[0], h[1]]),
+        jnp.stack([h[0], l[1]]),
+        jnp.stack([sx[0], mid[1]]),
+        jnp.stack([sx[1], mid[1]]),
+        jnp.stack([mid[0], sy[0]]),
+        jnp.stack([mid[0], sy[1]])
+    ])
 
   cand = jnp.stack([cands(0), cands(1)])  # [2, C, 2]
   hc = halves[:, None, :]
   edge = jnp.minimum(jnp.min(cand - hc - r[None, None, :2], -1),
                      jnp.min(r[None, None, 2:] - cand - hc, -1))  # [2, C]
-  sep = (jnp.abs(cand[:, :, None, :] - objects.pos[None, None, :, :2]) - hc[:, :, None, :]
-         - wh[None, None, :, :2])
+  sep = (jnp.abs(cand[:, :, None, :] - objects.pos[None, None, :, :2]) - hc[:, :, None, :] -
+         wh[None, None, :, :2])
   clear = jnp.minimum(edge, jnp.min(jnp.where(on[None, None], jnp.max(sep, -1), 1e3), -1))
   dist = jnp.linalg.norm(cand - mid, axis=-1)
-  score = (jnp.minimum(clear, 0.05) + 0.1 * (clear >= FIT_CLEARANCE) - 0.01 * dist
-           + 1e-4 * (jnp.arange(2) == prefer)[:, None])
+  score = (jnp.minimum(clear, 0.05) + 0.1 * (clear >= FIT_CLEARANCE) - 0.01 * dist + 1e-4 *
+           (jnp.arange(2) == prefer)[:, None])
   k = jnp.argmax(score.reshape(-1))
   turn, j = k // cand.shape[1], k % cand.shape[1]
   return cand[turn, j], turn.astype(jnp.int32), clear[turn, j]
@@ -197,8 +203,16 @@ def scene(state: types.State) -> dict:
   has_in = jax.vmap(lambda f: (h.surf_mask & (h.surf_furn == f) & h.surf_container).any())(
       jnp.arange(h.furn_mask.shape[0])) & h.furn_mask
   n_on = jax.vmap(lambda f: (active & (furn == f)).sum())(jnp.arange(h.furn_mask.shape[0]))
-  return dict(active=active, room=room, rtype=rtype, furn=furn, cont=cont, fkind=fkind,
-              f_rtype=f_rtype, has_top=has_top, has_in=has_in, n_on=n_on)
+  return dict(active=active,
+              room=room,
+              rtype=rtype,
+              furn=furn,
+              cont=cont,
+              fkind=fkind,
+              f_rtype=f_rtype,
+              has_top=has_top,
+              has_in=has_in,
+              n_on=n_on)
 
 
 def object_np(u, state, sc, o, allow_colour, allow_place):
@@ -210,20 +224,32 @@ def object_np(u, state, sc, o, allow_colour, allow_place):
   in_r = sc['rtype'] == sc['rtype'][o]
   on_f = (sc['fkind'] == sc['fkind'][o]) & (sc['cont'] == sc['cont'][o])
   has_r, has_f = sc['room'][o] >= 0, sc['furn'][o] >= 0
-  counts = jnp.stack([same.sum(), same_c.sum(), (same & in_r).sum(), (same_c & in_r).sum(),
-                      (same & on_f).sum(), (same_c & on_f).sum()])
-  allowed = jnp.stack([True, allow_colour, allow_place & has_r, allow_colour & allow_place & has_r,
-                       allow_place & has_f, allow_colour & allow_place & has_f])
+  counts = jnp.stack([
+      same.sum(),
+      same_c.sum(), (same & in_r).sum(), (same_c & in_r).sum(), (same & on_f).sum(),
+      (same_c & on_f).sum()
+  ])
+  allowed = jnp.stack([
+      True, allow_colour, allow_place & has_r, allow_colour & allow_place & has_r,
+      allow_place & has_f, allow_colour & allow_place & has_f
+  ])
   ok = (counts == 1) & allowed & sc['active'][o]
   logits = jnp.log(jnp.array([8., 4., 2., 1., 2., 1.])) + jnp.where(ok, 0.0, -1e9)
   v = categorical(u, logits)
   with_col = (v == 1) | (v == 3) | (v == 5)
   with_room = (v == 2) | (v == 3)
   with_furn = (v == 4) | (v == 5)
-  prep = jax.tree.map(lambda a, b: jnp.where(sc['cont'][o], a, b), lx.word('in the'), lx.word('on the'))
-  ids = _cat([lx.word('the'), _opt(lx.row(lx.COL, col), with_col), lx.row(lx.OBJ, cat),
-              _opt(lx.word('in the'), with_room), _opt(lx.row(lx.ROOM, jnp.maximum(sc['rtype'][o], 0)), with_room),
-              _opt(prep, with_furn), _opt(lx.row(lx.FURN, jnp.maximum(sc['fkind'][o], 0)), with_furn)])
+  prep = jax.tree.map(lambda a, b: jnp.where(sc['cont'][o], a, b), lx.word('in the'),
+                      lx.word('on the'))
+  ids = _cat([
+      lx.word('the'),
+      _opt(lx.row(lx.COL, col), with_col),
+      lx.row(lx.OBJ, cat),
+      _opt(lx.word('in the'), with_room),
+      _opt(lx.row(lx.ROOM, jnp.maximum(sc['rtype'][o], 0)), with_room),
+      _opt(prep, with_furn),
+      _opt(lx.row(lx.FURN, jnp.maximum(sc['fkind'][o], 0)), with_furn)
+  ])
   return ids, ok.any()
 
 
@@ -235,18 +261,24 @@ def furn_np(u, state, sc, f):
   same_c = same & (h.furn_colour == col)
   in_r = sc['f_rtype'] == sc['f_rtype'][f]
   counts = jnp.stack([same.sum(), same_c.sum(), (same & in_r).sum(), (same_c & in_r).sum()])
-  ok = (counts == 1) & h.furn_mask[f] & jnp.stack([True, True, sc['f_rtype'][f] >= 0, sc['f_rtype'][f] >= 0])
+  ok = (counts == 1) & h.furn_mask[f] & jnp.stack(
+      [True, True, sc['f_rtype'][f] >= 0, sc['f_rtype'][f] >= 0])
   v = categorical(u, jnp.log(jnp.array([8., 3., 3., 1.])) + jnp.where(ok, 0.0, -1e9))
   with_col, with_room = (v == 1) | (v == 3), v >= 2
-  ids = _cat([lx.word('the'), _opt(lx.row(lx.COL, col), with_col), lx.row(lx.FURN, kind),
-              _opt(lx.word('in the'), with_room),
-              _opt(lx.row(lx.ROOM, jnp.maximum(sc['f_rtype'][f], 0)), with_room)])
+  ids = _cat([
+      lx.word('the'),
+      _opt(lx.row(lx.COL, col), with_col),
+      lx.row(lx.FURN, kind),
+      _opt(lx.word('in the'), with_room),
+      _opt(lx.row(lx.ROOM, jnp.maximum(sc['f_rtype'][f], 0)), with_room)
+  ])
   return ids, ok.any()
 
 
 def _thing(cat, col, with_col, plural):
   """'a red duck' / 'an apple' (plural: 'red ducks')."""
-  art = jax.tree.map(lambda a, b: jnp.where(with_col, a, b), lx.row(lx.COL_ART, col), lx.row(lx.OBJ_ART, cat))
+  art = jax.tree.map(lambda a, b: jnp.where(with_col, a, b), lx.row(lx.COL_ART, col),
+                     lx.row(lx.OBJ_ART, cat))
   noun = lx.row(lx.OBJ_PL if plural else lx.OBJ, cat)
   return _cat([_opt(art, not plural), _opt(lx.row(lx.COL, col), with_col), noun])
 
@@ -255,7 +287,11 @@ def _empty():
   return lx.EMPTY
 
 
-def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mode=False,
+def sample_instruction(key,
+                       state: types.State,
+                       cfg,
+                       variant_mask=None,
+                       probe_mode=False,
                        drum_only=False) -> dict:
   """Sample one grounded instruction/question.
 
@@ -267,8 +303,8 @@ def sample_instruction(key, state: types.State, cfg, variant_mask=None, probe_mo
   """
   ctx = _context(key, state, cfg, drum_only)
   res = {}
-  for add in (_go, _lift_bring_show, _position, _together, _clear, _color, _count, _exist,
-              _where, _what_on):
+  for add in (_go, _lift_bring_show, _position, _together, _clear, _color, _count, _exist, _where,
+              _what_on):
     res = {**res, **add(ctx)}
   ins = _choose(res, ctx, variant_mask)
   ins = _word(ins, ctx, probe_mode)
@@ -312,10 +348,30 @@ def _context(key, state: types.State, cfg, drum_only) -> _Ctx:
   o_main = choice(D(), ref)
   o_far = choice(D(), _far(ref, d_solver, GO_MIN_DIST))
   o_bring = choice(D(), _far(ref, d_setter, GO_MIN_DIST))
-  return _Ctx(state=state, cfg=cfg, h=h, ob=ob, so=so, sc=sc, n_obj=n_obj, n_room=n_room, D=D,
-              oi=oi, fi=fi, cat_ok=cat_ok, obj_ok=obj_ok, np_full=np_full, np_nocol=np_nocol,
-              np_noplace=np_noplace, fnp=fnp, ref=ref, fref=fref, f_d_solver=f_d_solver,
-              rtypes=rtypes, room_unique=room_unique, o_main=o_main, o_far=o_far,
+  return _Ctx(state=state,
+              cfg=cfg,
+              h=h,
+              ob=ob,
+              so=so,
+              sc=sc,
+              n_obj=n_obj,
+              n_room=n_room,
+              D=D,
+              oi=oi,
+              fi=fi,
+              cat_ok=cat_ok,
+              obj_ok=obj_ok,
+              np_full=np_full,
+              np_nocol=np_nocol,
+              np_noplace=np_noplace,
+              fnp=fnp,
+              ref=ref,
+              fref=fref,
+              f_d_solver=f_d_solver,
+              rtypes=rtypes,
+              room_unique=room_unique,
+              o_main=o_main,
+              o_far=o_far,
               o_bring=o_bring)
 
 
@@ -341,7 +397,8 @@ def _room_words(ctx, r):
 def _variant(feasible, args, answer=-1, accept=(-1, -1, -1, -1), **fill) -> dict:
   """One variant's candidate: feasible, args, answer, accepted answers, the template's fillers."""
   empty = _empty()
-  return dict(feasible=jnp.asarray(feasible, bool), args=jnp.asarray(args, jnp.int32),
+  return dict(feasible=jnp.asarray(feasible, bool),
+              args=jnp.asarray(args, jnp.int32),
               answer=jnp.asarray(answer, jnp.int32),
               accept=jnp.stack([jnp.asarray(a, jnp.int32) for a in accept]),
               fill={s: fill.get(s, empty) for s in ('o', 'o2', 'f', 'r', 'x', 'xs')})
@@ -356,15 +413,17 @@ def _go(ctx) -> dict:
   return {
       'go_obj': _variant(ctx.ref.any(), [ctx.o_far, -1, -1, -1], o=_npick(ctx.np_full, ctx.o_far)),
       'go_furn': _variant(ctx.fref.any(), [-1, -1, f_go, -1], f=_fpick(ctx, f_go)),
-      'go_room': _variant(r_ok.any(), [-1, -1, -1, r_go], r=_room_words(ctx, r_go))}
+      'go_room': _variant(r_ok.any(), [-1, -1, -1, r_go], r=_room_words(ctx, r_go))
+  }
 
 
 def _lift_bring_show(ctx) -> dict:
   o, any_ref = ctx.o_main, ctx.ref.any()
-  return {'lift': _variant(any_ref, [o, -1, -1, -1], o=_npick(ctx.np_full, o)),
-          'bring': _variant(any_ref, [ctx.o_bring, -1, -1, -1],
-                            o=_npick(ctx.np_full, ctx.o_bring)),
-          'show': _variant(any_ref, [o, -1, -1, -1], o=_npick(ctx.np_full, o))}
+  return {
+      'lift': _variant(any_ref, [o, -1, -1, -1], o=_npick(ctx.np_full, o)),
+      'bring': _variant(any_ref, [ctx.o_bring, -1, -1, -1], o=_npick(ctx.np_full, ctx.o_bring)),
+      'show': _variant(any_ref, [o, -1, -1, -1], o=_npick(ctx.np_full, o))
+  }
 
 
 def _position(ctx) -> dict:
@@ -391,16 +450,27 @@ def _position(ctx) -> dict:
       jax.vmap(lambda f: rel.under_height(h, f))(fi))
   f_under = choice(ctx.D(), under_ok)
   return {
-      'position_on': _variant(any_ref & f_on_ok.any(), [o_main, -1, f_on, rel.REL_ON],
-                              o=o_np, f=_fpick(ctx, f_on)),
-      'position_in': _variant(any_ref & f_in_ok.any(), [o_main, -1, f_in, rel.REL_IN],
-                              o=o_np, f=_fpick(ctx, f_in)),
-      'position_near_obj': _variant(any_ref & o2_ok.any(), [o_main, o2, -1, rel.REL_NEAR],
-                                    o=o_np, o2=_npick(ctx.np_full, o2)),
-      'position_near_furn': _variant(any_ref & f_near_ok.any(), [o_main, -1, f_near, rel.REL_NEAR],
-                                     o=o_np, f=_fpick(ctx, f_near)),
-      'position_under': _variant(any_ref & under_ok.any(), [o_main, -1, f_under, rel.REL_UNDER],
-                                 o=o_np, f=_fpick(ctx, f_under))}
+      'position_on':
+          _variant(any_ref & f_on_ok.any(), [o_main, -1, f_on, rel.REL_ON],
+                   o=o_np,
+                   f=_fpick(ctx, f_on)),
+      'position_in':
+          _variant(any_ref & f_in_ok.any(), [o_main, -1, f_in, rel.REL_IN],
+                   o=o_np,
+                   f=_fpick(ctx, f_in)),
+      'position_near_obj':
+          _variant(any_ref & o2_ok.any(), [o_main, o2, -1, rel.REL_NEAR],
+                   o=o_np,
+                   o2=_npick(ctx.np_full, o2)),
+      'position_near_furn':
+          _variant(any_ref & f_near_ok.any(), [o_main, -1, f_near, rel.REL_NEAR],
+                   o=o_np,
+                   f=_fpick(ctx, f_near)),
+      'position_under':
+          _variant(any_ref & under_ok.any(), [o_main, -1, f_under, rel.REL_UNDER],
+                   o=o_np,
+                   f=_fpick(ctx, f_under))
+  }
 
 
 def _together(ctx) -> dict:
@@ -408,16 +478,23 @@ def _together(ctx) -> dict:
   d_oo = jnp.linalg.norm(ob.pos[:, :2] - ob.pos[o_main, :2], axis=-1)
   o2t_ok = ctx.ref & (ctx.oi != o_main) & (d_oo > 1.0)
   o2t = choice(ctx.D(), o2t_ok)
-  return {'together': _variant(ctx.ref.any() & o2t_ok.any(), [o_main, o2t, -1, -1],
-                               o=_npick(ctx.np_full, o_main), o2=_npick(ctx.np_full, o2t))}
+  return {
+      'together':
+          _variant(ctx.ref.any() & o2t_ok.any(), [o_main, o2t, -1, -1],
+                   o=_npick(ctx.np_full, o_main),
+                   o2=_npick(ctx.np_full, o2t))
+  }
 
 
 def _clear(ctx) -> dict:
   """clear a furniture piece with 1 to 3 things on it (only with cfg.enable_clear)."""
   clear_ok = ctx.fref & (ctx.sc['n_on'] >= 1) & (ctx.sc['n_on'] <= 3)
   f_clear = choice(ctx.D(), clear_ok)
-  return {'clear': _variant(clear_ok.any() & ctx.cfg.enable_clear, [-1, -1, f_clear, -1],
-                            f=_fpick(ctx, f_clear))}
+  return {
+      'clear':
+          _variant(clear_ok.any() & ctx.cfg.enable_clear, [-1, -1, f_clear, -1],
+                   f=_fpick(ctx, f_clear))
+  }
 
 
 def _color(ctx) -> dict:
@@ -425,16 +502,19 @@ def _color(ctx) -> dict:
   ob = ctx.ob
   col_ok = ctx.np_nocol[1] & ctx.obj_ok
   o_col = choice(ctx.D(), col_ok)
-  return {'color': _variant(col_ok.any(), [o_col, -1, -1, -1], A_COL + ob.colour[o_col],
-                            (A_COL + ob.colour[o_col], -1, -1, -1),
-                            o=_npick(ctx.np_nocol, o_col))}
+  return {
+      'color':
+          _variant(col_ok.any(), [o_col, -1, -1, -1],
+                   A_COL + ob.colour[o_col], (A_COL + ob.colour[o_col], -1, -1, -1),
+                   o=_npick(ctx.np_nocol, o_col))
+  }
 
 
 def _count(ctx) -> dict:
   """How many (colour) things of a category in the house / a room of a unique type."""
   D, ob, sc, cat_ok = ctx.D, ctx.ob, ctx.sc, ctx.cat_ok
-  present = (jax.vmap(lambda c: (sc['active'] & (ob.category == c)).any())(jnp.arange(NO_CAT))
-             & cat_ok)
+  present = (jax.vmap(lambda c: (sc['active'] & (ob.category == c)).any())(jnp.arange(NO_CAT)) &
+             cat_ok)
   c_cnt = jnp.where(D()[0] < 0.8, choice(D(), present), choice(D(), cat_ok))
   o_of_c = choice(D(), sc['active'] & (ob.category == c_cnt))
   use_col = (D()[0] < 0.3) & (sc['active'] & (ob.category == c_cnt)).any()
@@ -445,11 +525,16 @@ def _count(ctx) -> dict:
   r_cnt = choice(D(), ctx.room_unique)
   n_room_c = jnp.minimum((match & (sc['room'] == r_cnt)).sum(), names.MAX_COUNT)
   return {
-      'count_house': _variant(present.any(), [c_cnt, col_cnt, -1, -1], A_NUM + n_house,
-                              (A_NUM + n_house, -1, -1, -1), xs=xs),
-      'count_room': _variant(present.any() & ctx.room_unique.any(), [c_cnt, col_cnt, -1, r_cnt],
-                             A_NUM + n_room_c, (A_NUM + n_room_c, -1, -1, -1), xs=xs,
-                             r=_room_words(ctx, r_cnt))}
+      'count_house':
+          _variant(present.any(), [c_cnt, col_cnt, -1, -1],
+                   A_NUM + n_house, (A_NUM + n_house, -1, -1, -1),
+                   xs=xs),
+      'count_room':
+          _variant(present.any() & ctx.room_unique.any(), [c_cnt, col_cnt, -1, r_cnt],
+                   A_NUM + n_room_c, (A_NUM + n_room_c, -1, -1, -1),
+                   xs=xs,
+                   r=_room_words(ctx, r_cnt))
+  }
 
 
 def _exist_variant(ctx, where_mask, args_fn, feasible, **fill) -> dict:
@@ -461,15 +546,18 @@ def _exist_variant(ctx, where_mask, args_fn, feasible, **fill) -> dict:
   with_col = D()[0] < 0.4
   pc = jnp.zeros((NO_CAT, NO_COL), bool).at[ob.category, ob.colour].max(where_mask & sc['active'])
   pcat = pc.any(-1)
-  absent = (jnp.where(with_col, ~pc, ~pcat[:, None] & (jnp.arange(NO_COL) == 0)[None, :])
-            & cat_ok[:, None])
+  absent = (jnp.where(with_col, ~pc, ~pcat[:, None] & (jnp.arange(NO_COL) == 0)[None, :]) &
+            cat_ok[:, None])
   flat = choice(D(), absent.reshape(-1))
   c = jnp.where(want_yes, ob.category[o_in], flat // NO_COL)
   col = jnp.where(want_yes, ob.colour[o_in], flat % NO_COL)
   col = jnp.where(with_col, col, -1)
   ans = jnp.where(want_yes, A_YES, A_NO)
-  return _variant(feasible & (want_yes | absent.any()), args_fn(c, col), ans, (ans, -1, -1, -1),
-                  x=_thing(c, jnp.maximum(col, 0), col >= 0, False), **fill)
+  return _variant(feasible & (want_yes | absent.any()),
+                  args_fn(c, col),
+                  ans, (ans, -1, -1, -1),
+                  x=_thing(c, jnp.maximum(col, 0), col >= 0, False),
+                  **fill)
 
 
 def _exist(ctx) -> dict:
@@ -477,13 +565,19 @@ def _exist(ctx) -> dict:
   sc = ctx.sc
   out = {}
   r_ex = choice(ctx.D(), ctx.room_unique)
-  out['exist_room'] = _exist_variant(ctx, sc['room'] == r_ex, lambda c, col: [c, col, -1, r_ex],
-                                     ctx.room_unique.any(), r=_room_words(ctx, r_ex))
+  out['exist_room'] = _exist_variant(ctx,
+                                     sc['room'] == r_ex,
+                                     lambda c, col: [c, col, -1, r_ex],
+                                     ctx.room_unique.any(),
+                                     r=_room_words(ctx, r_ex))
   for v, has in (('exist_on', sc['has_top'] & ~sc['has_in']), ('exist_in', sc['has_in'])):
     f_ex_ok = ctx.fref & has
     f_ex = choice(ctx.D(), f_ex_ok)
-    out[v] = _exist_variant(ctx, sc['furn'] == f_ex, lambda c, col, f_ex=f_ex: [c, col, f_ex, -1],
-                            f_ex_ok.any(), f=_fpick(ctx, f_ex))
+    out[v] = _exist_variant(ctx,
+                            sc['furn'] == f_ex,
+                            lambda c, col, f_ex=f_ex: [c, col, f_ex, -1],
+                            f_ex_ok.any(),
+                            f=_fpick(ctx, f_ex))
   out['exist_house'] = _exist_variant(ctx, jnp.ones((ctx.n_obj,), bool),
                                       lambda c, col: [c, col, -1, -1], True)
   return out
@@ -496,9 +590,13 @@ def _where(ctx) -> dict:
   o_wh = choice(ctx.D(), wh_ok)
   a_f = jnp.where(sc['furn'][o_wh] >= 0, A_FURN + jnp.maximum(sc['fkind'][o_wh], 0), -1)
   a_r = A_ROOM + jnp.maximum(sc['rtype'][o_wh], 0)
-  return {'where': _variant(wh_ok.any(), [o_wh, -1, -1, -1], jnp.where(a_f >= 0, a_f, a_r),
-                            (jnp.where(a_f >= 0, a_f, a_r), jnp.where(a_f >= 0, a_r, -1), -1, -1),
-                            o=_npick(ctx.np_noplace, o_wh))}
+  return {
+      'where':
+          _variant(wh_ok.any(), [o_wh, -1, -1, -1],
+                   jnp.where(a_f >= 0, a_f, a_r),
+                   (jnp.where(a_f >= 0, a_f, a_r), jnp.where(a_f >= 0, a_r, -1), -1, -1),
+                   o=_npick(ctx.np_noplace, o_wh))
+  }
 
 
 def _what_on(ctx) -> dict:
@@ -511,9 +609,11 @@ def _what_on(ctx) -> dict:
     on_f = sc['active'] & (sc['furn'] == f_wo)
     # the first four objects on it (slot order); cumsum ranks avoid a sort
     rank = jnp.cumsum(on_f) - 1
-    acc = jnp.full((4,), -1, jnp.int32).at[jnp.where(on_f & (rank < 4), rank, 4)].set(
-        A_OBJ + ob.category, mode='drop')
-    out[v] = _variant(wo_ok.any(), [-1, -1, f_wo, -1], acc[0], tuple(acc[i] for i in range(4)),
+    acc = jnp.full((4,), -1, jnp.int32).at[jnp.where(on_f & (rank < 4), rank,
+                                                     4)].set(A_OBJ + ob.category, mode='drop')
+    out[v] = _variant(wo_ok.any(), [-1, -1, f_wo, -1],
+                      acc[0],
+                      tuple(acc[i] for i in range(4)),
                       f=_fpick(ctx, f_wo))
   return out
 
@@ -534,12 +634,19 @@ def _choose(res: dict, ctx, variant_mask) -> dict:
   w = feas / jnp.maximum(n_feas_prompt[_PROMPT_OF_VARIANT], 1)
   v = categorical(ctx.D(), jnp.where(feas, jnp.log(jnp.maximum(w, 1e-9)), -1e9))
   pick = lambda f: jnp.stack([f(res[n]) for n in prompts.VARIANT_NAMES])[v]
-  fill = {s: (pick(lambda r: r['fill'][s][0]), pick(lambda r: r['fill'][s][1]))
-          for s in ('o', 'o2', 'f', 'r', 'x', 'xs')}
+  fill = {
+      s: (pick(lambda r: r['fill'][s][0]), pick(lambda r: r['fill'][s][1]))
+      for s in ('o', 'o2', 'f', 'r', 'x', 'xs')
+  }
   prompt = jnp.asarray(_PROMPT_OF_VARIANT)[v]
-  return dict(v=v, ok=feas.any(), prompt=prompt,
-              is_q=prompt >= len(prompts.INSTRUCTIONS), args=pick(lambda r: r['args']),
-              answer=pick(lambda r: r['answer']), accept=pick(lambda r: r['accept']), fill=fill)
+  return dict(v=v,
+              ok=feas.any(),
+              prompt=prompt,
+              is_q=prompt >= len(prompts.INSTRUCTIONS),
+              args=pick(lambda r: r['args']),
+              answer=pick(lambda r: r['answer']),
+              accept=pick(lambda r: r['accept']),
+              fill=fill)
 
 
 def _pick_int(u, n):
@@ -573,10 +680,11 @@ def _ambiguity(ins: dict, ctx, probe_mode) -> dict:
   cat_t = ob.category[jnp.maximum(args[0], 0)]
   n_same = (sc['active'] & (ob.category == cat_t)).sum()
   o2_same = (args[1] >= 0) & (ob.category[jnp.maximum(args[1], 0)] == cat_t)
-  ambiguous = (ins['ok'] & ~ins['is_q'] & (args[0] >= 0) & (n_same >= 2) & ~o2_same
-               & (u_c < clarify_prob))
-  clarify, _ = lx.concat([lx.row(lx.CLARIFY_PRE, _pick_int(u_cp, lx.CLARIFY_PRE[0].shape[0])),
-                          fill['o']], specs.SETTER_TEXT_LEN)
+  ambiguous = (ins['ok'] & ~ins['is_q'] & (args[0] >= 0) & (n_same >= 2) & ~o2_same &
+               (u_c < clarify_prob))
+  clarify, _ = lx.concat(
+      [lx.row(lx.CLARIFY_PRE, _pick_int(u_cp, lx.CLARIFY_PRE[0].shape[0])), fill['o']],
+      specs.SETTER_TEXT_LEN)
   bare = _cat([lx.word('the'), lx.row(lx.OBJ, cat_t)])
   fill['o'] = jax.tree.map(lambda a, b: jnp.where(ambiguous, a, b), bare, fill['o'])
   return {**ins, 'fill': fill, 'ambiguous': ambiguous, 'clarify': clarify}
@@ -586,8 +694,13 @@ def _result(ins: dict) -> dict:
   """The utterance, and every field -1 / 0 when no variant was feasible."""
   ok, is_q, v, ambiguous = ins['ok'], ins['is_q'], ins['v'], ins['ambiguous']
   text, _ = lx.assemble(ins['tpl'], ins['fill'], specs.SETTER_TEXT_LEN)
-  return dict(ok=ok, prompt=jnp.where(ok, ins['prompt'], -1), variant=jnp.where(ok, v, -1),
-              args=jnp.where(ok, ins['args'], -1), answer=jnp.where(ok & is_q, ins['answer'], -1),
-              accept=jnp.where(ok & is_q, ins['accept'], -1), tpl=ins['tpl'],
-              text=jnp.where(ok, text, 0), ambiguous=ambiguous,
+  return dict(ok=ok,
+              prompt=jnp.where(ok, ins['prompt'], -1),
+              variant=jnp.where(ok, v, -1),
+              args=jnp.where(ok, ins['args'], -1),
+              answer=jnp.where(ok & is_q, ins['answer'], -1),
+              accept=jnp.where(ok & is_q, ins['accept'], -1),
+              tpl=ins['tpl'],
+              text=jnp.where(ok, text, 0),
+              ambiguous=ambiguous,
               clarify=jnp.where(ambiguous, ins['clarify'], 0))

@@ -22,23 +22,34 @@ MODEL_TYPE = 'bpe'
 
 
 def sentences(n: int, seed: int) -> list[str]:
-  words = (list(names.OBJECT_NAMES) + list(names.COLOUR_NAMES) + list(names.FURNITURE_NAMES)
-           + list(names.ROOM_WORDS) + list(names.NUMBER_WORDS) + [str(i) for i in range(100)])
+  words = (list(names.OBJECT_NAMES) + list(names.COLOUR_NAMES) + list(names.FURNITURE_NAMES) +
+           list(names.ROOM_WORDS) + list(names.NUMBER_WORDS) + [str(i) for i in range(100)])
   for a in range(len(prompts.ANSWERS)):
     words += list(prompts.answer_words(a))
   return corpus.corpus(n, seed) + words * 20
 
 
 def _train(lines, reserved, model):
-  spm.SentencePieceTrainer.train(
-      sentence_iterator=iter(lines), model_writer=model,
-      vocab_size=specs.VOCAB_SIZE, model_type=MODEL_TYPE, character_coverage=1.0,
-      pad_id=tokenizer.PAD_ID, unk_id=tokenizer.UNK_ID, bos_id=tokenizer.BOS_ID,
-      eos_id=tokenizer.EOS_ID, user_defined_symbols=list(tokenizer.PUNCT),
-      control_symbols=[f'<extra_{i}>' for i in range(reserved)],
-      split_by_whitespace=True, split_digits=True, hard_vocab_limit=True,
-      max_sentencepiece_length=16, num_threads=2, input_sentence_size=0,
-      seed_sentencepiece_size=1_000_000, shrinking_factor=0.75, minloglevel=2)
+  spm.SentencePieceTrainer.train(sentence_iterator=iter(lines),
+                                 model_writer=model,
+                                 vocab_size=specs.VOCAB_SIZE,
+                                 model_type=MODEL_TYPE,
+                                 character_coverage=1.0,
+                                 pad_id=tokenizer.PAD_ID,
+                                 unk_id=tokenizer.UNK_ID,
+                                 bos_id=tokenizer.BOS_ID,
+                                 eos_id=tokenizer.EOS_ID,
+                                 user_defined_symbols=list(tokenizer.PUNCT),
+                                 control_symbols=[f'<extra_{i}>' for i in range(reserved)],
+                                 split_by_whitespace=True,
+                                 split_digits=True,
+                                 hard_vocab_limit=True,
+                                 max_sentencepiece_length=16,
+                                 num_threads=2,
+                                 input_sentence_size=0,
+                                 seed_sentencepiece_size=1_000_000,
+                                 shrinking_factor=0.75,
+                                 minloglevel=2)
 
 
 def train(out: str = tokenizer.MODEL_PATH, n: int = 200_000, seed: int = 0) -> str:

@@ -40,7 +40,7 @@ def demo_batch(env, expert, key, episodes: int):
   from playhouse_mjx import specs
   from playhouse_mjx.datasets import stream as stream_lib
   k = int(env.cfg.episode_steps) // specs.MACRO
-  st = stream_lib.Stream(env, expert, episodes, k, offsets=False)
+  st = stream_lib.Stream(env, expert, episodes, k, offsets=False, stagger=False)
   ss = st.init(key)
   reset_keys = jax.vmap(lambda kk: jax.random.split(kk, 3)[1])(ss.key)  # Stream._new_episode's
   batch, ss = st.next(ss)

@@ -33,7 +33,7 @@ def test_shapes_and_dtypes(st):
                              want,
                              is_leaf=lambda x: isinstance(x, tuple))
   assert int(ss.calls) == 1
-  assert b['is_first'][:, 0].all() and not b['is_first'][:, 1:4].any()
+  assert b['is_first'][:, 0].all() and not b['is_first'][:, 1].any()  # first cut: >= 2 macro steps
 
 
 def test_deterministic_and_key_dependent(st):
@@ -52,8 +52,27 @@ def test_auto_reset(st):
   for r in range(B):
     starts = np.flatnonzero(first[r])
     assert starts[0] == 0 and len(starts) >= 3
-    assert set(np.diff(starts)) <= {4, 5}  # 5 macro steps, or 4 after a non-zero offset
+    assert 2 <= starts[1] <= 5  # the first episode is cut at 2 .. 5 macro steps (stagger)
+    assert set(np.diff(starts)[1:]) <= {4, 5}  # then 5 macro steps, or 4 after a non-zero offset
   assert (np.asarray(ss.env.t) <= STEPS).all()
+
+
+def test_stagger_desynchronises_the_envs():
+  """Without stagger all envs start together and stay in step; with it their episodes part."""
+  cfg = fake.fake_config(STEPS)
+  cfg.render_every_step = False
+  n = 16
+  for stagger in (False, True):
+    s = stream.Stream(fake.FakeEnv(cfg),
+                      fake.FakeExpert,
+                      batch_size=n,
+                      seq_len=K,
+                      offsets=False,
+                      stagger=stagger)
+    bs, _ = _run(s, jax.random.PRNGKey(7), 2)
+    first = np.concatenate([b['is_first'] for b in bs], axis=1)  # [n, 2K]
+    phases = {tuple(row) for row in first}
+    assert (len(phases) == 1) != stagger, (stagger, phases)
 
 
 def test_replay_matches_stream():
@@ -61,7 +80,7 @@ def test_replay_matches_stream():
   cfg = fake.fake_config(STEPS)
   cfg.render_every_step = False
   env = fake.FakeEnv(cfg)
-  s0 = stream.Stream(env, fake.FakeExpert, batch_size=2, seq_len=K, offsets=False)
+  s0 = stream.Stream(env, fake.FakeExpert, batch_size=2, seq_len=K, offsets=False, stagger=False)
   key = jax.random.PRNGKey(5)
   b, _ = s0.next(s0.init(key))
   b = jax.device_get(b)

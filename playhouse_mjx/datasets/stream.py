@@ -9,6 +9,12 @@ would pass `episode_steps`) are reset at the macro boundary, and the new episode
 expert steps (o drawn from 0..7, the loader's offset augmentation); their next macro step has
 `is_first = True`. The batch layout is exactly the loader's. Same key -> same batches.
 
+With `stagger` (the default) the first episode of each env is cut after a random number of macro
+steps (2 .. a whole episode): otherwise all B envs start together and, episodes being of one length,
+stay in lockstep, so every row of a batch is at the same point of its episode (all idle after a new
+instruction, all silent, ...): the batch's labels swing together from one step to the next and
+the CR loss, whose mismatched pairs come from the same batch, compares near-identical moments.
+
 Unlike the disk datasets, no episode is dropped (the episode's outcome is unknown while it runs);
 the expert's success gate (>= 98%) bounds the share of failed demonstrations.
 """
@@ -30,6 +36,7 @@ class StreamState:
   expert: object  # expert state, batched [B]
   key: jax.Array  # [B] per-env PRNG keys
   first: jax.Array  # bool[B]: reset before the next macro step, which then starts an episode
+  limit: jax.Array  # i32[B]: env steps after which the current episode is cut (see `stagger`)
   calls: jax.Array  # i32[]: batches produced so far
 
 
@@ -42,11 +49,18 @@ def _placeholder(x: jax.ShapeDtypeStruct) -> jax.Array:
 class Stream:
   """Unlimited expert batches on the device (see module doc)."""
 
-  def __init__(self, env, expert, batch_size: int, seq_len: int, offsets: bool = True):
+  def __init__(self,
+               env,
+               expert,
+               batch_size: int,
+               seq_len: int,
+               offsets: bool = True,
+               stagger: bool = True):
     if batch_size < 1 or seq_len < 1:
       raise ValueError(f'batch_size ({batch_size}) and seq_len ({seq_len}) must be >= 1')
     self.env, self.expert = env, expert
     self.batch_size, self.seq_len, self.offsets = batch_size, seq_len, offsets
+    self.stagger = stagger
     self.episode_steps = int(env.cfg.episode_steps)
     if self.episode_steps < 2 * M:
       raise ValueError(
@@ -77,7 +91,7 @@ class Stream:
     (state, estate, key), _ = jax.lax.scan(pre, (state, estate, key), jnp.arange(M - 1))
     return state, estate, key
 
-  def _macro_one(self, state, estate, key):
+  def _macro_one(self, state, estate, key, limit):
     rgb = self.env.render(state) if self.render_here else state.obs['rgb']
     if isinstance(rgb, dict):
       rgb = rgb['rgb']
@@ -90,7 +104,7 @@ class Stream:
 
     (state, estate, key), (acts, done) = jax.lax.scan(inner, (state, estate, key), None, length=M)
     mask = ~jnp.any(done[:-1])
-    need_reset = jnp.any(done) | (state.t + M > self.episode_steps)
+    need_reset = jnp.any(done) | (state.t + M > limit)
     return (state, estate, key), {'rgb': rgb, 'text': text, 'act': acts, 'mask': mask}, need_reset
 
   # --- batched ------------------------------------------------------------------------------------
@@ -100,10 +114,16 @@ class Stream:
     keys = jax.random.split(key, self.batch_size)
     shapes = jax.eval_shape(jax.vmap(self._new_episode), keys)
     state, estate, _ = jax.tree.map(_placeholder, shapes)
+    full = jnp.full((self.batch_size,), self.episode_steps, jnp.int32)
+    if self.stagger:  # the first episode ends after 2 .. episode_steps // M macro steps
+      n = jax.random.randint(jax.random.fold_in(key, 1), (self.batch_size,), 2,
+                             self.episode_steps // M + 1)
+      full = jnp.minimum(n * M + M - 1, full).astype(jnp.int32)  # n whole ones after any offset
     return StreamState(env=state,
                        expert=estate,
                        key=keys,
                        first=jnp.ones((self.batch_size,), bool),
+                       limit=full,
                        calls=jnp.int32(0))
 
   def _macro(self, ss: StreamState, _):
@@ -116,9 +136,10 @@ class Stream:
       return jax.tree.map(pick, (st2, es2, k2), (st, es, k))
 
     carry = jax.lax.cond(jnp.any(need), reset, lambda c: c, (ss.env, ss.expert, ss.key))
-    (state, estate, key), out, done = jax.vmap(self._macro_one)(*carry)
+    (state, estate, key), out, done = jax.vmap(self._macro_one)(*carry, ss.limit)
     out['is_first'] = need
-    return ss.replace(env=state, expert=estate, key=key, first=done), out
+    limit = jnp.where(done, jnp.int32(self.episode_steps), ss.limit)  # later episodes: whole
+    return ss.replace(env=state, expert=estate, key=key, first=done, limit=limit), out
 
   def _next(self, ss: StreamState):
     ss, out = jax.lax.scan(self._macro, ss, None, length=self.seq_len)

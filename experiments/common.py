@@ -156,7 +156,10 @@ def _from_json(text: str) -> ml_collections.ConfigDict:
 def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   """A config.json written before the Playhouse config became the `env` sub-tree (the house was
   named by `data.env`, with `data.include_drum`, `data.include_clear`, `data.episode_steps`):
-  the same run in today's layout, so such a workdir still resumes."""
+  the same run in today's layout, so such a workdir still resumes. Keys added later get the value
+  that reproduces what those runs did (`loss.bin_sigma` 0: hard labels)."""
+  if 'loss' in cfg and 'bin_sigma' not in cfg.loss:
+    cfg.loss.bin_sigma = 0.0
   if 'env' in cfg or 'data' not in cfg or 'env' not in cfg.data:
     return cfg
   from playhouse_mjx import config as env_config  # pylint: disable=g-import-not-at-top
@@ -240,6 +243,9 @@ def validate(cfg: ml_collections.ConfigDict):
   if d.source == 'disk':
     _check(int(d.episodes) >= 1, 'data.episodes', d.episodes, 'an integer >= 1')
   _check(int(e.episodes) >= 1, 'eval.episodes', e.episodes, 'an integer >= 1')
+  _check(
+      float(cfg.loss.bin_sigma) >= 0.0, 'loss.bin_sigma', cfg.loss.bin_sigma,
+      'a number >= 0 (0: hard labels; 1-2: smoothing over neighbouring bins)')
   from playhouse_mjx import config as env_config  # pylint: disable=g-import-not-at-top
   try:
     env_config.validate(cfg.env, 'config.env')

@@ -8,6 +8,10 @@ writes WORKDIR/eval/results.json (all policies) and WORKDIR/eval/POLICY/results.
 expert episode per probe (the first `eval.videos` probes) under WORKDIR/videos.
 With several processes (--coordinator ...) the episodes are split over them and process 0
 writes everything.
+
+`--decoding greedy|sample` scores the same checkpoint with the other decoding than the run's
+`eval.decoding` without touching its config: results then go to WORKDIR/eval_DECODING and the
+GIFs get a `_DECODING` suffix, so both evaluations of one run sit side by side.
 """
 from __future__ import annotations
 
@@ -113,12 +117,25 @@ def learning_curve(cfg,
   return rows
 
 
-def run(cfg, workdir: str, baselines: bool = True, curve: bool = False) -> dict:
+def run(cfg,
+        workdir: str,
+        baselines: bool = True,
+        curve: bool = False,
+        decoding_override: str | None = None) -> dict:
   import mia_jax
   from playhouse_mjx import evaluate as ev
   from experiments import videos
+  suffix = ''
+  if decoding_override and decoding_override != cfg.eval.decoding:
+    cfg = cfg.copy_and_resolve_references()
+    cfg.eval.decoding = decoding_override
+    decoding(cfg.eval)  # a bad name fails here, before any work
+    suffix = f'_{decoding_override}'
+    if curve:
+      raise SystemExit('error: --curve scores the run with its own eval.decoding; drop --decoding '
+                       'or --curve')
   e = cfg.eval
-  out = os.path.join(workdir, 'eval')
+  out = os.path.join(workdir, 'eval' + suffix)
   os.makedirs(out, exist_ok=True)
   params, step = load_params(cfg, workdir)
   ecfg = env_config(cfg)
@@ -156,7 +173,7 @@ def run(cfg, workdir: str, baselines: bool = True, curve: bool = False) -> dict:
       if name in policies:
         vids.append(
             videos.record_probe(policies[name], probe, ecfg,
-                                os.path.join(workdir, 'videos', f'{name}_{probe}.gif')))
+                                os.path.join(workdir, 'videos', f'{name}_{probe}{suffix}.gif')))
   if curve:  # last, so a slow curve never costs the main results or the videos
     learning_curve(cfg, workdir, key, ecfg, {step: results['agent']},
                    os.path.join(out, 'curve.json') if main else None)
@@ -173,4 +190,7 @@ if __name__ == '__main__':
       'curve', False, 'Also score the agent at every kept checkpoint '
       '(WORKDIR/eval/curve.json: probe success against frames seen).')
   flags.DEFINE_bool('baselines', True, 'Also score the expert and a random policy.')
-  common.launch(run, {'curve': 'curve', 'baselines': 'baselines'})
+  flags.DEFINE_enum(
+      'decoding', None, ['sample', 'greedy'], 'Score with this decoding instead of the run\'s '
+      'eval.decoding (results in WORKDIR/eval_DECODING; the config is not changed).')
+  common.launch(run, {'curve': 'curve', 'baselines': 'baselines', 'decoding_override': 'decoding'})

@@ -26,6 +26,22 @@ def _acc(logits, target):
   return (jnp.argmax(logits, -1) == target).astype(jnp.float32)
 
 
+def soft_bins(target, n: int, sigma: float):
+  """Gaussian label smoothing over ordered bins: the target distribution puts weight
+  exp(-(i - target)^2 / 2 sigma^2) on bin i (normalised). Move and look bins discretise a
+  continuous value (the expert's proportional controller spreads them over many bins), so a
+  prediction one bin off is nearly right; hard labels would score it like any other miss."""
+  d = jnp.arange(n, dtype=jnp.float32) - target[..., None].astype(jnp.float32)
+  return jax.nn.softmax(-0.5 * jnp.square(d / sigma), axis=-1)
+
+
+def _soft_nll(logits, target, sigma: float):
+  if sigma <= 0:
+    return _nll(logits, target)
+  return optax.softmax_cross_entropy(logits.astype(jnp.float32),
+                                     soft_bins(target, logits.shape[-1], sigma))
+
+
 def _masked_mean(x, m):
   m = jnp.broadcast_to(m, x.shape).astype(jnp.float32)
   return (x * m).sum() / jnp.maximum(m.sum(), 1.0)
@@ -86,12 +102,17 @@ def losses(out, batch, loss_cfg, burn_in: int = 0, cr_text=None):
       'grab': act['grab'],
   }
   for h in MOVE_HEADS:
-    nll = _nll(mv[h], targets[h])
+    # move / look are ordered bins of a continuous value: optionally smoothed (loss.bin_sigma).
+    nll = _soft_nll(mv[h], targets[h], loss_cfg.bin_sigma) if h in ('move', 'look') else _nll(
+        mv[h], targets[h])
     extra = nll.ndim - 3
     w = moving.reshape(moving.shape + (1,) * extra)
     terms[h] = (nll * w).sum() / denom
     metrics[f'acc/{h}'] = _masked_mean(_acc(mv[h], targets[h]), w > 0)
     metrics[f'base/{h}'] = _majority(targets[h], w > 0, mv[h].shape[-1], 3)
+    if h in ('move', 'look'):  # within 2 bins (move: 0.04 of full speed; look: 0.08)
+      near = (jnp.abs(jnp.argmax(mv[h], -1) - targets[h]) <= 2).astype(jnp.float32)
+      metrics[f'acc2/{h}'] = _masked_mean(near, w > 0)
   metrics['base/move_noop'] = _majority(act['move_noop'], sub > 0, 2, 3)
 
   terms['text_noop'] = (_nll(out['text_noop'], act['text_noop']) * mf).sum() / denom

@@ -112,6 +112,19 @@ def inside_rooms(house: types.House, xy: jax.Array, margin: float = 0.0) -> jax.
   return room_index(house, xy[..., 0], xy[..., 1], margin) >= 0
 
 
+def furniture_under(house: types.House, p: jax.Array, margin: float = 0.02) -> jax.Array:
+  """Furniture slot whose footprint contains p (x, y) and whose bottom is below p's z; -1 if none.
+
+  The smallest such footprint wins (a box on a table belongs to the box).
+  """
+  c, h = house.furn_center, house.furn_half
+  inside = (jnp.all(jnp.abs(p[None, :2] - c[:, :2]) <= h[:, :2] + margin, axis=-1) &
+            (p[2] >= c[:, 2] - h[:, 2] - 0.05) & house.furn_mask)
+  area = jnp.where(inside, h[:, 0] * h[:, 1], BIG)
+  f = jnp.argmin(area).astype(jnp.int32)
+  return jnp.where(jnp.any(inside), f, -1)
+
+
 def room_centres(house: types.House) -> jax.Array:
   """f32[R, 2] centre of every room rectangle."""
   r = house.room_rect

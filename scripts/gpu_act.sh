@@ -8,11 +8,13 @@
 # Calls of one lease share runs/ (git-ignored, kept while the machine is warm).
 source scripts/device_setup.sh || exit 1
 # The stream's windows follow each other per row, so the memory state carries over (as it does in
-# closed-loop play); batch 128 x 16 macro steps; checkpoints every 1,000 steps for the curve.
+# closed-loop play); batch 128 x 16 macro steps; checkpoints every 1,000 steps for the curve. The
+# setter keeps instructing until the episode ends (no idle tail) and move/look bins are smoothed.
 ACT_FLAGS="--config.data.source=stream --config.train.batch_size=128 --config.train.unroll=16
   --config.train.carry_state=True --config.train.warmup=500 --config.train.log_every=100
   --config.train.ckpt_every=1000 --config.train.val_every=1000 --config.train.keep=20
-  --config.train.steps=30000 --config.eval.videos=1"
+  --config.train.steps=30000 --config.eval.videos=1 --config.env.instr_per_episode=40
+  --config.loss.bin_sigma=1.5"
 t0=$(date +%s); phase() { echo "[$(( $(date +%s) - t0 )) s] $*"; }
 case "$1" in
   train)

@@ -203,3 +203,27 @@ def test_actor_unbatched_matches_vmapped():
       np.testing.assert_array_equal(a[k], batched[k][i], err_msg=f'{k} of env {i}')
   noop = np.asarray(batched['text_noop'])
   assert 0 < noop.sum() < n, noop  # both branches were exercised (random weights: ~50% silent)
+
+
+def test_soft_bins_are_a_distribution_centred_on_the_target():
+  t = jnp.array([0, 50, 100])
+  p = L.soft_bins(t, specs.MOVE_BINS, 1.5)
+  np.testing.assert_allclose(np.asarray(p.sum(-1)), 1.0, rtol=1e-6)
+  np.testing.assert_array_equal(np.asarray(jnp.argmax(p, -1)), [0, 50, 100])
+  assert float(p[1, 49]) == pytest.approx(float(p[1, 51]))  # symmetric
+  assert float(p[1, 49]) > 0.1 and float(p[1, 56]) < 1e-3  # neighbours share, far bins do not
+
+
+def test_bin_sigma_rewards_near_misses(loss_fn):
+  """With smoothing, logits peaked one bin off the target cost less than logits peaked far off;
+  with hard labels both cost the same (the reason for the option)."""
+  target = jnp.array([50])
+  near = jax.nn.one_hot(jnp.array([51]), specs.MOVE_BINS) * 10.0
+  far = jax.nn.one_hot(jnp.array([90]), specs.MOVE_BINS) * 10.0
+  soft = lambda lg: float(L._soft_nll(lg, target, 1.5)[0])
+  hard = lambda lg: float(L._soft_nll(lg, target, 0.0)[0])
+  assert soft(near) < soft(far) - 1.0
+  assert hard(near) == pytest.approx(hard(far))
+  c, f = loss_fn
+  m = f(mia_jax.fake_batch(c, jax.random.key(1)))
+  assert 0.0 <= float(m['acc2/move']) <= 1.0 and float(m['acc2/move']) >= float(m['acc/move'])

@@ -236,6 +236,7 @@ def test_old_config_json_with_data_env_resumes_in_the_tree(tmp_path):
   w.mkdir()
   old = json.loads(common._to_json(mia.get_config('tiny')))
   del old['env']
+  del old['loss']['bin_sigma']  # added later: such runs used hard labels
   old['data'].update(env='tiny', include_drum=True, include_clear=False, episode_steps=96)
   (w / 'config.json').write_text(json.dumps(old))
   cfg = common.resolve_config(None, str(w))
@@ -243,3 +244,29 @@ def test_old_config_json_with_data_env_resumes_in_the_tree(tmp_path):
   want.enable_drum, want.episode_steps = True, 96
   assert cfg.env.to_dict() == common._from_json(want.to_json()).to_dict()
   assert 'env' not in cfg.data and env_config.house_name(cfg.env) == 'tiny'
+  assert cfg.loss.bin_sigma == 0.0
+
+
+def test_decoding_flag_scores_the_other_decoding_beside_the_run(tmp_path, monkeypatch):
+  """`evaluate --decoding greedy` on a run trained with 'sample': the actor decodes greedily,
+  results land in eval_greedy/ (eval/ untouched), the run's config.json is not changed."""
+  from experiments import evaluate
+  from playhouse_mjx import evaluate as ev
+  w = str(tmp_path / 'run')
+  cfg = common.resolve_config(mia.get_config('tiny'), w)
+  seen = []
+  monkeypatch.setattr(evaluate, 'load_params', lambda c, wd: ({}, 7))
+  monkeypatch.setattr(evaluate, 'agent_policy', lambda c, p: seen.append(c.eval.decoding))
+  monkeypatch.setattr(ev, 'evaluate', lambda *a: {p: {'success': 0.5} for p in cfg.eval.probes})
+  monkeypatch.setattr(ev, 'write_report', lambda *a, **k: None)
+  cfg.eval.videos = 0
+  out = evaluate.run(cfg, w, baselines=False, decoding_override='greedy')
+  assert seen == ['greedy'] and out['step'] == 7
+  res = json.load(open(os.path.join(w, 'eval_greedy', 'results.json')))
+  assert res['info']['decoding'] == 'greedy'
+  assert not os.path.exists(os.path.join(w, 'eval', 'results.json'))
+  assert common.resolve_config(None, w).eval.decoding == 'sample'
+  evaluate.run(cfg, w, baselines=False, decoding_override='sample')  # the run's own: eval/
+  assert os.path.exists(os.path.join(w, 'eval', 'results.json')) and seen[-1] == 'sample'
+  with pytest.raises(SystemExit, match='--curve'):
+    evaluate.run(cfg, w, baselines=False, curve=True, decoding_override='greedy')

@@ -193,3 +193,19 @@ def test_ray_sphere_cylinder_and_capsule_distances():
   # rays pointing away, or starting inside, miss
   assert float(geo.ray_sphere_local(o, -down, r)) == geo.BIG
   assert float(geo.ray_sphere_local(jnp.zeros(3), down, r)) == geo.BIG
+
+
+def test_furniture_under_picks_the_smallest_footprint_above_its_bottom():
+  """A box standing on a table: a point over the box belongs to the box, a point over the rest of
+  the table to the table; nothing outside both, nothing below the table's bottom, masked slots
+  never."""
+  h = pytypes.SimpleNamespace(
+      furn_center=jnp.array([[2.0, 2.0, 0.4], [2.3, 2.0, 0.95], [2.0, 2.0, 0.4]]),
+      furn_half=jnp.array([[1.0, 0.5, 0.4], [0.2, 0.2, 0.15], [0.1, 0.1, 0.4]]),
+      furn_mask=jnp.array([True, True, False]))
+  at = lambda *p: int(geo.furniture_under(h, jnp.array(p)))
+  assert at(2.3, 2.0, 1.2) == 1  # over the box: the smaller footprint
+  assert at(1.5, 2.0, 0.9) == 0  # over the table only
+  assert at(2.0, 2.0, 0.9) == 0  # the masked slot 2 (smaller still) is not furniture
+  assert at(4.0, 2.0, 0.9) == -1  # outside every footprint
+  assert at(1.5, 2.0, -0.2) == -1  # below the table's bottom

@@ -61,7 +61,8 @@ def _base():
            grab=1.0,
            text_noop=1.0,
            text=1.0,
-           cr=1.0))
+           cr=1.0,
+           bin_sigma=0.0))  # > 0: Gaussian-smoothed move / look targets, sigma in bins
   c.train = ml_collections.ConfigDict(
       dict(steps=100_000,
            batch_size=32,

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from playhouse_mjx import geometry as geo
 from playhouse_mjx import physics
 from playhouse_mjx import specs
 from playhouse_mjx.expert import control as C
@@ -213,7 +214,7 @@ def _fetch_target(w: _W) -> _W:
   aim at one of its primitives (cycling through them while the ray keeps hitting something else)."""
   house, objs, obj, es, radius, eye_h = w.house, w.objs, w.obj, w.es, w.radius, w.eye_h
   o_pos = objs.pos[obj]
-  o_furn = T.furniture_under(house, o_pos)
+  o_furn = geo.furniture_under(house, o_pos)
   o_stand, o_front = T.stand_and_front(house, o_pos, o_furn, radius, 0.3, 0.9)
   # Inside a container: from the side where the view ray clears the rim.
   o_surf = R.support_surface(house, objs)[obj]

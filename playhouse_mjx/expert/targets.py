@@ -21,19 +21,6 @@ NONE, OBJECT, FURNITURE, SURFACE, ROOM, SETTER = 0, 1, 2, 3, 4, 5
 ON, IN, NEAR, UNDER, HOLD, NEAR_SETTER = 0, 1, 2, 3, 4, 5
 
 
-def furniture_under(house: House, p: jax.Array, margin: float = 0.02) -> jax.Array:
-  """Furniture slot whose footprint contains p (x, y) and whose bottom is below p's z; -1 if none.
-
-  The smallest such footprint wins (a box on a table belongs to the box).
-  """
-  c, h = house.furn_center, house.furn_half
-  inside = (jnp.all(jnp.abs(p[None, :2] - c[:, :2]) <= h[:, :2] + margin, axis=-1) &
-            (p[2] >= c[:, 2] - h[:, 2] - 0.05) & house.furn_mask)
-  area = jnp.where(inside, h[:, 0] * h[:, 1], geometry.BIG)
-  f = jnp.argmin(area).astype(jnp.int32)
-  return jnp.where(jnp.any(inside), f, -1)
-
-
 def front_dir(house: House, f: jax.Array) -> jax.Array:
   """Axis unit vector out of furniture f's open side (away from the wall its back is against).
 
@@ -118,7 +105,8 @@ def referent_furniture(state: State, kind: jax.Array, idx: jax.Array) -> jax.Arr
   """Furniture slot a referent belongs to (-1 for the floor, rooms and the setter)."""
   house = state.house
   i = jnp.maximum(idx, 0)
-  obj_f = furniture_under(house, state.objects.pos[jnp.minimum(i, state.objects.pos.shape[0] - 1)])
+  obj_f = geo.furniture_under(house, state.objects.pos[jnp.minimum(i,
+                                                                   state.objects.pos.shape[0] - 1)])
   surf_f = house.surf_furn[jnp.minimum(i, house.surf_z.shape[0] - 1)]
   minus = jnp.int32(-1)
   table = jnp.stack([minus, obj_f, i.astype(jnp.int32), surf_f.astype(jnp.int32), minus, minus])

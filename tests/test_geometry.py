@@ -199,10 +199,11 @@ def test_furniture_under_picks_the_smallest_footprint_above_its_bottom():
   """A box standing on a table: a point over the box belongs to the box, a point over the rest of
   the table to the table; nothing outside both, nothing below the table's bottom, masked slots
   never."""
-  h = pytypes.SimpleNamespace(
-      furn_center=jnp.array([[2.0, 2.0, 0.4], [2.3, 2.0, 0.95], [2.0, 2.0, 0.4]]),
-      furn_half=jnp.array([[1.0, 0.5, 0.4], [0.2, 0.2, 0.15], [0.1, 0.1, 0.4]]),
-      furn_mask=jnp.array([True, True, False]))
+  h = pytypes.SimpleNamespace(furn_center=jnp.array([[2.0, 2.0, 0.4], [2.3, 2.0, 0.95],
+                                                     [2.0, 2.0, 0.4]]),
+                              furn_half=jnp.array([[1.0, 0.5, 0.4], [0.2, 0.2, 0.15],
+                                                   [0.1, 0.1, 0.4]]),
+                              furn_mask=jnp.array([True, True, False]))
   at = lambda *p: int(geo.furniture_under(h, jnp.array(p)))
   assert at(2.3, 2.0, 1.2) == 1  # over the box: the smaller footprint
   assert at(1.5, 2.0, 0.9) == 0  # over the table only

@@ -23,6 +23,9 @@ def run(cfg, workdir: str) -> str:
     print(f'[{name}] ...', flush=True)
     t0 = time.time()
     info = fn(cfg, workdir)
+    if str((info or {}).get('stopped', 'done')).startswith('SIGTERM'):
+      raise SystemExit(f'[{name}] stopped by SIGTERM ({info["stopped"]}), checkpoint kept; rerun '
+                       f'`python -m experiments.run --workdir {workdir}` to resume')
     stages.mark(name,
                 seconds=round(time.time() - t0, 1),
                 **{

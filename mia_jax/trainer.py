@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
+import threading
 import time
 from typing import Callable, Iterator, Sequence
 
@@ -76,6 +78,27 @@ def _agreed(flag: bool) -> bool:
   return bool(multihost_utils.broadcast_one_to_all(np.bool_(flag)))
 
 
+class _StopSignal:
+  """SIGTERM sets `received` (the loop then checkpoints and stops) instead of killing the process
+  mid-save; only in the main thread, where Python delivers signals. `restore()` puts the previous
+  handler back."""
+
+  def __init__(self):
+    self.received, self._installed, self._old = False, False, None
+    if threading.current_thread() is threading.main_thread():
+      self._old = signal.signal(signal.SIGTERM, self._on)
+      self._installed = True
+
+  def _on(self, signum, frame):
+    del signum, frame
+    self.received = True
+
+  def restore(self):
+    if self._installed:
+      signal.signal(signal.SIGTERM, signal.SIG_DFL if self._old is None else self._old)
+      self._installed = False
+
+
 def _validate(eval_fn, params, make_val_batches, n, mesh):
   acc, count = {}, 0
   for i, batch in enumerate(make_val_batches(0)):
@@ -99,7 +122,8 @@ def train(config: ml_collections.ConfigDict,
   """Train to config.train.steps (or stop early at `stop_at`, saving a checkpoint there).
 
   `time_limit_s` stops (checkpoint, clean exit) at the first step after that many seconds of wall
-  time, so a chained run fits a fixed-length device call without losing work.
+  time, so a chained run fits a fixed-length device call without losing work. SIGTERM (what
+  schedulers send before preempting, and `kill`'s default) does the same at the next step.
 
   Resumes from the latest checkpoint in `workdir/ckpt` if there is one. Logs to
   `workdir/metrics.jsonl` and TensorBoard `workdir/tb`. Returns (state, summary dict). Raises
@@ -145,6 +169,7 @@ def train(config: ml_collections.ConfigDict,
   acc, n_acc = None, 0
   done = start
   writer = log = bar = None
+  stop_signal = _StopSignal()
 
   def check():
     nonlocal pending
@@ -182,9 +207,11 @@ def train(config: ml_collections.ConfigDict,
       n_acc += 1
       done = step + 1
       bar.update(1)
-      if time_limit_s is not None and done < end and _agreed(time.time() - wall0 > time_limit_s):
-        end = done  # out of wall time: log, validate and checkpoint here, then stop
-        summary['stopped'] = f'time limit ({time_limit_s:.0f} s) at step {done}'
+      out_of_time = time_limit_s is not None and time.time() - wall0 > time_limit_s
+      if done < end and _agreed(out_of_time or stop_signal.received):
+        end = done  # out of wall time or told to stop: log, validate and checkpoint, then stop
+        summary['stopped'] = (f'time limit ({time_limit_s:.0f} s) at step {done}'
+                              if out_of_time else f'SIGTERM at step {done}')
       is_log = done % t.log_every == 0 or done == end
       is_ckpt = done % t.ckpt_every == 0 or done == end
       is_val = eval_fn is not None and (done % t.val_every == 0 or done == end)
@@ -221,6 +248,7 @@ def train(config: ml_collections.ConfigDict,
     e.summary = summary
     raise
   finally:
+    stop_signal.restore()
     for f in (bar, writer, log):
       if f is not None:
         f.close()

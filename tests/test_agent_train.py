@@ -121,6 +121,26 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path):
   assert s2['start_step'] == 1 and s2['end_step'] == 3
 
 
+def test_sigterm_stops_with_a_checkpoint_and_restores_the_handler(tmp_path):
+  """SIGTERM (a scheduler's preemption, `kill`) mid-run: the step finishes, the run checkpoints
+  and returns cleanly; the previous SIGTERM handler is back afterwards."""
+  import signal
+  c = tiny()
+  c.train.update(steps=50, ckpt_every=100, keep=2, log_every=100)
+  base = mia_jax.fake_batches(c, seed=1)
+
+  def batches(start):
+    for i, b in enumerate(base(start)):
+      if i == 2:  # while step 3's batch is fetched
+        os.kill(os.getpid(), signal.SIGTERM)
+      yield b
+
+  before = signal.getsignal(signal.SIGTERM)
+  _, s = trainer.train(c, str(tmp_path), batches, progress=False)
+  assert s['end_step'] == 3 and s['last_checkpoint'] == 3 and 'SIGTERM' in s['stopped']
+  assert signal.getsignal(signal.SIGTERM) == before
+
+
 @pytest.mark.parametrize('how', ['exhausted', 'raises'])
 def test_a_broken_data_iterator_leaves_closed_logs_and_a_restorable_checkpoint(
     tmp_path, how, monkeypatch):

@@ -270,3 +270,24 @@ def test_decoding_flag_scores_the_other_decoding_beside_the_run(tmp_path, monkey
   assert os.path.exists(os.path.join(w, 'eval', 'results.json')) and seen[-1] == 'sample'
   with pytest.raises(SystemExit, match='--curve'):
     evaluate.run(cfg, w, baselines=False, curve=True, decoding_override='greedy')
+
+
+def test_run_stops_after_a_preempted_training_and_resumes_it(tmp_path, monkeypatch):
+  """A train stage ended by SIGTERM is not marked done: run exits saying how to resume, and the
+  evaluation does not start on a half-trained agent."""
+  from experiments import evaluate
+  from experiments import generate
+  from experiments import run as run_lib
+  from experiments import train
+  calls = []
+  monkeypatch.setattr(generate, 'run', lambda c, w: calls.append('generate') or {})
+  monkeypatch.setattr(train, 'run',
+                      lambda c, w: calls.append('train') or {'stopped': 'SIGTERM at '
+                                                                        'step 3'})
+  monkeypatch.setattr(evaluate, 'run', lambda c, w: calls.append('evaluate') or {})
+  w = str(tmp_path / 'run')
+  cfg = common.resolve_config(mia.get_config('tiny'), w)
+  with pytest.raises(SystemExit, match='SIGTERM'):
+    run_lib.run(cfg, w)
+  assert calls == ['generate', 'train']
+  assert not common.Stages(w).is_done('train') and common.Stages(w).is_done('generate')

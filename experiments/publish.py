@@ -84,6 +84,12 @@ def summarize(workdir: str) -> dict:
   if 'agent' in res and 'random' in res:
     out['probes_above_random'] = sum(
         res['agent'][p]['ci95'][0] > res['random'][p]['success'] for p in res['agent'])
+  out['decoding'] = info.get('decoding')
+  out['other_decodings'] = {}  # `evaluate --decoding X` of the same checkpoint: WORKDIR/eval_X
+  for dec in ('sample', 'greedy'):
+    other = _load(os.path.join(workdir, f'eval_{dec}', 'results.json'))
+    if dec != out['decoding'] and other and other.get('info', {}).get('step') == step:
+      out['other_decodings'][dec] = other['agent']
   return out
 
 
@@ -138,6 +144,9 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
     if os.path.exists(os.path.join(workdir, name)):
       shutil.copy(os.path.join(workdir, name), os.path.join(out, name))
   shutil.copy(os.path.join(workdir, 'eval', 'results.json'), os.path.join(out, 'eval.json'))
+  for dec in s['other_decodings']:
+    shutil.copy(os.path.join(workdir, f'eval_{dec}', 'results.json'),
+                os.path.join(out, f'eval_{dec}.json'))
   figs = []
   if rows and report.plot_losses(rows, os.path.join(out, 'losses.png')):
     figs.append(('Training and validation losses', 'losses.png'))
@@ -167,21 +176,22 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
       f"- training: {s['step']:,} steps, {s['frames']:,} frames "
       f"({s['observations']:,} observations), {s['hours_of_play']:.1f} hours of play seen, " +
       (f'{wall / 60:.1f} min of training wall time' if wall else 'wall time not logged'),
-      f"- evaluation: {s['eval_episodes']} episodes per probe"
+      f"- evaluation: {s['eval_episodes']} episodes per probe, agent decoding "
+      f"`{s['decoding']}`" +
+      ''.join(f', and `{d}` (column "agent ({d})")' for d in s['other_decodings'])
   ]
   if command:
     lines.append(f'- reproduce: `{command}`')
-  lines += [
-      '', '| probe | ' + ' | '.join(p for p in POLICIES if p in s['probes']) + ' |',
-      '|---' * (1 + len(s['probes'])) + '|'
-  ]
+  cols = {p: s['probes'][p] for p in POLICIES if p in s['probes']}
+  if 'agent' in cols:  # the other decoding's column right after the agent's
+    cols = dict([('agent', cols.pop('agent'))] +
+                [(f'agent ({d})', r) for d, r in s['other_decodings'].items()] + list(cols.items()))
+  lines += ['', '| probe | ' + ' | '.join(cols) + ' |', '|---' * (1 + len(cols)) + '|']
   probes = list(s['probes'].get('agent', next(iter(s['probes'].values()))))
   for probe in probes:
-    lines.append(f'| {probe} | ' +
-                 ' | '.join(_fmt(s['probes'][p][probe]) for p in POLICIES if p in s['probes']) +
-                 ' |')
-  lines.append('| **mean** | ' +
-               ' | '.join(f"{s[f'mean_{p}']:.3f}" for p in POLICIES if p in s['probes']) + ' |')
+    lines.append(f'| {probe} | ' + ' | '.join(_fmt(r[probe]) for r in cols.values()) + ' |')
+  lines.append('| **mean** | ' + ' | '.join(
+      f"{sum(x['success'] for x in r.values()) / len(r):.3f}" for r in cols.values()) + ' |')
   if 'agent_over_expert' in s:
     lines += [
         '', f"Agent / expert, averaged over probes: **{s['agent_over_expert']:.3f}** "

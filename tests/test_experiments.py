@@ -291,3 +291,30 @@ def test_run_stops_after_a_preempted_training_and_resumes_it(tmp_path, monkeypat
     run_lib.run(cfg, w)
   assert calls == ['generate', 'train']
   assert not common.Stages(w).is_done('train') and common.Stages(w).is_done('generate')
+
+
+def test_publish_adds_the_other_decoding_of_the_same_checkpoint(tmp_path):
+  """`evaluate --decoding sample` beside a greedy run: publish shows both agent columns; an
+  eval_sample of another step (stale) is left out."""
+  from experiments import publish
+  w = str(tmp_path / 'run')
+  _fake_run(w, 1.0, 0.5)
+  res = json.load(open(os.path.join(w, 'eval', 'results.json')))
+  res['info'].update(step=100, device='cpu', episodes=10, decoding='greedy')
+  json.dump(res, open(os.path.join(w, 'eval', 'results.json'), 'w'))
+  other = json.loads(json.dumps(res))
+  other['info']['decoding'] = 'sample'
+  for r in other['agent'].values():
+    r['success'] = 0.125
+  os.makedirs(os.path.join(w, 'eval_sample'))
+  json.dump(other, open(os.path.join(w, 'eval_sample', 'results.json'), 'w'))
+  out = tmp_path / 'results'
+  publish.main(['--workdir', w, '--name', 'r', '--root', str(out)])
+  md = open(out / 'r' / 'README.md').read()
+  assert '| probe | agent | agent (sample) | expert | random |' in md
+  assert '0.12 [' in md and '| **mean** | 0.500 | 0.125 | 1.000 | 0.000 |' in md
+  assert (out / 'r' / 'eval_sample.json').exists() and 'decoding `greedy`' in md
+  other['info']['step'] = 50  # stale: another checkpoint
+  json.dump(other, open(os.path.join(w, 'eval_sample', 'results.json'), 'w'))
+  publish.main(['--workdir', w, '--name', 'r2', '--root', str(out)])
+  assert 'agent (sample)' not in open(out / 'r2' / 'README.md').read()

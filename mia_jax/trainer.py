@@ -208,7 +208,9 @@ def train(config: ml_collections.ConfigDict,
       done = step + 1
       bar.update(1)
       out_of_time = time_limit_s is not None and time.time() - wall0 > time_limit_s
-      if done < end and _agreed(out_of_time or stop_signal.received):
+      # Several processes agree through a collective: without a time limit only at log steps.
+      ask = time_limit_s is not None or jax.process_count() == 1 or done % t.log_every == 0
+      if done < end and ask and _agreed(out_of_time or stop_signal.received):
         end = done  # out of wall time or told to stop: log, validate and checkpoint, then stop
         summary['stopped'] = (f'time limit ({time_limit_s:.0f} s) at step {done}'
                               if out_of_time else f'SIGTERM at step {done}')

@@ -160,6 +160,8 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   that reproduces what those runs did (`loss.bin_sigma` 0: hard labels)."""
   if 'loss' in cfg and 'bin_sigma' not in cfg.loss:
     cfg.loss.bin_sigma = 0.0
+  if 'train' in cfg and 'probe_every' not in cfg.train:
+    cfg.train.update(probe_every=0, probe_episodes=32, probes=('go', 'lift'))
   if 'env' in cfg or 'data' not in cfg or 'env' not in cfg.data:
     return cfg
   from playhouse_mjx import config as env_config  # pylint: disable=g-import-not-at-top
@@ -246,6 +248,15 @@ def validate(cfg: ml_collections.ConfigDict):
   _check(
       float(cfg.loss.bin_sigma) >= 0.0, 'loss.bin_sigma', cfg.loss.bin_sigma,
       'a number >= 0 (0: hard labels; 1-2: smoothing over neighbouring bins)')
+  _check(
+      int(t.probe_every) >= 0, 'train.probe_every', t.probe_every,
+      'an integer >= 0 (steps between in-training probe evaluations; 0 = none)')
+  if int(t.probe_every):
+    from playhouse_mjx import probes as probes_lib  # pylint: disable=g-import-not-at-top
+    _check(
+        bool(t.probes) and all(p in probes_lib.PROBES for p in t.probes), 'train.probes', t.probes,
+        f'a non-empty tuple of probe names from {", ".join(probes_lib.PROBE_NAMES)}')
+    _check(int(t.probe_episodes) >= 1, 'train.probe_episodes', t.probe_episodes, 'an integer >= 1')
   from playhouse_mjx import config as env_config  # pylint: disable=g-import-not-at-top
   try:
     env_config.validate(cfg.env, 'config.env')

@@ -6,6 +6,8 @@
 Checkpoints go to WORKDIR/ckpt, metrics to WORKDIR/metrics.jsonl and TensorBoard WORKDIR/tb.
 `--stop_at N` trains up to step N only and checkpoints there; `--time_limit S` stops and
 checkpoints after S seconds of wall time (chained device calls of fixed length: rerun to go on).
+`--config.train.probe_every=N` scores the agent closed loop on `train.probes` every N steps
+(`probe/<name>` in metrics.jsonl; experiments.publish plots it as the learning curve).
 """
 from __future__ import annotations
 
@@ -74,6 +76,35 @@ def _stream_batches(cfg, seed: int):
   return make
 
 
+def probe_fn(cfg):
+  """params -> {'probe/<name>': success, 'probe/mean'}: `train.probe_episodes` closed-loop episodes
+  of each of `train.probes` (decoded as `eval.decoding`, the same episodes every time: one key), for
+  the learning curve during training. Envs and rollouts compile on the first call only."""
+  import numpy as np
+  from experiments.evaluate import agent_policy
+  from playhouse_mjx import evaluate as ev
+  t, n = cfg.train, int(cfg.train.probe_episodes)
+  policy, cache = agent_policy(cfg, None), {}
+  key, ecfg = jax.random.key(int(cfg.eval.seed)), env_config(cfg)
+
+  def fn(params):
+    # The trainer's parameters are replicated over its mesh: one local copy drives the rollouts.
+    local = jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), params)
+    res = ev.evaluate(policy.bind(local),
+                      tuple(t.probes),
+                      n,
+                      key,
+                      min(int(cfg.eval.batch_size), n),
+                      ecfg,
+                      progress=False,
+                      cache=cache)
+    out = {f'probe/{p}': r['success'] for p, r in res.items()}
+    out['probe/mean'] = sum(out.values()) / len(out)
+    return out
+
+  return fn
+
+
 def run(cfg, workdir: str, stop_at: int | None = None, time_limit: float | None = None) -> dict:
   from mia_jax import trainer
   if cfg.data.source == 'disk':
@@ -89,7 +120,13 @@ def run(cfg, workdir: str, stop_at: int | None = None, time_limit: float | None 
     # Validation: a second stream with its own seed, restarted at the same key every time, so each
     # validation scores the same held-out episodes (never seen in training: the train seeds differ).
     make_val = _stream_batches(cfg, cfg.data.seed + 1_000_003)
-  _, summary = trainer.train(cfg, workdir, make, make_val, stop_at=stop_at, time_limit_s=time_limit)
+  _, summary = trainer.train(cfg,
+                             workdir,
+                             make,
+                             make_val,
+                             stop_at=stop_at,
+                             time_limit_s=time_limit,
+                             probe_fn=probe_fn(cfg) if cfg.train.probe_every else None)
   return summary
 
 

@@ -15,7 +15,7 @@ import os
 import signal
 import threading
 import time
-from typing import Callable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -118,12 +118,17 @@ def train(config: ml_collections.ConfigDict,
           devices: Sequence[jax.Device] | None = None,
           stop_at: int | None = None,
           progress: bool = True,
-          time_limit_s: float | None = None) -> tuple[TrainState, dict]:
+          time_limit_s: float | None = None,
+          probe_fn: Callable[[Any], dict] | None = None) -> tuple[TrainState, dict]:
   """Train to config.train.steps (or stop early at `stop_at`, saving a checkpoint there).
 
   `time_limit_s` stops (checkpoint, clean exit) at the first step after that many seconds of wall
   time, so a chained run fits a fixed-length device call without losing work. SIGTERM (what
   schedulers send before preempting, and `kill`'s default) does the same at the next step.
+
+  `probe_fn(params) -> {name: float}` (closed-loop probe success, see experiments.train) runs every
+  `train.probe_every` steps and at the end, on every process alike; its values join that step's
+  row of metrics.jsonl and TensorBoard.
 
   Resumes from the latest checkpoint in `workdir/ckpt` if there is one. Logs to
   `workdir/metrics.jsonl` and TensorBoard `workdir/tb`. Returns (state, summary dict). Raises
@@ -217,7 +222,9 @@ def train(config: ml_collections.ConfigDict,
       is_log = done % t.log_every == 0 or done == end
       is_ckpt = done % t.ckpt_every == 0 or done == end
       is_val = eval_fn is not None and (done % t.val_every == 0 or done == end)
-      if is_log or is_ckpt or is_val:
+      is_probe = probe_fn is not None and t.probe_every > 0 and (done % t.probe_every == 0 or
+                                                                 done == end)
+      if is_log or is_ckpt or is_val or is_probe:
         check()
       if is_log:
         last = {k: v / n_acc for k, v in _scalars(acc).items()}
@@ -231,7 +238,9 @@ def train(config: ml_collections.ConfigDict,
         last['frames'] = done * frames_per_step
       if is_val:
         last.update(_validate(eval_fn, state.params, make_val_batches, t.val_batches, mesh))
-      if is_log or is_val:
+      if is_probe:
+        last.update(probe_fn(state.params))
+      if is_log or is_val or is_probe:
         for k, v in last.items():
           writer.add_scalar(k, v, done)
         log.write(json.dumps({'step': done, **last}) + '\n')

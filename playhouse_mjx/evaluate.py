@@ -133,6 +133,11 @@ class AgentPolicy:
   def __init__(self, act_fn, params, init_carry_fn):
     self.act_fn, self.params, self.init_carry_fn = act_fn, params, init_carry_fn
 
+  def bind(self, params) -> 'AgentPolicy':
+    """The same policy with other parameters (the compiled rollouts take them as an argument, so
+    every checkpoint of a run reuses one compile; see `evaluate(cache=...)`)."""
+    return AgentPolicy(self.act_fn, params, self.init_carry_fn)
+
   def init(self, key, batch_size, states=None, env=None):
     del states, env
     n = len(inspect.signature(self.init_carry_fn).parameters)
@@ -196,17 +201,29 @@ def call_init(policy: Any, key: jax.Array, batch_size: int, states: Any, env: An
 
 
 def make_rollout(env: Any, policy: Any, n_chunk: int) -> Callable:
-  """jitted (states, carry, key) -> (states, carry) over n_chunk macro steps."""
+  """jitted (states, carry, key[, params]) -> (states, carry) over n_chunk macro steps.
 
-  def run(states, carry, key):
+  A policy with `params` and `bind(params)` (AgentPolicy) gets them as a traced argument (default:
+  its own), not as constants folded into the program, so one compile serves any parameters."""
+  bindable = hasattr(policy, 'bind')
+
+  def run(states, carry, key, params):
+    pol = policy.bind(params) if bindable else policy
 
     def body(sc, k):
-      return policy.advance(env, sc[0], sc[1], k), None
+      return pol.advance(env, sc[0], sc[1], k), None
 
     (states, carry), _ = jax.lax.scan(body, (states, carry), jax.random.split(key, n_chunk))
     return states, carry
 
-  return jax.jit(run)
+  jitted = jax.jit(run)
+
+  def rollout(states, carry, key, params=None):
+    if params is None and bindable:
+      params = policy.params
+    return jitted(states, carry, key, params)
+
+  return rollout
 
 
 def ensure_drum(key, state):
@@ -274,6 +291,19 @@ def _gather(wins: dict, n_batches: int, batch_size: int) -> np.ndarray:
   return out.astype(bool)
 
 
+def _compiled_group(group, env_config, env_factory, policy, batch_size):
+  """(env, rollout, reset, init) of one probe group (one env config) for this kind of policy."""
+  cfg = probes_lib.group_config(group, env_config)
+  if not getattr(policy, 'needs_pixels', True):
+    with cfg.unlocked():
+      cfg.render_every_step = False
+  env = env_factory(cfg)
+  rollout = make_rollout(env, policy, CHUNK)
+  reset = jax.jit(jax.vmap(lambda k, pid: reset_probe(env, k, pid), in_axes=(0, None)))
+  init = jax.jit(lambda k, s: call_init(policy, k, batch_size, s, env))
+  return env, rollout, reset, init
+
+
 def evaluate(policy: Any,
              probes: str | Sequence[str] = probes_lib.PAPER_PROBES,
              episodes: int = 100,
@@ -282,10 +312,14 @@ def evaluate(policy: Any,
              env_config: ml_collections.ConfigDict | None = None,
              progress: bool = True,
              env_factory: Callable[[ml_collections.ConfigDict], Any] | None = None,
-             outcomes: bool = False) -> dict:
+             outcomes: bool = False,
+             cache: dict | None = None) -> dict:
   """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'seconds'}}.
 
   `outcomes`: also 'won', each episode's success (0/1) in episode order.
+  `cache`: a dict kept by the caller between calls that score the same kind of policy (e.g. an
+  agent's checkpoints during training, `AgentPolicy.bind`): envs and compiled rollouts are built
+  on the first call and reused, so later calls do not compile.
 
   Probes that need the same house switches share one env and one compiled rollout (the probe id
   is a traced argument of the reset; see reset_probe). `env_config` is the base config
@@ -304,15 +338,13 @@ def evaluate(policy: Any,
   pi, pc = jax.process_index(), jax.process_count()
   mine = range(pi, n_batches, pc)
   progress = progress and pi == 0
+  cache = {} if cache is None else cache
   for group in _groups(probes):
-    cfg = probes_lib.group_config(group, env_config)
-    if not getattr(policy, 'needs_pixels', True):
-      with cfg.unlocked():
-        cfg.render_every_step = False
-    env = env_factory(cfg)
-    rollout = make_rollout(env, policy, CHUNK)
-    reset = jax.jit(jax.vmap(lambda k, pid: reset_probe(env, k, pid), in_axes=(0, None)))
-    init = jax.jit(lambda k, s: call_init(policy, k, batch_size, s, env))
+    ck = (tuple(group), batch_size, type(policy), getattr(policy, 'act_fn', None))
+    if ck not in cache:
+      cache[ck] = _compiled_group(group, env_config, env_factory, policy, batch_size)
+    env, rollout, reset, init = cache[ck]
+    params = getattr(policy, 'params', None)
     for name in group:
       pid = jnp.int32(probes_lib.PROBE_NAMES.index(name))
       n_chunks = -(-probes_lib.probe_steps(name) // (specs.MACRO * CHUNK))
@@ -324,7 +356,7 @@ def evaluate(policy: Any,
         states = reset(jax.random.split(k_reset, batch_size), pid)
         carry = init(k_init, states)
         for ci in range(n_chunks):
-          states, carry = rollout(states, carry, jax.random.fold_in(k_run, ci))
+          states, carry = rollout(states, carry, jax.random.fold_in(k_run, ci), params)
           bar.update(1)
         wins[b] = np.asarray(states.game.n_success > 0)
       bar.close()

@@ -13,7 +13,10 @@ The model here is kinematic with exact support, which is what the language games
 - Avatar: a vertical capsule of `avatar_radius` (a circle in xy) that slides against the solid
   static boxes (walls, furniture parts, container walls; floors are not solid). Each sub-step
   pushes the circle out of every overlapping box along the shortest way out (`PUSH_ITERS`
-  iterations, which settles corners where two boxes push at once). The avatar walks through
+  iterations, which settles corners where two boxes push at once). Where that still overlaps (a
+  gap narrower than the avatar, e.g. between two pieces of furniture, where the pushes from its
+  two sides cancel) or leaves the rooms, the sub-step slides along x or y alone, or else the
+  avatar stays put, so it only ever moves to free positions. The avatar walks through
   objects (they are kinematic) and through the setter (so the setter never blocks a door).
 - Controls (all inputs are clipped to their bins first, see `specs.clip_action`):
   move[0] > 0 strafes right, move[1] > 0 walks forward; the pair is clipped to unit length and
@@ -53,6 +56,7 @@ from playhouse_mjx import types
 
 PUSH_ITERS = 3
 REST_EPS = 1e-3
+AVATAR_SLOP = 1e-3  # overlap (m) with a solid box that a moved avatar may keep (violations: 2 mm)
 EPS = geo.EPS
 BIG = geo.BIG
 
@@ -219,6 +223,14 @@ def push_circle(p, r, house, solid):
   return p
 
 
+def avatar_clear(p, r, house, solid):
+  """Whether the circle (p [2], r) is in a room and overlaps no `solid` box by more than
+  AVATAR_SLOP (a centre inside a box overlaps it)."""
+  c, h = house.box_center[:, :2], house.box_half[:, :2]
+  dist = jnp.linalg.norm(p - jnp.clip(p, c - h, c + h), axis=-1)
+  return ~jnp.any(solid & (dist < r - AVATAR_SLOP)) & geo.inside_rooms(house, p)
+
+
 def move_avatar(solver, move, look, enabled, house, cfg):
   """Apply look and move for one step (with collision sub-steps)."""
   mv = specs.bin_to_unit(move, specs.MOVE_BINS)
@@ -232,10 +244,19 @@ def move_avatar(solver, move, look, enabled, house, cfg):
   right = jnp.stack([jnp.sin(yaw), -jnp.cos(yaw)])
   vel = cfg.max_speed * (mv[1] * fwd + mv[0] * right)
   solid = _solid_for_avatar(house, cfg)
-  h = cfg.dt / cfg.substeps
+  r, d = cfg.avatar_radius, vel * (cfg.dt / cfg.substeps)
+  slides = jnp.stack([d * jnp.asarray([1.0, 0.0]), d * jnp.asarray([0.0, 1.0])])
 
   def sub(p, _):
-    return push_circle(p + vel * h, cfg.avatar_radius, house, solid), None
+    """Move and push out. Pushes from opposite faces cancel in a gap narrower than the avatar, so
+    a pushed position that still overlaps is refused: slide along x or y instead, else stay."""
+    full = push_circle(p + d, r, house, solid)
+    slid = jax.vmap(lambda dd: push_circle(p + dd, r, house, solid))(slides)
+    cand = jnp.concatenate([full[None], slid])
+    ok = jax.vmap(lambda q: avatar_clear(q, r, house, solid))(cand)
+    # an avatar put into a solid from outside (not by this code) is pushed as before, to get out
+    stay = jnp.where(avatar_clear(p, r, house, solid), p, full)
+    return jnp.where(jnp.any(ok), cand[jnp.argmax(ok)], stay), None
 
   pos, _ = jax.lax.scan(sub, solver.pos, None, length=cfg.substeps)
   real_vel = (pos - solver.pos) / cfg.dt

@@ -16,8 +16,12 @@ CFG = config.tiny_config()
 
 
 @pytest.fixture(scope='module')
-def world():
-  gen = jax.jit(lambda k: house_lib.generate(k, CFG))
+def gen():
+  return jax.jit(lambda k: house_lib.generate(k, CFG))
+
+
+@pytest.fixture(scope='module')
+def world(gen):
   return [gen(jax.random.PRNGKey(i)) for i in range(6)]
 
 
@@ -54,6 +58,32 @@ def test_avatar_blocked_by_walls_and_furniture(world, step):
         assert _circle_clear(house, s.pos) >= CFG.avatar_radius - 2e-3
         assert bool(geo.inside_rooms(house, s.pos))
       assert np.linalg.norm(np.asarray(s.pos) - start) > 0.5  # it did move
+
+
+def _walk_action(house_seed, t):
+  """Step t of a random walk of house `house_seed`: random look and move, the move full speed
+  forward 70% of the time (the avatar-only fuzz of issue 17 that found the escape below)."""
+  k = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(7), house_seed), t)
+  k1, k2, k3 = jax.random.split(k, 3)
+  mv = jax.random.randint(k1, (2,), 0, specs.MOVE_BINS)
+  mv = mv.at[1].set(jnp.where(jax.random.uniform(k3) < 0.7, specs.MOVE_BINS - 1, mv[1]))
+  a = specs.noop_action()
+  a.update(move=mv, look=jax.random.randint(k2, (2,), 0, specs.LOOK_BINS), move_noop=jnp.asarray(0))
+  return a
+
+
+def test_avatar_does_not_squeeze_into_a_gap_narrower_than_itself(gen, step):
+  """Issue 17: tiny house 485 has a bed and a cabinet 37 cm apart on one wall, less than the
+  avatar's 50 cm. At step 17 this walk pushed into that gap; the pushes of its two sides summed to
+  too little and left the avatar 4 mm inside the cabinet (an `avatar_escape`, > 2 mm). Now the
+  avatar slides or stops there."""
+  house, objs, solver, setter, _ = gen(jax.random.PRNGKey(485))
+  start = np.asarray(solver.pos)
+  for t in range(24):
+    objs, solver, _ = step(house, objs, solver, setter, _walk_action(485, t))
+    assert _circle_clear(house, solver.pos) >= CFG.avatar_radius - 2e-3, t + 1
+    assert bool(geo.inside_rooms(house, solver.pos)), t + 1
+  assert np.linalg.norm(np.asarray(solver.pos) - start) > 0.5  # it did walk
 
 
 def test_move_look_conventions(world, step):

@@ -5,7 +5,10 @@
 
 Counts (all must be 0): NaNs, objects below the floor, objects outside the house, objects inside
 walls/furniture, avatar escapes (see physics.violations), summed over houses and steps; plus how
-many grabs happened (random play must actually carry things around). Writes JSON to --out.
+many grabs happened (random play must actually carry things around). Writes JSON to --out, with
+`offenders`: for each violation, the houses that hit it and the first step (1-based, = state.t)
+they did. A house is `jax.random.split(jax.random.PRNGKey(seed), houses)[i]` passed to reset;
+`--dump_actions PATH` saves every offender's actions up to that step (npz) to replay it alone.
 """
 from __future__ import annotations
 
@@ -23,6 +26,7 @@ from playhouse_mjx import physics, specs
 
 
 def main():
+  t_start = time.perf_counter()
   p = argparse.ArgumentParser()
   p.add_argument('--houses', type=int, default=8)
   p.add_argument('--steps', type=int, default=200)
@@ -30,6 +34,8 @@ def main():
   p.add_argument('--seed', type=int, default=0)
   p.add_argument('--config', default='default', choices=['default', 'tiny'])
   p.add_argument('--out', default='/tmp/soak_physics.json')
+  p.add_argument('--dump_actions', default='', help='npz of the offending houses\' actions')
+  p.add_argument('--machine', default='', help='free text recorded in the JSON (e.g. shared CPU)')
   args = p.parse_args()
   cfg = phx.default_config() if args.config == 'default' else phx.tiny_config()
   cfg.render_every_step = False
@@ -73,33 +79,54 @@ def main():
                                       1)).astype(jnp.int32)
       a['move_noop'] = (jax.random.uniform(ks[9], (n,)) < 0.1).astype(jnp.int32)
       s = jax.vmap(env.step)(s, a)
-      v = jax.vmap(lambda st: physics.violations(st, cfg))(s)
-      v = {k: jnp.sum(x) for k, x in v.items()}
+      per_house = jax.vmap(lambda st: physics.violations(st, cfg))(s)
+      v = {k: jnp.sum(x) for k, x in per_house.items()}
       v['grabs'] = jnp.sum(s.metrics['grabbed'])
       v['releases'] = jnp.sum(s.metrics['released'])
-      return s, v
+      return s, (v, per_house, a if args.dump_actions else None)
 
     return jax.lax.scan(body, state, jax.random.split(key, args.chunk))
 
-  totals = {}
+  totals, first, actions = {}, {}, []
   t0 = time.perf_counter()
   done = 0
   key = jax.random.PRNGKey(args.seed + 1)
   while done < args.steps:
     key, k = jax.random.split(key)
-    state, v = run(state, k)
+    state, (v, per_house, a) = run(state, k)
     for name, x in v.items():
       totals[name] = totals.get(name, 0) + int(np.sum(np.asarray(x)))
+    for name, x in per_house.items():  # x: [chunk, n] counts
+      for step, house in zip(*np.nonzero(np.asarray(x))):
+        first.setdefault(name, {}).setdefault(int(house), done + int(step) + 1)
+    if args.dump_actions:
+      actions.append(jax.tree.map(np.asarray, a))
     done += args.chunk
   dt = time.perf_counter() - t0
+  offenders = {
+      name: [dict(house=h, step=t) for h, t in sorted(d.items())] for name, d in first.items()
+  }
+  if args.dump_actions and offenders:
+    acts = {k: np.concatenate([a[k] for a in actions]) for k in actions[0]}  # [steps, n, ...]
+    out = {}
+    for name, rows in offenders.items():
+      for r in rows:
+        for k, x in acts.items():
+          out[f'{name}/{r["house"]}/{k}'] = x[:r['step'], r['house']].astype(np.int16)
+    np.savez_compressed(args.dump_actions, seed=args.seed, houses=n, **out)
   res = dict(houses=n,
              steps=done,
              config=args.config,
+             seed=args.seed,
              seconds=dt,
+             wall_seconds=time.perf_counter() - t_start,
              device=jax.devices()[0].device_kind,
+             machine=args.machine,
+             date=time.strftime('%Y-%m-%d'),
              **totals,
              all_zero=all(totals[k] == 0 for k in ('nan', 'below_floor', 'outside_house',
-                                                   'in_solid', 'avatar_escape')))
+                                                   'in_solid', 'avatar_escape')),
+             offenders=offenders)
   print(json.dumps(res))
   os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
   with open(args.out, 'w') as f:

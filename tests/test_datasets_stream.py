@@ -1,4 +1,5 @@
 """The accelerator stream: batch layout, determinism, auto-reset with is_first, agreement with rollouts."""
+import chex
 import jax
 import numpy as np
 import pytest
@@ -40,7 +41,7 @@ def test_deterministic_and_key_dependent(st):
   a, _ = _run(st, jax.random.PRNGKey(1), 3)
   b, _ = _run(st, jax.random.PRNGKey(1), 3)
   c, _ = _run(st, jax.random.PRNGKey(2), 1)
-  jax.tree.map(np.testing.assert_array_equal, a, b)
+  chex.assert_trees_all_equal(a, b)
   assert not np.array_equal(a[0]['action']['move'], c[0]['action']['move'])
 
 
@@ -115,4 +116,4 @@ def test_make_batches_interface(st):
   make = stream.make_batches(st, seed=1)
   a, b = next(make(0)), next(make(0))
   assert isinstance(a['mask'], np.ndarray)
-  jax.tree.map(np.testing.assert_array_equal, a, b)
+  chex.assert_trees_all_equal(a, b)

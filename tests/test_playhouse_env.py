@@ -1,4 +1,5 @@
 """Playhouse API: jit/vmap shapes and dtypes, determinism, macro steps, configs, clipping."""
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -61,15 +62,15 @@ def test_real_language_game_plugs_in():
 def test_reset_step_shapes_and_dtypes(env, fns):
   keys = jax.random.split(jax.random.PRNGKey(0), B)
   s = fns['reset'](keys)
-  assert s.obs['rgb'].shape == (B, 72, 96, 3) and s.obs['rgb'].dtype == jnp.uint8
-  assert s.obs['text'].shape == (B, 32) and s.obs['text'].dtype == jnp.int32
-  assert s.reward.dtype == jnp.float32 and s.done.dtype == jnp.bool_ and s.t.dtype == jnp.int32
+  chex.assert_shape(s.obs['rgb'], (B, 72, 96, 3))
+  chex.assert_shape(s.obs['text'], (B, 32))
+  chex.assert_type([s.obs['rgb'], s.obs['text'], s.reward, s.done, s.t],
+                   [jnp.uint8, jnp.int32, jnp.float32, jnp.bool_, jnp.int32])
   for k, (shape, dtype) in env.observation_spec.items():
-    assert s.obs[k].shape[1:] == shape and s.obs[k].dtype == dtype
+    chex.assert_shape(s.obs[k], (B,) + shape)
+    chex.assert_type(s.obs[k], dtype)
   s2 = fns['step'](s, _random_actions(jax.random.PRNGKey(1), (B,)))
-  assert jax.tree.structure(s2) == jax.tree.structure(s)
-  for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(s2)):
-    assert a.shape == b.shape and a.dtype == b.dtype
+  chex.assert_trees_all_equal_shapes_and_dtypes(s, s2)  # same tree structure too
   assert np.all(np.asarray(s2.t) == 1)
   # the camera shows something (not a flat image)
   assert np.asarray(s.obs['rgb']).reshape(B, -1).std(-1).min() > 5
@@ -95,9 +96,7 @@ def test_same_key_same_episode_bitwise(env, fns):
       s = fns['step'](s, jax.tree.map(lambda x: x[t], acts))
     return s
 
-  s1, s2 = run(), run()
-  for a, b in zip(jax.tree.leaves(s1), jax.tree.leaves(s2)):
-    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  chex.assert_trees_all_equal(run(), run())
 
 
 def test_macro_step_equals_8_steps_and_renders_once(env, fns, monkeypatch):
@@ -123,9 +122,37 @@ def test_macro_step_equals_8_steps_and_renders_once(env, fns, monkeypatch):
   for t in range(specs.MACRO):
     s = fns['step'](s, jax.tree.map(lambda x: x[t], acts))
   np.testing.assert_array_equal(np.asarray(sm.t), np.full(B, 8))
-  np.testing.assert_allclose(np.asarray(sm.objects.pos), np.asarray(s.objects.pos), atol=1e-5)
-  np.testing.assert_allclose(np.asarray(sm.solver.pos), np.asarray(s.solver.pos), atol=1e-5)
+  chex.assert_trees_all_close((sm.objects, sm.solver), (s.objects, s.solver), atol=1e-5)
   assert np.mean(np.asarray(sm.obs['rgb']) != np.asarray(s.obs['rgb'])) < 0.01
+
+
+def test_step_and_macro_step_trace_once(env):
+  """step/macro_step return states with the avals they were given, so a jitted step compiles once
+  however many steps it runs and whichever house it steps; chex counts the traces and raises on a
+  second one (shown live at the end with a state whose `t` has another dtype)."""
+  chex.clear_trace_counter()
+
+  @jax.jit
+  @chex.assert_max_traces(n=1)
+  def step(s, a):
+    return env.step(s, a)
+
+  @jax.jit
+  @chex.assert_max_traces(n=1)
+  def macro(s, a):
+    return env.macro_step(s, a)
+
+  reset = jax.jit(env.reset)
+  for i, key in enumerate(jax.random.split(jax.random.PRNGKey(2), 2)):  # two houses
+    s = reset(key)
+    for t in range(3):
+      s = step(s, _random_actions(jax.random.PRNGKey(10 * i + t), ()))
+    for t in range(2):
+      s = macro(s, _random_actions(jax.random.PRNGKey(10 * i + t), (specs.MACRO,)))
+  assert int(s.t) == 3 + 2 * specs.MACRO
+  with pytest.raises(AssertionError, match='traced > 1'):
+    step(s.replace(t=s.t.astype(jnp.float32)), env.noop_action())
+  chex.clear_trace_counter()
 
 
 def test_render_every_step_false_keeps_rgb():

@@ -111,18 +111,48 @@ def _with_final_point(curve: list[dict], s: dict) -> list[dict]:
   }]
 
 
-def plot_curve(curve: list[dict], path: str, expert: dict | None = None):
-  """Probe success of the agent at each checkpoint against hours of play seen."""
+def train_curve(rows: list[dict], cfg: dict) -> list[dict]:
+  """The in-training probe scores of metrics.jsonl (`probe/<name>`, train.probe_every) as curve
+  rows (the form of `evaluate --curve`'s curve.json)."""
+  from playhouse_mjx import specs  # pylint: disable=g-import-not-at-top
+  out = []
+  for r in rows:
+    probes = {
+        k[len('probe/'):]: v for k, v in r.items() if k.startswith('probe/') and k != 'probe/mean'
+    }
+    if probes:
+      t = cfg['train']
+      frames = r['step'] * t['batch_size'] * t['unroll'] * specs.MACRO
+      out.append({
+          'step': r['step'],
+          'frames': frames,
+          'hours': frames / specs.STEP_HZ / 3600,
+          'episodes': t['probe_episodes'],
+          'mean': sum(probes.values()) / len(probes),
+          'probes': probes
+      })
+  return out
+
+
+def plot_curve(curve: list[dict],
+               path: str,
+               expert: dict | None = None,
+               random: dict | None = None):
+  """Probe success of the agent at each checkpoint against hours of play seen (with the expert's
+  and the random policy's mean over the same probes as lines, where given)."""
   fig, ax = plt.subplots(figsize=(5.5, 3.2))
   xs = [c['hours'] for c in curve]
   for probe in curve[0]['probes']:
     ax.plot(xs, [c['probes'][probe] for c in curve], 'o-', lw=1, ms=3, label=probe)
   ax.plot(xs, [c['mean'] for c in curve], 'k-', lw=2.5, label='mean')
-  if expert:
-    ax.axhline(sum(r['success'] for r in expert.values()) / len(expert),
-               color='grey',
-               ls='--',
-               label='expert mean')
+  shown = list(curve[0]['probes'])
+  for pol, ls in ((expert, '--'), (random, ':')):
+    vals = [pol[p]['success'] for p in shown if p in (pol or {})]
+    if vals:
+      ax.axhline(sum(vals) / len(vals),
+                 color='grey',
+                 ls=ls,
+                 label=f'{"expert" if pol is expert else "random"} mean')
   ax.set_xlabel('hours of play seen')
   ax.set_ylabel('success rate')
   ax.set_ylim(0, 1.05)
@@ -157,8 +187,18 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
     curve = _with_final_point(curve, s)
     with open(os.path.join(out, 'curve.json'), 'w') as f:
       json.dump(curve, f, indent=2)
-    plot_curve(curve, os.path.join(out, 'curve.png'), s['probes'].get('expert'))
+    plot_curve(curve, os.path.join(out, 'curve.png'), s['probes'].get('expert'),
+               s['probes'].get('random'))
     figs.append(('Learning curve: agent success against hours of play seen', 'curve.png'))
+  cfg = _load(os.path.join(workdir, 'config.json'))
+  during = train_curve(rows, cfg) if cfg else []
+  if during:
+    with open(os.path.join(out, 'train_curve.json'), 'w') as f:
+      json.dump(during, f, indent=2)
+    plot_curve(during, os.path.join(out, 'train_curve.png'), s['probes'].get('expert'),
+               s['probes'].get('random'))
+    figs.append((f'During training (`train.probe_every`): agent success on the same '
+                 f'{during[0]["episodes"]} episodes per probe at each point', 'train_curve.png'))
   gifs = []
   vids = os.path.join(workdir, 'videos')
   if os.path.isdir(vids):

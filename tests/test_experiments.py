@@ -176,6 +176,25 @@ def test_publish_run_and_ablation(tmp_path):
     publish.publish_ablation({'flat': runs['flat']}, str(out / 'x'))
 
 
+def test_publish_plots_the_in_training_probe_rows(tmp_path):
+  """`probe/<name>` rows of metrics.jsonl (train.probe_every) become train_curve.{json,png}."""
+  from experiments import publish
+  w = str(tmp_path / 'run')
+  _fake_run(w, 1.0, 0.2)
+  cfg = {'variant': 'cpu', 'train': {'batch_size': 8, 'unroll': 8, 'probe_episodes': 32}}
+  json.dump(cfg, open(os.path.join(w, 'config.json'), 'w'))
+  with open(os.path.join(w, 'metrics.jsonl'), 'a') as f:
+    for step, go in ((500, 0.0), (1000, 0.25)):
+      f.write('\n' + json.dumps({'step': step, 'probe/go': go, 'probe/lift': 0.5, 'probe/mean': 0}))
+  publish.publish_run(w, str(tmp_path / 'out'))
+  curve = json.load(open(tmp_path / 'out' / 'train_curve.json'))
+  assert [(c['step'], c['probes']['go'], c['mean'], c['episodes']) for c in curve
+         ] == [(500, 0.0, 0.25, 32), (1000, 0.25, 0.375, 32)]
+  assert curve[1]['frames'] == 1000 * 8 * 8 * 8
+  assert (tmp_path / 'out' / 'train_curve.png').stat().st_size > 1000
+  assert 'train_curve.png' in open(tmp_path / 'out' / 'README.md').read()
+
+
 def test_learning_curve_scores_earlier_checkpoints_with_curve_episodes(tmp_path, monkeypatch):
   """Every kept checkpoint gets a row; the main evaluation's step is reused, the others are
   scored with `eval.curve_episodes` episodes, and each row says how many it used."""

@@ -37,6 +37,17 @@ def default_config() -> ml_collections.ConfigDict:
   c.avatar_height = 1.6  # capsule height of both avatars (the setter is drawn this tall)
   c.rot_speed = 2.0  # rad/s of the held object at full rotate
   c.push_speed = 1.0  # m/s of the held object at full push_pull
+  # Physics backend: 'kinematic' (physics.py, pure JAX, exact support) or 'mjx' (physics_mjx.py,
+  # MuJoCo MJX rigid bodies for the avatar and a few awake objects; see that module's docstring).
+  c.physics = 'kinematic'
+  c.mjx_substeps = 4  # MuJoCo steps per env step (timestep = dt / mjx_substeps)
+  c.mjx_iterations = 4  # Newton solver iterations per MuJoCo step
+  c.mjx_ls_iterations = 6  # line-search iterations per solver iteration
+  c.mjx_box_slots = 2  # awake-object slots whose collision proxy is a box
+  c.mjx_sphere_slots = 1  # ... a sphere (ball, apple)
+  c.mjx_capsule_slots = 1  # ... a capsule (banana, carrot, pencil)
+  c.mjx_static_slots = 8  # nearest static boxes (walls, furniture, sleeping objects) per body
+  c.mjx_wake_dist = 0.5  # an object this close (m, footprint gap) to the solver avatar wakes up
   # --- camera -------------------------------------------------------------------------------
   c.fov_y = 1.0  # radians (about 57 degrees)
   c.human_view = (240, 320)  # (H, W) of the third-person / top-down view for people
@@ -222,6 +233,26 @@ def _check_house(c: _Checks) -> None:
   num('gravity', 0.0, 100.0)
   num('rot_speed', 0.0, 50.0)
   num('push_speed', 0.0, 50.0)
+  if cfg.physics not in ('kinematic', 'mjx'):
+    fail('physics', cfg.physics, "must be 'kinematic' or 'mjx'", 'pick one of them')
+  num('mjx_substeps', 1, 64, True)
+  if cfg.max_speed * cfg.dt / cfg.mjx_substeps >= cfg.avatar_radius:
+    fail(
+        'mjx_substeps', cfg.mjx_substeps, f'must make max_speed * dt / mjx_substeps < '
+        f'avatar_radius ({cfg.avatar_radius}) or the avatar could tunnel through walls',
+        'raise mjx_substeps or lower max_speed')
+  num('mjx_iterations', 1, 100, True)
+  num('mjx_ls_iterations', 1, 50, True)
+  for f in ('mjx_box_slots', 'mjx_sphere_slots', 'mjx_capsule_slots'):
+    num(f, 0, 16, True)
+  n_slots = cfg.mjx_box_slots + cfg.mjx_sphere_slots + cfg.mjx_capsule_slots
+  if n_slots > 24:
+    fail(
+        'mjx_box_slots', cfg.mjx_box_slots, f'with the sphere and capsule slots gives {n_slots} '
+        'awake-object slots, more than 24 (one contact bit each in a 32-bit contype)',
+        'lower mjx_box_slots, mjx_sphere_slots or mjx_capsule_slots')
+  num('mjx_static_slots', 1, 64, True)
+  num('mjx_wake_dist', 0.0, 5.0)
   num('fov_y', 0.1, 3.0)
   num('fog_dist', 0.1, None)
   for f in ('render_max_boxes', 'render_max_objects', 'render_max_spheres', 'render_max_obj_boxes',

@@ -7,7 +7,8 @@
 
 All methods are pure and jit-/vmap-able. Out-of-range actions are clipped (`specs.clip_action`).
 The language game (`playhouse_mjx.language.game`) is called at the end of reset (`init_game`) and
-after physics on every step (`step_game`); its reward becomes `state.reward`.
+after physics on every step (`step_game`); its reward becomes `state.reward`. Physics is
+`cfg.physics`: 'kinematic' (`physics.py`) or 'mjx' (`physics_mjx.py`), chosen in `physics_step`.
 """
 from __future__ import annotations
 
@@ -27,6 +28,19 @@ from playhouse_mjx import types
 from playhouse_mjx.language import game as game_lib
 
 
+def physics_step(cfg):
+  """The physics backend's `step(house, objects, solver, setter, action, cfg)` for cfg.physics.
+
+  The only place that looks at `cfg.physics`: both backends take and return the same pytrees
+  (`physics.step`'s contract), so nothing above the physics branches on it. 'mjx' is imported
+  only when asked for (it pulls in MuJoCo).
+  """
+  if cfg.physics == 'mjx':
+    from playhouse_mjx import physics_mjx  # pylint: disable=g-import-not-at-top
+    return physics_mjx.step
+  return physics.step
+
+
 class Playhouse:
   """The multi-room Playhouse. `game` overrides the language-game module (tests use stand-ins)."""
 
@@ -39,6 +53,7 @@ class Playhouse:
     self.cfg = cfg
     self.game = game_lib if game is None else game
     self.sizes = house_lib.sizes(cfg)
+    self._physics_step = physics_step(cfg)
 
   # --- specs ----------------------------------------------------------------------------------
   @property
@@ -91,8 +106,8 @@ class Playhouse:
   def _physics_and_game(self, state: types.State, action: dict) -> types.State:
     cfg = self.cfg
     action = specs.clip_action(action)
-    objects, solver, metrics = physics.step(state.house, state.objects, state.solver, state.setter,
-                                            action, cfg)
+    objects, solver, metrics = self._physics_step(state.house, state.objects, state.solver,
+                                                  state.setter, action, cfg)
     key, k_game = jax.random.split(state.key)
     t = state.t + 1
     state = state.replace(objects=objects, solver=solver, t=t, key=key, metrics=metrics)

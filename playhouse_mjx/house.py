@@ -279,7 +279,8 @@ def _place_objects(key, cfg, spot_pos, spot_r, spot_h, spot_surf, spot_mask):
                        quat=quat.astype(jnp.float32),
                        vel=jnp.zeros((O, 3), jnp.float32),
                        half=half.astype(jnp.float32),
-                       resting=jnp.ones((O,), bool)), spot_surf[spot]
+                       resting=jnp.ones((O,), bool),
+                       angvel=jnp.zeros((O, 3), jnp.float32)), spot_surf[spot]
 
 
 def generate(key: jax.Array, cfg):

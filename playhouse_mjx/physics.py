@@ -219,8 +219,8 @@ def push_circle(p, r, house, solid):
   return p
 
 
-def move_avatar(solver, move, look, enabled, house, cfg):
-  """Apply look and move for one step (with collision sub-steps)."""
+def look_and_velocity(solver, move, look, enabled, cfg):
+  """(yaw, pitch, wanted planar velocity f32[2]) of one step's look and move fields."""
   mv = specs.bin_to_unit(move, specs.MOVE_BINS)
   lk = specs.bin_to_unit(look, specs.LOOK_BINS)
   mv = mv / jnp.maximum(jnp.linalg.norm(mv), 1.0)
@@ -231,6 +231,12 @@ def move_avatar(solver, move, look, enabled, house, cfg):
   fwd = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
   right = jnp.stack([jnp.sin(yaw), -jnp.cos(yaw)])
   vel = cfg.max_speed * (mv[1] * fwd + mv[0] * right)
+  return yaw, pitch, vel
+
+
+def move_avatar(solver, move, look, enabled, house, cfg):
+  """Apply look and move for one step (with collision sub-steps)."""
+  yaw, pitch, vel = look_and_velocity(solver, move, look, enabled, cfg)
   solid = _solid_for_avatar(house, cfg)
   h = cfg.dt / cfg.substeps
 
@@ -325,12 +331,12 @@ def static_ray_dist(o, d, house):
   return jnp.min(t)
 
 
-def step(house: types.House, objects: types.Objects, solver: types.Solver, setter: types.Setter,
-         action: dict, cfg):
-  """One physics step. Returns (objects, solver, metrics)."""
-  a = specs.clip_action(action)
-  enabled = a['move_noop'] == 0
-  solver = move_avatar(solver, a['move'], a['look'], enabled, house, cfg)
+def grab_and_hold(house, objects, solver, setter, a, enabled, cfg):
+  """Grab (rising edge), release, rotate and push/pull for the solver's current view.
+
+  Returns (objects, solver, got, released [O], holding, is_held [O]); the held object is placed on
+  the view ray (`hold_pose`) and every object just grabbed or released has zero velocity.
+  """
   grab = jnp.where(enabled, a['grab'] == 1, solver.grab_prev)
   o, d = view_ray(solver, cfg)
   vq = view_quat(solver.yaw, solver.pitch)
@@ -355,32 +361,56 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   rot, pp = jnp.where(enabled & holding, rot, 0.0), jnp.where(enabled & holding, pp, 0.0)
   hold_quat = geo.quat_normalize(geo.quat_mul(geo.quat_from_rotvec(rot), hold_quat))
   hold_dist = jnp.clip(hold_dist + pp, lo, hi)
-  hi_idx = jnp.maximum(held, 0)
-  wq = geo.quat_normalize(geo.quat_mul(vq, hold_quat))
-  whalf = geo.world_half(wq, objects.half[hi_idx])
-  foot = jnp.max(whalf[:2])
-  t_wall = static_ray_dist(o, d, house)
-  dist = jnp.maximum(jnp.minimum(hold_dist, t_wall - foot - 0.02), 0.05)
-  hpos = o + dist * d
-  hpos = hpos.at[2].set(jnp.maximum(hpos[2], whalf[2] + REST_EPS))
-  is_held = (jnp.arange(objects.mask.shape[0]) == held) & holding
-  objects = objects.replace(pos=jnp.where(is_held[:, None], hpos, objects.pos),
-                            quat=jnp.where(is_held[:, None], wq, objects.quat),
-                            vel=jnp.where((is_held | released)[:, None], 0.0, objects.vel),
-                            resting=jnp.where(is_held | released, False, objects.resting))
   solver = solver.replace(held=held.astype(jnp.int32),
                           hold_dist=hold_dist,
                           hold_quat=hold_quat,
                           grab_prev=grab)
+  is_held = (jnp.arange(objects.mask.shape[0]) == held) & holding
+  objects = hold_pose(house, objects, solver, cfg)
+  objects = objects.replace(vel=jnp.where((is_held | released)[:, None], 0.0, objects.vel),
+                            resting=jnp.where(is_held | released, False, objects.resting))
+  return objects, solver, got, released, holding, is_held
+
+
+def hold_pose(house, objects, solver, cfg):
+  """Put the held object (if any) on the view ray at its hold distance, in front of walls."""
+  o, d = view_ray(solver, cfg)
+  vq = view_quat(solver.yaw, solver.pitch)
+  held = solver.held
+  hi_idx = jnp.maximum(held, 0)
+  wq = geo.quat_normalize(geo.quat_mul(vq, solver.hold_quat))
+  whalf = geo.world_half(wq, objects.half[hi_idx])
+  foot = jnp.max(whalf[:2])
+  t_wall = static_ray_dist(o, d, house)
+  dist = jnp.maximum(jnp.minimum(solver.hold_dist, t_wall - foot - 0.02), 0.05)
+  hpos = o + dist * d
+  hpos = hpos.at[2].set(jnp.maximum(hpos[2], whalf[2] + REST_EPS))
+  is_held = (jnp.arange(objects.mask.shape[0]) == held) & (held >= 0)
+  return objects.replace(pos=jnp.where(is_held[:, None], hpos, objects.pos),
+                         quat=jnp.where(is_held[:, None], wq, objects.quat))
+
+
+def step(house: types.House, objects: types.Objects, solver: types.Solver, setter: types.Setter,
+         action: dict, cfg):
+  """One physics step. Returns (objects, solver, metrics)."""
+  a = specs.clip_action(action)
+  enabled = a['move_noop'] == 0
+  solver = move_avatar(solver, a['move'], a['look'], enabled, house, cfg)
+  objects, solver, got, released, holding, is_held = grab_and_hold(house, objects, solver, setter,
+                                                                   a, enabled, cfg)
   objects = settle_objects(objects, solver, house, cfg, released)
-  metrics = {
+  return objects, solver, step_metrics(objects, solver, got, released, holding, is_held)
+
+
+def step_metrics(objects, solver, got, released, holding, is_held):
+  """The per-step physics metrics both backends report (same keys, dtypes and meaning)."""
+  return {
       'grabbed': got,
       'released': jnp.any(released),
       'holding': holding,
       'n_falling': jnp.sum(objects.mask & ~objects.resting & ~is_held).astype(jnp.int32),
       'speed': jnp.linalg.norm(solver.vel)
   }
-  return objects, solver, metrics
 
 
 def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:

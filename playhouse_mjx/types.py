@@ -65,6 +65,9 @@ class Objects:
   vel: Array  # f32[O, 3]  only non-zero while falling
   half: Array  # f32[O, 3]  bounding-box half extents in the object frame (from the catalogue)
   resting: Array  # bool[O]  at rest (kinematic, out of the dynamics)
+  # f32[O, 3] angular velocity in the object's own frame (MuJoCo's free-joint convention); carried
+  # between steps by the 'mjx' backend, always zero under 'kinematic'.
+  angvel: Array
 
 
 @struct.dataclass

@@ -53,7 +53,8 @@ def make_state(cfg, prompt: int, args, solver_pos=(2.5, 1.5), solver_yaw=0.0) ->
                           quat=jnp.tile(f32([1, 0, 0, 0]), (3, 1)),
                           vel=jnp.zeros((3, 3)),
                           half=f32([[0.1, 0.1, 0.1]] * 3),
-                          resting=jnp.array([True] * 3))
+                          resting=jnp.array([True] * 3),
+                          angvel=jnp.zeros((3, 3)))
   solver = types.Solver(pos=f32(solver_pos),
                         yaw=f32(solver_yaw),
                         pitch=f32(0.0),

@@ -104,7 +104,8 @@ def fake_state(seed: int,
                           quat=quat,
                           vel=np.zeros((O, 3), np.float32),
                           half=half,
-                          resting=np.ones((O,), bool))
+                          resting=np.ones((O,), bool),
+                          angvel=np.zeros((O, 3), np.float32))
   solver = types.Solver(pos=np.array([1.0, 1.0], np.float32),
                         yaw=np.float32(0.0),
                         pitch=np.float32(0.0),

@@ -1,0 +1,403 @@
+"""The 'mjx' physics backend: MuJoCo MJX rigid bodies for the avatar and the objects that move.
+
+Same entry point and return as `physics.step` (`step(house, objects, solver, setter, action, cfg)
+-> (objects, solver, metrics)`); `physics_backend.step` picks one of the two from `cfg.physics`.
+The backend keeps no state of its own: every env step rebuilds the MuJoCo scene from the State
+(poses, `Objects.vel`/`angvel`, `resting`), runs `cfg.mjx_substeps` MJX steps and writes back.
+
+What is simulated (one `mjx.Model` template per config, `template(cfg)`; per env the geometry is
+set through model leaves such as `geom_pos`/`geom_size`/`geom_quat`, as MuJoCo Playground does for
+domain randomisation):
+
+- The solver avatar: a capsule (`avatar_radius`, from 5 cm above the floor to `avatar_height`) on
+  slide joints x/y and a yaw hinge, 70 kg. Its joint velocities are set every MuJoCo step from the
+  `move`/`look` action (the contract's speeds), and contacts stop it at walls, furniture and
+  sleeping objects; awake objects it walks into are pushed.
+- Awake objects: `mjx_box_slots + mjx_sphere_slots + mjx_capsule_slots` free bodies, each with
+  one collision proxy of a fixed type (boxes: the catalogue bounding box; spheres: the ball's and
+  apple's main sphere; capsules: the banana's, carrot's and pencil's capsule). An object is awake
+  while held, while not `resting` (released, falling, rolling) and while within `mjx_wake_dist`
+  of the solver avatar; awake objects of one proxy type compete for that type's slots (held
+  first, then moving, then nearest). Rendering and rays still use the catalogue primitives.
+- Everything else sleeps: walls, furniture parts and objects at rest are static world boxes. Each
+  body (avatar and every slot) collides only with its own `mjx_static_slots` nearest static boxes
+  (a broad phase done in JAX before the MuJoCo step, one contype bit per body), with the floor
+  plane, the setter's capsule (objects only: the solver walks through the setter, as in the
+  kinematic backend, so the setter never blocks a door) and with the other awake bodies. Unused
+  slots are parked far below the house, where they touch nothing.
+- Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V`
+  at the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env
+  step apart cannot both be near zero in free flight). A non-resting object left without a slot
+  (more moving objects than slots of its type) falls under the kinematic rules of `physics.py`.
+
+Timestep and solver: timestep = dt / `mjx_substeps` = 1/60 s by default. At 2 m/s the avatar
+moves 3.3 cm per MuJoCo step (far below its radius) and an object falling from eye height
+(~5 m/s) moves ~8 cm, about the size of the smallest proxies. Contacts use solref time constant
+2 * timestep (MuJoCo's own stability floor; at rest this sinks an object ~0.5 mm) and the Newton
+solver with `mjx_iterations` = 4 (6 line-search steps): the scenes are a handful of bodies with
+few contacts, and Newton converges in 2-3 iterations there, while each iteration is a large part
+of the step's cost on CPU. Objects weigh `OBJ_MASS`; free joints carry linear and angular
+damping (`LIN_DAMP`, `ANG_DAMP`) standing in for rolling resistance, which condim 3 lacks, so a
+pushed ball stops within a few metres instead of rolling until it hits a wall.
+
+Grab (what differs from the kinematic backend): the grab/release/rotate/push_pull logic is the
+kinematic one (`physics.grab_and_hold`); during the MuJoCo steps the held object is a body pinned
+to its hold pose for the view at the start of the step (it pushes objects it meets, it is not
+stopped by them), and after the step it is placed exactly as `physics.hold_pose` says for the new
+view, so the State shows today's hold semantics. On release it is a free body with zero velocity.
+"""
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from playhouse_mjx import catalogue as cat
+from playhouse_mjx import geometry as geo
+from playhouse_mjx import physics
+from playhouse_mjx import specs
+from playhouse_mjx import types
+
+OBJ_MASS = 0.25  # kg, every object
+AVATAR_MASS = 70.0  # kg
+LIN_DAMP = 0.5 * OBJ_MASS  # N s/m on each free joint's linear dofs (time constant 2 s)
+ANG_DAMP = 2e-4  # N m s/rad on the angular dofs (spin decays within about a second)
+SLEEP_V = 0.05  # m/s
+SLEEP_W = 0.5  # rad/s
+AVATAR_LIFT = 0.05  # m between the floor and the bottom of the avatar's capsule
+PARK = np.asarray([0.0, 0.0, -50.0], np.float32)  # where unused things wait, far below the house
+PROXY_BOX, PROXY_SPHERE, PROXY_CAPSULE = 0, 1, 2
+_SPHERES = ('ball', 'apple')
+_CAPSULES = ('banana', 'carrot', 'pencil')
+_AXIS_QUAT = np.asarray(
+    [[0.70710678, 0, 0.70710678, 0], [0.70710678, -0.70710678, 0, 0], [1, 0, 0, 0]],
+    np.float32)  # capsule local z -> object x, y, z
+
+
+def _proxy_tables():
+  """Per category: proxy type, geom pos/quat/size in the object frame, diagonal inertia."""
+  n = len(cat.OBJECT_NAMES)
+  typ = np.zeros(n, np.int32)
+  pos = np.zeros((n, 3), np.float32)
+  quat = np.tile(np.asarray([1, 0, 0, 0], np.float32), (n, 1))
+  size = cat.OBJ_HALF.astype(np.float32).copy()
+  for c, name in enumerate(cat.OBJECT_NAMES):
+    if name in _SPHERES:
+      typ[c], pos[c], size[c] = PROXY_SPHERE, cat.OBJ_PRIM_POS[c, 0], cat.OBJ_PRIM_SIZE[c, 0]
+    elif name in _CAPSULES:
+      typ[c], pos[c], size[c] = PROXY_CAPSULE, cat.OBJ_PRIM_POS[c, 0], cat.OBJ_PRIM_SIZE[c, 0]
+      quat[c] = _AXIS_QUAT[cat.OBJ_PRIM_AXIS[c, 0]]
+  h = cat.OBJ_HALF.astype(np.float32)
+  inertia = OBJ_MASS / 3 * np.stack(
+      [h[:, 1]**2 + h[:, 2]**2, h[:, 0]**2 + h[:, 2]**2, h[:, 0]**2 + h[:, 1]**2], -1)
+  sph = typ == PROXY_SPHERE
+  inertia[sph] = (0.4 * OBJ_MASS * size[sph, 0]**2)[:, None]
+  return typ, pos, quat, size, inertia.astype(np.float32)
+
+
+PROXY_TYPE, PROXY_POS, PROXY_QUAT, PROXY_SIZE, PROXY_INERTIA = _proxy_tables()
+
+
+def slot_types(cfg) -> np.ndarray:
+  """Proxy type of each awake-object slot i32[K] (boxes, then spheres, then capsules)."""
+  return np.asarray([PROXY_BOX] * cfg.mjx_box_slots + [PROXY_SPHERE] * cfg.mjx_sphere_slots +
+                    [PROXY_CAPSULE] * cfg.mjx_capsule_slots, np.int32)
+
+
+def model_xml(cfg) -> str:
+  """MJCF of the template: floor, setter, static box slots, the avatar and the object slots.
+
+  Contact bits: bit 0 = floor and setter (collide with objects), bit 1 = the avatar's static
+  boxes, bit 2 + k = slot k's static boxes, bit 30 = every moving body (moving bodies collide
+  with each other). Static geoms have conaffinity 0 and world geoms never collide with each other,
+  so the only pairs are moving body x (its own boxes, floor/setter, other moving bodies).
+  """
+  kinds = slot_types(cfg)
+  K, N = len(kinds), cfg.mjx_static_slots
+  ts = cfg.dt / cfg.mjx_substeps
+  moving = 1 << 30
+  r = cfg.avatar_radius
+  z0, z1 = AVATAR_LIFT + r, cfg.avatar_height - r
+  out = [
+      '<mujoco model="playhouse_mjx">',
+      f'<option timestep="{ts:.8g}" iterations="{cfg.mjx_iterations}" '
+      f'ls_iterations="{cfg.mjx_ls_iterations}" solver="Newton" integrator="Euler" '
+      f'gravity="0 0 {-cfg.gravity:.6g}" cone="pyramidal"/>',
+      f'<default><geom solref="{2 * ts:.6g} 1" friction="0.8 0.005 0.0001" '
+      'conaffinity="0"/></default>', '<worldbody>',
+      '<geom name="floor" type="plane" size="100 100 1" contype="1"/>',
+      f'<geom name="setter" type="capsule" size="{r:.6g} {max((z1 - z0) / 2, 0.01):.6g}" '
+      f'pos="{PARK[0]} {PARK[1] + 5} {PARK[2]}" contype="1"/>'
+  ]
+  groups = [('a', 1 << 1)] + [(f's{k}', 1 << (2 + k)) for k in range(K)]
+  for g, bit in groups:
+    for j in range(N):
+      out.append(f'<geom name="static_{g}_{j}" type="box" size=".01 .01 .01" '
+                 f'pos="{PARK[0]} {PARK[1]} {PARK[2]}" contype="{bit}"/>')
+  out.append('<body name="avatar" pos="0 0 0">'
+             f'<inertial pos="0 0 {(z0 + z1) / 2:.6g}" mass="{AVATAR_MASS}" '
+             'diaginertia="10 10 10"/>'
+             '<joint name="ax" type="slide" axis="1 0 0"/>'
+             '<joint name="ay" type="slide" axis="0 1 0"/>'
+             '<joint name="ayaw" type="hinge" axis="0 0 1"/>'
+             f'<geom name="avatar" type="capsule" fromto="0 0 {z0:.6g} 0 0 {z1:.6g}" '
+             f'size="{r:.6g}" contype="{moving}" conaffinity="2"/></body>')
+  gtype = {PROXY_BOX: 'box', PROXY_SPHERE: 'sphere', PROXY_CAPSULE: 'capsule'}
+  gsize = {PROXY_BOX: '.05 .05 .05', PROXY_SPHERE: '.05', PROXY_CAPSULE: '.02 .05'}
+  for k, t in enumerate(kinds):
+    aff = 1 | (1 << (2 + k)) | moving
+    out.append(f'<body name="slot{k}" pos="{PARK[0] + 3 * (k + 1)} {PARK[1]} {PARK[2]}">'
+               f'<freejoint name="slot{k}"/><inertial pos="0 0 0" mass="{OBJ_MASS}" '
+               'diaginertia="1e-3 1e-3 1e-3"/>'
+               f'<geom name="slot{k}" type="{gtype[int(t)]}" size="{gsize[int(t)]}" '
+               f'contype="{moving}" conaffinity="{aff}"/></body>')
+  out += ['</worldbody>', '</mujoco>']
+  return '\n'.join(out)
+
+
+def _cfg_key(cfg):
+  fields = ('dt', 'mjx_substeps', 'mjx_iterations', 'mjx_ls_iterations', 'mjx_box_slots',
+            'mjx_sphere_slots', 'mjx_capsule_slots', 'mjx_static_slots', 'avatar_radius',
+            'avatar_height', 'gravity')
+  return tuple((f, cfg[f]) for f in fields)
+
+
+@functools.lru_cache(maxsize=8)
+def _template(key):
+  cfg = dict(key)
+
+  class _C:  # attribute access for model_xml
+
+    def __getattr__(self, k):
+      return cfg[k]
+
+  m = mujoco.MjModel.from_xml_string(model_xml(_C()))
+  K = m.nbody - 2
+  dadr = 3 + 6 * np.arange(K)
+  for k in range(K):
+    m.dof_damping[dadr[k]:dadr[k] + 3] = LIN_DAMP
+    m.dof_damping[dadr[k] + 3:dadr[k] + 6] = ANG_DAMP
+  return m
+
+
+def native_model(cfg) -> mujoco.MjModel:
+  """The template as a native `mujoco.MjModel` (for the agreement test and viewers)."""
+  return _template(_cfg_key(cfg))
+
+
+def template(cfg):
+  """(mjx.Model, mjx.Data, index dict) of the config's template (cached per config)."""
+  return _mjx_template(_cfg_key(cfg))
+
+
+@functools.lru_cache(maxsize=8)
+def _mjx_template(key):
+  m = _template(key)
+  mx = mjx.put_model(m, impl='jax')
+  dx = mjx.make_data(m, impl='jax')
+  K = m.nbody - 2
+  N = dict(key)['mjx_static_slots']
+  gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
+  idx = dict(
+      K=K,
+      N=N,
+      setter=gid('setter'),
+      static=np.asarray(
+          [[gid(f'static_{g}_{j}') for j in range(N)] for g in ['a'] + [f's{k}' for k in range(K)]],
+          np.int32),
+      slot_geom=np.asarray([gid(f'slot{k}') for k in range(K)], np.int32),
+      slot_body=np.arange(2, 2 + K, dtype=np.int32))
+  return mx, dx, idx
+
+
+# --- per-step scene ----------------------------------------------------------------------------
+def _aabb_dist(p, c, h):
+  """Distance from points p [..., 3] to boxes (centre c, half h) [M, 3]: [..., M]."""
+  q = jnp.abs(p[..., None, :] - c) - h
+  return jnp.linalg.norm(jnp.maximum(q, 0.0), axis=-1)
+
+
+def _assign_slots(objects, solver, cfg):
+  """Object index of every slot i32[K] (-1 = unused) and awake mask bool[O]."""
+  kinds = slot_types(cfg)
+  O = objects.mask.shape[0]
+  ptype = jnp.asarray(PROXY_TYPE)[objects.category]
+  whalf = physics.object_world_half(objects)
+  gap = jnp.linalg.norm(jnp.maximum(jnp.abs(objects.pos[:, :2] - solver.pos) - whalf[:, :2], 0.0),
+                        axis=-1) - cfg.avatar_radius
+  held = jnp.arange(O) == solver.held
+  near = gap < cfg.mjx_wake_dist
+  score = jnp.where(held, 3.0,
+                    jnp.where(~objects.resting, 2.0, jnp.where(near, 1.0 - gap / 100.0, -1.0)))
+  score = jnp.where(objects.mask, score, -1.0)
+  slots = []
+  for t in (PROXY_BOX, PROXY_SPHERE, PROXY_CAPSULE):
+    n = int(np.sum(kinds == t))
+    if n == 0:
+      continue
+    s = jnp.where(ptype == t, score, -1.0)
+    v, i = jax.lax.top_k(s, min(n, O))
+    i = jnp.where(v > -1.0, i, -1)
+    if n > O:
+      i = jnp.concatenate([i, jnp.full((n - O,), -1, i.dtype)])
+    slots.append(i)
+  slot_obj = jnp.concatenate(slots).astype(jnp.int32)
+  awake = jnp.any(jnp.arange(O)[:, None] == slot_obj[None], -1)
+  return slot_obj, awake
+
+
+def _static_candidates(house, objects, awake, solver):
+  """Static boxes for the broad phase: house boxes (not floors) then sleeping objects.
+
+  Returns centre [C, 3], half [C, 3] (world axis-aligned bounds, for distances), geom half and
+  quat (the real oriented box) and a validity mask [C].
+  """
+  R = house.room_mask.shape[0]
+  bc, bh = house.box_center[R:], house.box_half[R:]
+  bvalid = house.box_mask[R:] & house.box_solid[R:]
+  whalf = physics.object_world_half(objects)
+  held = jnp.arange(objects.mask.shape[0]) == solver.held
+  ovalid = objects.mask & ~awake & ~held
+  centre = jnp.concatenate([bc, objects.pos])
+  half = jnp.concatenate([bh, whalf])
+  ghalf = jnp.concatenate([bh, objects.half])
+  gquat = jnp.concatenate([jnp.tile(jnp.asarray([1.0, 0, 0, 0]), (bc.shape[0], 1)), objects.quat])
+  return centre, half, ghalf, gquat, jnp.concatenate([bvalid, ovalid])
+
+
+def _nearest(points, centre, half, valid, n, extra):
+  """Indices [P, n] of the n valid boxes nearest each point (distance minus `extra` [P])."""
+  d = _aabb_dist(points, centre, half) - extra[:, None]
+  d = jnp.where(valid[None], d, geo.BIG)
+  k = min(n, centre.shape[0])
+  v, i = jax.lax.top_k(-d, k)
+  ok = v > -geo.BIG / 2
+  if k < n:
+    i = jnp.concatenate([i, jnp.zeros(i.shape[:-1] + (n - k,), i.dtype)], -1)
+    ok = jnp.concatenate([ok, jnp.zeros(ok.shape[:-1] + (n - k,), bool)], -1)
+  return i, ok
+
+
+def _scene(house, objects, solver, setter, slot_obj, awake, cfg):
+  """Per-env model leaves and initial qpos/qvel for this step."""
+  mx, dx, idx = template(cfg)
+  K, N = idx['K'], idx['N']
+  used = slot_obj >= 0
+  so = jnp.maximum(slot_obj, 0)
+  cat_k = objects.category[so]
+  park_k = jnp.asarray(PARK) + jnp.asarray([3.0, 0.0, 0.0]) * (jnp.arange(K)[:, None] + 1)
+  slot_pos = jnp.where(used[:, None], objects.pos[so], park_k)
+  slot_quat = jnp.where(used[:, None], objects.quat[so], jnp.asarray([1.0, 0, 0, 0]))
+  # Static boxes nearest each moving body.
+  centre, half, ghalf, gquat, valid = _static_candidates(house, objects, awake, solver)
+  a_mid = 0.5 * (AVATAR_LIFT + cfg.avatar_height)
+  a_pt = jnp.concatenate([solver.pos, jnp.asarray([a_mid])])
+  # The avatar is a vertical segment: measure in xy only, and only boxes it can touch.
+  bot, top = centre[:, 2] - half[:, 2], centre[:, 2] + half[:, 2]
+  a_valid = valid & (bot < cfg.avatar_height) & (top > AVATAR_LIFT)
+  flat = jnp.concatenate([half[:, :2], jnp.full((half.shape[0], 1), geo.BIG)], -1)
+  ia, oka = _nearest(a_pt[None], centre, flat, a_valid, N, jnp.zeros(1))
+  io, oko = _nearest(slot_pos, centre, half, valid, N, jnp.zeros(K))
+  sel = jnp.concatenate([ia, io])  # [1 + K, N]
+  ok = jnp.concatenate([oka, oko & used[:, None]])
+  park_s = (jnp.asarray(PARK)[None, None] + jnp.asarray([0.0, 3.0, 0.0]) * (1 + jnp.arange(
+      (1 + K) * N, dtype=jnp.float32).reshape(1 + K, N, 1)))
+  s_pos = jnp.where(ok[..., None], centre[sel], park_s)
+  s_size = jnp.where(ok[..., None], ghalf[sel], 0.01)
+  s_quat = jnp.where(ok[..., None], gquat[sel], jnp.asarray([1.0, 0, 0, 0]))
+  sg = idx['static'].reshape(-1)
+  geom_pos = jnp.asarray(mx.geom_pos).at[sg].set(s_pos.reshape(-1, 3))
+  geom_size = jnp.asarray(mx.geom_size).at[sg].set(s_size.reshape(-1, 3))
+  geom_quat = jnp.asarray(mx.geom_quat).at[sg].set(s_quat.reshape(-1, 4))
+  # Setter capsule.
+  geom_pos = geom_pos.at[idx['setter']].set(
+      jnp.concatenate([setter.pos,
+                       jnp.asarray([0.5 * (AVATAR_LIFT + cfg.avatar_height)])]))
+  # Slot proxies.
+  g = idx['slot_geom']
+  geom_pos = geom_pos.at[g].set(jnp.asarray(PROXY_POS)[cat_k])
+  geom_size = geom_size.at[g].set(jnp.asarray(PROXY_SIZE)[cat_k])
+  geom_quat = geom_quat.at[g].set(jnp.asarray(PROXY_QUAT)[cat_k])
+  body_inertia = jnp.asarray(mx.body_inertia).at[idx['slot_body']].set(
+      jnp.asarray(PROXY_INERTIA)[cat_k])
+  plane = np.asarray(mx.geom_type) == mujoco.mjtGeom.mjGEOM_PLANE
+  rbound = jnp.where(plane, jnp.asarray(mx.geom_rbound), jnp.linalg.norm(geom_size, axis=-1))
+  m = mx.tree_replace({
+      'geom_pos': geom_pos,
+      'geom_size': geom_size,
+      'geom_quat': geom_quat,
+      'geom_rbound': rbound,
+      'body_inertia': body_inertia,
+  })
+  vel_k = jnp.where(used[:, None], objects.vel[so], 0.0)
+  ang_k = jnp.where(used[:, None], objects.angvel[so], 0.0)
+  qpos = jnp.concatenate(
+      [solver.pos, solver.yaw[None],
+       jnp.concatenate([slot_pos, slot_quat], -1).reshape(-1)])
+  qvel = jnp.concatenate([jnp.zeros(3), jnp.concatenate([vel_k, ang_k], -1).reshape(-1)])
+  return m, dx, qpos, qvel
+
+
+def step(house: types.House, objects: types.Objects, solver: types.Solver, setter: types.Setter,
+         action: dict, cfg):
+  """One physics step with MJX. Returns (objects, solver, metrics) like `physics.step`."""
+  a = specs.clip_action(action)
+  enabled = a['move_noop'] == 0
+  yaw, pitch, v_want = physics.look_and_velocity(solver, a['move'], a['look'], enabled, cfg)
+  yaw_rate = jnp.mod(yaw - solver.yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
+  yaw_rate = yaw_rate / cfg.dt
+  solver = solver.replace(yaw=yaw, pitch=pitch)
+  objects, solver, got, released, holding, is_held = physics.grab_and_hold(
+      house, objects, solver, setter, a, enabled, cfg)
+  moved = is_held | released
+  objects = objects.replace(angvel=jnp.where(moved[:, None], 0.0, objects.angvel))
+  vel_in = objects.vel
+  slot_obj, awake = _assign_slots(objects, solver, cfg)
+  m, d, qpos, qvel = _scene(house, objects, solver, setter, slot_obj, awake, cfg)
+  K = slot_obj.shape[0]
+  held_slot = (slot_obj == solver.held) & (solver.held >= 0)
+  pin_q = qpos[3:].reshape(K, 7)
+  v_cmd = jnp.concatenate([v_want, yaw_rate[None]])
+
+  def sub(d, _):
+    qv = d.qvel.at[:3].set(v_cmd)
+    q = d.qpos.reshape(-1)
+    qk = jnp.where(held_slot[:, None], pin_q, q[3:].reshape(K, 7))
+    qvk = jnp.where(held_slot[:, None], 0.0, qv[3:].reshape(K, 6))
+    d = d.replace(qpos=jnp.concatenate([q[:3], qk.reshape(-1)]),
+                  qvel=jnp.concatenate([qv[:3], qvk.reshape(-1)]))
+    return mjx.step(m, d), None
+
+  d = d.replace(qpos=qpos, qvel=qvel)
+  d, _ = jax.lax.scan(sub, d, None, length=cfg.mjx_substeps)
+  q, qv = d.qpos, d.qvel
+  new_pos = q[:2]
+  solver = solver.replace(pos=new_pos, vel=(new_pos - solver.pos) / cfg.dt)
+  # Scatter the awake slots back into the objects.
+  qk, qvk = q[3:].reshape(K, 7), qv[3:].reshape(K, 6)
+  used = (slot_obj >= 0) & ~held_slot
+  so = jnp.where(used, slot_obj, objects.mask.shape[0])  # out of range = dropped by the scatter
+  pos = objects.pos.at[so].set(qk[:, :3], mode='drop')
+  quat = objects.quat.at[so].set(geo.quat_normalize(qk[:, 3:]), mode='drop')
+  v_end, w_end = qvk[:, :3], qvk[:, 3:]
+  calm = ((jnp.linalg.norm(v_end, axis=-1) < SLEEP_V) &
+          (jnp.linalg.norm(w_end, axis=-1) < SLEEP_W) &
+          (jnp.linalg.norm(vel_in[jnp.maximum(slot_obj, 0)], axis=-1) < SLEEP_V))
+  vel = objects.vel.at[so].set(jnp.where(calm[:, None], 0.0, v_end), mode='drop')
+  angvel = objects.angvel.at[so].set(jnp.where(calm[:, None], 0.0, w_end), mode='drop')
+  resting = objects.resting.at[so].set(calm, mode='drop')
+  sim = objects.replace(pos=pos, quat=quat, vel=vel, angvel=angvel, resting=resting)
+  sim = physics.hold_pose(house, sim, solver, cfg)
+  # Objects that got no slot follow the kinematic rules (fall if moving or unsupported), with the
+  # simulated ones (at their new poses) as supports.
+  left = objects.mask & ~awake
+  kin = physics.settle_objects(sim, solver, house, cfg, released & left)
+  pick = lambda x, y: jnp.where(left.reshape(left.shape + (1,) * (x.ndim - 1)), x, y)
+  objects = sim.replace(pos=pick(kin.pos, sim.pos),
+                        vel=pick(kin.vel, sim.vel),
+                        resting=pick(kin.resting, sim.resting))
+  return objects, solver, physics.step_metrics(objects, solver, got, released, holding, is_held)

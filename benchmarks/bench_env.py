@@ -8,6 +8,9 @@ Prints one JSON line per (measure, batch size) with the device name. Works on CP
 same run and on the same states (interleaved repeats, so load on a shared machine hits both alike),
 and reports how many pixels the two renderers disagree on:
     python benchmarks/bench_env.py --batch-sizes 64,256 --render-baseline 8540301  # pre-rewrite
+--physics mjx,kinematic times the physics backends side by side in one run (same batch sizes and
+actions, one backend after the other at each batch size; `physics` names each line):
+    python benchmarks/bench_env.py --physics mjx,kinematic --batch-sizes 64,256 --skip-render
 """
 from __future__ import annotations
 
@@ -71,6 +74,46 @@ def _time_renders(renders, state, n, frames, repeats):
   return fps, first, images
 
 
+def _time_steps(env, physics, n, args, info):
+  """Print env-steps/s of `env` at batch n (physics + game, no render); return the last state."""
+  keys = jax.random.split(jax.random.PRNGKey(0), n)
+  t0 = time.perf_counter()
+  state = jax.block_until_ready(jax.jit(jax.vmap(env.reset))(keys))
+  t_reset = time.perf_counter() - t0
+  acts = _actions(jax.random.PRNGKey(1), n)
+
+  @jax.jit
+  def run(s, a):  # `steps` physics steps in one scan (no Python dispatch in the timing)
+
+    def body(s, _):
+      return jax.vmap(env.step)(s, a), None
+
+    return jax.lax.scan(body, s, None, length=args.steps)[0]
+
+  t0 = time.perf_counter()
+  state = jax.block_until_ready(run(state, acts))
+  t_compile = time.perf_counter() - t0
+  rates, secs = [], []
+  for _ in range(args.repeats_steps):
+    t0 = time.perf_counter()
+    state = jax.block_until_ready(run(state, acts))
+    secs.append(time.perf_counter() - t0)
+    rates.append(n * args.steps / secs[-1])
+  print(json.dumps(
+      dict(measure='env_steps_per_s',
+           physics=physics,
+           batch=n,
+           value=max(rates),
+           all=[round(x, 1) for x in rates],
+           steps=args.steps,
+           seconds=min(secs),
+           first_call_s=t_compile,
+           reset_first_call_s=t_reset,
+           **info)),
+        flush=True)
+  return state
+
+
 def main():
   p = argparse.ArgumentParser()
   p.add_argument('--batch-sizes', default='64,256')
@@ -80,53 +123,39 @@ def main():
   p.add_argument('--device-agnostic',
                  action='store_true',
                  help='run on whatever jax.default_backend() is (CPU or GPU)')
+  p.add_argument('--physics',
+                 default='kinematic',
+                 help="comma list of cfg.physics backends to time ('kinematic', 'mjx')")
+  p.add_argument('--repeats-steps',
+                 type=int,
+                 default=1,
+                 help='timed env-step rounds per backend and batch size (best and all reported)')
+  p.add_argument('--machine', default='', help='free-text machine description for the JSON')
   p.add_argument('--skip-render', action='store_true')
   p.add_argument('--repeats', type=int, default=3, help='timed render rounds (best and median)')
   p.add_argument('--render-baseline',
                  default='',
                  help='git revision whose render.py is timed alongside the current one')
   args = p.parse_args()
-  cfg = phx.default_config() if args.config == 'default' else phx.tiny_config()
-  cfg.render_every_step = False
-  env = phx.Playhouse(cfg)
+  backends = args.physics.split(',')
+  envs = {}
+  for b in backends:
+    cfg = phx.default_config() if args.config == 'default' else phx.tiny_config()
+    cfg.render_every_step = False
+    cfg.physics = b
+    envs[b] = phx.Playhouse(cfg)
+  env = envs[backends[0]]
   dev = jax.devices()[0]
   info = dict(device=dev.device_kind,
               platform=dev.platform,
               backend=jax.default_backend(),
               config=args.config,
-              jax=jax.__version__)
+              jax=jax.__version__,
+              machine=args.machine)
   base = _render_at(args.render_baseline) if args.render_baseline else None
   for n in [int(x) for x in args.batch_sizes.split(',')]:
-    keys = jax.random.split(jax.random.PRNGKey(0), n)
-    t0 = time.perf_counter()
-    state = jax.block_until_ready(jax.jit(jax.vmap(env.reset))(keys))
-    t_reset = time.perf_counter() - t0
-    acts = _actions(jax.random.PRNGKey(1), n)
-
-    @jax.jit
-    def run(s, a):  # `steps` physics steps in one scan (no Python dispatch in the timing)
-
-      def body(s, _):
-        return jax.vmap(env.step)(s, a), None
-
-      return jax.lax.scan(body, s, None, length=args.steps)[0]
-
-    t0 = time.perf_counter()
-    state = jax.block_until_ready(run(state, acts))
-    t_compile = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state = jax.block_until_ready(run(state, acts))
-    dt = time.perf_counter() - t0
-    print(json.dumps(
-        dict(measure='env_steps_per_s',
-             batch=n,
-             value=n * args.steps / dt,
-             steps=args.steps,
-             seconds=dt,
-             first_call_s=t_compile,
-             reset_first_call_s=t_reset,
-             **info)),
-          flush=True)
+    for b in backends:
+      state = _time_steps(envs[b], b, n, args, info)
     if args.skip_render:
       continue
     renders = {'current': jax.jit(jax.vmap(env.render))}

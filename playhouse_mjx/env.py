@@ -37,6 +37,7 @@ def physics_step(cfg):
   """
   if cfg.physics == 'mjx':
     from playhouse_mjx import physics_mjx  # pylint: disable=g-import-not-at-top
+    physics_mjx.template(cfg)  # build (and cache) the MuJoCo model once, outside any trace
     return physics_mjx.step
   return physics.step
 

@@ -9,10 +9,17 @@ What is simulated (one `mjx.Model` template per config, `template(cfg)`; per env
 set through model leaves such as `geom_pos`/`geom_size`/`geom_quat`, as MuJoCo Playground does for
 domain randomisation):
 
-- The solver avatar: a capsule (`avatar_radius`, from 5 cm above the floor to `avatar_height`) on
-  slide joints x/y and a yaw hinge, 70 kg. Its joint velocities are set every MuJoCo step from the
-  `move`/`look` action (the contract's speeds), and contacts stop it at walls, furniture and
-  sleeping objects; awake objects it walks into are pushed.
+- The solver avatar: a vertical capsule of `avatar_radius` reaching `avatar_height`, on slide
+  joints x/y and a yaw hinge, 70 kg. Its lower sphere is centred on the floor (half of it below;
+  the avatar does not collide with the floor), so everything it touches meets the straight side:
+  contact normals are horizontal and walking into a ball pushes it along the floor instead of
+  pressing it into the floor. Its contacts are frictionless (condim 1, priority over the other
+  geom's): it slides along walls as the kinematic avatar does, costs one constraint row per
+  contact instead of four, and does not spin or lift what it pushes. Its joint velocities are set
+  every MuJoCo step to the `move`/`look` action's velocity after the kinematic wall sliding of
+  `physics.move_avatar` (driven straight into a wall, soft contacts let a velocity-set body sink
+  in by ~3 cm); contacts then stop it at sleeping objects and push awake ones, and a final
+  `physics.push_circle` removes any residual overlap with walls, as the kinematic backend does.
 - Awake objects: `mjx_box_slots + mjx_sphere_slots + mjx_capsule_slots` free bodies, each with
   one collision proxy of a fixed type (boxes: the catalogue bounding box; spheres: the ball's and
   apple's main sphere; capsules: the banana's, carrot's and pencil's capsule). An object is awake
@@ -65,10 +72,10 @@ from playhouse_mjx import types
 OBJ_MASS = 0.25  # kg, every object
 AVATAR_MASS = 70.0  # kg
 LIN_DAMP = 0.5 * OBJ_MASS  # N s/m on each free joint's linear dofs (time constant 2 s)
-ANG_DAMP = 2e-4  # N m s/rad on the angular dofs (spin decays within about a second)
+ANG_DAMP = 2e-3  # N m s/rad on the angular dofs: a ball pushed at 2 m/s rolls about 2 m
 SLEEP_V = 0.05  # m/s
 SLEEP_W = 0.5  # rad/s
-AVATAR_LIFT = 0.05  # m between the floor and the bottom of the avatar's capsule
+AVATAR_LOW = 0.02  # m: boxes whose top is lower than this do not block the avatar (as kinematic)
 PARK = np.asarray([0.0, 0.0, -50.0], np.float32)  # where unused things wait, far below the house
 PROXY_BOX, PROXY_SPHERE, PROXY_CAPSULE = 0, 1, 2
 _SPHERES = ('ball', 'apple')
@@ -121,7 +128,7 @@ def model_xml(cfg) -> str:
   ts = cfg.dt / cfg.mjx_substeps
   moving = 1 << 30
   r = cfg.avatar_radius
-  z0, z1 = AVATAR_LIFT + r, cfg.avatar_height - r
+  z0, z1 = 0.0, cfg.avatar_height - r  # lower sphere centred on the floor: see the docstring
   out = [
       '<mujoco model="playhouse_mjx">',
       f'<option timestep="{ts:.8g}" iterations="{cfg.mjx_iterations}" '
@@ -145,7 +152,8 @@ def model_xml(cfg) -> str:
              '<joint name="ay" type="slide" axis="0 1 0"/>'
              '<joint name="ayaw" type="hinge" axis="0 0 1"/>'
              f'<geom name="avatar" type="capsule" fromto="0 0 {z0:.6g} 0 0 {z1:.6g}" '
-             f'size="{r:.6g}" contype="{moving}" conaffinity="2"/></body>')
+             f'size="{r:.6g}" contype="{moving}" conaffinity="2" priority="1" condim="1"/>'
+             '</body>')
   gtype = {PROXY_BOX: 'box', PROXY_SPHERE: 'sphere', PROXY_CAPSULE: 'capsule'}
   gsize = {PROXY_BOX: '.05 .05 .05', PROXY_SPHERE: '.05', PROXY_CAPSULE: '.02 .05'}
   for k, t in enumerate(kinds):
@@ -166,8 +174,7 @@ def _cfg_key(cfg):
   return tuple((f, cfg[f]) for f in fields)
 
 
-@functools.lru_cache(maxsize=8)
-def _template(key):
+def _native(key):
   cfg = dict(key)
 
   class _C:  # attribute access for model_xml
@@ -185,8 +192,8 @@ def _template(key):
 
 
 def native_model(cfg) -> mujoco.MjModel:
-  """The template as a native `mujoco.MjModel` (for the agreement test and viewers)."""
-  return _template(_cfg_key(cfg))
+  """A fresh copy of the template as a native `mujoco.MjModel` (agreement test, viewers)."""
+  return _native(_cfg_key(cfg))
 
 
 def template(cfg):
@@ -196,9 +203,10 @@ def template(cfg):
 
 @functools.lru_cache(maxsize=8)
 def _mjx_template(key):
-  m = _template(key)
-  mx = mjx.put_model(m, impl='jax')
-  dx = mjx.make_data(m, impl='jax')
+  m = _native(key)
+  with jax.ensure_compile_time_eval():  # concrete arrays even when first asked for inside a trace
+    mx = mjx.put_model(m, impl='jax')
+    dx = mjx.make_data(m, impl='jax')
   K = m.nbody - 2
   N = dict(key)['mjx_static_slots']
   gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
@@ -294,11 +302,11 @@ def _scene(house, objects, solver, setter, slot_obj, awake, cfg):
   slot_quat = jnp.where(used[:, None], objects.quat[so], jnp.asarray([1.0, 0, 0, 0]))
   # Static boxes nearest each moving body.
   centre, half, ghalf, gquat, valid = _static_candidates(house, objects, awake, solver)
-  a_mid = 0.5 * (AVATAR_LIFT + cfg.avatar_height)
+  a_mid = 0.5 * cfg.avatar_height
   a_pt = jnp.concatenate([solver.pos, jnp.asarray([a_mid])])
   # The avatar is a vertical segment: measure in xy only, and only boxes it can touch.
   bot, top = centre[:, 2] - half[:, 2], centre[:, 2] + half[:, 2]
-  a_valid = valid & (bot < cfg.avatar_height) & (top > AVATAR_LIFT)
+  a_valid = valid & (bot < cfg.avatar_height) & (top > AVATAR_LOW)
   flat = jnp.concatenate([half[:, :2], jnp.full((half.shape[0], 1), geo.BIG)], -1)
   ia, oka = _nearest(a_pt[None], centre, flat, a_valid, N, jnp.zeros(1))
   io, oko = _nearest(slot_pos, centre, half, valid, N, jnp.zeros(K))
@@ -316,7 +324,7 @@ def _scene(house, objects, solver, setter, slot_obj, awake, cfg):
   # Setter capsule.
   geom_pos = geom_pos.at[idx['setter']].set(
       jnp.concatenate([setter.pos,
-                       jnp.asarray([0.5 * (AVATAR_LIFT + cfg.avatar_height)])]))
+                       jnp.asarray([0.5 * (cfg.avatar_height - cfg.avatar_radius)])]))
   # Slot proxies.
   g = idx['slot_geom']
   geom_pos = geom_pos.at[g].set(jnp.asarray(PROXY_POS)[cat_k])
@@ -347,7 +355,11 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   """One physics step with MJX. Returns (objects, solver, metrics) like `physics.step`."""
   a = specs.clip_action(action)
   enabled = a['move_noop'] == 0
-  yaw, pitch, v_want = physics.look_and_velocity(solver, a['move'], a['look'], enabled, cfg)
+  # The wanted velocity, already slid along walls and furniture by the kinematic avatar model, so
+  # the MJX avatar is never driven into a wall (soft contacts would let it sink in by centimetres).
+  kin = physics.move_avatar(solver, a['move'], a['look'], enabled, house, cfg)
+  v_want = kin.vel
+  yaw, pitch = kin.yaw, kin.pitch
   yaw_rate = jnp.mod(yaw - solver.yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
   yaw_rate = yaw_rate / cfg.dt
   solver = solver.replace(yaw=yaw, pitch=pitch)
@@ -375,7 +387,10 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   d = d.replace(qpos=qpos, qvel=qvel)
   d, _ = jax.lax.scan(sub, d, None, length=cfg.mjx_substeps)
   q, qv = d.qpos, d.qvel
-  new_pos = q[:2]
+  # Residual overlap with walls/furniture (from a contact with an object) is pushed out as the
+  # kinematic backend does, so the avatar invariant holds exactly.
+  new_pos = physics.push_circle(q[:2], cfg.avatar_radius, house,
+                                physics._solid_for_avatar(house, cfg))  # pylint: disable=protected-access
   solver = solver.replace(pos=new_pos, vel=(new_pos - solver.pos) / cfg.dt)
   # Scatter the awake slots back into the objects.
   qk, qvk = q[3:].reshape(K, 7), qv[3:].reshape(K, 6)

@@ -1,0 +1,291 @@
+"""The 'mjx' physics backend (playhouse_mjx/physics_mjx.py) on the tiny house, CPU.
+
+The env contract on both backends (shapes, dtypes, determinism, clipping, walls), the physics MJX
+adds (pushing, falling and resting), and agreement of the template with native MuJoCo.
+"""
+import re
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+import playhouse_mjx as phx
+from playhouse_mjx import catalogue as cat
+from playhouse_mjx import geometry as geo
+from playhouse_mjx import physics
+from playhouse_mjx import physics_mjx
+from playhouse_mjx import specs
+
+B = 2
+BACKENDS = ['kinematic', 'mjx']
+
+
+def _cfg(backend):
+  cfg = phx.tiny_config()
+  cfg.physics = backend
+  cfg.render_every_step = False  # the camera is backend-independent; keeps compiles short
+  return cfg
+
+
+@pytest.fixture(scope='module', params=BACKENDS)
+def backend(request):
+  env = phx.Playhouse(_cfg(request.param))
+  return dict(name=request.param,
+              env=env,
+              reset=jax.jit(jax.vmap(env.reset)),
+              step=jax.jit(jax.vmap(env.step)))
+
+
+def _random_actions(key, batch_shape):
+  out = {}
+  for i, (k, (shape, n)) in enumerate(specs.ACTION_SPEC.items()):
+    out[k] = jax.random.randint(jax.random.fold_in(key, i), batch_shape + shape, 0, n)
+  out['move_noop'] = jnp.zeros(batch_shape, jnp.int32)
+  return out
+
+
+def test_config_switch_is_validated():
+  cfg = phx.tiny_config()
+  assert cfg.physics == 'kinematic'
+  cfg.physics = 'bullet'
+  with pytest.raises(ValueError, match=r"config.physics = 'bullet'.*'kinematic' or 'mjx'"):
+    phx.Playhouse(cfg)
+  cfg = phx.tiny_config()
+  cfg.mjx_substeps = 0
+  with pytest.raises(ValueError, match='mjx_substeps'):
+    phx.Playhouse(cfg)
+
+
+def test_same_state_shapes_and_dtypes_on_both_backends(backend):
+  """Reset and step under jit/vmap; the State pytree is the kinematic backend's, leaf for leaf."""
+  keys = jax.random.split(jax.random.PRNGKey(0), B)
+  s = backend['reset'](keys)
+  s2 = backend['step'](s, _random_actions(jax.random.PRNGKey(1), (B,)))
+  ref = jax.eval_shape(jax.vmap(phx.Playhouse(_cfg('kinematic')).reset), keys)
+  ref2 = jax.eval_shape(jax.vmap(phx.Playhouse(_cfg('kinematic')).step), ref,
+                        _random_actions(jax.random.PRNGKey(1), (B,)))
+  for got in (s, s2):
+    assert jax.tree.structure(got) == jax.tree.structure(ref2)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(ref2)):
+      assert a.shape == b.shape and a.dtype == b.dtype
+  assert np.all(np.asarray(s2.t) == 1)
+
+
+def test_same_key_same_episode_bitwise(backend):
+  keys = jax.random.split(jax.random.PRNGKey(7), B)
+  acts = _random_actions(jax.random.PRNGKey(8), (6, B))
+
+  def run():
+    s = backend['reset'](keys)
+    for t in range(6):
+      s = backend['step'](s, jax.tree.map(lambda x: x[t], acts))
+    return s
+
+  for a, b in zip(jax.tree.leaves(run()), jax.tree.leaves(run())):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_out_of_range_actions_clipped_no_nan(backend):
+  s = backend['reset'](jax.random.split(jax.random.PRNGKey(5), B))
+  for v in (-10**6, 10**6, 7):
+    a = {k: jnp.full((B,) + shape, v, jnp.int32) for k, (shape, _) in specs.ACTION_SPEC.items()}
+    for _ in range(2):
+      s = backend['step'](s, a)
+    for leaf in jax.tree.leaves((s.objects, s.solver)):
+      assert np.all(np.isfinite(np.asarray(leaf, np.float64)))
+
+
+def test_random_play_keeps_the_invariants(backend):
+  """30 random steps with the grab held for stretches: no NaN, nothing below the floor or
+  outside the house, no avatar in a wall (physics.violations, its 2 mm tolerance)."""
+  s = backend['reset'](jax.random.split(jax.random.PRNGKey(11), B))
+  cfg = backend['env'].cfg
+  viol = jax.jit(jax.vmap(lambda st: physics.violations(st, cfg)))
+  total = {}
+  for t in range(30):
+    a = _random_actions(jax.random.PRNGKey(100 + t), (B,))
+    a['grab'] = jnp.full((B,), int(t % 10 < 7), jnp.int32)
+    s = backend['step'](s, a)
+    for k, x in viol(s).items():
+      total[k] = total.get(k, 0) + int(np.sum(np.asarray(x)))
+  assert all(v == 0 for k, v in total.items() if k != 'in_solid'), total
+
+
+# --- scenes on the MJX step itself -------------------------------------------------------------
+CFG = _cfg('mjx')
+
+
+@pytest.fixture(scope='module')
+def world():
+  """A tiny house emptied of furniture and objects, and the jitted MJX physics step."""
+  env = phx.Playhouse(CFG)
+  st = jax.jit(env.reset)(jax.random.PRNGKey(0))
+  h = st.house
+  empty = h.replace(box_mask=h.box_mask & (h.box_furn < 0), furn_mask=h.furn_mask & False)
+  step = jax.jit(lambda h, o, s, a: physics_mjx.step(h, o, s, st.setter, a, CFG))
+  return dict(state=st, empty=empty, step=step)
+
+
+def _one_object(objects, name, pos, resting=True):
+  c = cat.OBJECT_NAMES.index(name)
+  O = objects.mask.shape[0]
+  return objects.replace(mask=jnp.arange(O) == 0,
+                         category=objects.category.at[0].set(c),
+                         half=objects.half.at[0].set(jnp.asarray(cat.OBJ_HALF[c])),
+                         pos=objects.pos.at[0].set(jnp.asarray(pos, jnp.float32)),
+                         quat=objects.quat.at[0].set(jnp.asarray([1.0, 0, 0, 0])),
+                         resting=objects.resting.at[0].set(resting))
+
+
+def _act(move=(50, 50), grab=0, noop=0):
+  a = specs.noop_action()
+  a.update(move=jnp.asarray(move, jnp.int32),
+           grab=jnp.asarray(grab, jnp.int32),
+           move_noop=jnp.asarray(noop, jnp.int32))
+  return a
+
+
+def test_walking_into_a_ball_pushes_it(world):
+  st, h = world['state'], world['empty']
+  sv = st.solver
+  fwd = np.asarray([np.cos(float(sv.yaw)), np.sin(float(sv.yaw))])
+  start = np.concatenate([np.asarray(sv.pos) + 0.8 * fwd, [cat.OBJ_HALF[1, 2]]])
+  objs = _one_object(st.objects, 'ball', start)
+  s = sv
+  for t in range(30):
+    objs, s, _ = world['step'](h, objs, s, _act(move=(50, 100)) if t < 10 else _act(noop=1))
+  moved = np.asarray(objs.pos[0]) - start
+  assert np.dot(moved[:2], fwd) > 0.5, moved  # pushed ahead of the avatar, then rolled on
+  assert abs(float(objs.pos[0, 2]) - cat.OBJ_HALF[1, 2]) < 5e-3  # on the floor, not in it
+  # the avatar stopped where it was walked to (10 steps at 2 m/s = 1.33 m), not blocked by the ball
+  np.testing.assert_allclose(np.dot(np.asarray(s.pos - sv.pos), fwd), 10 * 2.0 / 15, atol=0.05)
+
+
+@pytest.mark.parametrize('name', ['block', 'ball', 'banana'])
+def test_released_object_falls_and_rests_on_the_floor(world, name):
+  st, h = world['state'], world['empty']
+  objs = _one_object(st.objects, name, (0, 0, 1))
+  s = st.solver.replace(held=jnp.int32(0),
+                        hold_dist=jnp.float32(1.0),
+                        hold_quat=jnp.asarray([1.0, 0, 0, 0]),
+                        grab_prev=jnp.asarray(True))
+  objs, s, met = world['step'](h, objs, s, _act(grab=1))  # held: placed on the view ray
+  assert bool(met['holding']) and float(objs.pos[0, 2]) > 0.8
+  objs, s, met = world['step'](h, objs, s, _act(grab=0))  # released
+  assert bool(met['released']) and not bool(objs.resting[0])
+  for _ in range(45):  # 3 s
+    objs, s, _ = world['step'](h, objs, s, _act(noop=1))
+  assert bool(objs.resting[0])
+  bottom = float(objs.pos[0, 2] - physics.object_world_half(objs)[0, 2])
+  assert abs(bottom) < 5e-3, bottom
+  np.testing.assert_allclose(np.asarray(objs.vel[0]), 0.0)
+
+
+def test_dropped_object_rests_on_furniture(world):
+  """A block let go 40 cm above a furniture top lands on it (box proxy vs static boxes)."""
+  st = world['state']
+  h = st.house
+  surf = np.nonzero(np.asarray(h.surf_mask & (h.surf_furn >= 0) & ~h.surf_container))[0]
+  assert len(surf) > 0
+  k = int(surf[0])
+  rect, z = np.asarray(h.surf_rect[k]), float(h.surf_z[k])
+  xy = 0.5 * (rect[:2] + rect[2:])
+  hz = cat.OBJ_HALF[cat.OBJECT_NAMES.index('block'), 2]
+  objs = _one_object(st.objects, 'block', (xy[0], xy[1], z + 0.4 + hz), resting=False)
+  s = st.solver
+  for _ in range(45):
+    objs, s, _ = world['step'](h, objs, s, _act(noop=1))
+  hz = float(physics.object_world_half(objs)[0, 2])
+  assert bool(objs.resting[0])
+  assert abs(float(objs.pos[0, 2]) - hz - z) < 5e-3, (float(objs.pos[0, 2]), hz, z)
+
+
+def test_avatar_stays_out_of_walls(world):
+  """Walking into walls for 3 s in four directions: never deeper than 2 mm (kinematic tolerance)."""
+  st, h = world['state'], world['empty']
+  solid = np.asarray(h.box_mask & h.box_solid)
+  c, hh = np.asarray(h.box_center[:, :2]), np.asarray(h.box_half[:, :2])
+  worst = 1.0
+  for yaw in (0.0, 1.3, 2.6, -2.0):
+    s = st.solver.replace(yaw=jnp.float32(yaw))
+    objs = st.objects.replace(mask=st.objects.mask & False)
+    for _ in range(45):
+      objs, s, _ = world['step'](h, objs, s, _act(move=(50, 100)))
+      p = np.asarray(s.pos)
+      d = np.linalg.norm(p - np.clip(p, c - hh, c + hh), axis=-1)[solid].min()
+      worst = min(worst, d - CFG.avatar_radius)
+      assert bool(geo.inside_rooms(h, s.pos))
+  assert worst > -2e-3, worst
+
+
+# --- agreement with native MuJoCo --------------------------------------------------------------
+def _set_geom(xml, name, **attrs):
+  """The template's MJCF with attributes of one named geom replaced."""
+
+  def rep(mo):
+    g = mo.group(0)
+    for k, v in attrs.items():
+      g = re.sub(rf'{k}="[^"]*"', f'{k}="{v}"', g)
+    return g
+
+  return re.sub(rf'<geom name="{name}"[^>]*/>', rep, xml)
+
+
+def test_template_agrees_with_native_mujoco():
+  """One scene, two engines: the config's template with a table top (a static box slot at
+  0.38-0.40 m), a block dropped from 1 m onto it tilted by 0.05 rad and a ball dropped from 1 m
+  onto the floor. C MuJoCo (mj_step, float64) and MJX (float32) give the same trajectories for
+  1.5 s within 2 mm, and the same rest poses within 1 mm (block on the table, ball on the floor).
+
+  The tolerance holds for near-flat landings. A block landing on an edge tumbles, and there the
+  two engines part (measured: tilt 0.2 rad, 3.6 cm apart after 1.5 s; 0.4 rad, 15 cm, resting on
+  different faces), as box-box contact points differ; that case is not an agreement test.
+  """
+  kinds = physics_mjx.slot_types(CFG)
+  box_k = int(np.nonzero(kinds == physics_mjx.PROXY_BOX)[0][0])
+  sph_k = int(np.nonzero(kinds == physics_mjx.PROXY_SPHERE)[0][0])
+  block, ball = cat.OBJECT_NAMES.index('block'), cat.OBJECT_NAMES.index('ball')
+  f = lambda v: ' '.join(f'{x:.6g}' for x in v)
+  xml = physics_mjx.model_xml(CFG)
+  xml = _set_geom(xml, f'static_s{box_k}_0', pos='0 0 0.38', size='0.4 0.4 0.02')
+  xml = _set_geom(xml, f'slot{box_k}', size=f(physics_mjx.PROXY_SIZE[block]))
+  xml = _set_geom(xml, f'slot{sph_k}', size=f(physics_mjx.PROXY_SIZE[ball][:1]))
+  m = mujoco.MjModel.from_xml_string(xml)
+  m.dof_damping[:] = physics_mjx.native_model(CFG).dof_damping
+  d = mujoco.MjData(m)
+  qpos = np.array(d.qpos)
+  qpos[:2] = (-3.0, -3.0)  # the avatar out of the way
+  tilt = 0.05 / 2
+  qpos[3 + 7 * box_k:3 + 7 * box_k + 7] = [0.05, 0.0, 1.0, np.cos(tilt), np.sin(tilt), 0, 0]
+  qpos[3 + 7 * sph_k:3 + 7 * sph_k + 7] = [1.5, 1.0, 1.0, 1, 0, 0, 0]
+  d.qpos[:] = qpos
+  mx = mjx.put_model(m, impl='jax')
+  dx = mjx.make_data(m, impl='jax').replace(qpos=jnp.asarray(qpos, jnp.float32))
+  n = int(round(1.5 / m.opt.timestep))
+
+  @jax.jit
+  def roll(dx):
+
+    def body(dx, _):
+      dx = mjx.step(mx, dx)
+      return dx, dx.qpos
+
+    return jax.lax.scan(body, dx, None, length=n)[1]
+
+  traj_mjx = np.asarray(roll(dx))
+  traj_c = []
+  for _ in range(n):
+    mujoco.mj_step(m, d)
+    traj_c.append(np.array(d.qpos))
+  traj_c = np.asarray(traj_c)
+  for k in (box_k, sph_k):
+    a = traj_c[:, 3 + 7 * k:3 + 7 * k + 3]
+    b = traj_mjx[:, 3 + 7 * k:3 + 7 * k + 3]
+    assert np.abs(a - b).max() < 2e-3, (k, np.abs(a - b).max())
+    np.testing.assert_allclose(a[-1], b[-1], atol=1e-3)
+  assert abs(traj_c[-1, 3 + 7 * box_k + 2] - (0.40 + cat.OBJ_HALF[block, 2])) < 2e-3
+  assert abs(traj_c[-1, 3 + 7 * sph_k + 2] - physics_mjx.PROXY_SIZE[ball, 0]) < 2e-3
+  assert np.abs(traj_c[-1, 3 + 7 * box_k + 4]) < 1e-2  # it settled flat

@@ -84,6 +84,12 @@ def summarize(workdir: str) -> dict:
   if 'agent' in res and 'random' in res:
     out['probes_above_random'] = sum(
         res['agent'][p]['ci95'][0] > res['random'][p]['success'] for p in res['agent'])
+  out['decoding'] = info.get('decoding')
+  out['other_decodings'] = {}  # `evaluate --decoding X` of the same checkpoint: WORKDIR/eval_X
+  for dec in ('sample', 'greedy'):
+    other = _load(os.path.join(workdir, f'eval_{dec}', 'results.json'))
+    if dec != out['decoding'] and other and other.get('info', {}).get('step') == step:
+      out['other_decodings'][dec] = other['agent']
   return out
 
 
@@ -105,18 +111,48 @@ def _with_final_point(curve: list[dict], s: dict) -> list[dict]:
   }]
 
 
-def plot_curve(curve: list[dict], path: str, expert: dict | None = None):
-  """Probe success of the agent at each checkpoint against hours of play seen."""
+def train_curve(rows: list[dict], cfg: dict) -> list[dict]:
+  """The in-training probe scores of metrics.jsonl (`probe/<name>`, train.probe_every) as curve
+  rows (the form of `evaluate --curve`'s curve.json)."""
+  from playhouse_mjx import specs  # pylint: disable=g-import-not-at-top
+  out = []
+  for r in rows:
+    probes = {
+        k[len('probe/'):]: v for k, v in r.items() if k.startswith('probe/') and k != 'probe/mean'
+    }
+    if probes:
+      t = cfg['train']
+      frames = r['step'] * t['batch_size'] * t['unroll'] * specs.MACRO
+      out.append({
+          'step': r['step'],
+          'frames': frames,
+          'hours': frames / specs.STEP_HZ / 3600,
+          'episodes': t['probe_episodes'],
+          'mean': sum(probes.values()) / len(probes),
+          'probes': probes
+      })
+  return out
+
+
+def plot_curve(curve: list[dict],
+               path: str,
+               expert: dict | None = None,
+               random: dict | None = None):
+  """Probe success of the agent at each checkpoint against hours of play seen (with the expert's
+  and the random policy's mean over the same probes as lines, where given)."""
   fig, ax = plt.subplots(figsize=(5.5, 3.2))
   xs = [c['hours'] for c in curve]
   for probe in curve[0]['probes']:
     ax.plot(xs, [c['probes'][probe] for c in curve], 'o-', lw=1, ms=3, label=probe)
   ax.plot(xs, [c['mean'] for c in curve], 'k-', lw=2.5, label='mean')
-  if expert:
-    ax.axhline(sum(r['success'] for r in expert.values()) / len(expert),
-               color='grey',
-               ls='--',
-               label='expert mean')
+  shown = list(curve[0]['probes'])
+  for pol, ls in ((expert, '--'), (random, ':')):
+    vals = [pol[p]['success'] for p in shown if p in (pol or {})]
+    if vals:
+      ax.axhline(sum(vals) / len(vals),
+                 color='grey',
+                 ls=ls,
+                 label=f'{"expert" if pol is expert else "random"} mean')
   ax.set_xlabel('hours of play seen')
   ax.set_ylabel('success rate')
   ax.set_ylim(0, 1.05)
@@ -138,6 +174,9 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
     if os.path.exists(os.path.join(workdir, name)):
       shutil.copy(os.path.join(workdir, name), os.path.join(out, name))
   shutil.copy(os.path.join(workdir, 'eval', 'results.json'), os.path.join(out, 'eval.json'))
+  for dec in s['other_decodings']:
+    shutil.copy(os.path.join(workdir, f'eval_{dec}', 'results.json'),
+                os.path.join(out, f'eval_{dec}.json'))
   figs = []
   if rows and report.plot_losses(rows, os.path.join(out, 'losses.png')):
     figs.append(('Training and validation losses', 'losses.png'))
@@ -148,8 +187,18 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
     curve = _with_final_point(curve, s)
     with open(os.path.join(out, 'curve.json'), 'w') as f:
       json.dump(curve, f, indent=2)
-    plot_curve(curve, os.path.join(out, 'curve.png'), s['probes'].get('expert'))
+    plot_curve(curve, os.path.join(out, 'curve.png'), s['probes'].get('expert'),
+               s['probes'].get('random'))
     figs.append(('Learning curve: agent success against hours of play seen', 'curve.png'))
+  cfg = _load(os.path.join(workdir, 'config.json'))
+  during = train_curve(rows, cfg) if cfg else []
+  if during:
+    with open(os.path.join(out, 'train_curve.json'), 'w') as f:
+      json.dump(during, f, indent=2)
+    plot_curve(during, os.path.join(out, 'train_curve.png'), s['probes'].get('expert'),
+               s['probes'].get('random'))
+    figs.append((f'During training (`train.probe_every`): agent success on the same '
+                 f'{during[0]["episodes"]} episodes per probe at each point', 'train_curve.png'))
   gifs = []
   vids = os.path.join(workdir, 'videos')
   if os.path.isdir(vids):
@@ -167,21 +216,22 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
       f"- training: {s['step']:,} steps, {s['frames']:,} frames "
       f"({s['observations']:,} observations), {s['hours_of_play']:.1f} hours of play seen, " +
       (f'{wall / 60:.1f} min of training wall time' if wall else 'wall time not logged'),
-      f"- evaluation: {s['eval_episodes']} episodes per probe"
+      f"- evaluation: {s['eval_episodes']} episodes per probe, agent decoding "
+      f"`{s['decoding']}`" +
+      ''.join(f', and `{d}` (column "agent ({d})")' for d in s['other_decodings'])
   ]
   if command:
     lines.append(f'- reproduce: `{command}`')
-  lines += [
-      '', '| probe | ' + ' | '.join(p for p in POLICIES if p in s['probes']) + ' |',
-      '|---' * (1 + len(s['probes'])) + '|'
-  ]
+  cols = {p: s['probes'][p] for p in POLICIES if p in s['probes']}
+  if 'agent' in cols:  # the other decoding's column right after the agent's
+    cols = dict([('agent', cols.pop('agent'))] +
+                [(f'agent ({d})', r) for d, r in s['other_decodings'].items()] + list(cols.items()))
+  lines += ['', '| probe | ' + ' | '.join(cols) + ' |', '|---' * (1 + len(cols)) + '|']
   probes = list(s['probes'].get('agent', next(iter(s['probes'].values()))))
   for probe in probes:
-    lines.append(f'| {probe} | ' +
-                 ' | '.join(_fmt(s['probes'][p][probe]) for p in POLICIES if p in s['probes']) +
-                 ' |')
-  lines.append('| **mean** | ' +
-               ' | '.join(f"{s[f'mean_{p}']:.3f}" for p in POLICIES if p in s['probes']) + ' |')
+    lines.append(f'| {probe} | ' + ' | '.join(_fmt(r[probe]) for r in cols.values()) + ' |')
+  lines.append('| **mean** | ' + ' | '.join(
+      f"{sum(x['success'] for x in r.values()) / len(r):.3f}" for r in cols.values()) + ' |')
   if 'agent_over_expert' in s:
     lines += [
         '', f"Agent / expert, averaged over probes: **{s['agent_over_expert']:.3f}** "

@@ -176,6 +176,25 @@ def test_publish_run_and_ablation(tmp_path):
     publish.publish_ablation({'flat': runs['flat']}, str(out / 'x'))
 
 
+def test_publish_plots_the_in_training_probe_rows(tmp_path):
+  """`probe/<name>` rows of metrics.jsonl (train.probe_every) become train_curve.{json,png}."""
+  from experiments import publish
+  w = str(tmp_path / 'run')
+  _fake_run(w, 1.0, 0.2)
+  cfg = {'variant': 'cpu', 'train': {'batch_size': 8, 'unroll': 8, 'probe_episodes': 32}}
+  json.dump(cfg, open(os.path.join(w, 'config.json'), 'w'))
+  with open(os.path.join(w, 'metrics.jsonl'), 'a') as f:
+    for step, go in ((500, 0.0), (1000, 0.25)):
+      f.write('\n' + json.dumps({'step': step, 'probe/go': go, 'probe/lift': 0.5, 'probe/mean': 0}))
+  publish.publish_run(w, str(tmp_path / 'out'))
+  curve = json.load(open(tmp_path / 'out' / 'train_curve.json'))
+  assert [(c['step'], c['probes']['go'], c['mean'], c['episodes']) for c in curve
+         ] == [(500, 0.0, 0.25, 32), (1000, 0.25, 0.375, 32)]
+  assert curve[1]['frames'] == 1000 * 8 * 8 * 8
+  assert (tmp_path / 'out' / 'train_curve.png').stat().st_size > 1000
+  assert 'train_curve.png' in open(tmp_path / 'out' / 'README.md').read()
+
+
 def test_learning_curve_scores_earlier_checkpoints_with_curve_episodes(tmp_path, monkeypatch):
   """Every kept checkpoint gets a row; the main evaluation's step is reused, the others are
   scored with `eval.curve_episodes` episodes, and each row says how many it used."""
@@ -270,3 +289,51 @@ def test_decoding_flag_scores_the_other_decoding_beside_the_run(tmp_path, monkey
   assert os.path.exists(os.path.join(w, 'eval', 'results.json')) and seen[-1] == 'sample'
   with pytest.raises(SystemExit, match='--curve'):
     evaluate.run(cfg, w, baselines=False, curve=True, decoding_override='greedy')
+
+
+def test_run_stops_after_a_preempted_training_and_resumes_it(tmp_path, monkeypatch):
+  """A train stage ended by SIGTERM is not marked done: run exits saying how to resume, and the
+  evaluation does not start on a half-trained agent."""
+  from experiments import evaluate
+  from experiments import generate
+  from experiments import run as run_lib
+  from experiments import train
+  calls = []
+  monkeypatch.setattr(generate, 'run', lambda c, w: calls.append('generate') or {})
+  monkeypatch.setattr(train, 'run',
+                      lambda c, w: calls.append('train') or {'stopped': 'SIGTERM at '
+                                                                        'step 3'})
+  monkeypatch.setattr(evaluate, 'run', lambda c, w: calls.append('evaluate') or {})
+  w = str(tmp_path / 'run')
+  cfg = common.resolve_config(mia.get_config('tiny'), w)
+  with pytest.raises(SystemExit, match='SIGTERM'):
+    run_lib.run(cfg, w)
+  assert calls == ['generate', 'train']
+  assert not common.Stages(w).is_done('train') and common.Stages(w).is_done('generate')
+
+
+def test_publish_adds_the_other_decoding_of_the_same_checkpoint(tmp_path):
+  """`evaluate --decoding sample` beside a greedy run: publish shows both agent columns; an
+  eval_sample of another step (stale) is left out."""
+  from experiments import publish
+  w = str(tmp_path / 'run')
+  _fake_run(w, 1.0, 0.5)
+  res = json.load(open(os.path.join(w, 'eval', 'results.json')))
+  res['info'].update(step=100, device='cpu', episodes=10, decoding='greedy')
+  json.dump(res, open(os.path.join(w, 'eval', 'results.json'), 'w'))
+  other = json.loads(json.dumps(res))
+  other['info']['decoding'] = 'sample'
+  for r in other['agent'].values():
+    r['success'] = 0.125
+  os.makedirs(os.path.join(w, 'eval_sample'))
+  json.dump(other, open(os.path.join(w, 'eval_sample', 'results.json'), 'w'))
+  out = tmp_path / 'results'
+  publish.main(['--workdir', w, '--name', 'r', '--root', str(out)])
+  md = open(out / 'r' / 'README.md').read()
+  assert '| probe | agent | agent (sample) | expert | random |' in md
+  assert '0.12 [' in md and '| **mean** | 0.500 | 0.125 | 1.000 | 0.000 |' in md
+  assert (out / 'r' / 'eval_sample.json').exists() and 'decoding `greedy`' in md
+  other['info']['step'] = 50  # stale: another checkpoint
+  json.dump(other, open(os.path.join(w, 'eval_sample', 'results.json'), 'w'))
+  publish.main(['--workdir', w, '--name', 'r2', '--root', str(out)])
+  assert 'agent (sample)' not in open(out / 'r2' / 'README.md').read()

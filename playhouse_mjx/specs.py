@@ -61,6 +61,17 @@ def noop_action(batch_shape: tuple[int, ...] = ()) -> dict[str, jax.Array]:
   }
 
 
+def random_action(key: jax.Array, batch_shape: tuple[int, ...] = ()) -> dict[str, jax.Array]:
+  """Every field uniform over its bins (field i from `fold_in(key, i)`), with `move_noop` 0 so
+  the movement fields act: the fuzz input of the env and physics tests and soaks."""
+  out = {
+      k: jax.random.randint(jax.random.fold_in(key, i), batch_shape + shape, 0, n, jnp.int32)
+      for i, (k, (shape, n)) in enumerate(ACTION_SPEC.items())
+  }
+  out['move_noop'] = jnp.zeros(batch_shape, jnp.int32)
+  return out
+
+
 def clip_action(action: dict[str, jax.Array]) -> dict[str, jax.Array]:
   """Clip every field into its valid range (out-of-range actions are clipped, never NaN)."""
   return {

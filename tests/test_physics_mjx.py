@@ -39,14 +39,6 @@ def backend(request):
               step=jax.jit(jax.vmap(env.step)))
 
 
-def _random_actions(key, batch_shape):
-  out = {}
-  for i, (k, (shape, n)) in enumerate(specs.ACTION_SPEC.items()):
-    out[k] = jax.random.randint(jax.random.fold_in(key, i), batch_shape + shape, 0, n)
-  out['move_noop'] = jnp.zeros(batch_shape, jnp.int32)
-  return out
-
-
 def test_config_switch_is_validated():
   cfg = phx.tiny_config()
   assert cfg.physics == 'kinematic'
@@ -63,10 +55,10 @@ def test_same_state_shapes_and_dtypes_on_both_backends(backend):
   """Reset and step under jit/vmap; the State pytree is the kinematic backend's, leaf for leaf."""
   keys = jax.random.split(jax.random.PRNGKey(0), B)
   s = backend['reset'](keys)
-  s2 = backend['step'](s, _random_actions(jax.random.PRNGKey(1), (B,)))
+  s2 = backend['step'](s, specs.random_action(jax.random.PRNGKey(1), (B,)))
   ref = jax.eval_shape(jax.vmap(phx.Playhouse(_cfg('kinematic')).reset), keys)
   ref2 = jax.eval_shape(jax.vmap(phx.Playhouse(_cfg('kinematic')).step), ref,
-                        _random_actions(jax.random.PRNGKey(1), (B,)))
+                        specs.random_action(jax.random.PRNGKey(1), (B,)))
   for got in (s, s2):
     assert jax.tree.structure(got) == jax.tree.structure(ref2)
     for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(ref2)):
@@ -76,7 +68,7 @@ def test_same_state_shapes_and_dtypes_on_both_backends(backend):
 
 def test_same_key_same_episode_bitwise(backend):
   keys = jax.random.split(jax.random.PRNGKey(7), B)
-  acts = _random_actions(jax.random.PRNGKey(8), (6, B))
+  acts = specs.random_action(jax.random.PRNGKey(8), (6, B))
 
   def run():
     s = backend['reset'](keys)
@@ -106,7 +98,7 @@ def test_random_play_keeps_the_invariants(backend):
   viol = jax.jit(jax.vmap(lambda st: physics.violations(st, cfg)))
   total = {}
   for t in range(30):
-    a = _random_actions(jax.random.PRNGKey(100 + t), (B,))
+    a = specs.random_action(jax.random.PRNGKey(100 + t), (B,))
     a['grab'] = jnp.full((B,), int(t % 10 < 7), jnp.int32)
     s = backend['step'](s, a)
     for k, x in viol(s).items():

@@ -44,14 +44,6 @@ def fns(env):
               step1=jax.jit(env.step))
 
 
-def _random_actions(key, batch_shape):
-  out = {}
-  for i, (k, (shape, n)) in enumerate(specs.ACTION_SPEC.items()):
-    out[k] = jax.random.randint(jax.random.fold_in(key, i), batch_shape + shape, 0, n)
-  out['move_noop'] = jnp.zeros(batch_shape, jnp.int32)
-  return out
-
-
 def test_real_language_game_plugs_in():
   env = phx.Playhouse(config.tiny_config())
   s = jax.jit(env.reset)(jax.random.PRNGKey(0))
@@ -69,7 +61,7 @@ def test_reset_step_shapes_and_dtypes(env, fns):
   for k, (shape, dtype) in env.observation_spec.items():
     chex.assert_shape(s.obs[k], (B,) + shape)
     chex.assert_type(s.obs[k], dtype)
-  s2 = fns['step'](s, _random_actions(jax.random.PRNGKey(1), (B,)))
+  s2 = fns['step'](s, specs.random_action(jax.random.PRNGKey(1), (B,)))
   chex.assert_trees_all_equal_shapes_and_dtypes(s, s2)  # same tree structure too
   assert np.all(np.asarray(s2.t) == 1)
   # the camera shows something (not a flat image)
@@ -88,7 +80,7 @@ def test_different_keys_give_different_houses(fns):
 
 def test_same_key_same_episode_bitwise(env, fns):
   keys = jax.random.split(jax.random.PRNGKey(7), B)
-  acts = _random_actions(jax.random.PRNGKey(8), (20, B))
+  acts = specs.random_action(jax.random.PRNGKey(8), (20, B))
 
   def run():
     s = fns['reset'](keys)
@@ -114,7 +106,7 @@ def test_macro_step_equals_8_steps_and_renders_once(env, fns, monkeypatch):
   macro = jax.jit(jax.vmap(env.macro_step))  # traced here, with the counting render
   keys = jax.random.split(jax.random.PRNGKey(3), B)
   s0 = fns['reset'](keys)
-  acts = _random_actions(jax.random.PRNGKey(4), (specs.MACRO, B))
+  acts = specs.random_action(jax.random.PRNGKey(4), (specs.MACRO, B))
   sm = jax.block_until_ready(macro(s0, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), acts)))
   jax.effects_barrier()
   assert rendered == [specs.MACRO] * B, rendered  # once per env, of the final state
@@ -146,9 +138,9 @@ def test_step_and_macro_step_trace_once(env):
   for i, key in enumerate(jax.random.split(jax.random.PRNGKey(2), 2)):  # two houses
     s = reset(key)
     for t in range(3):
-      s = step(s, _random_actions(jax.random.PRNGKey(10 * i + t), ()))
+      s = step(s, specs.random_action(jax.random.PRNGKey(10 * i + t), ()))
     for t in range(2):
-      s = macro(s, _random_actions(jax.random.PRNGKey(10 * i + t), (specs.MACRO,)))
+      s = macro(s, specs.random_action(jax.random.PRNGKey(10 * i + t), (specs.MACRO,)))
   assert int(s.t) == 3 + 2 * specs.MACRO
   with pytest.raises(AssertionError, match='traced > 1'):
     step(s.replace(t=s.t.astype(jnp.float32)), env.noop_action())

@@ -162,6 +162,14 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     cfg.loss.bin_sigma = 0.0
   if 'train' in cfg and 'probe_every' not in cfg.train:
     cfg.train.update(probe_every=0, probe_episodes=32, probes=('go', 'lift'))
+  if 'env' in cfg:
+    # Playhouse fields added later (`physics` and the `mjx_*` knobs): their defaults are what those
+    # runs did (kinematic physics).
+    from playhouse_mjx import config as env_config  # pylint: disable=g-import-not-at-top
+    new = _from_json(env_config.default_config().to_json())
+    for k in ('physics', *(k for k in new if k.startswith('mjx_'))):
+      if k not in cfg.env:
+        setattr(cfg.env, k, new[k])
   if 'env' in cfg or 'data' not in cfg or 'env' not in cfg.data:
     return cfg
   from playhouse_mjx import config as env_config  # pylint: disable=g-import-not-at-top

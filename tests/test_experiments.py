@@ -266,6 +266,19 @@ def test_old_config_json_with_data_env_resumes_in_the_tree(tmp_path):
   assert cfg.loss.bin_sigma == 0.0
 
 
+def test_config_json_from_before_the_physics_switch_resumes(tmp_path):
+  """A run saved before `env.physics` / `env.mjx_*` existed resumes on the kinematic backend
+  (session 8: such a workdir failed validation with AttributeError 'physics')."""
+  old = json.loads(common._to_json(mia.get_config('tiny')))
+  for k in [k for k in old['env'] if k == 'physics' or k.startswith('mjx_')]:
+    del old['env'][k]
+  (tmp_path / 'config.json').write_text(json.dumps(old))
+  cfg = common.resolve_config(None, str(tmp_path))
+  assert cfg.env.physics == 'kinematic' and cfg.env.mjx_substeps == 4
+  common.validate(cfg)
+  assert common.resolve_config(mia.get_config('tiny'), str(tmp_path)).env.physics == 'kinematic'
+
+
 def test_decoding_flag_scores_the_other_decoding_beside_the_run(tmp_path, monkeypatch):
   """`evaluate --decoding greedy` on a run trained with 'sample': the actor decodes greedily,
   results land in eval_greedy/ (eval/ untouched), the run's config.json is not changed."""

@@ -52,14 +52,22 @@ def load_params(cfg, workdir: str, step: int | None = None):
   return state.params, int(meta['step'])
 
 
-def decoding(e) -> tuple[bool, float]:
-  """(greedy, temperature) of `eval.decoding` ('sample' or 'greedy') and `eval.temperature`."""
+def decoding(e) -> tuple[bool | tuple[str, ...], float]:
+  """(greedy, temperature) of `eval.decoding` ('sample' or 'greedy'), `eval.greedy_heads` (heads
+  that take the argmax under 'sample') and `eval.temperature`; `greedy` as the actor takes it."""
+  from mia_jax.heads import GREEDY_HEADS
   if e.decoding not in ('sample', 'greedy'):
     raise ValueError(f"eval.decoding={e.decoding!r}; valid: 'sample' (softmax(logits / "
                      "eval.temperature)) or 'greedy' (argmax)")
   if not e.temperature > 0:
     raise ValueError(f'eval.temperature={e.temperature} must be > 0')
-  return e.decoding == 'greedy', float(e.temperature)
+  bad = [h for h in e.greedy_heads if h not in GREEDY_HEADS]
+  if bad or isinstance(e.greedy_heads, str):
+    raise ValueError(f'eval.greedy_heads={e.greedy_heads!r}: expected a tuple of head names from '
+                     f'{", ".join(GREEDY_HEADS)}, e.g. "(\'grab\',)"')
+  if e.decoding == 'greedy':
+    return True, float(e.temperature)
+  return tuple(e.greedy_heads) or False, float(e.temperature)
 
 
 def agent_policy(cfg, params):
@@ -156,6 +164,7 @@ def run(cfg,
       'episodes': int(e.episodes),
       'decoding': e.decoding,
       'temperature': float(e.temperature),
+      'greedy_heads': list(e.greedy_heads),
       'device': str(jax.devices()[0].device_kind)
   }
   main = common.is_main()  # every process has the gathered results; one writes them

@@ -85,6 +85,7 @@ def summarize(workdir: str) -> dict:
     out['probes_above_random'] = sum(
         res['agent'][p]['ci95'][0] > res['random'][p]['success'] for p in res['agent'])
   out['decoding'] = info.get('decoding')
+  out['greedy_heads'] = info.get('greedy_heads', [])  # under 'sample': heads taking the argmax
   out['other_decodings'] = {}  # `evaluate --decoding X` of the same checkpoint: WORKDIR/eval_X
   for dec in ('sample', 'greedy'):
     other = _load(os.path.join(workdir, f'eval_{dec}', 'results.json'))
@@ -218,6 +219,7 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
       (f'{wall / 60:.1f} min of training wall time' if wall else 'wall time not logged'),
       f"- evaluation: {s['eval_episodes']} episodes per probe, agent decoding "
       f"`{s['decoding']}`" +
+      (f" (argmax for {', '.join(s['greedy_heads'])})" if s['greedy_heads'] else '') +
       ''.join(f', and `{d}` (column "agent ({d})")' for d in s['other_decodings'])
   ]
   if command:

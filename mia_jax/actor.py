@@ -15,15 +15,16 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from mia_jax.heads import pick
+from mia_jax.heads import is_greedy, pick
 from mia_jax.model import MIA, build_model, initial_carry
 from playhouse_mjx import specs
 
 
 def make_actor(config: ml_collections.ConfigDict) -> tuple[Callable, Callable]:
   """-> (init_carry(batch_size), act(params, carry, obs, key, greedy=False, temperature=1.0) ->
-  (actions, carry)). `greedy` takes the argmax of every head; else each value is sampled from
-  softmax(logits / temperature)."""
+  (actions, carry)). `greedy=True` takes the argmax of every head, a tuple of head names
+  (`heads.GREEDY_HEADS`) of those heads; the others are sampled from softmax(logits /
+  temperature)."""
   model = build_model(config)
   length = specs.SOLVER_TEXT_LEN
 
@@ -42,12 +43,12 @@ def make_actor(config: ml_collections.ConfigDict) -> tuple[Callable, Callable]:
                                                   greedy,
                                                   temperature,
                                                   method=MIA.observe)
-    text_noop = pick(noop_logits[0], k_noop, greedy, temperature)
+    text_noop = pick(noop_logits[0], k_noop, is_greedy(greedy, 'text_noop'), temperature)
 
     def token(tokens, xs):
       i, k = xs
       logits = model.apply(v, mem, tokens[None], method=MIA.speak_logits)[0, i]
-      tok = pick(logits, k, greedy, temperature)
+      tok = pick(logits, k, is_greedy(greedy, 'text'), temperature)
       stopped = (i > 0) & (tokens[jnp.maximum(i - 1, 0)] == 0)
       tok = jnp.where(stopped, 0, tok)
       return tokens.at[i].set(tok), None

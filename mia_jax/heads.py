@@ -8,7 +8,7 @@ feature only. There is no autoregression across time.
 
 Every head works in two modes with one code path: given `actions` (teacher forcing, training)
 the chosen values are the data's; given `actions=None` they are sampled with `key` (or argmax
-when `greedy`).
+when `greedy`: True for every head, or a tuple of the head names that take the argmax).
 """
 from __future__ import annotations
 
@@ -22,6 +22,14 @@ from mia_jax.layers import MLP, Block, Embed, LSTMCell
 from playhouse_mjx import specs
 
 N_TERNARY = 12  # 3 rotation axes x 3 digits + 3 push/pull digits
+
+GREEDY_HEADS = (*specs.MOVEMENT_KEYS, 'text_noop', 'text')  # names `greedy` may list
+
+
+def is_greedy(greedy, name: str) -> bool:
+  """`greedy` is a bool (every head) or a tuple of head names (those heads argmax, the others
+  sample): whether head `name` takes the argmax."""
+  return greedy if isinstance(greedy, bool) else name in greedy
 
 
 def pick(logits, key, greedy, temperature=1.0):
@@ -46,7 +54,7 @@ class _TernaryStep(nn.Module):
   """One digit of the recursive ternary head: LSTM over (context, previous digit, position)."""
   size: int
   teacher: bool
-  greedy: bool
+  greedy: tuple[bool, bool]  # (rotate digits 0-8, push_pull digits 9-11) take the argmax
   temperature: float = 1.0
   dtype: Any = jnp.float32
 
@@ -59,7 +67,9 @@ class _TernaryStep(nn.Module):
     x = base + digit_embed(prev) + pos_embed(i)
     state, y = LSTMCell(self.size, self.dtype, name='lstm')(state, x)
     logits = nn.Dense(3, dtype=self.dtype, name='out')(y)
-    d = _choose(logits, teacher_digit if self.teacher else None, key, self.greedy, self.temperature)
+    rot, pp = (_choose(logits, teacher_digit if self.teacher else None, key, g, self.temperature)
+               for g in self.greedy)
+    d = rot if self.greedy[0] == self.greedy[1] else jnp.where(i < 9, rot, pp)
     return (state, d), (logits, d)
 
 
@@ -80,22 +90,23 @@ class MovementPolicy(nn.Module):
     logits, out = {}, {}
 
     logits['move_noop'] = mlp(2, 'move_noop')(h)
-    out['move_noop'] = _choose(logits['move_noop'], a.get('move_noop'), keys[0], greedy,
+    g = lambda name: is_greedy(greedy, name)
+    out['move_noop'] = _choose(logits['move_noop'], a.get('move_noop'), keys[0], g('move_noop'),
                                temperature)
     logits['grab'] = mlp(2, 'grab')(h)
-    out['grab'] = _choose(logits['grab'], a.get('grab'), keys[1], greedy, temperature)
+    out['grab'] = _choose(logits['grab'], a.get('grab'), keys[1], g('grab'), temperature)
 
     logits['move'] = mlp(2 * specs.MOVE_BINS, 'move')(h).reshape(n, 2, specs.MOVE_BINS)
-    out['move'] = _choose(logits['move'], a.get('move'), keys[2], greedy, temperature)
+    out['move'] = _choose(logits['move'], a.get('move'), keys[2], g('move'), temperature)
     ctx = jnp.concatenate([h, emb(specs.MOVE_BINS, 'move_embed')(out['move']).reshape(n, -1)], -1)
 
     look_embed = emb(specs.LOOK_BINS, 'look_embed')
     teacher_look = a.get('look')
     lx = mlp(specs.LOOK_BINS, 'look_x')(ctx)
-    look_x = _choose(lx, None if teacher_look is None else teacher_look[:, 0], keys[3], greedy,
+    look_x = _choose(lx, None if teacher_look is None else teacher_look[:, 0], keys[3], g('look'),
                      temperature)
     ly = mlp(specs.LOOK_BINS, 'look_y')(jnp.concatenate([ctx, look_embed(look_x)], -1))
-    look_y = _choose(ly, None if teacher_look is None else teacher_look[:, 1], keys[4], greedy,
+    look_y = _choose(ly, None if teacher_look is None else teacher_look[:, 1], keys[4], g('look'),
                      temperature)
     logits['look'] = jnp.stack([lx, ly], 1)
     out['look'] = jnp.stack([look_x, look_y], 1)
@@ -120,8 +131,7 @@ class MovementPolicy(nn.Module):
     state = (jnp.zeros((n, t), jnp.float32), jnp.zeros((n, t), jnp.float32))
     carry0 = (state, jnp.full((n,), 3, jnp.int32))
     _, (t_logits, digits) = scan(t,
-                                 teach,
-                                 greedy or key is None,
+                                 teach, (g('rotate') or key is None, g('push_pull') or key is None),
                                  temperature,
                                  self.dtype,
                                  name='ternary')(carry0, (jnp.arange(N_TERNARY), tdig, tkeys), base)

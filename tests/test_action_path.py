@@ -8,6 +8,7 @@ forward on the same inputs.
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import mia_jax
 from experiments import overfit
@@ -75,3 +76,39 @@ def test_greedy_actor_is_the_argmax_of_the_training_forward():
   speak = (acts['text_noop'] == 0)[..., None] & np.asarray(losses.text_token_mask(acts['text']))
   assert speak.any()
   np.testing.assert_array_equal(argmax(out['text'])[speak], acts['text'][speak])
+
+
+def test_greedy_heads_take_the_argmax_and_the_others_sample():
+  """`greedy=('grab', 'text_noop')`: those heads give the all-greedy actor's values whatever the
+  key; move (sampled from 101 bins, 8 steps x 2 envs) changes with the key."""
+  cfg = mia_configs.get_config('tiny')
+  e = 2
+  batch = jax.tree.map(np.array, mia_jax.fake_batch(cfg, jax.random.key(3), e, 1))
+  obs = {'rgb': batch['obs']['rgb'][:, 0], 'text': batch['obs']['text'][:, 0]}
+  params = mia_jax.create_train_state(cfg, jax.random.key(0)).params
+  init_carry, act = mia_jax.make_actor(cfg)
+
+  def run(greedy, seed):
+    f = jax.vmap(lambda p, c, o, k: act(p, c, o, k, greedy, 1.0), in_axes=(None, 0, 0, 0))
+    return f(params, init_carry(e), obs, jax.random.split(jax.random.key(seed), e))[0]
+
+  every = run(True, 0)
+  a, b = run(('grab', 'text_noop'), 1), run(('grab', 'text_noop'), 2)
+  for name in ('grab', 'text_noop'):
+    np.testing.assert_array_equal(a[name], every[name], err_msg=name)
+    np.testing.assert_array_equal(b[name], every[name], err_msg=name)
+  assert not np.array_equal(a['move'], b['move'])
+  assert not np.array_equal(run(False, 1)['rotate'], run(False, 2)['rotate'])
+
+
+def test_decoding_config_names_the_bad_head():
+  from experiments import evaluate
+  e = mia_configs.get_config('tiny').eval
+  assert evaluate.decoding(e) == (False, 1.0)
+  e.greedy_heads = ('grab',)
+  assert evaluate.decoding(e) == (('grab',), 1.0)
+  e.decoding = 'greedy'
+  assert evaluate.decoding(e) == (True, 1.0)
+  e.decoding, e.greedy_heads = 'sample', ('grip',)
+  with pytest.raises(ValueError, match="greedy_heads.*grip.*move_noop"):
+    evaluate.decoding(e)

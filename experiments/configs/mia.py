@@ -113,6 +113,9 @@ def _base():
           batch_size=32,
           decoding='sample',
           temperature=1.0,  # 'sample' softmax(logits / temperature) or 'greedy'
+          # With 'sample': heads that take the argmax anyway, e.g. ('grab',): a held button that
+          # a sampled head releases now and then (names: mia_jax.heads.GREEDY_HEADS).
+          greedy_heads=(),
           seed=1234,
           videos=2,  # probes with GIFs (agent and expert)
           curve_episodes=0))  # episodes per probe at earlier checkpoints (--curve); 0 = episodes

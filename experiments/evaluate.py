@@ -99,6 +99,7 @@ def learning_curve(cfg,
   from playhouse_mjx import evaluate as ev
   from playhouse_mjx import specs
   e, rows = cfg.eval, []
+  policy, cache = agent_policy(cfg, None), {}  # every checkpoint reuses one compile
   frames_per_step = cfg.train.batch_size * cfg.train.unroll * specs.MACRO
   for step in checkpoint_steps(cfg, workdir):
     res, n = (known or {}).get(step), int(e.episodes)
@@ -106,8 +107,14 @@ def learning_curve(cfg,
       params, _ = load_params(cfg, workdir, step)
       print(f'learning curve: agent at step {step}')
       n = int(e.curve_episodes or e.episodes)
-      res = ev.evaluate(agent_policy(cfg, params), tuple(e.probes), n, key,
-                        min(int(e.batch_size), n), ecfg)
+      res = ev.evaluate(policy.bind(params),
+                        tuple(e.probes),
+                        n,
+                        key,
+                        min(int(e.batch_size), n),
+                        ecfg,
+                        cache=cache,
+                        compiler_options=ev.cpu_compiler_options(e.xla_cpu_opt_level))
     frames = step * frames_per_step
     rows.append({
         'step': step,
@@ -154,9 +161,23 @@ def run(cfg,
   if baselines:
     policies['expert'] = ev.expert_policy()
     policies['random'] = ev.random_policy()
+  main = common.is_main()  # every process has the gathered results; one writes them
+  filmed = probes[:int(e.videos)] if main else ()
+  cache, paths = {}, {}  # envs and resets shared by the policies; episodes for the GIFs
+  options = ev.cpu_compiler_options(e.xla_cpu_opt_level)
   for name, pol in policies.items():
     print(f'evaluating {name} on {", ".join(probes)} ({e.episodes} episodes each)')
-    results[name] = ev.evaluate(pol, probes, e.episodes, key, e.batch_size, ecfg)
+    paths[name] = {}
+    results[name] = ev.evaluate(pol,
+                                probes,
+                                e.episodes,
+                                key,
+                                e.batch_size,
+                                ecfg,
+                                cache=cache,
+                                trajectories=paths[name],
+                                record=filmed if name in ('agent', 'expert') else (),
+                                compiler_options=options)
   results['info'] = {
       'step': step,
       'params': int(mia_jax.count_parameters(cfg)),
@@ -167,7 +188,6 @@ def run(cfg,
       'greedy_heads': list(e.greedy_heads),
       'device': str(jax.devices()[0].device_kind)
   }
-  main = common.is_main()  # every process has the gathered results; one writes them
   results['info']['processes'] = jax.process_count()
   for name in policies if main else ():  # per-policy csv/md/png tables
     ev.write_report(results[name],
@@ -176,13 +196,14 @@ def run(cfg,
   if main:
     with open(os.path.join(out, 'results.json'), 'w') as f:
       json.dump(results, f, indent=2)
-  vids = []
-  for probe in probes[:int(e.videos)] if main else ():
+  vids, gif_cache = [], {}
+  for probe in filmed:  # the first scored episode of each filmed probe
     for name in ('agent', 'expert'):
-      if name in policies:
+      if probe in paths.get(name, {}):
         vids.append(
-            videos.record_probe(policies[name], probe, ecfg,
-                                os.path.join(workdir, 'videos', f'{name}_{probe}{suffix}.gif')))
+            videos.write_gif(paths[name][probe], probe, ecfg,
+                             os.path.join(workdir, 'videos', f'{name}_{probe}{suffix}.gif'),
+                             gif_cache, options))
   if curve:  # last, so a slow curve never costs the main results or the videos
     learning_curve(cfg, workdir, key, ecfg, {step: results['agent']},
                    os.path.join(out, 'curve.json') if main else None)

@@ -97,7 +97,8 @@ def probe_fn(cfg):
                       min(int(cfg.eval.batch_size), n),
                       ecfg,
                       progress=False,
-                      cache=cache)
+                      cache=cache,
+                      compiler_options=ev.cpu_compiler_options(cfg.eval.xla_cpu_opt_level))
     out = {f'probe/{p}': r['success'] for p, r in res.items()}
     out['probe/mean'] = sum(out.values()) / len(out)
     return out

@@ -1,5 +1,9 @@
 """GIFs of single probe episodes (agent or expert) with the instruction and answers shown.
 
+The episodes are those the probe evaluation scored (`evaluate(..., record=...)` keeps the first
+episode's states), drawn afterwards with one compiled renderer per probe group: no policy is
+rolled out or compiled again for a GIF.
+
 Each frame, one per macro step (8 env steps, 3.75 Hz of play; the GIF plays it at 2x), puts the
 solver's 96x72 view (scaled x3) beside the human view and writes the setter's utterance and the
 solver's last utterance underneath.
@@ -7,9 +11,11 @@ solver's last utterance underneath.
 from __future__ import annotations
 
 import os
+from typing import Any
 
 import imageio.v2 as imageio
 import jax
+import ml_collections
 import numpy as np
 from PIL import Image, ImageDraw
 
@@ -24,13 +30,12 @@ def _caption(img: np.ndarray, lines: list[str]) -> np.ndarray:
   return np.asarray(canvas)
 
 
-def _views(env):
-  """One jitted function (compiled once per episode) from a batch-of-1 state to everything a frame
-  shows: both camera images and the fields of the caption. Rendering op by op (eagerly) took
-  minutes per GIF."""
+def _views(env, compiler_options=None):
+  """One jitted function from a trajectory (states with a leading time axis, as
+  `evaluate(record=...)` returns them) to everything its frames show: both camera images and the
+  caption's fields, all frames in one call. Rendering op by op (eagerly) took minutes per GIF."""
 
-  def views(states):
-    s = jax.tree.map(lambda x: x[0], states)
+  def one(s):
     g = s.game
     return dict(solver=env.render(s),
                 human=env.render_human(s),
@@ -39,11 +44,11 @@ def _views(env):
                 t=s.t,
                 success=g.n_success > 0)
 
-  return jax.jit(views)
+  return jax.jit(jax.vmap(one), compiler_options=compiler_options)
 
 
 def _frame(v: dict, decode) -> np.ndarray:
-  """A GIF frame from `_views`' output (numpy arrays)."""
+  """A GIF frame from one time step of `_views`' output (numpy arrays)."""
   solver, human = np.asarray(v['solver']), np.asarray(v['human'])
   big = np.kron(solver, np.ones((3, 3, 1), np.uint8))
   hh = max(big.shape[0], human.shape[0])
@@ -57,27 +62,46 @@ def _frame(v: dict, decode) -> np.ndarray:
   return _caption(img, lines)
 
 
-def record_probe(policy, probe: str, env_config, path: str, seed: int = 0) -> dict:
-  """Roll out one episode of `probe` with `policy` (the evaluate.py protocol) and write a GIF."""
-  from playhouse_mjx import evaluate as ev, probes as probes_lib, specs
+def write_gif(trajectory: Any,
+              probe: str,
+              env_config: ml_collections.ConfigDict,
+              path: str,
+              cache: dict | None = None,
+              compiler_options: dict | None = None) -> dict:
+  """A GIF of one recorded probe episode (`evaluate(..., record=(probe,))`), stopped a few frames
+  after its success. `cache` (a dict the caller keeps) holds the env and compiled views per probe
+  group, so the GIFs of several policies and probes of one group compile once."""
+  from playhouse_mjx import probes as probes_lib
   from playhouse_mjx.env import Playhouse
   from playhouse_mjx.language import tokenizer
-  cfg = probes_lib.probe_config(probe, env_config)
-  env = Playhouse(cfg)
-  pid = probes_lib.PROBE_NAMES.index(probe)
-  key = jax.random.key(seed)
-  states = jax.jit(jax.vmap(lambda k: ev.reset_probe(env, k, pid)))(key[None])
-  carry = policy.init(jax.random.fold_in(key, 1), 1, states)
-  advance = jax.jit(lambda s, c, k: policy.advance(env, s, c, k))
-  views = _views(env)
-  frames = [_frame(jax.device_get(views(states)), tokenizer.decode)]
-  n = probes_lib.probe_steps(probe) // specs.MACRO
-  for i in range(n):
-    states, carry = advance(states, carry, jax.random.fold_in(key, 100 + i))
-    v = jax.device_get(views(states))
-    frames.append(_frame(v, tokenizer.decode))
-    if v['success'] and i + 4 < n:  # show a few frames after success
-      n = i + 4
+  cache = {} if cache is None else cache
+  spec = probes_lib.PROBES[probe]  # the house switches decide the renderer; the probe does not
+  ck = (env_config.to_json(), bool(spec.get('drum')), bool(spec.get('clear')))
+  if ck not in cache:
+    cache[ck] = _views(Playhouse(probes_lib.group_config((probe,), env_config)), compiler_options)
+  v = jax.device_get(cache[ck](trajectory))
+  won = np.flatnonzero(np.asarray(v['success']))
+  n = len(v['t']) if not len(won) else min(len(v['t']), int(won[0]) + 4)
+  frames = [_frame(jax.tree.map(lambda x: x[i], v), tokenizer.decode) for i in range(n)]
   os.makedirs(os.path.dirname(path) or '.', exist_ok=True)
   imageio.mimsave(path, frames, duration=1 / 7.5, loop=0)
-  return {'path': path, 'frames': len(frames), 'success': bool(states.game.n_success[0] > 0)}
+  return {'path': path, 'frames': len(frames), 'success': bool(len(won))}
+
+
+def record_probe(policy: Any,
+                 probe: str,
+                 env_config: ml_collections.ConfigDict,
+                 path: str,
+                 seed: int = 0) -> dict:
+  """Roll out one episode of `probe` with `policy` (the evaluate.py protocol) and write a GIF."""
+  from playhouse_mjx import evaluate as ev
+  traj = {}
+  ev.evaluate(policy, (probe,),
+              1,
+              jax.random.key(seed),
+              1,
+              env_config,
+              progress=False,
+              trajectories=traj,
+              record=(probe,))
+  return write_gif(traj[probe], probe, env_config, path)

@@ -200,29 +200,48 @@ def call_init(policy: Any, key: jax.Array, batch_size: int, states: Any, env: An
   return policy.init(key, batch_size, **kw)
 
 
-def make_rollout(env: Any, policy: Any, n_chunk: int) -> Callable:
+def first_episode(states: Any) -> Any:
+  """Episode 0 of a batch of states, with PRNG keys as their raw data (so it can go to numpy)."""
+
+  def one(x):
+    x = x[0]
+    return jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
+
+  return jax.tree.map(one, states)
+
+
+def make_rollout(env: Any,
+                 policy: Any,
+                 n_chunk: int,
+                 trace: bool = False,
+                 compiler_options: dict | None = None) -> Callable:
   """jitted (states, carry, key[, params]) -> (states, carry) over n_chunk macro steps.
 
   A policy with `params` and `bind(params)` (AgentPolicy) gets them as a traced argument (default:
-  its own), not as constants folded into the program, so one compile serves any parameters."""
+  its own), not as constants folded into the program, so one compile serves any parameters.
+  `trace`: also return the first episode's state after each macro step (leading axis n_chunk),
+  so a GIF can be drawn from a scored episode without a second compile of the policy.
+  `compiler_options`: XLA options of the compile (see `cpu_compiler_options`)."""
   bindable = hasattr(policy, 'bind')
 
   def run(states, carry, key, params):
     pol = policy.bind(params) if bindable else policy
 
     def body(sc, k):
-      return pol.advance(env, sc[0], sc[1], k), None
+      sc = pol.advance(env, sc[0], sc[1], k)
+      return sc, (first_episode(sc[0]) if trace else None)
 
-    (states, carry), _ = jax.lax.scan(body, (states, carry), jax.random.split(key, n_chunk))
-    return states, carry
+    (states, carry), first = jax.lax.scan(body, (states, carry), jax.random.split(key, n_chunk))
+    return (states, carry, first) if trace else (states, carry)
 
-  jitted = jax.jit(run)
+  jitted = jax.jit(run, compiler_options=compiler_options)
 
   def rollout(states, carry, key, params=None):
     if params is None and bindable:
       params = policy.params
     return jitted(states, carry, key, params)
 
+  rollout.jitted = jitted  # (tests count its compiles: `rollout.jitted._cache_size()`)
   return rollout
 
 
@@ -291,17 +310,42 @@ def _gather(wins: dict, n_batches: int, batch_size: int) -> np.ndarray:
   return out.astype(bool)
 
 
-def _compiled_group(group, env_config, env_factory, policy, batch_size):
-  """(env, rollout, reset, init) of one probe group (one env config) for this kind of policy."""
+def cpu_compiler_options(level: int | None) -> dict | None:
+  """XLA options that set the CPU backend's optimisation level `level` (0-3; XLA's default is 3,
+  None leaves it); None on other backends. On a 2-core CPU a short evaluation is mostly compiles: level 1 compiled
+  the env's step ~1.5x faster than the default and ran as fast, level 0 ~3.5x faster but ran ~4x
+  slower (benchmarks/bench_cpu_opt_level.py)."""
+  if level is None or jax.default_backend() != 'cpu':
+    return None
+  return {'xla_backend_optimization_level': int(level)}
+
+
+def _compiled_group(group, env_config, env_factory, policy, batch_size, cache, options):
+  """(env, rollout, reset, init) of one probe group for this kind of policy, built into `cache`.
+
+  The reset (the costliest compile after the rollouts) is one program for every policy: reset
+  renders the first frame whatever `render_every_step` says, so a policy that needs no pixels
+  steps its own non-rendering env from the same reset states (same pytree)."""
   cfg = probes_lib.group_config(group, env_config)
-  if not getattr(policy, 'needs_pixels', True):
-    with cfg.unlocked():
+  pixels = bool(getattr(policy, 'needs_pixels', True))
+  rk, ek = ('reset', tuple(group), batch_size), ('env', tuple(group), pixels)
+  if rk not in cache:
+    base = env_factory(cfg)
+    cache[rk] = jax.jit(jax.vmap(lambda k, pid: reset_probe(base, k, pid), in_axes=(0, None)),
+                        compiler_options=options)
+  if ek not in cache:
+    if not pixels:
+      cfg = cfg.copy_and_resolve_references()
       cfg.render_every_step = False
-  env = env_factory(cfg)
-  rollout = make_rollout(env, policy, CHUNK)
-  reset = jax.jit(jax.vmap(lambda k, pid: reset_probe(env, k, pid), in_axes=(0, None)))
-  init = jax.jit(lambda k, s: call_init(policy, k, batch_size, s, env))
-  return env, rollout, reset, init
+    cache[ek] = env_factory(cfg)
+  env = cache[ek]
+  pk = ('policy', tuple(group), batch_size, type(policy), getattr(policy, 'act_fn', None))
+  if pk not in cache:
+    cache[pk] = (make_rollout(env, policy, CHUNK, trace=True, compiler_options=options),
+                 jax.jit(lambda k, s: call_init(policy, k, batch_size, s, env),
+                         compiler_options=options))
+  rollout, init = cache[pk]
+  return env, rollout, cache[rk], init
 
 
 def evaluate(policy: Any,
@@ -313,21 +357,34 @@ def evaluate(policy: Any,
              progress: bool = True,
              env_factory: Callable[[ml_collections.ConfigDict], Any] | None = None,
              outcomes: bool = False,
-             cache: dict | None = None) -> dict:
+             cache: dict | None = None,
+             trajectories: dict | None = None,
+             record: Sequence[str] = (),
+             compiler_options: dict | None = None) -> dict:
   """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'seconds'}}.
 
   `outcomes`: also 'won', each episode's success (0/1) in episode order.
-  `cache`: a dict kept by the caller between calls that score the same kind of policy (e.g. an
-  agent's checkpoints during training, `AgentPolicy.bind`): envs and compiled rollouts are built
-  on the first call and reused, so later calls do not compile.
+  `cache`: a dict kept by the caller between calls (e.g. an agent's checkpoints during training,
+  `AgentPolicy.bind`, or the agent, expert and random policy of one evaluation): envs, resets and
+  compiled rollouts are built on the first call that needs them and reused after.
+  `record` + `trajectories`: for each probe named in `record`, `trajectories[probe]` gets the first
+  episode's states (numpy, leading axis: the reset state, then one per macro step up to the
+  probe's limit), read from the same compiled rollout (`experiments.videos` draws GIFs from it).
+  `compiler_options`: XLA options of every compile (e.g. `cpu_compiler_options(1)`); a `cache`
+  keeps the programs compiled with the options of the call that built them.
 
   Probes that need the same house switches share one env and one compiled rollout (the probe id
   is a traced argument of the reset; see reset_probe). `env_config` is the base config
   (default: default_config()); `env_factory(cfg)` builds the env (default: Playhouse). With
   several processes every process must call it alike: each runs its share of the batches and
-  all return the gathered results.
+  all return the gathered results (trajectories: on the process that ran batch 0).
   """
   probes = _check(probes, episodes, batch_size)
+  bad = [p for p in record if p not in probes]
+  if bad or isinstance(record, str):
+    raise ValueError(f'record={record!r}: expected a tuple of the evaluated probes {probes}')
+  if record and trajectories is None:
+    raise ValueError('record needs a `trajectories` dict to fill')
   key = jax.random.key(0) if key is None else key
   batch_size = int(min(episodes, batch_size or 64))
   if env_factory is None:
@@ -339,11 +396,10 @@ def evaluate(policy: Any,
   mine = range(pi, n_batches, pc)
   progress = progress and pi == 0
   cache = {} if cache is None else cache
+  device = jax.local_devices()[0]
   for group in _groups(probes):
-    ck = (tuple(group), batch_size, type(policy), getattr(policy, 'act_fn', None))
-    if ck not in cache:
-      cache[ck] = _compiled_group(group, env_config, env_factory, policy, batch_size)
-    env, rollout, reset, init = cache[ck]
+    env, rollout, reset, init = _compiled_group(group, env_config, env_factory, policy, batch_size,
+                                                cache, compiler_options)
     params = getattr(policy, 'params', None)
     for name in group:
       pid = jnp.int32(probes_lib.PROBE_NAMES.index(name))
@@ -353,12 +409,22 @@ def evaluate(policy: Any,
       pkey = jax.random.fold_in(key, probes_lib.PROBE_NAMES.index(name))
       for b in mine:
         k_reset, k_init, k_run = jax.random.split(jax.random.fold_in(pkey, b), 3)
-        states = reset(jax.random.split(k_reset, batch_size), pid)
-        carry = init(k_init, states)
+        # Committed to one device like the rollout's outputs (with committed parameters, e.g. from
+        # a checkpoint), so the second chunk does not compile the rollout again.
+        states = jax.device_put(reset(jax.random.split(k_reset, batch_size), pid), device)
+        carry = jax.device_put(init(k_init, states), device)
+        path = None
+        if b == 0 and name in record:
+          path = [jax.tree.map(lambda x: x[None], first_episode(states))]
         for ci in range(n_chunks):
-          states, carry = rollout(states, carry, jax.random.fold_in(k_run, ci), params)
+          states, carry, first = rollout(states, carry, jax.random.fold_in(k_run, ci), params)
+          if path is not None:
+            path.append(first)
           bar.update(1)
         wins[b] = np.asarray(states.game.n_success > 0)
+        if path is not None:
+          n = probes_lib.probe_steps(name) // specs.MACRO + 1
+          trajectories[name] = jax.tree.map(lambda *x: np.concatenate(x)[:n], *jax.device_get(path))
       bar.close()
       won = _gather(wins, n_batches, batch_size)[:episodes]
       k = int(won.sum())

@@ -197,17 +197,26 @@ def test_publish_plots_the_in_training_probe_rows(tmp_path):
 
 def test_learning_curve_scores_earlier_checkpoints_with_curve_episodes(tmp_path, monkeypatch):
   """Every kept checkpoint gets a row; the main evaluation's step is reused, the others are
-  scored with `eval.curve_episodes` episodes, and each row says how many it used."""
+  scored with `eval.curve_episodes` episodes, and each row says how many it used; every
+  checkpoint is one policy bound to its parameters, scored with one shared compile cache."""
   from experiments import evaluate
   from playhouse_mjx import evaluate as ev
   cfg = mia.get_config('cpu')
   calls = []
   monkeypatch.setattr(evaluate, 'checkpoint_steps', lambda c, w: [200, 400, 600])
   monkeypatch.setattr(evaluate, 'load_params', lambda c, w, step: ({'w': step}, step))
-  monkeypatch.setattr(evaluate, 'agent_policy', lambda c, p: p)
+  made, caches = [], set()
 
-  def fake_evaluate(policy, probes, episodes, key, batch_size, ecfg):
+  class Policy:
+
+    def bind(self, params):
+      return params
+
+  monkeypatch.setattr(evaluate, 'agent_policy', lambda c, p: made.append(p) or Policy())
+
+  def fake_evaluate(policy, probes, episodes, key, batch_size, ecfg, cache):
     calls.append((policy['w'], episodes, batch_size))
+    caches.add(id(cache))
     return {p: {'success': policy['w'] / 1000} for p in probes}
 
   monkeypatch.setattr(ev, 'evaluate', fake_evaluate)
@@ -215,6 +224,7 @@ def test_learning_curve_scores_earlier_checkpoints_with_curve_episodes(tmp_path,
   path = str(tmp_path / 'curve.json')
   rows = evaluate.learning_curve(cfg, 'unused', None, None, known, path)
   assert calls == [(200, 50, 50), (400, 50, 50)]  # step 600 came from `known`
+  assert made == [None] and len(caches) == 1
   assert [r['episodes'] for r in rows] == [50, 50, 100]
   assert [round(r['mean'], 3) for r in rows] == [0.2, 0.4, 0.9]
   assert rows[1]['frames'] == 400 * 8 * 8 * 8 and json.load(open(path)) == rows
@@ -289,7 +299,7 @@ def test_decoding_flag_scores_the_other_decoding_beside_the_run(tmp_path, monkey
   seen = []
   monkeypatch.setattr(evaluate, 'load_params', lambda c, wd: ({}, 7))
   monkeypatch.setattr(evaluate, 'agent_policy', lambda c, p: seen.append(c.eval.decoding))
-  monkeypatch.setattr(ev, 'evaluate', lambda *a: {p: {'success': 0.5} for p in cfg.eval.probes})
+  monkeypatch.setattr(ev, 'evaluate', lambda *a, **k: {p: {'success': 0.5} for p in cfg.eval.probes})
   monkeypatch.setattr(ev, 'write_report', lambda *a, **k: None)
   cfg.eval.videos = 0
   out = evaluate.run(cfg, w, baselines=False, decoding_override='greedy')

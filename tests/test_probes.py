@@ -172,3 +172,32 @@ def test_ensure_drum_swaps_one_object_and_keeps_its_support():
   assert abs(bottom(out) - bottom(st)) < 1e-6
   again = ev.ensure_drum(None, out)
   assert (np.asarray(again.objects.category) == cat).all()
+
+
+def test_recorded_episode_is_the_first_scored_one_and_resets_are_shared():
+  """`record` keeps episode 0's states from the scoring rollout itself (reset, then one per macro
+  step up to the limit), so its last success flag is that episode's outcome; a second policy on
+  the same cache reuses the reset program."""
+  cfg, traj, cache = config.tiny_config(), {}, {}
+  run = lambda pol, **kw: ev.evaluate(pol,
+                                      probes=('color', 'lift'),
+                                      episodes=3,
+                                      batch_size=2,
+                                      env_config=cfg,
+                                      progress=False,
+                                      env_factory=StillEnv,
+                                      key=jax.random.key(2),
+                                      cache=cache,
+                                      **kw)
+  res = run(Answerer(), outcomes=True, trajectories=traj, record=('color', 'lift'))
+  for p in ('color', 'lift'):
+    t = np.asarray(traj[p].t)
+    assert len(t) == probes.probe_steps(p) // specs.MACRO + 1
+    np.testing.assert_array_equal(t, specs.MACRO * np.arange(len(t)))
+    assert bool(traj[p].game.n_success[-1] > 0) == bool(res[p]['won'][0])
+  assert res['color']['won'][0] == 1 and res['lift']['won'][0] == 0  # both outcomes are seen
+  resets = sorted(k for k in cache if k[0] == 'reset')
+  run(ev.random_policy())
+  assert sorted(k for k in cache if k[0] == 'reset') == resets and len(resets) == 1
+  with pytest.raises(ValueError, match='record'):
+    run(Answerer(), trajectories={}, record=('go',))

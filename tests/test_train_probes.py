@@ -97,8 +97,25 @@ def test_evaluate_with_a_cache_traces_once_and_matches_a_fresh_evaluation(agent)
   run = lambda pol, cache: ev.evaluate(
       pol, ('go',), 3, key, 3, ecfg, progress=False, outcomes=True, cache=cache)
   run(policy.bind(p0), cache)
-  n = len(traces)
+  n, built = len(traces), set(cache)
   got = run(policy.bind(p1), cache)
-  assert len(traces) == n and len(cache) == 1  # no new trace for new parameters
+  assert len(traces) == n and set(cache) == built  # no new trace for new parameters
   want = run(exp_eval.agent_policy(cfg, p1), None)
   assert got['go']['won'] == want['go']['won']
+
+
+def test_rollout_compiles_once_with_parameters_committed_to_a_device(agent):
+  """Checkpoint parameters are committed jax arrays, which commit the rollout's outputs; before
+  the reset states were committed too, the second chunk compiled the whole rollout again."""
+  cfg, p0, _ = agent
+  params = jax.device_put(p0, jax.local_devices()[0])
+  cache = {}
+  ev.evaluate(exp_eval.agent_policy(cfg, params), ('go',),
+              2,
+              jax.random.key(0),
+              2,
+              cfg.env.copy_and_resolve_references(),
+              progress=False,
+              cache=cache)
+  (rollout, _), = [v for k, v in cache.items() if k[0] == 'policy']
+  assert rollout.jitted._cache_size() == 1

@@ -118,6 +118,10 @@ def _base():
           greedy_heads=(),
           seed=1234,
           videos=2,  # probes with GIFs (agent and expert)
+          # XLA's CPU optimisation level (0-3, 3 = XLA's default) of the evaluation's programs:
+          # 1 compiled ~1.5x faster than the default and ran as fast on the 2-core machine
+          # (benchmarks/bench_cpu_opt_level.py); ignored on GPU.
+          xla_cpu_opt_level=1,
           curve_episodes=0))  # episodes per probe at earlier checkpoints (--curve); 0 = episodes
   return c
 

@@ -162,6 +162,8 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     cfg.loss.bin_sigma = 0.0
   if 'train' in cfg and 'probe_every' not in cfg.train:
     cfg.train.update(probe_every=0, probe_episodes=32, probes=('go', 'lift'))
+  if 'train' in cfg and 'flat_optimizer' not in cfg.train:  # their per-array optimizer state
+    cfg.train.flat_optimizer = False
   if 'eval' in cfg and 'greedy_heads' not in cfg.eval:
     cfg.eval.greedy_heads = ()
   if 'env' in cfg:

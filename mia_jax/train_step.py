@@ -48,13 +48,71 @@ def learning_rate(config: ml_collections.ConfigDict) -> optax.Schedule:
   raise ValueError(f"train.decay={t.decay!r}; valid: 'cosine', 'linear', 'constant'")
 
 
+def _is_matrix(x) -> bool:
+  return x.ndim >= 2
+
+
+def _two_vectors(tree) -> dict:
+  """The leaves of `tree` as two flat vectors: 'decay' (the matrices, in tree order) and
+  'plain' (the rest)."""
+  leaves = jax.tree.leaves(tree)
+  cat = lambda xs: jnp.concatenate([x.reshape(-1) for x in xs]) if xs else jnp.zeros((0,))
+  return {
+      'decay': cat([x for x in leaves if _is_matrix(x)]),
+      'plain': cat([x for x in leaves if not _is_matrix(x)])
+  }
+
+
+def _from_two_vectors(vectors: dict, like):
+  """Inverse of `_two_vectors`: arrays shaped as the leaves of `like`."""
+  leaves, treedef = jax.tree.flatten(like)
+  offset, out = {'decay': 0, 'plain': 0}, []
+  for x in leaves:
+    k = 'decay' if _is_matrix(x) else 'plain'
+    out.append(vectors[k][offset[k]:offset[k] + x.size].reshape(x.shape))
+    offset[k] += x.size
+  return jax.tree.unflatten(treedef, out)
+
+
+def _on_two_vectors(inner: optax.GradientTransformation) -> optax.GradientTransformation:
+  """`inner` run on `_two_vectors` of the gradients and parameters (updates come back as trees)."""
+
+  def update(grads, state, params=None):
+    p = None if params is None else _two_vectors(params)
+    u, state = inner.update(_two_vectors(grads), state, p)
+    return _from_two_vectors(u, grads), state
+
+  return optax.GradientTransformation(lambda params: inner.init(_two_vectors(params)), update)
+
+
 def make_optimizer(config: ml_collections.ConfigDict) -> optax.GradientTransformation:
-  """AdamW (decay on matrices only) after global-norm clipping."""
+  """AdamW (decay on matrices only) after global-norm clipping.
+
+  With `train.flat_optimizer` the same optimizer runs on two concatenated vectors (the decayed
+  matrices, the rest) instead of per parameter array: the same elementwise maths (the global
+  norm sums in another order), but a few large ops in place of ~20 per array (236 arrays in the
+  baseline), which took about 40 % of the train step's compile time
+  (benchmarks/results/compile_cpu_2026-12-17.md). The optimizer state is then two vectors, so
+  checkpoints of one layout do not restore into the other (old runs migrate to False,
+  experiments.common).
+  """
   t = config.train
-  decay_mask = lambda p: jax.tree.map(lambda x: x.ndim >= 2, p)
-  return optax.chain(
-      optax.clip_by_global_norm(t.clip),
-      optax.adamw(learning_rate(config), t.b1, t.b2, weight_decay=t.weight_decay, mask=decay_mask))
+  lr = learning_rate(config)
+  if not t.flat_optimizer:
+    decay_mask = lambda p: jax.tree.map(_is_matrix, p)
+    return optax.chain(optax.clip_by_global_norm(t.clip),
+                       optax.adamw(lr, t.b1, t.b2, weight_decay=t.weight_decay, mask=decay_mask))
+  return _on_two_vectors(
+      optax.chain(
+          optax.clip_by_global_norm(t.clip),
+          optax.adamw(lr,
+                      t.b1,
+                      t.b2,
+                      weight_decay=t.weight_decay,
+                      mask={
+                          'decay': True,
+                          'plain': False
+                      })))
 
 
 def init_params(config: ml_collections.ConfigDict, key: jax.Array) -> dict:
@@ -137,10 +195,14 @@ def make_train_step(config: ml_collections.ConfigDict,
       (loss, (metrics, c)), g = grad_fn(state.params, mb, c)
       return jax.tree.map(jnp.add, acc, g), (metrics, c)
 
-    zeros = jax.tree.map(jnp.zeros_like, state.params)
-    grads, (metrics, new_carry) = jax.lax.scan(one, zeros, (micro, mcarry))
-    grads = jax.tree.map(lambda g: g / accum, grads)
-    metrics = jax.tree.map(lambda x: x.mean(0), metrics)
+    if accum == 1:  # the scan below with one micro-batch, without its per-array zeros and adds
+      (_, (metrics, new_carry)), grads = grad_fn(state.params, batch, carry)
+      new_carry = _split(new_carry, 1)
+    else:
+      zeros = jax.tree.map(jnp.zeros_like, state.params)
+      grads, (metrics, new_carry) = jax.lax.scan(one, zeros, (micro, mcarry))
+      grads = jax.tree.map(lambda g: g / accum, grads)
+      metrics = jax.tree.map(lambda x: x.mean(0), metrics)
     if axis_name is not None:
       grads = jax.lax.pmean(grads, axis_name)
       metrics = jax.lax.pmean(metrics, axis_name)

@@ -88,6 +88,7 @@ def _base():
           seed=0,
           async_ckpt=True,
           text_rows=1.0,  # share of macro steps the language policy trains on (speaking first)
+          flat_optimizer=True,  # Adam on concatenated vectors: faster compile (make_optimizer)
           # Closed-loop probe success during training (`probe/<name>` in metrics.jsonl and
           # TensorBoard): every `probe_every` steps (0 = never) and at the end, `probe_episodes`
           # episodes of each of `probes`, decoded as `eval.decoding`; compiled once per run.

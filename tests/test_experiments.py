@@ -5,8 +5,10 @@ import os
 import subprocess
 import sys
 
+import jax
 import pytest
 
+import mia_jax
 from experiments import common, report
 from experiments.configs import mia, scaling, transfer
 
@@ -22,6 +24,16 @@ def test_every_config_validates_and_bad_names_are_refused():
                   ('drum_3h', transfer.get_config)):
     with pytest.raises(ValueError, match='valid|want|unknown'):
       fn(bad)
+
+
+def test_gpu_window_builds_and_validates():
+  c = mia.get_config('gpu_window')
+  assert 'gpu_window' in mia.VARIANTS
+  common.validate(c)
+  assert c.data.source == 'stream' and c.train.bf16
+  assert 14e6 < mia_jax.count_parameters(c) < 18e6  # size_16m
+  state = jax.eval_shape(lambda k: mia_jax.create_train_state(c, k), jax.random.key(0))
+  assert state.carry is not None  # carried memory over the stream's consecutive windows
 
 
 def test_bad_value_is_named():

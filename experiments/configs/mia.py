@@ -18,7 +18,7 @@ from playhouse_mjx import config as env_config
 
 ABLATIONS = ('no_vision', 'no_language', 'no_cr', 'flat')
 VARIANTS = ('baseline', *ABLATIONS, 'low_res', 'size_5m', 'size_16m', 'size_56m', 'size_121m',
-            'tiny', 'cpu', 'gpu', 'overfit', *(f'gpu_{a}' for a in ABLATIONS))
+            'tiny', 'cpu', 'gpu', 'gpu_window', 'overfit', *(f'gpu_{a}' for a in ABLATIONS))
 
 
 def _model():
@@ -139,8 +139,8 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
   c = _base()
   c.variant = arg
   m = c.model
-  if arg.startswith('gpu_'):  # an ablation under the one-GPU budget of `gpu` (Figure 3B)
-    ablation = get_config(arg[len('gpu_'):])
+  if arg in {f'gpu_{a}' for a in ABLATIONS}:  # an ablation under the one-GPU budget of `gpu`
+    ablation = get_config(arg[len('gpu_'):])  # (Figure 3B)
     c.model = ablation.model
     _gpu(c)
   elif arg == 'no_vision':
@@ -187,6 +187,8 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     _overfit(c)
   elif arg == 'gpu':
     _gpu(c)
+  elif arg == 'gpu_window':
+    _gpu_window(c)
   return c
 
 
@@ -230,7 +232,8 @@ def _overfit(c):
 
 def _gpu(c):
   """Baseline-sized, bf16, streamed from the expert on the device (issue 7): one GPU, chained
-  <=10-minute calls (`scripts/gpu_issue7.sh`); `steps` is an upper bound, calls stop on time."""
+  <=10-minute calls (`scripts/gpu.sh train RUN SECONDS gpu`); `steps` is an upper bound, calls
+  stop on time."""
   c.train.update(steps=3_000,
                  batch_size=32,
                  unroll=16,
@@ -243,3 +246,41 @@ def _gpu(c):
   c.env = env_config.tiny_config()
   c.data.update(source='stream', episodes=2_000, val_episodes=50)
   c.eval.update(episodes=100, batch_size=100)  # one vmapped batch per probe on the GPU
+
+
+def _gpu_window(c):
+  """The most behaviour from ~20 minutes of one H100 (issue 16; `scripts/gpu.sh train RUN S`, two
+  back-to-back calls of one lease, then `eval`): size_16m widths (16.1 M parameters, full-res
+  vision) at batch 64 x 16, bf16, streamed from the on-device expert, stopped by --time_limit.
+
+  Why this size. Measured (benchmarks/results): the baseline step (57.2 M, batch 32 x 16) costs
+  23.6 TFLOP and ran at 0.096 s on an H200 (24.8 % MFU, train_step_h200_2026-12-16.jsonl); the
+  stream makes 529 k env-steps/s on an H200 (stream_h200_2026-12-16.jsonl), ~10 ms per batch-32
+  step. Analytic FLOPs per observation (`bench_compile.py --flops`, flops_cpu_2026-12-17.jsonl):
+  baseline 46.1 G, size_16m 18.3 G, size_5m 6.6 G, low_res 9.5 G.
+  Estimated, not measured (no GPU step time exists for any size but the baseline): at the
+  baseline's MFU a 16 M step of batch 64 x 16 (18.8 TFLOP) takes ~0.08 s, so ~1,000 s of
+  training after compile sees ~12 k steps = 12 M observations (98 M agent frames), 2.5x the
+  observations of the baseline in the same time; a narrower model runs at a lower MFU, so
+  size_5m would gain less than its 7x fewer FLOPs, and low_res (6x5 visual tokens) gives up
+  the visual detail the go / lift probes need. Whether size_16m learns more per minute than
+  the baseline or size_5m has not been measured: that is the window's first question.
+  Carried memory state, the setter instructing through the episode and smoothed move / look
+  bins are those of scripts/gpu_act.sh; `steps` (the cosine's length) is the estimate above.
+  """
+  _scale(c, (24, 48, 96, 192), 256, 8, (512, 512), 384, 192, 2, (256,), (256,))  # size_16m
+  c.train.update(steps=12_000,
+                 batch_size=64,
+                 unroll=16,
+                 warmup=500,
+                 carry_state=True,
+                 ckpt_every=2_000,
+                 keep=6,
+                 log_every=100,
+                 val_every=2_000,
+                 val_batches=4)
+  c.loss.bin_sigma = 1.5
+  c.env = env_config.tiny_config()
+  c.env.instr_per_episode = 40
+  c.data.update(source='stream', episodes=2_000, val_episodes=50)
+  c.eval.update(episodes=100, batch_size=100, videos=2, curve_episodes=32)

@@ -1,0 +1,66 @@
+#!/bin/bash
+# One GPU window (issue 16; replaces gpu_issue7.sh): run from the repo root on the device, carry .whl.
+#   bash scripts/gpu.sh bench                 # <= 4 min: env, render, train MFU at batch 32 (profiled)
+#                                             # and 128, stream play-hours per GPU-hour, soak
+#   bash scripts/gpu.sh train RUN SECONDS [VARIANT]  # mia.py:VARIANT (default gpu_window) in runs/RUN;
+#                                             # a later call of the same lease resumes from runs/RUN
+#   bash scripts/gpu.sh eval RUN NAME [SECONDS]      # six probes (agent, expert, random), curve,
+#                                             # videos; publish as NAME
+# A 30-minute window: bench (<= 4 min); train w1 400; train w1 400 (<= 9.2 min each with the
+# 150-s margin for start, stream compile and the last checkpoint); eval w1 gpu_window_1 300:
+# ~27.5 min of calls. runs/ (git-ignored) is kept between the calls of one lease: checkpoints, XLA
+# compilation cache (JAX_COMPILATION_CACHE_DIR=runs/jaxcache, set by scripts/device_setup.sh).
+# At most 8 files come back through $OUT, so this writes at most 5: gpu.txt, phases.txt,
+# bench.jsonl (every figure, appended as soon as it exists), logs.tgz (repacked after every phase,
+# so a call cut short keeps what finished) and RUN.tgz / NAME.tgz (metrics, config, results).
+source scripts/device_setup.sh > "$OUT/gpu.txt" 2>&1 || { cat "$OUT/gpu.txt"; exit 1; }
+mkdir -p runs/logs
+t0=$(date +%s)
+phase() { echo "[$(($(date +%s) - t0)) s] $*" | tee -a "$OUT/phases.txt"; }
+pack() { tar czf "$OUT/logs.tgz" -C runs logs; }
+# bench_one SECONDS NAME COMMAND...: JSON lines of stdout -> $OUT/bench.jsonl, the rest -> logs.
+bench_one() {
+  local secs=$1 name=$2; shift 2
+  phase "$name (limit $secs s)"
+  timeout "$secs" "$@" 2>> "runs/logs/$name.log" | tee -a "runs/logs/$name.log" \
+    | grep --line-buffered '^{' >> "$OUT/bench.jsonl"
+  phase "$name rc=${PIPESTATUS[0]}"; pack
+}
+case "$1" in
+  bench)  # most-wanted first: a call cut short by its limit still brings back the earlier figures
+    bench_one 45 env python3 benchmarks/bench_env.py --batch-sizes 4096 --steps 50 --frames 5 \
+      --device-agnostic
+    bench_one 70 train_b32 python3 benchmarks/bench_train.py --config baseline --steps 10 \
+      --profile runs/profile_b32
+    bench_one 45 stream python3 benchmarks/bench_data.py stream --env default --batch 512 \
+      --seq-len 10 --calls 3
+    bench_one 30 soak python3 benchmarks/soak_physics.py --houses 256 --steps 1000 --chunk 250 \
+      --out runs/logs/soak.json
+    bench_one 50 train_b128 python3 benchmarks/bench_train.py --config baseline --steps 5 \
+      --batch_size 128 --profile runs/profile_b128
+    phase "bench done"; tail -c 3000 "$OUT/bench.jsonl" ;;
+  train)
+    run=$2; secs=$3; variant=${4:-gpu_window}; cfg=""
+    [ -f "runs/$run/config.json" ] || cfg="--config experiments/configs/mia.py:$variant"
+    phase "train $run for $secs s (${cfg:-resume})"
+    # shellcheck disable=SC2086  # $cfg is two words or none
+    timeout $((secs + 150)) python3 -m experiments.train $cfg --workdir "runs/$run" \
+      --time_limit "$secs" > "runs/logs/train_$run.log" 2>&1
+    phase "train rc=$?"; tr '\r' '\n' < "runs/logs/train_$run.log" | grep -v "^train:" | tail -n 8
+    tar czf "$OUT/$run.tgz" -C runs "$run/metrics.jsonl" "$run/config.json" 2> /dev/null
+    pack; ls "runs/$run/ckpt" ;;
+  eval)
+    run=$2; name=$3; secs=${4:-400}
+    phase "eval $run (limit $secs s)"
+    timeout "$secs" python3 -m experiments.evaluate --workdir "runs/$run" --curve \
+      > "runs/logs/eval_$run.log" 2>&1
+    phase "eval rc=$?"; tail -c 1500 "runs/logs/eval_$run.log"; pack
+    python3 -m experiments.publish --workdir "runs/$run" --name "$name" --root runs/publish \
+      --command "bash scripts/gpu.sh train $run SECONDS (one or more calls of one lease), then bash scripts/gpu.sh eval $run $name" \
+      > "runs/logs/publish_$run.log" 2>&1
+    phase "publish rc=$?"
+    tar czf "$OUT/$name.tgz" -C runs "publish/$name" "$run/metrics.jsonl" "$run/config.json" \
+      "$run/eval" 2> /dev/null
+    pack; phase "eval done" ;;
+  *) echo "usage: $0 bench | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
+esac

@@ -13,6 +13,8 @@
 # At most 8 files come back through $OUT, so this writes at most 5: gpu.txt, phases.txt,
 # bench.jsonl (every figure, appended as soon as it exists), logs.tgz (repacked after every phase,
 # so a call cut short keeps what finished) and RUN.tgz / NAME.tgz (metrics, config, results).
+# `timeout -k 20`: the trainer takes SIGTERM as "stop after this step", which never comes in a
+# compile (seen on the CPU, 2026-12-17), so a stuck call is killed 20 s later.
 source scripts/device_setup.sh > "$OUT/gpu.txt" 2>&1 || { cat "$OUT/gpu.txt"; exit 1; }
 mkdir -p runs/logs
 t0=$(date +%s)
@@ -22,7 +24,7 @@ pack() { tar czf "$OUT/logs.tgz" -C runs logs; }
 bench_one() {
   local secs=$1 name=$2; shift 2
   phase "$name (limit $secs s)"
-  timeout "$secs" "$@" 2>> "runs/logs/$name.log" | tee -a "runs/logs/$name.log" \
+  timeout -k 20 "$secs" "$@" 2>> "runs/logs/$name.log" | tee -a "runs/logs/$name.log" \
     | grep --line-buffered '^{' >> "$OUT/bench.jsonl"
   phase "$name rc=${PIPESTATUS[0]}"; pack
 }
@@ -44,7 +46,7 @@ case "$1" in
     [ -f "runs/$run/config.json" ] || cfg="--config experiments/configs/mia.py:$variant"
     phase "train $run for $secs s (${cfg:-resume})"
     # shellcheck disable=SC2086  # $cfg is two words or none
-    timeout $((secs + 150)) python3 -m experiments.train $cfg --workdir "runs/$run" \
+    timeout -k 20 $((secs + 150)) python3 -m experiments.train $cfg --workdir "runs/$run" \
       --time_limit "$secs" > "runs/logs/train_$run.log" 2>&1
     phase "train rc=$?"; tr '\r' '\n' < "runs/logs/train_$run.log" | grep -v "^train:" | tail -n 8
     tar czf "$OUT/$run.tgz" -C runs "$run/metrics.jsonl" "$run/config.json" 2> /dev/null
@@ -52,7 +54,7 @@ case "$1" in
   eval)
     run=$2; name=$3; secs=${4:-400}
     phase "eval $run (limit $secs s)"
-    timeout "$secs" python3 -m experiments.evaluate --workdir "runs/$run" --curve \
+    timeout -k 20 "$secs" python3 -m experiments.evaluate --workdir "runs/$run" --curve \
       > "runs/logs/eval_$run.log" 2>&1
     phase "eval rc=$?"; tail -c 1500 "runs/logs/eval_$run.log"; pack
     python3 -m experiments.publish --workdir "runs/$run" --name "$name" --root runs/publish \

@@ -5,7 +5,7 @@ type (success over feasible games, failure game ids, per-variant success, mean s
 and a summary line with the gate (>= 0.98 on every prompt type).
 
 Usage: python benchmarks/bench_expert_gate.py --games 1000 [--config default|tiny] [--batch 256]
-       [--prompts go,lift,...] [--seed 0] [--steps N] [--out results.jsonl]
+       [--physics kinematic|mjx] [--prompts go,lift,...] [--seed 0] [--steps N] [--out results.jsonl]
        python benchmarks/bench_expert_gate.py --speed 256   # ms per expert.act vs env.step
 A failing game is reproduced by its prompt, id and seed (`gate.game_keys(seed, prompt, [id])`).
 """
@@ -62,6 +62,10 @@ def main(argv=None):
   ap.add_argument('--games', type=int, default=1000, help='games per prompt type')
   ap.add_argument('--batch', type=int, default=256)
   ap.add_argument('--config', choices=('default', 'tiny'), default='default')
+  ap.add_argument('--physics',
+                  choices=('kinematic', 'mjx'),
+                  default='kinematic',
+                  help='cfg.physics backend the games run on')
   ap.add_argument('--prompts', default='', help='comma list (default: every enabled prompt)')
   ap.add_argument('--seed', type=int, default=0)
   ap.add_argument('--steps', type=int, default=0, help='steps per game (default instr_timeout)')
@@ -74,6 +78,7 @@ def main(argv=None):
                   help='only time expert.act vs env.step at this batch size')
   args = ap.parse_args(argv)
   cfg = ph.default_config() if args.config == 'default' else ph.tiny_config()
+  cfg.physics = args.physics
   if args.speed:
     print(json.dumps(speed(cfg, args.speed)), flush=True)
     return 0
@@ -107,6 +112,7 @@ def main(argv=None):
   emit({
       'summary': True,
       'config': args.config,
+      'physics': args.physics,
       'games_per_prompt': args.games,
       'batch': args.batch,
       'seed': args.seed,

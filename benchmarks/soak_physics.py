@@ -2,6 +2,7 @@
 
     python benchmarks/soak_physics.py --houses 256 --steps 1000 --out benchmarks/results/soak_gpu.json
     python benchmarks/soak_physics.py --houses 8 --steps 200 --out /tmp/soak_cpu.json   # CPU
+    python benchmarks/soak_physics.py --physics mjx --config tiny --houses 8 --steps 200  # MJX
 
 Counts (all must be 0): NaNs, objects below the floor, objects outside the house, objects inside
 walls/furniture, avatar escapes (see physics.violations), summed over houses and steps; plus how
@@ -33,12 +34,17 @@ def main():
   p.add_argument('--chunk', type=int, default=100, help='steps per jitted scan')
   p.add_argument('--seed', type=int, default=0)
   p.add_argument('--config', default='default', choices=['default', 'tiny'])
+  p.add_argument('--physics',
+                 default='kinematic',
+                 choices=['kinematic', 'mjx'],
+                 help='cfg.physics backend')
   p.add_argument('--out', default='/tmp/soak_physics.json')
   p.add_argument('--dump_actions', default='', help='npz of the offending houses\' actions')
   p.add_argument('--machine', default='', help='free text recorded in the JSON (e.g. shared CPU)')
   args = p.parse_args()
   cfg = phx.default_config() if args.config == 'default' else phx.tiny_config()
   cfg.render_every_step = False
+  cfg.physics = args.physics
   env = phx.Playhouse(cfg)
   n = args.houses
   state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(args.seed), n))
@@ -117,6 +123,7 @@ def main():
   res = dict(houses=n,
              steps=done,
              config=args.config,
+             physics=args.physics,
              seed=args.seed,
              seconds=dt,
              wall_seconds=time.perf_counter() - t_start,

@@ -421,11 +421,16 @@ def main(argv=None):
   p.add_argument('--batch-size', type=int, default=None)
   p.add_argument('--seed', type=int, default=0)
   p.add_argument('--config', choices=('default', 'tiny'), default='default')
+  p.add_argument('--physics',
+                 choices=('kinematic', 'mjx'),
+                 default='kinematic',
+                 help='cfg.physics backend of the probe episodes')
   p.add_argument('--out', default='eval_results')
   p.add_argument('--no-progress', action='store_true')
   a = p.parse_args(argv)
   from playhouse_mjx import config as config_lib  # pylint: disable=g-import-not-at-top
   cfg = config_lib.tiny_config() if a.config == 'tiny' else config_lib.default_config()
+  cfg.physics = a.physics
   policy = random_policy() if a.policy == 'random' else expert_policy()
   try:
     res = evaluate(policy,
@@ -437,7 +442,9 @@ def main(argv=None):
                    progress=not a.no_progress)
   except ValueError as e:
     p.error(str(e))
-  paths = write_report(res, a.out, f'{a.policy} policy, {a.episodes} episodes per probe')
+  paths = write_report(
+      res, a.out, f'{a.policy} policy, {a.episodes} episodes per probe, '
+      f'{a.physics} physics')
   for name, r in res.items():
     print(json.dumps({'probe': name, **r}))
   print(json.dumps({'written': paths}))

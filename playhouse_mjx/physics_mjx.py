@@ -50,8 +50,10 @@ pushed ball stops within a few metres instead of rolling until it hits a wall.
 Grab (what differs from the kinematic backend): the grab/release/rotate/push_pull logic is the
 kinematic one (`physics.grab_and_hold`); during the MuJoCo steps the held object is a body pinned
 to its hold pose for the view at the start of the step (it pushes objects it meets, it is not
-stopped by them), and after the step it is placed exactly as `physics.hold_pose` says for the new
-view, so the State shows today's hold semantics. On release it is a free body with zero velocity.
+stopped by them), and after the step it is placed as `physics.hold_pose` says for the new view, so the
+State shows today's hold semantics, then moved out of any wall it overlaps (`held_out_of_walls`;
+the kinematic hold keeps only the view ray clear, so there an object held at an angle to a wall
+sticks into it). On release it is a free body with zero velocity.
 """
 from __future__ import annotations
 
@@ -350,6 +352,36 @@ def _scene(house, objects, solver, setter, slot_obj, awake, cfg):
   return m, dx, qpos, qvel
 
 
+def held_out_of_walls(house: types.House, objects: types.Objects, solver: types.Solver):
+  """The held object (if any) moved in xy out of every wall it overlaps, to the eye's side.
+
+  `physics.hold_pose` keeps only the view ray clear of walls, so a held object seen at an angle to
+  a wall, or carried along one, sticks into it, and the MuJoCo body pinned there would push what
+  lies behind the wall. Each of `physics.PUSH_ITERS` passes moves it along the axis needing the
+  shortest move to the eye's side of each wall it overlaps (never through the wall). Furniture is
+  left alone: a held object lowered onto a table is not pushed off it.
+  """
+  held = solver.held
+  i = jnp.maximum(held, 0)
+  whalf = geo.world_half(objects.quat[i], objects.half[i])
+  wall = house.box_mask & house.box_solid & (house.box_furn < 0)
+  c, h = house.box_center, house.box_half
+  side = jnp.where(solver.pos - c[:, :2] >= 0, 1.0, -1.0)  # the eye's side of each wall, per axis
+
+  def once(p, _):
+    hit = wall & jnp.all(whalf + h - jnp.abs(p - c) > physics.REST_EPS, -1)
+    move = c[:, :2] + side * (h[:, :2] + whalf[:2] + physics.REST_EPS) - p[:2]  # [B, 2]
+    ax = jnp.argmin(jnp.abs(move), -1)
+    step = jnp.where(jax.nn.one_hot(ax, 2) > 0, move, 0.0)
+    p2 = p.at[:2].add(jnp.sum(jnp.where(hit[:, None], step, 0.0), 0))
+    return p2, None
+
+  p, _ = jax.lax.scan(once, objects.pos[i], None, length=physics.PUSH_ITERS)
+  p = jnp.where(geo.inside_rooms(house, p[:2]), p, objects.pos[i])
+  is_held = (jnp.arange(objects.mask.shape[0]) == held) & (held >= 0)
+  return objects.replace(pos=jnp.where(is_held[:, None], p, objects.pos))
+
+
 def step(house: types.House, objects: types.Objects, solver: types.Solver, setter: types.Setter,
          action: dict, cfg):
   """One physics step with MJX. Returns (objects, solver, metrics) like `physics.step`."""
@@ -365,6 +397,7 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   solver = solver.replace(yaw=yaw, pitch=pitch)
   objects, solver, got, released, holding, is_held = physics.grab_and_hold(
       house, objects, solver, setter, a, enabled, cfg)
+  objects = held_out_of_walls(house, objects, solver)
   moved = is_held | released
   objects = objects.replace(angvel=jnp.where(moved[:, None], 0.0, objects.angvel))
   vel_in = objects.vel
@@ -406,7 +439,7 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   angvel = objects.angvel.at[so].set(jnp.where(calm[:, None], 0.0, w_end), mode='drop')
   resting = objects.resting.at[so].set(calm, mode='drop')
   sim = objects.replace(pos=pos, quat=quat, vel=vel, angvel=angvel, resting=resting)
-  sim = physics.hold_pose(house, sim, solver, cfg)
+  sim = held_out_of_walls(house, physics.hold_pose(house, sim, solver, cfg), solver)
   # Objects that got no slot follow the kinematic rules (fall if moving or unsupported), with the
   # simulated ones (at their new poses) as supports.
   left = objects.mask & ~awake

@@ -213,6 +213,33 @@ def test_avatar_stays_out_of_walls(world):
   assert worst > -2e-3, worst
 
 
+def test_held_object_stays_out_of_walls(world):
+  """Walking into walls for 3 s with an aeroplane held at the far hold distance, head-on, at 0.6 rad and
+  along a wall: the held object's world box never overlaps a wall by 2 mm or more and its centre
+  stays in a room (it cannot be pushed through a wall)."""
+  st, h = world['state'], world['empty']
+  solid = np.asarray(h.box_mask & h.box_solid)
+  c, hh = np.asarray(h.box_center), np.asarray(h.box_half)
+  worst = 1.0
+  for yaw, move in ((0.0, (50, 100)), (1.3, (50, 100)), (2.6, (50, 100)), (-2.0, (50, 100)),
+                    (0.6, (50, 100)), (0.0, (100, 100)), (1.57, (0, 50))):
+    objs = _one_object(st.objects, 'aeroplane', (0, 0, 1))
+    s = st.solver.replace(yaw=jnp.float32(yaw),
+                          held=jnp.int32(0),
+                          hold_dist=jnp.float32(CFG.hold_dist[1]),
+                          hold_quat=jnp.asarray([1.0, 0, 0, 0]),
+                          grab_prev=jnp.asarray(True))
+    for _ in range(45):
+      objs, s, met = world['step'](h, objs, s, _act(move=move, grab=1))
+      assert bool(met['holding'])
+      p = np.asarray(objs.pos[0])
+      wh = np.asarray(physics.object_world_half(objs)[0])
+      ov = np.min(wh + hh - np.abs(p - c), axis=-1)[solid].max()
+      worst = min(worst, -ov)
+      assert bool(geo.inside_rooms(h, objs.pos[:1, :2])[0]), (yaw, move, p)
+  assert worst > -2e-3, worst
+
+
 # --- agreement with native MuJoCo --------------------------------------------------------------
 def _set_geom(xml, name, **attrs):
   """The template's MJCF with attributes of one named geom replaced."""
@@ -281,3 +308,4 @@ def test_template_agrees_with_native_mujoco():
   assert abs(traj_c[-1, 3 + 7 * box_k + 2] - (0.40 + cat.OBJ_HALF[block, 2])) < 2e-3
   assert abs(traj_c[-1, 3 + 7 * sph_k + 2] - physics_mjx.PROXY_SIZE[ball, 0]) < 2e-3
   assert np.abs(traj_c[-1, 3 + 7 * box_k + 4]) < 1e-2  # it settled flat
+

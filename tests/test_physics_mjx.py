@@ -309,3 +309,27 @@ def test_template_agrees_with_native_mujoco():
   assert abs(traj_c[-1, 3 + 7 * sph_k + 2] - physics_mjx.PROXY_SIZE[ball, 0]) < 2e-3
   assert np.abs(traj_c[-1, 3 + 7 * box_k + 4]) < 1e-2  # it settled flat
 
+
+# --- rest poses at reset -----------------------------------------------------------------------
+def test_reset_houses_are_at_rest_under_mjx():
+  """Generated houses are physically at rest: in 4 tiny houses every object is kept awake (a slot
+  of its own, `resting` cleared before every step, so none can fall asleep early) and 2 s of no-op
+  steps (30) move no object by 1 cm or more, nor tip it by 0.1 rad or more."""
+  cfg = _cfg('mjx')
+  cfg.mjx_box_slots = cfg.mjx_sphere_slots = cfg.mjx_capsule_slots = cfg.max_objects
+  env = phx.Playhouse(cfg)
+  s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 4))
+  step = jax.jit(
+      jax.vmap(lambda h, o, sv, st: physics_mjx.step(h, o, sv, st, _act(noop=1), cfg)[:2]))
+  objs, sv = s.objects, s.solver
+  for _ in range(30):
+    objs, sv = step(s.house, objs.replace(resting=jnp.zeros_like(objs.resting)), sv, s.setter)
+  mask = np.asarray(s.objects.mask)
+  moved = np.linalg.norm(np.asarray(objs.pos - s.objects.pos), axis=-1)[mask]
+  dot = np.abs(np.sum(np.asarray(objs.quat) * np.asarray(s.objects.quat), -1))[mask]
+  tilt = 2 * np.arccos(np.clip(dot, 0.0, 1.0))
+  cats = np.asarray(s.objects.category)[mask]
+  bad = [(cat.OBJECT_NAMES[c], round(float(m), 4), round(float(t), 3))
+         for c, m, t in zip(cats, moved, tilt)
+         if m >= 1e-2 or t >= 0.1]
+  assert mask.sum() >= 16 and not bad, bad

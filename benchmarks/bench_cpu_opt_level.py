@@ -6,7 +6,7 @@ Compiles (in a fresh process per level, so no cache is shared) a jitted scan of 
 env steps (batch 4, no rendering: the inner loop of every probe rollout) with
 `compiler_options={'xla_backend_optimization_level': L}`, then times 5 calls. One JSON line per
 level. Why: on a 2-core CPU the short evaluations of small configs spend most of their time in
-XLA compiles, so `eval.xla_cpu_opt_level` picks the level for the evaluation's programs.
+XLA compiles, so the config key `xla_cpu_opt_level` picks the level of the env-side programs.
 """
 from __future__ import annotations
 

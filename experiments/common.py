@@ -166,8 +166,8 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     cfg.train.flat_optimizer = False
   if 'eval' in cfg and 'greedy_heads' not in cfg.eval:
     cfg.eval.greedy_heads = ()
-  if 'eval' in cfg and 'xla_cpu_opt_level' not in cfg.eval:
-    cfg.eval.xla_cpu_opt_level = 3  # XLA's default: what those runs compiled with
+  if 'xla_cpu_opt_level' not in cfg:
+    cfg.xla_cpu_opt_level = 3  # XLA's default: what those runs compiled with
   if 'env' in cfg:
     # Playhouse fields added later (`physics` and the `mjx_*` knobs): their defaults are what those
     # runs did (kinematic physics).
@@ -259,7 +259,7 @@ def validate(cfg: ml_collections.ConfigDict):
   if d.source == 'disk':
     _check(int(d.episodes) >= 1, 'data.episodes', d.episodes, 'an integer >= 1')
   _check(int(e.episodes) >= 1, 'eval.episodes', e.episodes, 'an integer >= 1')
-  _check(e.xla_cpu_opt_level in (0, 1, 2, 3), 'eval.xla_cpu_opt_level', e.xla_cpu_opt_level,
+  _check(cfg.xla_cpu_opt_level in (0, 1, 2, 3), 'xla_cpu_opt_level', cfg.xla_cpu_opt_level,
          "0, 1, 2 or 3 (XLA's CPU backend optimisation level; 3 is XLA's default)")
   _check(
       float(cfg.loss.bin_sigma) >= 0.0, 'loss.bin_sigma', cfg.loss.bin_sigma,

@@ -114,7 +114,7 @@ def learning_curve(cfg,
                         min(int(e.batch_size), n),
                         ecfg,
                         cache=cache,
-                        compiler_options=ev.cpu_compiler_options(e.xla_cpu_opt_level))
+                        compiler_options=ev.cpu_compiler_options(cfg.xla_cpu_opt_level))
     frames = step * frames_per_step
     rows.append({
         'step': step,
@@ -164,7 +164,7 @@ def run(cfg,
   main = common.is_main()  # every process has the gathered results; one writes them
   filmed = probes[:int(e.videos)] if main else ()
   cache, paths = {}, {}  # envs and resets shared by the policies; episodes for the GIFs
-  options = ev.cpu_compiler_options(e.xla_cpu_opt_level)
+  options = ev.cpu_compiler_options(cfg.xla_cpu_opt_level)
   for name, pol in policies.items():
     print(f'evaluating {name} on {", ".join(probes)} ({e.episodes} episodes each)')
     paths[name] = {}

@@ -33,6 +33,7 @@ def run(cfg, workdir: str) -> dict:
 def _generate(cfg, workdir: str) -> dict:
   from experiments.train import env_config
   from playhouse_mjx import config as config_lib
+  from playhouse_mjx import evaluate as ev
   from playhouse_mjx.datasets import generate as gen
   d = cfg.data
   train_dir, val_dir = data_dirs(cfg, workdir)
@@ -44,7 +45,8 @@ def _generate(cfg, workdir: str) -> dict:
                       episodes=int(n),
                       seed=int(seed),
                       env_name=config_lib.house_name(ecfg),
-                      batch=int(d.gen_batch))
+                      batch=int(d.gen_batch),
+                      compiler_options=ev.cpu_compiler_options(cfg.xla_cpu_opt_level))
     if rc:
       raise SystemExit(f'error: generating {out} failed (exit {rc}); see the message above')
   return {'train': train_dir, 'val': val_dir, 'episodes': int(d.episodes)}

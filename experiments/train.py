@@ -98,7 +98,7 @@ def probe_fn(cfg):
                       ecfg,
                       progress=False,
                       cache=cache,
-                      compiler_options=ev.cpu_compiler_options(cfg.eval.xla_cpu_opt_level))
+                      compiler_options=ev.cpu_compiler_options(cfg.xla_cpu_opt_level))
     out = {f'probe/{p}': r['success'] for p, r in res.items()}
     out['probe/mean'] = sum(out.values()) / len(out)
     return out

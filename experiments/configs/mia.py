@@ -51,6 +51,11 @@ def _model():
 def _base():
   c = ml_collections.ConfigDict()
   c.variant = 'baseline'
+  # XLA's CPU optimisation level (0-3; 3 = XLA's default) of the env-side programs: expert data
+  # generation and the probe evaluation (not the train step). On the 2-core machine level 1
+  # compiled the env's step faster than 3 and ran as fast; 0 compiled faster still but ran ~4x
+  # slower (benchmarks/bench_cpu_opt_level.py). Ignored on GPU.
+  c.xla_cpu_opt_level = 1
   c.model = _model()
   c.loss = ml_collections.ConfigDict(
       dict(move_noop=1.0,
@@ -119,10 +124,6 @@ def _base():
           greedy_heads=(),
           seed=1234,
           videos=2,  # probes with GIFs (agent and expert)
-          # XLA's CPU optimisation level (0-3, 3 = XLA's default) of the evaluation's programs:
-          # 1 compiled ~1.5x faster than the default and ran as fast on the 2-core machine
-          # (benchmarks/bench_cpu_opt_level.py); ignored on GPU.
-          xla_cpu_opt_level=1,
           curve_episodes=0))  # episodes per probe at earlier checkpoints (--curve); 0 = episodes
   return c
 

@@ -92,10 +92,13 @@ def generate(cfg,
              batch: int = 8,
              shard_size: int = 16,
              chunk: int = 150,
-             jax_cache: str = JAX_CACHE) -> int:
+             jax_cache: str = JAX_CACHE,
+             compiler_options: dict | None = None) -> int:
   """Write (or continue) the data set of `episodes` expert episodes of env config `cfg` to `out`;
   0 on success, 2 (message on stderr) on a bad argument, 130 on Ctrl-C.
 
+  `compiler_options`: XLA options of the rollout's compiles (experiments.generate passes the
+  config's `xla_cpu_opt_level`; the CLI leaves XLA's default).
   `env_name` is the label recorded with the data ('tiny', 'default', 'custom' or 'fake' for the
   fake env); a 'custom' house records its whole config, so a resume with another one is refused.
   """
@@ -126,7 +129,11 @@ def generate(cfg,
     return 2
   done = sum(s['episodes'] for s in prog['shards'].values()) if prog else 0
   env, expert = make_env_expert(env_name, cfg)
-  ro = rollout.Rollout(env, expert, batch_size=batch, chunk=min(chunk, cfg.episode_steps))
+  ro = rollout.Rollout(env,
+                       expert,
+                       batch_size=batch,
+                       chunk=min(chunk, cfg.episode_steps),
+                       compiler_options=compiler_options)
   gen = lambda ids: rollout.rollout_episodes(ro, seed, ids, env_name=env_name)
   bar = tqdm(total=episodes, initial=done, unit='ep', desc='episodes')
   t0 = time.time()

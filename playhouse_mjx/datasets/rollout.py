@@ -51,14 +51,20 @@ def _has_drum(state) -> jax.Array:
 class Rollout:
   """Batched expert rollouts: `run(keys)` -> list of per-episode numpy step dicts (untrimmed)."""
 
-  def __init__(self, env, expert, batch_size: int, chunk: int = 128, max_steps: int | None = None):
+  def __init__(self,
+               env,
+               expert,
+               batch_size: int,
+               chunk: int = 128,
+               max_steps: int | None = None,
+               compiler_options: dict | None = None):
     if batch_size < 1 or chunk < 1:
       raise ValueError(f'batch_size ({batch_size}) and chunk ({chunk}) must be >= 1')
     self.env, self.expert = env, expert
     self.batch_size, self.chunk = batch_size, chunk
     self.max_steps = int(max_steps or env.cfg.episode_steps)
-    self._init = jax.jit(jax.vmap(self._init_one))
-    self._chunk = jax.jit(jax.vmap(self._chunk_one))
+    self._init = jax.jit(jax.vmap(self._init_one), compiler_options=compiler_options)
+    self._chunk = jax.jit(jax.vmap(self._chunk_one), compiler_options=compiler_options)
 
   def _init_one(self, key):
     k_reset, k_act = jax.random.split(key)

@@ -166,6 +166,9 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     cfg.train.flat_optimizer = False
   if 'eval' in cfg and 'greedy_heads' not in cfg.eval:
     cfg.eval.greedy_heads = ()
+  if 'eval' in cfg and 'xla_cpu_opt_level' in cfg.eval:  # where it sat for part of 2026-12-17
+    cfg.xla_cpu_opt_level = cfg.eval.xla_cpu_opt_level
+    del cfg.eval['xla_cpu_opt_level']
   if 'xla_cpu_opt_level' not in cfg:
     cfg.xla_cpu_opt_level = 3  # XLA's default: what those runs compiled with
   if 'env' in cfg:

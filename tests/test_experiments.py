@@ -372,3 +372,19 @@ def test_publish_adds_the_other_decoding_of_the_same_checkpoint(tmp_path):
   json.dump(other, open(os.path.join(w, 'eval_sample', 'results.json'), 'w'))
   publish.main(['--workdir', w, '--name', 'r2', '--root', str(out)])
   assert 'agent (sample)' not in open(out / 'r2' / 'README.md').read()
+
+
+def test_xla_cpu_opt_level_migrates_from_old_and_interim_config_files(tmp_path):
+  """Runs from before the key compile as they did (XLA's default 3); a config.json of the GPU run
+  that had it under `eval` (experiments/results/gpu_act) loads with it at the top."""
+  old = json.loads(common._to_json(mia.get_config('tiny')))
+  del old['xla_cpu_opt_level']
+  (tmp_path / 'config.json').write_text(json.dumps(old))
+  assert common.resolve_config(None, str(tmp_path)).xla_cpu_opt_level == 3
+  gpu = json.load(open(os.path.join(ROOT, 'experiments', 'results', 'gpu_act', 'config.json')))
+  w = tmp_path / 'gpu'
+  w.mkdir()
+  (w / 'config.json').write_text(json.dumps(gpu))
+  cfg = common.resolve_config(None, str(w))
+  assert cfg.xla_cpu_opt_level == 1 and 'xla_cpu_opt_level' not in cfg.eval
+  common.validate(cfg)

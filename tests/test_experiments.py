@@ -226,7 +226,7 @@ def test_learning_curve_scores_earlier_checkpoints_with_curve_episodes(tmp_path,
 
   monkeypatch.setattr(evaluate, 'agent_policy', lambda c, p: made.append(p) or Policy())
 
-  def fake_evaluate(policy, probes, episodes, key, batch_size, ecfg, cache):
+  def fake_evaluate(policy, probes, episodes, key, batch_size, ecfg, cache, compiler_options):
     calls.append((policy['w'], episodes, batch_size))
     caches.add(id(cache))
     return {p: {'success': policy['w'] / 1000} for p in probes}

@@ -312,9 +312,9 @@ def _gather(wins: dict, n_batches: int, batch_size: int) -> np.ndarray:
 
 def cpu_compiler_options(level: int | None) -> dict | None:
   """XLA options that set the CPU backend's optimisation level `level` (0-3; XLA's default is 3,
-  None leaves it); None on other backends. On a 2-core CPU a short evaluation is mostly compiles: level 1 compiled
-  the env's step ~1.5x faster than the default and ran as fast, level 0 ~3.5x faster but ran ~4x
-  slower (benchmarks/bench_cpu_opt_level.py)."""
+  None leaves it); None on other backends. On a 2-core CPU a short evaluation is mostly compiles:
+  level 1 compiled the env's step faster than the default and ran as fast, level 0 faster still
+  but ran ~4x slower (benchmarks/bench_cpu_opt_level.py; noisy figures, loaded machine)."""
   if level is None or jax.default_backend() != 'cpu':
     return None
   return {'xla_backend_optimization_level': int(level)}
@@ -328,17 +328,16 @@ def _compiled_group(group, env_config, env_factory, policy, batch_size, cache, o
   steps its own non-rendering env from the same reset states (same pytree)."""
   cfg = probes_lib.group_config(group, env_config)
   pixels = bool(getattr(policy, 'needs_pixels', True))
-  rk, ek = ('reset', tuple(group), batch_size), ('env', tuple(group), pixels)
+  for px in {True, pixels}:  # the env as configured (it resets for everyone) and this policy's
+    if ('env', tuple(group), px) not in cache:
+      c = cfg.copy_and_resolve_references()
+      c.render_every_step = bool(c.render_every_step) and px
+      cache[('env', tuple(group), px)] = env_factory(c)
+  rk, env = ('reset', tuple(group), batch_size), cache[('env', tuple(group), pixels)]
   if rk not in cache:
-    base = env_factory(cfg)
+    base = cache[('env', tuple(group), True)]
     cache[rk] = jax.jit(jax.vmap(lambda k, pid: reset_probe(base, k, pid), in_axes=(0, None)),
                         compiler_options=options)
-  if ek not in cache:
-    if not pixels:
-      cfg = cfg.copy_and_resolve_references()
-      cfg.render_every_step = False
-    cache[ek] = env_factory(cfg)
-  env = cache[ek]
   pk = ('policy', tuple(group), batch_size, type(policy), getattr(policy, 'act_fn', None))
   if pk not in cache:
     cache[pk] = (make_rollout(env, policy, CHUNK, trace=True, compiler_options=options),

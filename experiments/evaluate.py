@@ -45,7 +45,11 @@ def checkpoint_steps(cfg, workdir: str) -> list[int]:
 def load_params(cfg, workdir: str, step: int | None = None):
   """-> (params, step) of the checkpoint at `step` (default: the latest)."""
   from mia_jax.train_step import create_train_state
-  template = create_train_state(cfg, jax.random.key(0))  # (compiles: before Orbax's barriers)
+  # Shapes only: creating a real state runs the parameter initialisers (a ~50-s compile on a
+  # 2-core CPU for the tiny agent) only to be overwritten by the checkpoint.
+  dev = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+  template = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=dev),
+                          jax.eval_shape(lambda k: create_train_state(cfg, k), jax.random.key(0)))
   ckpt = _checkpointer(cfg, workdir)
   state, meta = ckpt.restore(template, step)
   ckpt.close()

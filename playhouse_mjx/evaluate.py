@@ -81,18 +81,19 @@ class RandomPolicy:
     del key, states, env
     return jnp.zeros((batch_size,), jnp.int32)
 
+  def step_actions(self, env, states, carry, key):
+    """The batch's actions for one env step -> (actions, carry)."""
+    del env
+    b = states.t.shape[0]
+    ks = jax.random.split(key, len(specs.ACTION_SPEC))
+    a = {
+        name: jax.random.randint(kk, (b,) + shape, 0, n, jnp.int32)
+        for kk, (name, (shape, n)) in zip(ks, specs.ACTION_SPEC.items())
+    }
+    return a, carry
+
   def advance(self, env, states, carry, key):
-
-    def act(s, c, k):
-      b = s.t.shape[0]
-      ks = jax.random.split(k, len(specs.ACTION_SPEC))
-      a = {
-          name: jax.random.randint(kk, (b,) + shape, 0, n, jnp.int32)
-          for kk, (name, (shape, n)) in zip(ks, specs.ACTION_SPEC.items())
-      }
-      return a, c
-
-    return _steps(env, states, carry, key, act)
+    return _steps(env, states, carry, key, lambda s, c, k: self.step_actions(env, s, c, k))
 
 
 class ExpertPolicy:
@@ -111,14 +112,14 @@ class ExpertPolicy:
     cfg = self.cfg if self.cfg is not None else (env.cfg if env is not None else None)
     return jax.vmap(lambda s: self.expert.init(s, cfg))(states)
 
-  def advance(self, env, states, carry, key):
+  def step_actions(self, env, states, carry, key):
+    """The batch's actions for one env step -> (actions, carry: the expert states)."""
     cfg = self.cfg if self.cfg is not None else env.cfg
+    ks = jax.random.split(key, states.t.shape[0])
+    return jax.vmap(lambda es, st, kk: self.expert.act(es, st, kk, cfg))(carry, states, ks)
 
-    def act(s, c, k):
-      ks = jax.random.split(k, s.t.shape[0])
-      return jax.vmap(lambda es, st, kk: self.expert.act(es, st, kk, cfg))(c, s, ks)
-
-    return _steps(env, states, carry, key, act)
+  def advance(self, env, states, carry, key):
+    return _steps(env, states, carry, key, lambda s, c, k: self.step_actions(env, s, c, k))
 
 
 class AgentPolicy:
@@ -214,18 +215,101 @@ def make_rollout(env: Any,
                  policy: Any,
                  n_chunk: int,
                  trace: bool = False,
-                 compiler_options: dict | None = None) -> Callable:
-  """jitted (states, carry, key[, params]) -> (states, carry) over n_chunk macro steps.
+                 compiler_options: dict | None = None,
+                 step_env: Any = None,
+                 programs: dict | None = None) -> Callable:
+  """(states, carry, key[, params][, trace=]) -> (states, carry[, first]) over n_chunk macro steps.
+
+  A policy with `step_actions(env, states, carry, key)` (per env step: RandomPolicy, ExpertPolicy)
+  or `macro_actions(states, carry, key)` (per macro step: AgentPolicy) runs *stepwise*: a Python
+  loop over separately compiled programs, the env's batched `step` (of `step_env`, an env of the
+  same config that does not render; default `env`), the policy's actions and, for a policy that
+  needs pixels, the end-of-macro-step render. `programs` (a dict kept by the caller, e.g.
+  `evaluate`'s cache) holds the env programs, so the agent, the expert and the random policy of
+  one evaluation compile the env step once between them: on a 2-core CPU the env step is a ~45-s
+  compile, the policies' own programs a few seconds each, and a scan over env + policy was one
+  ~45-75-s compile per policy. The loop adds two dispatches per env step (~0.1 ms each), small
+  beside a batch's step. Results equal the scan's (same key splits, same functions).
+  Any other policy (only `advance(env, states, carry, key)`) runs as one jitted `lax.scan`.
 
   A policy with `params` and `bind(params)` (AgentPolicy) gets them as a traced argument (default:
   its own), not as constants folded into the program, so one compile serves any parameters.
-  `trace`: also return the first episode's state after each macro step (leading axis n_chunk),
-  so a GIF can be drawn from a scored episode without a second compile of the policy.
-  `compiler_options`: XLA options of the compile (see `cpu_compiler_options`)."""
+  `trace` (default of the call's `trace=`): also return the first episode's state after each macro
+  step (leading axis n_chunk), so a GIF can be drawn from a scored episode without a second
+  rollout. `compiler_options`: XLA options of the compiles (see `cpu_compiler_options`).
+  `rollout.jitted` is the policy's compiled program (tests count its compiles)."""
   bindable = hasattr(policy, 'bind')
+  pol_at = lambda params: policy.bind(params) if bindable else policy
+  jit = lambda f: jax.jit(f, compiler_options=compiler_options)
+  per_step = hasattr(policy, 'step_actions')
+  if not (per_step or hasattr(policy, 'macro_actions')):
+    return _scan_rollout(env, pol_at, n_chunk, trace, compiler_options, bindable, policy)
+  step_env = env if step_env is None else step_env
+  progs = {} if programs is None else programs
+  if 'step' not in progs:
+    progs['step'] = jit(jax.vmap(step_env.step))
+    progs['first'] = jit(first_episode)
+  pixels = bool(getattr(policy, 'needs_pixels', True))
+  fk = 'finish' if pixels else 'finish_no_render'
+  if not per_step and fk not in progs:
+    progs[fk] = jit(lambda st, r, d: _finish_macro(env, st, r, d, pixels))
+  step, first_of = progs['step'], progs['first']
+  if per_step:
+    act = jit(lambda st, c, k, p: pol_at(p).step_actions(step_env, st, c, k))
+  else:
 
-  def run(states, carry, key, params):
-    pol = policy.bind(params) if bindable else policy
+    def _macro(st, c, k, p):
+      full, c = pol_at(p).macro_actions(st, c, k)
+      return [jax.tree.map(lambda x, i=i: x[:, i], full) for i in range(specs.MACRO)], c
+
+    act = jit(_macro)
+    finish = progs[fk]
+
+  def advance(states, carry, key, params):
+    if per_step:
+      for k in jax.random.split(key, specs.MACRO):
+        a, carry = act(states, carry, k, params)
+        states = step(states, a)
+      return states, carry
+    actions, carry = act(states, carry, key, params)
+    rewards, dones = [], []
+    for a in actions:
+      states = step(states, a)
+      rewards.append(states.reward)
+      dones.append(states.done)
+    return finish(states, rewards, dones), carry
+
+  def rollout(states, carry, key, params=None, trace=trace):
+    if params is None and bindable:
+      params = policy.params
+    path = []
+    for k in jax.random.split(key, n_chunk):
+      states, carry = advance(states, carry, k, params)
+      if trace:
+        path.append(first_of(states))
+    if not trace:
+      return states, carry
+    return states, carry, jax.tree.map(lambda *x: jnp.stack(x), *path)
+
+  rollout.jitted = act
+  rollout.programs = progs
+  return rollout
+
+
+def _finish_macro(env, states, rewards, dones, render):
+  """The end of a stepwise macro step, as `env.macro_step` ends it: the reward is the sum of the 8
+  steps', done is set if any step ended the episode, and (render) the observation is re-drawn."""
+  states = states.replace(reward=jnp.sum(jnp.stack(rewards), 0), done=jnp.any(jnp.stack(dones), 0))
+  if render:
+    states = states.replace(obs={**states.obs, 'rgb': jax.vmap(env.render)(states)})
+  return states
+
+
+def _scan_rollout(env, pol_at, n_chunk, trace, compiler_options, bindable, policy):
+  """make_rollout for a policy with only `advance`: one jitted scan over env + policy."""
+
+  def run(states, carry, key, params, trace):
+    pol = pol_at(params)
 
     def body(sc, k):
       sc = pol.advance(env, sc[0], sc[1], k)
@@ -234,14 +318,15 @@ def make_rollout(env: Any,
     (states, carry), first = jax.lax.scan(body, (states, carry), jax.random.split(key, n_chunk))
     return (states, carry, first) if trace else (states, carry)
 
-  jitted = jax.jit(run, compiler_options=compiler_options)
+  jitted = jax.jit(run, static_argnums=4, compiler_options=compiler_options)
 
-  def rollout(states, carry, key, params=None):
+  def rollout(states, carry, key, params=None, trace=trace):
     if params is None and bindable:
       params = policy.params
-    return jitted(states, carry, key, params)
+    return jitted(states, carry, key, params, bool(trace))
 
-  rollout.jitted = jitted  # (tests count its compiles: `rollout.jitted._cache_size()`)
+  rollout.jitted = jitted
+  rollout.programs = {}
   return rollout
 
 
@@ -323,24 +408,33 @@ def cpu_compiler_options(level: int | None) -> dict | None:
 def _compiled_group(group, env_config, env_factory, policy, batch_size, cache, options):
   """(env, rollout, reset, init) of one probe group for this kind of policy, built into `cache`.
 
-  The reset (the costliest compile after the rollouts) is one program for every policy: reset
-  renders the first frame whatever `render_every_step` says, so a policy that needs no pixels
-  steps its own non-rendering env from the same reset states (same pytree)."""
+  Compiled once per group for every policy: the reset (reset renders the first frame whatever
+  `render_every_step` says, so every policy starts from the same reset states) and, for the
+  stepwise policies (see `make_rollout`), the env step of a non-rendering env of the group's
+  config and the end-of-macro-step render (`cache[('programs', group)]`)."""
   cfg = probes_lib.group_config(group, env_config)
+  g = tuple(group)
   pixels = bool(getattr(policy, 'needs_pixels', True))
-  for px in {True, pixels}:  # the env as configured (it resets for everyone) and this policy's
-    if ('env', tuple(group), px) not in cache:
+  for px in (True,
+             False):  # the env as configured (it resets and renders) and one that never renders
+    if ('env', g, px) not in cache:
       c = cfg.copy_and_resolve_references()
       c.render_every_step = bool(c.render_every_step) and px
-      cache[('env', tuple(group), px)] = env_factory(c)
-  rk, env = ('reset', tuple(group), batch_size), cache[('env', tuple(group), pixels)]
+      cache[('env', g, px)] = env_factory(c)
+  rk, env = ('reset', g, batch_size), cache[('env', g, pixels)]
   if rk not in cache:
-    base = cache[('env', tuple(group), True)]
+    base = cache[('env', g, True)]
     cache[rk] = jax.jit(jax.vmap(lambda k, pid: reset_probe(base, k, pid), in_axes=(0, None)),
                         compiler_options=options)
-  pk = ('policy', tuple(group), batch_size, type(policy), getattr(policy, 'act_fn', None))
+  programs = cache.setdefault(('programs', g), {})
+  pk = ('policy', g, batch_size, type(policy), getattr(policy, 'act_fn', None))
   if pk not in cache:
-    cache[pk] = (make_rollout(env, policy, CHUNK, trace=True, compiler_options=options),
+    cache[pk] = (make_rollout(env,
+                              policy,
+                              CHUNK,
+                              compiler_options=options,
+                              step_env=cache[('env', g, False)],
+                              programs=programs),
                  jax.jit(lambda k, s: call_init(policy, k, batch_size, s, env),
                          compiler_options=options))
   rollout, init = cache[pk]
@@ -416,9 +510,14 @@ def evaluate(policy: Any,
         if b == 0 and name in record:
           path = [jax.tree.map(lambda x: x[None], first_episode(states))]
         for ci in range(n_chunks):
-          states, carry, first = rollout(states, carry, jax.random.fold_in(k_run, ci), params)
+          out = rollout(states,
+                        carry,
+                        jax.random.fold_in(k_run, ci),
+                        params,
+                        trace=path is not None)
+          states, carry = out[:2]
           if path is not None:
-            path.append(first)
+            path.append(out[2])
           bar.update(1)
         wins[b] = np.asarray(states.game.n_success > 0)
         if path is not None:

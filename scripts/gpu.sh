@@ -34,6 +34,8 @@ case "$1" in
       --device-agnostic
     bench_one 70 train_b32 python3 benchmarks/bench_train.py --config baseline --steps 10 \
       --profile runs/profile_b32
+    bench_one 60 train_b32_onehot python3 benchmarks/bench_train.py --config baseline --steps 10 \
+      --onehot_embed 1
     bench_one 45 stream python3 benchmarks/bench_data.py stream --env default --batch 512 \
       --seq-len 10 --calls 3
     bench_one 30 soak python3 benchmarks/soak_physics.py --houses 256 --steps 1000 --chunk 250 \

@@ -1,4 +1,5 @@
 """Probe definitions, Wilson intervals, argument errors, and the evaluate pipeline on a stand-in env."""
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -41,7 +42,9 @@ class StillEnv:
     return self._step(state, action)
 
   def macro_step(self, state, actions):
-    return jax.lax.scan(lambda s, a: (self._step(s, a), None), state, actions)[0]
+    state, (r, d) = jax.lax.scan(lambda s, a: (lambda n: (n, (n.reward, n.done)))(self._step(s, a)),
+                                 state, actions)
+    return state.replace(reward=r.sum(), done=d.any())  # as Playhouse.macro_step ends
 
   def render(self, state):
     return state.obs['rgb']
@@ -65,6 +68,58 @@ class Answerer:
 
     states = jax.lax.scan(body, states, jnp.arange(specs.MACRO))[0]
     return states, carry + 1
+
+
+class ScanOnly:
+  """A policy with only `advance` (make_rollout's scan path), wrapping one that runs stepwise."""
+
+  def __init__(self, policy):
+    self.policy, self.needs_pixels = policy, policy.needs_pixels
+
+  def init(self, key, batch_size, states=None, env=None):
+    return ev.call_init(self.policy, key, batch_size, states, env)
+
+  def advance(self, env, states, carry, key):
+    return self.policy.advance(env, states, carry, key)
+
+
+def noisy_agent(params, carry, obs, key):
+  """A stand-in agent's act_fn: random moves and words from `key`, shifted by `params`."""
+  b = obs['text'].shape[0]
+  ks = jax.random.split(key, len(specs.ACTION_SPEC))
+  a = {
+      name: (jax.random.randint(k, (b,) + ((specs.MACRO,) if name not in ('text', 'text_noop') else
+                                           ()) + shape, 0, n, jnp.int32) + params) %
+            n for k, (name, (shape, n)) in zip(ks, specs.ACTION_SPEC.items())
+  }
+  return a, carry + obs['text'][:, 0]
+
+
+def _raw(tree):
+  """PRNG keys as their data, so trees compare with numpy."""
+  return jax.tree.map(
+      lambda x: jax.random.key_data(x)
+      if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x, tree)
+
+
+def test_stepwise_rollout_equals_the_scan_and_compiles_the_env_step_once():
+  """Random and agent policies run stepwise (separate env-step, action and render programs); the
+  states, carries and traced first episode equal those of one jitted scan over env + policy, and
+  the two policies share one compile of the env step (`programs`)."""
+  cfg = probes.group_config(['exist'], config.tiny_config())
+  env = StillEnv(cfg)
+  reset = jax.jit(jax.vmap(lambda k: ev.reset_probe(env, k, probes.PROBE_NAMES.index('exist'))))
+  st = reset(jax.random.split(jax.random.key(2), 4))
+  programs, key = {}, jax.random.key(9)
+  agent = ev.agent_policy(noisy_agent, jnp.int32(3), lambda b: jnp.zeros((b,), jnp.int32))
+  for pol in (ev.random_policy(), agent):
+    carry = pol.init(jax.random.key(0), 4)
+    got = ev.make_rollout(env, pol, 3, step_env=env, programs=programs)(st, carry, key, trace=True)
+    want = ev.make_rollout(env, ScanOnly(pol), 3)(st, carry, key, trace=True)
+    chex.assert_trees_all_equal(_raw(got), _raw(want))
+    assert int(np.asarray(got[0].t)[0]) == 3 * specs.MACRO
+  assert programs['step']._cache_size() == 1
+  assert not np.array_equal(np.asarray(got[0].game.solver_text), np.asarray(st.game.solver_text))
 
 
 def test_wilson():

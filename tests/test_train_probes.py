@@ -119,3 +119,4 @@ def test_rollout_compiles_once_with_parameters_committed_to_a_device(agent):
               cache=cache)
   (rollout, _), = [v for k, v in cache.items() if k[0] == 'policy']
   assert rollout.jitted._cache_size() == 1
+  assert rollout.programs['step']._cache_size() == rollout.programs['finish']._cache_size() == 1

@@ -29,9 +29,14 @@ domain randomisation):
 - Everything else sleeps: walls, furniture parts and objects at rest are static world boxes. Each
   body (avatar and every slot) collides only with its own `mjx_static_slots` nearest static boxes
   (a broad phase done in JAX before the MuJoCo step, one contype bit per body), with the floor
-  plane, the setter's capsule (objects only: the solver walks through the setter, as in the
-  kinematic backend, so the setter never blocks a door) and with the other awake bodies. Unused
-  slots are parked far below the house, where they touch nothing.
+  (box proxies: a floor box, whose box-box contacts give the whole face manifold; MJX's plane-box
+  contacts keep only the corners within 1 mm of the deepest one, so a box rocking faster than
+  1 mm per MuJoCo step met the floor on one edge at a time, flipped edges every step and stayed
+  ~9 mm in the floor; spheres and capsules: the plane), the setter's capsule (objects only: the
+  solver walks through the setter, as in the kinematic backend, so the setter never blocks a
+  door) and with the other awake bodies. Unused slots are parked far below the house, where they
+  touch nothing. After the MuJoCo steps a proxy left below the floor (a landing one: contacts act
+  only once it touches, so it ends a step up to speed x timestep deep) is lifted onto it.
 - Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V`
   at the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env
   step apart cannot both be near zero in free flight). A non-resting object left without a slot
@@ -80,8 +85,8 @@ SLEEP_W = 0.5  # rad/s
 AVATAR_LOW = 0.02  # m: boxes whose top is lower than this do not block the avatar (as kinematic)
 PARK = np.asarray([0.0, 0.0, -50.0], np.float32)  # where unused things wait, far below the house
 PROXY_BOX, PROXY_SPHERE, PROXY_CAPSULE = 0, 1, 2
-_SPHERES = ('ball', 'apple')
-_CAPSULES = ('banana', 'carrot', 'pencil')
+_SPHERES = physics.SPHERE_PROXY
+_CAPSULES = physics.CAPSULE_PROXY
 _AXIS_QUAT = np.asarray(
     [[0.70710678, 0, 0.70710678, 0], [0.70710678, -0.70710678, 0, 0], [1, 0, 0, 0]],
     np.float32)  # capsule local z -> object x, y, z
@@ -129,6 +134,7 @@ def model_xml(cfg) -> str:
   K, N = len(kinds), cfg.mjx_static_slots
   ts = cfg.dt / cfg.mjx_substeps
   moving = 1 << 30
+  floor_box = 1 << 29
   r = cfg.avatar_radius
   z0, z1 = 0.0, cfg.avatar_height - r  # lower sphere centred on the floor: see the docstring
   out = [
@@ -139,8 +145,9 @@ def model_xml(cfg) -> str:
       f'<default><geom solref="{2 * ts:.6g} 1" friction="0.8 0.005 0.0001" '
       'conaffinity="0"/></default>', '<worldbody>',
       '<geom name="floor" type="plane" size="100 100 1" contype="1"/>',
+      f'<geom name="floor_box" type="box" size="100 100 .5" pos="0 0 -.5" contype="{floor_box}"/>',
       f'<geom name="setter" type="capsule" size="{r:.6g} {max((z1 - z0) / 2, 0.01):.6g}" '
-      f'pos="{PARK[0]} {PARK[1] + 5} {PARK[2]}" contype="1"/>'
+      f'pos="{PARK[0]} {PARK[1] + 5} {PARK[2]}" contype="{1 | floor_box}"/>'
   ]
   groups = [('a', 1 << 1)] + [(f's{k}', 1 << (2 + k)) for k in range(K)]
   for g, bit in groups:
@@ -159,7 +166,7 @@ def model_xml(cfg) -> str:
   gtype = {PROXY_BOX: 'box', PROXY_SPHERE: 'sphere', PROXY_CAPSULE: 'capsule'}
   gsize = {PROXY_BOX: '.05 .05 .05', PROXY_SPHERE: '.05', PROXY_CAPSULE: '.02 .05'}
   for k, t in enumerate(kinds):
-    aff = 1 | (1 << (2 + k)) | moving
+    aff = (floor_box if t == PROXY_BOX else 1) | (1 << (2 + k)) | moving
     out.append(f'<body name="slot{k}" pos="{PARK[0] + 3 * (k + 1)} {PARK[1]} {PARK[2]}">'
                f'<freejoint name="slot{k}"/><inertial pos="0 0 0" mass="{OBJ_MASS}" '
                'diaginertia="1e-3 1e-3 1e-3"/>'
@@ -352,6 +359,19 @@ def _scene(house, objects, solver, setter, slot_obj, awake, cfg):
   return m, dx, qpos, qvel
 
 
+def _proxy_bottom(cat_k, pos, quat):
+  """Height f32[K] of the lowest point of each slot's collision proxy (category, body pose)."""
+  rot = geo.quat_to_mat(quat)  # [K, 3, 3]
+  grot = jnp.einsum('kij,kjl->kil', rot, geo.quat_to_mat(jnp.asarray(PROXY_QUAT)[cat_k]))
+  centre_z = pos[:, 2] + jnp.einsum('kj,kj->k', rot[:, 2], jnp.asarray(PROXY_POS)[cat_k])
+  size = jnp.asarray(PROXY_SIZE)[cat_k]
+  typ = jnp.asarray(PROXY_TYPE)[cat_k]
+  box = jnp.einsum('kj,kj->k', jnp.abs(grot[:, 2]), size)
+  cap = jnp.abs(grot[:, 2, 2]) * size[:, 1] + size[:, 0]  # capsule: its axis is the geom's z
+  ext = jnp.where(typ == PROXY_BOX, box, jnp.where(typ == PROXY_SPHERE, size[:, 0], cap))
+  return centre_z - ext
+
+
 def held_out_of_walls(house: types.House, objects: types.Objects, solver: types.Solver):
   """The held object (if any) moved in xy out of every wall it overlaps, to the eye's side.
 
@@ -428,6 +448,16 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   # Scatter the awake slots back into the objects.
   qk, qvk = q[3:].reshape(K, 7), qv[3:].reshape(K, 6)
   used = (slot_obj >= 0) & ~held_slot
+  # Soft contacts act only once a proxy touches the floor, so a landing one ends a MuJoCo step up
+  # to its speed x timestep deep (5 cm at 3 m/s) and climbs out over the next steps. The State
+  # (and an object put to sleep now, frozen where it is) gets the proxy lifted onto the floor and
+  # its downward speed removed: the floor invariant holds exactly at every env step.
+  sink = jnp.where(
+      used,
+      jnp.maximum(-_proxy_bottom(objects.category[jnp.maximum(slot_obj, 0)], qk[:, :3], qk[:, 3:]),
+                  0.0), 0.0)
+  qk = qk.at[:, 2].add(sink)
+  qvk = qvk.at[:, 2].set(jnp.where(sink > 0, jnp.maximum(qvk[:, 2], 0.0), qvk[:, 2]))
   so = jnp.where(used, slot_obj, objects.mask.shape[0])  # out of range = dropped by the scatter
   pos = objects.pos.at[so].set(qk[:, :3], mode='drop')
   quat = objects.quat.at[so].set(geo.quat_normalize(qk[:, 3:]), mode='drop')

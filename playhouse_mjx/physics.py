@@ -91,6 +91,54 @@ def object_world_half(objects: types.Objects) -> jax.Array:
   return geo.world_half(objects.quat, objects.half)
 
 
+# Objects that MJX simulates with a round proxy (physics_mjx: a sphere or a capsule), so they roll
+# and turn freely: their bounding box turned with them reaches beyond the object.
+SPHERE_PROXY = ('ball', 'apple')
+CAPSULE_PROXY = ('banana', 'carrot', 'pencil')
+ROUND = np.isin(np.asarray(cat.OBJECT_NAMES), SPHERE_PROXY + CAPSULE_PROXY)
+
+
+def object_prim_bounds(objects: types.Objects):
+  """World-axis bounds (lo, hi) f32[O, 3] of each object's primitives, each primitive exactly.
+
+  Per primitive: a sphere reaches its radius on every axis whatever the rotation; a box its
+  turned half extents; a capsule or cylinder with unit axis u (world) and half length h reaches
+  |u_i| h + r along world axis i (capsule) or |u_i| h + r sqrt(1 - u_i^2) (cylinder: the rim's
+  radius projected on i). So lo[:, 2] is the object's true lowest point, unlike the turned
+  bounding box (`object_world_half`), whose corner dips below a ball rolled by 45 degrees.
+  """
+  c = objects.category
+  typ = jnp.asarray(cat.OBJ_PRIM_TYPE)[c]  # [O, P]
+  ppos = jnp.asarray(cat.OBJ_PRIM_POS)[c]  # [O, P, 3], object frame
+  size = jnp.asarray(cat.OBJ_PRIM_SIZE)[c]
+  axis = jnp.asarray(cat.OBJ_PRIM_AXIS)[c]
+  pmask = jnp.asarray(cat.OBJ_PRIM_MASK)[c]
+  rot = geo.quat_to_mat(objects.quat)  # [O, 3, 3], columns = the object's axes in the world
+  centre = objects.pos[:, None, :] + jnp.einsum('oij,opj->opi', rot, ppos)
+  u = jnp.take_along_axis(jnp.swapaxes(rot, 1, 2)[:, None], axis[..., None, None],
+                          axis=2)[..., 0, :]  # [O, P, 3]: the primitive's axis in the world
+  r, h = size[..., :1], size[..., 1:2]
+  box = jnp.einsum('oij,opj->opi', jnp.abs(rot), size)
+  ext = jnp.where((typ == cat.SPHERE)[..., None], r,
+                  jnp.where((typ == cat.BOX)[..., None], box,
+                            jnp.where((typ == cat.CAPSULE)[..., None],
+                                      jnp.abs(u) * h + r,
+                                      jnp.abs(u) * h + r * jnp.sqrt(jnp.maximum(1 - u * u, 0.0)))))
+  lo = jnp.min(jnp.where(pmask[..., None], centre - ext, BIG), 1)
+  hi = jnp.max(jnp.where(pmask[..., None], centre + ext, -BIG), 1)
+  return lo, hi
+
+
+def object_check_bounds(objects: types.Objects):
+  """World-axis bounds (lo, hi) f32[O, 3] that `violations` checks: the turned bounding box, which
+  is what both backends simulate for every object but the round ones (`ROUND`), and for those the
+  exact bounds of their primitives (`object_prim_bounds`)."""
+  whalf = object_world_half(objects)
+  plo, phi = object_prim_bounds(objects)
+  rnd = jnp.asarray(ROUND)[objects.category][:, None]
+  return (jnp.where(rnd, plo, objects.pos - whalf), jnp.where(rnd, phi, objects.pos + whalf))
+
+
 def object_top(objects: types.Objects, i) -> jax.Array:
   """Height of the top of object i's world bounding box."""
   return objects.pos[i, 2] + object_world_half(objects)[i, 2]
@@ -438,21 +486,22 @@ def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
   """Counts of physically wrong things in one state (all should be 0): i32 scalars.
 
   nan: non-finite positions/orientations; below_floor: free objects whose bottom is below z = 0;
-  outside_house: objects whose centre is outside every room; in_solid: free objects whose bounding
-  box overlaps a wall or furniture box by more than `tol`; avatar_escape: the solver outside every
-  room or overlapping a solid box by more than `tol`.
+  outside_house: objects whose centre is outside every room; in_solid: free objects whose bounds
+  overlap a wall or furniture box by more than `tol` (bottom and bounds: `object_check_bounds`,
+  the turned bounding box, or for round objects the exact extent of their primitives);
+  avatar_escape: the solver outside every room or overlapping a solid box by more than `tol`.
   """
   objs, house, solver = state.objects, state.house, state.solver
   finite = (jnp.all(jnp.isfinite(objs.pos), -1) & jnp.all(jnp.isfinite(objs.quat), -1))
   nan = jnp.sum(objs.mask &
                 ~finite) + jnp.sum(~jnp.isfinite(solver.pos)) + (~jnp.isfinite(solver.yaw))
   free = objs.mask & (jnp.arange(objs.mask.shape[0]) != solver.held)
-  whalf = object_world_half(objs)
-  below = jnp.sum(free & (objs.pos[:, 2] - whalf[:, 2] < -tol))
+  lo, hi = object_check_bounds(objs)
+  below = jnp.sum(free & (lo[:, 2] < -tol))
   outside = jnp.sum(objs.mask & ~geo.inside_rooms(house, objs.pos[:, :2]))
   solid = house.box_mask & house.box_solid
-  d = jnp.abs(objs.pos[:, None, :] - house.box_center[None])
-  ov = whalf[:, None, :] + house.box_half[None] - d
+  d = jnp.abs((lo + hi)[:, None, :] / 2 - house.box_center[None])
+  ov = (hi - lo)[:, None, :] / 2 + house.box_half[None] - d
   in_solid = jnp.sum(free & jnp.any(jnp.all(ov > tol, -1) & solid[None], -1))
   c, h = house.box_center[:, :2], house.box_half[:, :2]
   q = jnp.clip(solver.pos, c - h, c + h)

@@ -176,6 +176,34 @@ def test_released_object_falls_and_rests_on_the_floor(world, name):
   np.testing.assert_allclose(np.asarray(objs.vel[0]), 0.0)
 
 
+def test_rocking_box_settles_on_the_floor_not_in_it(world):
+  """A box set rocking on the floor comes to rest on it (soak seed 0, house 0, steps 9-38).
+
+  The helicopter's box proxy, nudged by the avatar into a small tilt and spin (the pose and
+  velocities of that soak step, rounded). MJX's plane-box collision keeps only the corners within
+  1 mm of the deepest one, so a rocking box met the floor on one edge at a time, flipped edges
+  every MuJoCo step and stayed ~9 mm in the floor, never slowing enough to sleep. On the floor
+  box (box-box manifold) it settles: above the floor (2 mm, as `physics.violations`) at every
+  step, and asleep within 2 s.
+  """
+  st, h = world['state'], world['empty']
+  sv = st.solver
+  fwd = np.asarray([np.cos(float(sv.yaw)), np.sin(float(sv.yaw))])
+  xy = np.asarray(sv.pos) + 1.5 * fwd
+  objs = _one_object(st.objects, 'helicopter', (xy[0], xy[1], 0.0853), resting=False)
+  objs = objs.replace(quat=objs.quat.at[0].set(jnp.asarray([-0.0054, 0.0002, 0.0021, 1.0])),
+                      vel=objs.vel.at[0].set(jnp.asarray([-0.02, 0.07, -0.06])),
+                      angvel=objs.angvel.at[0].set(jnp.asarray([0.38, -0.25, 0.31])))
+  objs = objs.replace(quat=geo.quat_normalize(objs.quat))
+  s = sv
+  bottoms = []
+  for _ in range(30):
+    objs, s, _ = world['step'](h, objs, s, _act(noop=1))
+    bottoms.append(float(physics.object_check_bounds(objs)[0][0, 2]))
+  assert min(bottoms) > -2e-3, np.round(bottoms, 4)
+  assert bool(objs.resting[0]), (np.asarray(objs.vel[0]), np.asarray(objs.angvel[0]))
+
+
 def test_dropped_object_rests_on_furniture(world):
   """A block let go 40 cm above a furniture top lands on it (box proxy vs static boxes)."""
   st = world['state']

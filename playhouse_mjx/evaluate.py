@@ -415,8 +415,8 @@ def _compiled_group(group, env_config, env_factory, policy, batch_size, cache, o
   cfg = probes_lib.group_config(group, env_config)
   g = tuple(group)
   pixels = bool(getattr(policy, 'needs_pixels', True))
-  for px in (True,
-             False):  # the env as configured (it resets and renders) and one that never renders
+  # The env as configured (it resets and renders) and one that never renders (the shared step).
+  for px in (True, False):
     if ('env', g, px) not in cache:
       c = cfg.copy_and_resolve_references()
       c.render_every_step = bool(c.render_every_step) and px

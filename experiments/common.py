@@ -44,6 +44,12 @@ def define_flags():
   flags.mark_flag_as_required('workdir')
 
 
+# A process that sends no heartbeat for this long is taken for dead and the run stops. JAX's
+# default, 100 s, was too short on a loaded 2-core CPU: the two processes of an evaluation stopped
+# sending during their first compiles (tests/test_multiprocess.py failed so, 2026-12-17).
+HEARTBEAT_S = 300
+
+
 def initialize(coordinator: str | None = None,
                num_processes: int | None = None,
                process_id: int | None = None) -> int:
@@ -62,7 +68,7 @@ def initialize(coordinator: str | None = None,
     return 0
   jax.config.update('jax_cpu_collectives_implementation', 'gloo')
   if coordinator == 'auto':
-    jax.distributed.initialize()
+    jax.distributed.initialize(heartbeat_timeout_seconds=HEARTBEAT_S)
     return jax.process_index()
   missing = [
       n for n, v in (('--coordinator', coordinator), ('--num_processes', num_processes),
@@ -82,7 +88,8 @@ def initialize(coordinator: str | None = None,
         'and --num_processes >= 1: each process gets its own id, 0 runs the coordinator')
   jax.distributed.initialize(coordinator_address=coordinator,
                              num_processes=int(num_processes),
-                             process_id=int(process_id))
+                             process_id=int(process_id),
+                             heartbeat_timeout_seconds=HEARTBEAT_S)
   return jax.process_index()
 
 

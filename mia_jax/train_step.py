@@ -126,13 +126,21 @@ def create_train_state(config: ml_collections.ConfigDict,
                        key: jax.Array,
                        batch_size: int | None = None) -> TrainState:
   """Fresh state; with train.carry_state it holds a zero memory state for `batch_size` rows
-  (default train.batch_size, the global batch)."""
+  (default train.batch_size, the global batch).
+
+  Built by one jitted program, not op by op: on a 2-core CPU the tiny agent's state took 64 s
+  eagerly and 29 s to compile, and a compiled program is kept by JAX's persistent compilation
+  cache (when one is set), so the next process with the same config loads it in ~3 s."""
   validate_train(config.train)
-  params = init_params(config, key)
-  carry = None
-  if config.train.carry_state:
-    carry = lstm_zeros(batch_size or config.train.batch_size, tuple(config.model.memory_sizes))
-  return TrainState(jnp.zeros((), jnp.int32), params, make_optimizer(config).init(params), carry)
+
+  def build(key):
+    params = init_params(config, key)
+    carry = None
+    if config.train.carry_state:
+      carry = lstm_zeros(batch_size or config.train.batch_size, tuple(config.model.memory_sizes))
+    return TrainState(jnp.zeros((), jnp.int32), params, make_optimizer(config).init(params), carry)
+
+  return jax.jit(build)(key)
 
 
 def shift_batch(x, axis_name):

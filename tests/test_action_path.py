@@ -21,6 +21,7 @@ from playhouse_mjx import expert as expert_lib
 from playhouse_mjx import specs
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_demonstrations_replay_through_the_evaluation_path():
   cfg = mia_configs.get_config('overfit')
   cfg.env.episode_steps = 96  # 12 macro steps, enough for the first instruction to be solved

@@ -139,6 +139,7 @@ def test_game_answers_which_question_only(twins):
   assert (np.asarray(g3.setter_text) == np.asarray(g2.setter_text)).all()
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_expert_asks_gets_the_reply_and_lifts():
   cfg = _cfg(1.0, None)
   cfg.max_objects = 8

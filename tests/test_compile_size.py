@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+import pytest
 
 import mia_jax
 from benchmarks.bench_compile import stablehlo_counts
@@ -54,6 +55,7 @@ def test_flat_optimizer_is_the_per_array_one():
   close(out[False], out[True], tol=1e-7)
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_train_step_matches_a_direct_reference():
   """Loss, gradient norm and the updated parameters of one step against value_and_grad of the
   losses and the per-array optimizer. Adam's first step is ~lr * sign(g), so entries whose

@@ -16,6 +16,7 @@ fixed keys, so the test is deterministic. Compiling reset + setter + expert + ph
 the runtime on CPU.
 """
 import numpy as np
+import pytest
 
 import playhouse_mjx as ph
 from playhouse_mjx.expert import gate
@@ -32,6 +33,7 @@ FORMER_FAILURES = {
 }
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_expert_passes_small_gate():
   cfg = ph.tiny_config()
   names = gate.default_prompts(cfg)

@@ -51,6 +51,7 @@ def test_config_switch_is_validated():
     phx.Playhouse(cfg)
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_same_state_shapes_and_dtypes_on_both_backends(backend):
   """Reset and step under jit/vmap; the State pytree is the kinematic backend's, leaf for leaf."""
   keys = jax.random.split(jax.random.PRNGKey(0), B)
@@ -338,6 +339,7 @@ def test_template_agrees_with_native_mujoco():
   assert np.abs(traj_c[-1, 3 + 7 * box_k + 4]) < 1e-2  # it settled flat
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 # --- rest poses at reset -----------------------------------------------------------------------
 def test_reset_houses_are_at_rest_under_mjx():
   """Generated houses are physically at rest: in 4 tiny houses every object is kept awake (a slot

@@ -229,6 +229,7 @@ def test_ensure_drum_swaps_one_object_and_keeps_its_support():
   assert (np.asarray(again.objects.category) == cat).all()
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_recorded_episode_is_the_first_scored_one_and_resets_are_shared():
   """`record` keeps episode 0's states from the scoring rollout itself (reset, then one per macro
   step up to the limit), so its last success flag is that episode's outcome; a second policy on

@@ -14,6 +14,7 @@ from mia_jax import trainer
 from playhouse_mjx import evaluate as ev
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_probe_rows_join_metrics_every_probe_every_steps_and_at_the_end(tmp_path):
   c = mia_configs.get_config('tiny')
   c.train.update(batch_size=2, unroll=2, steps=7, log_every=2, probe_every=3, val_every=100)
@@ -60,6 +61,7 @@ def agent():
   return cfg, p0, p1
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_a_compiled_rollout_follows_the_parameters_it_is_given(agent):
   """The cached rollout must not keep the first parameters: the same states and key with other
   parameters give the states a fresh rollout of those parameters gives, and differ from the
@@ -81,6 +83,7 @@ def test_a_compiled_rollout_follows_the_parameters_it_is_given(agent):
   assert not np.array_equal(np.asarray(a0.solver.yaw), np.asarray(a1.solver.yaw))
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_evaluate_with_a_cache_traces_once_and_matches_a_fresh_evaluation(agent):
   cfg, p0, p1 = agent
   ecfg = cfg.env.copy_and_resolve_references()
@@ -104,6 +107,7 @@ def test_evaluate_with_a_cache_traces_once_and_matches_a_fresh_evaluation(agent)
   assert got['go']['won'] == want['go']['won']
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_rollout_compiles_once_with_parameters_committed_to_a_device(agent):
   """Checkpoint parameters are committed jax arrays, which commit the rollout's outputs; before
   the reset states were committed too, the second chunk compiled the whole rollout again."""

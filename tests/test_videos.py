@@ -2,6 +2,7 @@
 import imageio.v2 as imageio
 import jax
 import numpy as np
+import pytest
 
 from experiments import videos
 from playhouse_mjx import config
@@ -9,6 +10,7 @@ from playhouse_mjx import evaluate as ev
 from playhouse_mjx import probes
 
 
+@pytest.mark.slow  # minutes of CPU compiles: started first (conftest.py)
 def test_gif_of_a_recorded_episode_has_one_frame_per_macro_step(tmp_path):
   cfg = config.tiny_config()
   fast = ev.cpu_compiler_options(0)  # compiles fastest; this test times nothing

@@ -1,8 +1,8 @@
 """Multi-process JAX on the CPU: 2 processes x 2 fake devices give what 1 process x 4 gives.
 
 Training (tests/mp_train_driver.py): the `tiny` agent, 4 steps on the same synthetic global
-batches, ends with the same parameters and logs the same losses in 1 x 4 and 2 x 2; a 2 x 2 run
-stopped at step 2 (checkpoint) and resumed matches too. Probe evaluation: the episodes split
+batches, ends with the same parameters and logs the same losses in 1 x 4 and in 2 x 2 stopped at
+step 2 (checkpoint) and resumed by a new pair of processes. Probe evaluation: the episodes split
 over 2 processes score exactly what one process scores. Each process is a subprocess with its
 own JAX runtime, joined on 127.0.0.1 at a free port, killed at its time limit.
 """
@@ -80,11 +80,13 @@ def test_bad_process_flags_say_what_to_fix():
       common.initialize(*args)
 
 
-@pytest.mark.slow  # 4 launches of the tiny agent (cold compiles: minutes; cached: ~1 min)
+@pytest.mark.slow  # 3 launches of the tiny agent (cold compiles: minutes; cached: ~1 min)
 def test_two_processes_train_like_one(tmp_path, capfd):
-  one, two, resumed = (str(tmp_path / n) for n in ('one', 'two', 'resumed'))
+  """Steps 1-2 of the 2 x 2 run are an uninterrupted two-process run, steps 3-4 a resumed one:
+  matching the 1 x 4 run at every step checks both (a separate uninterrupted 2 x 2 run to step 4
+  was a fourth launch that checked nothing more)."""
+  one, resumed = (str(tmp_path / n) for n in ('one', 'resumed'))
   _one_process([DRIVER, one, '4'])
-  _two_processes([DRIVER, two, '4'], capfd)
   _two_processes([DRIVER, resumed, '4', '2'], capfd)  # stops (and checkpoints) at step 2
   assert sorted(_losses(resumed)) == [1, 2]
   text = _two_processes([DRIVER, resumed, '4'], capfd)  # a new pair of processes resumes
@@ -94,13 +96,12 @@ def test_two_processes_train_like_one(tmp_path, capfd):
   # 4 Adam steps at lr 3e-3 move a parameter by up to ~1.2e-2; runs on other batches differ by
   # that much. Seen: max 5.6e-4 (float32 sums in another order, amplified by Adam's early steps),
   # relative norm 1e-5, losses equal to 1e-7.
-  for wd in (two, resumed):
-    p, l = _params(wd), _losses(wd)
-    assert sorted(l) == [1, 2, 3, 4], l
-    for s in l_ref:
-      assert abs(l[s] - l_ref[s]) <= 1e-4 * abs(l_ref[s]), (wd, s, l[s], l_ref[s])
-    assert np.abs(p - ref).max() < 2e-3, (wd, np.abs(p - ref).max())
-    assert np.linalg.norm(p - ref) < 1e-4 * np.linalg.norm(ref), wd
+  p, l = _params(resumed), _losses(resumed)
+  assert sorted(l) == [1, 2, 3, 4], l
+  for s in l_ref:
+    assert abs(l[s] - l_ref[s]) <= 1e-4 * abs(l_ref[s]), (s, l[s], l_ref[s])
+  assert np.abs(p - ref).max() < 2e-3, np.abs(p - ref).max()
+  assert np.linalg.norm(p - ref) < 1e-4 * np.linalg.norm(ref)
   # The losses move: equal numbers are not an artefact of a run that did nothing.
   assert l_ref[4] < 0.95 * l_ref[1], l_ref
 

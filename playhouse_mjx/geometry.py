@@ -72,6 +72,42 @@ def world_half(quat: jax.Array, half: jax.Array) -> jax.Array:
   return jnp.einsum('...ij,...j->...i', jnp.abs(quat_to_mat(quat)), half)
 
 
+def box_separation(centre: jax.Array, rot: jax.Array, half: jax.Array, box_centre: jax.Array,
+                   box_half: jax.Array) -> tuple[jax.Array, jax.Array]:
+  """How deep oriented boxes [O] and world-axis boxes [B] overlap, and the way out.
+
+  The separating-axis test: the overlap of the two boxes' projections on each of the 15 candidate
+  axes (the 3 turned axes, the 3 world axes, their 9 cross products). The smallest is the depth
+  f32[O, B] (the shortest push that parts them; <= 0: apart) and its axis, turned to point from
+  the box towards the turned box's centre, the normal f32[O, B, 3]. Unlike the turned box's world
+  bounding box this is exact: a box tipped over a table's edge, its corner below the top but
+  beside the table, does not overlap the table. `rot` [O, 3, 3] has the turned axes as columns
+  (`quat_to_mat`).
+  """
+  eye = jnp.eye(3, dtype=rot.dtype)
+  ax_o = jnp.swapaxes(rot, -1, -2)  # [O, 3, 3]: row i = turned axis i
+  cross = jnp.cross(ax_o[:, :, None, :], eye[None, None]).reshape(-1, 9, 3)
+  axes = jnp.concatenate([ax_o, jnp.broadcast_to(eye, ax_o.shape), cross], 1)  # [O, 15, 3]
+  norm = jnp.linalg.norm(axes, axis=-1, keepdims=True)
+  ok = norm[..., 0] > 1e-6  # a cross product of parallel axes separates nothing: skipped
+  axes = axes / jnp.maximum(norm, 1e-6)
+  r_o = jnp.einsum('oaj,oj->oa', jnp.abs(jnp.einsum('oai,oij->oaj', axes, rot)), half)  # [O, 15]
+  r_b = jnp.einsum('oai,bi->oba', jnp.abs(axes), box_half)  # [O, B, 15]
+  s = jnp.einsum('oai,obi->oba', axes, centre[:, None] - box_centre[None])  # box -> turned box
+  overlap = jnp.where(ok[:, None], r_o[:, None] + r_b - jnp.abs(s), BIG)
+  a = jnp.argmin(overlap, -1)  # [O, B]
+  depth = jnp.take_along_axis(overlap, a[..., None], -1)[..., 0]
+  sign = jnp.where(jnp.take_along_axis(s, a[..., None], -1) >= 0, 1.0, -1.0)
+  normal = jnp.take_along_axis(axes[:, None], a[..., None, None], 2)[..., 0, :] * sign
+  return depth, normal
+
+
+def box_overlap_depth(centre: jax.Array, rot: jax.Array, half: jax.Array, box_centre: jax.Array,
+                      box_half: jax.Array) -> jax.Array:
+  """The depth of `box_separation` alone: f32[O, B], <= 0 = apart."""
+  return box_separation(centre, rot, half, box_centre, box_half)[0]
+
+
 # --- rectangles and rooms --------------------------------------------------------------------
 def in_rect(xy: jax.Array, rect: jax.Array, margin: float = 0.0) -> jax.Array:
   """bool[...]: xy [..., >=2] inside rect [..., 4] = (x0, y0, x1, y1) shrunk by margin, edges

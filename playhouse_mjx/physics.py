@@ -107,14 +107,18 @@ def object_prim_bounds(objects: types.Objects):
   radius projected on i). So lo[:, 2] is the object's true lowest point, unlike the turned
   bounding box (`object_world_half`), whose corner dips below a ball rolled by 45 degrees.
   """
-  c = objects.category
+  return prim_bounds(objects.category, objects.pos, objects.quat)
+
+
+def prim_bounds(c: jax.Array, pos: jax.Array, quat: jax.Array):
+  """`object_prim_bounds` of objects of categories c i32[O] at poses pos [O, 3], quat [O, 4]."""
   typ = jnp.asarray(cat.OBJ_PRIM_TYPE)[c]  # [O, P]
   ppos = jnp.asarray(cat.OBJ_PRIM_POS)[c]  # [O, P, 3], object frame
   size = jnp.asarray(cat.OBJ_PRIM_SIZE)[c]
   axis = jnp.asarray(cat.OBJ_PRIM_AXIS)[c]
   pmask = jnp.asarray(cat.OBJ_PRIM_MASK)[c]
-  rot = geo.quat_to_mat(objects.quat)  # [O, 3, 3], columns = the object's axes in the world
-  centre = objects.pos[:, None, :] + jnp.einsum('oij,opj->opi', rot, ppos)
+  rot = geo.quat_to_mat(quat)  # [O, 3, 3], columns = the object's axes in the world
+  centre = pos[:, None, :] + jnp.einsum('oij,opj->opi', rot, ppos)
   u = jnp.take_along_axis(jnp.swapaxes(rot, 1, 2)[:, None], axis[..., None, None],
                           axis=2)[..., 0, :]  # [O, P, 3]: the primitive's axis in the world
   r, h = size[..., :1], size[..., 1:2]
@@ -486,9 +490,10 @@ def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
   """Counts of physically wrong things in one state (all should be 0): i32 scalars.
 
   nan: non-finite positions/orientations; below_floor: free objects whose bottom is below z = 0;
-  outside_house: objects whose centre is outside every room; in_solid: free objects whose bounds
-  overlap a wall or furniture box by more than `tol` (bottom and bounds: `object_check_bounds`,
-  the turned bounding box, or for round objects the exact extent of their primitives);
+  outside_house: objects whose centre is outside every room; in_solid: free objects that overlap a
+  wall or furniture box by more than `tol` (bottom: `object_check_bounds`; overlap: the turned box,
+  exactly (`geometry.box_overlap_depth`), or for round objects the world bounds of their
+  primitives);
   avatar_escape: the solver outside every room or overlapping a solid box by more than `tol`.
   """
   objs, house, solver = state.objects, state.house, state.solver
@@ -501,8 +506,11 @@ def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
   outside = jnp.sum(objs.mask & ~geo.inside_rooms(house, objs.pos[:, :2]))
   solid = house.box_mask & house.box_solid
   d = jnp.abs((lo + hi)[:, None, :] / 2 - house.box_center[None])
-  ov = (hi - lo)[:, None, :] / 2 + house.box_half[None] - d
-  in_solid = jnp.sum(free & jnp.any(jnp.all(ov > tol, -1) & solid[None], -1))
+  ov_round = jnp.min((hi - lo)[:, None, :] / 2 + house.box_half[None] - d, -1)
+  ov_box = geo.box_overlap_depth(objs.pos, geo.quat_to_mat(objs.quat), objs.half, house.box_center,
+                                 house.box_half)
+  ov = jnp.where(jnp.asarray(ROUND)[objs.category][:, None], ov_round, ov_box)
+  in_solid = jnp.sum(free & jnp.any((ov > tol) & solid[None], -1))
   c, h = house.box_center[:, :2], house.box_half[:, :2]
   q = jnp.clip(solver.pos, c - h, c + h)
   dist = jnp.linalg.norm(solver.pos - q, axis=-1)

@@ -210,3 +210,38 @@ def test_furniture_under_picks_the_smallest_footprint_above_its_bottom():
   assert at(2.0, 2.0, 0.9) == 0  # the masked slot 2 (smaller still) is not furniture
   assert at(4.0, 2.0, 0.9) == -1  # outside every footprint
   assert at(1.5, 2.0, -0.2) == -1  # below the table's bottom
+
+
+def test_box_overlap_depth_is_exact_where_world_bounds_are_not():
+  """Axis-aligned boxes: the depth is the smallest overlap. A cube tipped 45 degrees beside a box,
+  its corner below the box's top: the world bounds overlap, the cube does not (depth < 0). Random
+  pairs: a sampled point of the turned box lies inside the other wherever the depth is clearly
+  positive, and none does where it is clearly negative."""
+  eye = jnp.eye(3)[None]
+  d = geo.box_overlap_depth(jnp.asarray([[0.25, 0.0, 0.0]]), eye, jnp.asarray([[0.2, 0.2, 0.2]]),
+                            jnp.zeros((1, 3)), jnp.asarray([[0.1, 0.5, 0.5]]))
+  np.testing.assert_allclose(np.asarray(d), [[0.05]], atol=1e-6)
+  tip = geo.quat_to_mat(geo.quat_from_rotvec(jnp.asarray([[0.0, np.pi / 4, 0.0]])))
+  h = 0.1 * np.sqrt(2.0)  # the tipped cube's corner reaches h below its centre and h to its side
+  centre = jnp.asarray([[0.5 + h + 0.01, 0.0, 1.0 + h - 0.05]])  # corner 5 cm below the top
+  table = (jnp.asarray([[0.0, 0.0, 0.5]]), jnp.asarray([[0.5, 0.5, 0.5]]))
+  wlo = np.asarray(centre - geo.world_half(
+      geo.quat_from_rotvec(jnp.asarray([[0.0, np.pi / 4, 0.0]])), jnp.full((1, 3), 0.1)))
+  assert wlo[0, 0] < 1.0 and wlo[0, 2] < 1.0  # the world bounds do overlap the table
+  assert float(geo.box_overlap_depth(centre, tip, jnp.full((1, 3), 0.1), *table)[0, 0]) < 0
+  rng = np.random.default_rng(0)
+  n = 200
+  c1 = rng.uniform(-0.6, 0.6, (n, 3)).astype(np.float32)
+  q = rng.normal(size=(n, 4)).astype(np.float32)
+  rot = np.asarray(geo.quat_to_mat(geo.quat_normalize(jnp.asarray(q))))
+  h1 = rng.uniform(0.05, 0.3, (n, 3)).astype(np.float32)
+  bc = np.zeros((1, 3), np.float32)
+  bh = np.asarray([[0.3, 0.2, 0.25]], np.float32)
+  depth = np.asarray(
+      geo.box_overlap_depth(jnp.asarray(c1), jnp.asarray(rot), jnp.asarray(h1), jnp.asarray(bc),
+                            jnp.asarray(bh)))[:, 0]
+  u = rng.uniform(-1, 1, (4000, 3)).astype(np.float32)
+  pts = c1[:, None] + np.einsum('nij,nkj->nki', rot, u[None] * h1[:, None])  # inside the turned box
+  hit = np.any(np.all(np.abs(pts - bc) < bh, -1), -1)
+  assert np.all(hit[depth > 0.03]) and not np.any(hit[depth < -1e-4])
+  assert np.sum(depth > 0.03) > 20 and np.sum(depth < -1e-4) > 20  # both cases were drawn

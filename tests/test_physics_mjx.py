@@ -224,6 +224,49 @@ def test_dropped_object_rests_on_furniture(world):
   assert abs(float(objs.pos[0, 2]) - hz - z) < 5e-3, (float(objs.pos[0, 2]), hz, z)
 
 
+def test_fast_landing_on_furniture_never_sinks_into_it(world):
+  """A block dropped 1 m onto a furniture top lands at ~4.4 m/s: soft contacts alone leave it up
+  to speed x timestep (7 cm) deep for a step (soak seed 0: 5 mm on a shelf). At every env step it
+  overlaps no wall or furniture box by more than 2 mm (`physics.violations`' tolerance, exact
+  turned-box test), and it comes to rest on the top."""
+  st = world['state']
+  h = st.house
+  surf = np.nonzero(np.asarray(h.surf_mask & (h.surf_furn >= 0) & ~h.surf_container))[0]
+  k = int(surf[0])
+  rect, z = np.asarray(h.surf_rect[k]), float(h.surf_z[k])
+  xy = 0.5 * (rect[:2] + rect[2:])
+  hz = cat.OBJ_HALF[cat.OBJECT_NAMES.index('block'), 2]
+  objs = _one_object(st.objects, 'block', (xy[0], xy[1], z + 1.0 + hz), resting=False)
+  tilt = geo.quat_from_rotvec(jnp.asarray([0.3, 0.2, 0.0]))
+  objs = objs.replace(quat=objs.quat.at[0].set(tilt))
+  solid = np.asarray(h.box_mask & h.box_solid)
+  s, worst = st.solver, -1.0
+  for _ in range(45):
+    objs, s, _ = world['step'](h, objs, s, _act(noop=1))
+    d = geo.box_overlap_depth(objs.pos[:1], geo.quat_to_mat(objs.quat[:1]), objs.half[:1],
+                              h.box_center, h.box_half)
+    worst = max(worst, float(np.max(np.asarray(d)[0][solid])))
+  assert worst < 2e-3, worst
+  assert bool(objs.resting[0]) and float(objs.pos[0, 2]) > z, (np.asarray(objs.pos[0]), z)
+
+
+@pytest.mark.parametrize('tilt', [-0.5, 0.5])
+def test_carrot_leaves_stay_above_the_floor(world, tilt):
+  """A carrot let go tilted, leaves end down (-0.5 rad about y) or up: its capsule proxy lands on
+  the floor, and its leaves box, which MuJoCo does not simulate, must not dip under it (soak
+  seed 0, house 7: 1 cm under). The lift uses the lower of the proxy and the drawn shape."""
+  st, h = world['state'], world['empty']
+  yaw = float(st.solver.yaw)
+  xy = np.asarray(st.solver.pos) + 1.5 * np.asarray([np.cos(yaw), np.sin(yaw)])
+  objs = _one_object(st.objects, 'carrot', (xy[0], xy[1], 0.3), resting=False)
+  objs = objs.replace(quat=objs.quat.at[0].set(geo.quat_from_rotvec(jnp.asarray([0.0, tilt, 0.0]))))
+  s, bottoms = st.solver, []
+  for _ in range(30):
+    objs, s, _ = world['step'](h, objs, s, _act(noop=1))
+    bottoms.append(float(physics.object_check_bounds(objs)[0][0, 2]))
+  assert min(bottoms) > -2e-3, np.round(bottoms, 4)
+
+
 def test_avatar_stays_out_of_walls(world):
   """Walking into walls for 3 s in four directions: never deeper than 2 mm (kinematic tolerance)."""
   st, h = world['state'], world['empty']

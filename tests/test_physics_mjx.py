@@ -92,8 +92,8 @@ def test_out_of_range_actions_clipped_no_nan(backend):
 
 
 def test_random_play_keeps_the_invariants(backend):
-  """30 random steps with the grab held for stretches: no NaN, nothing below the floor or
-  outside the house, no avatar in a wall (physics.violations, its 2 mm tolerance)."""
+  """30 random steps with the grab held for stretches: no NaN, nothing below the floor, outside
+  the house or in a wall or furniture, no avatar in a wall (physics.violations, 2 mm tolerance)."""
   s = backend['reset'](jax.random.split(jax.random.PRNGKey(11), B))
   cfg = backend['env'].cfg
   viol = jax.jit(jax.vmap(lambda st: physics.violations(st, cfg)))
@@ -104,7 +104,7 @@ def test_random_play_keeps_the_invariants(backend):
     s = backend['step'](s, a)
     for k, x in viol(s).items():
       total[k] = total.get(k, 0) + int(np.sum(np.asarray(x)))
-  assert all(v == 0 for k, v in total.items() if k != 'in_solid'), total
+  assert all(v == 0 for v in total.values()), total
 
 
 # --- scenes on the MJX step itself -------------------------------------------------------------

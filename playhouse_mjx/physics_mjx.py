@@ -36,7 +36,10 @@ domain randomisation):
   solver walks through the setter, as in the kinematic backend, so the setter never blocks a
   door) and with the other awake bodies. Unused slots are parked far below the house, where they
   touch nothing. After the MuJoCo steps a proxy left below the floor (a landing one: contacts act
-  only once it touches, so it ends a step up to speed x timestep deep) is lifted onto it.
+  only once it touches, so it ends a step up to speed x timestep deep) is lifted onto it, by the
+  lower of the proxy and the drawn shape (a carrot's leaves are not in its capsule proxy), and one
+  left in a wall or furniture box is moved out the shortest way (`_out_of_solids`, the exact
+  separating-axis test `physics.violations` uses), its speed into it removed.
 - Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V`
   at the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env
   step apart cannot both be near zero in free flight). A non-resting object left without a slot

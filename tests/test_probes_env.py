@@ -1,7 +1,8 @@
-"""Probe targets on the real Playhouse (small samples): random <= 10%, expert >= 95%.
+"""Probe targets on the real Playhouse (small samples): expert >= 95%, random <= 10%.
 
-Slow-marked: each compiles the env's reset and a rollout chunk on the CPU (about a minute or two
-of CPU each); the full counts are in benchmarks/bench_probes.py.
+Slow-marked: compiles the default env's reset and step on the CPU (minutes); the expert and the
+random policy share them (one `evaluate` cache), as an evaluation of agent, expert and random
+does. The full counts are in benchmarks/bench_probes.py.
 """
 
 import jax
@@ -14,27 +15,19 @@ from playhouse_mjx import probes
 pytestmark = pytest.mark.slow
 
 
-def test_random_policy_at_most_10_percent():
-  res = ev.evaluate(ev.random_policy(),
-                    probes.PAPER_PROBES,
-                    episodes=12,
-                    batch_size=12,
-                    env_config=config.tiny_config(),
-                    progress=False,
-                    key=jax.random.key(0))
-  for name, r in res.items():
-    assert r['success'] <= 0.10, (name, r)
-
-
-def test_expert_at_least_95_percent():
+def test_expert_at_least_95_percent_and_random_at_most_10():
   # default house: on the tiny one the expert's position success was 11/12 and 13/16 in our runs
   # (misses of drops into containers), 97/100 on the default house (benchmarks/results).
-  res = ev.evaluate(ev.expert_policy(),
-                    probes.PAPER_PROBES,
-                    episodes=12,
-                    batch_size=12,
-                    env_config=config.default_config(),
-                    progress=False,
-                    key=jax.random.key(0))
-  for name, r in res.items():
-    assert r['success'] >= 0.95, (name, r)
+  cache = {}
+  run = lambda policy: ev.evaluate(policy,
+                                   probes.PAPER_PROBES,
+                                   episodes=12,
+                                   batch_size=12,
+                                   env_config=config.default_config(),
+                                   progress=False,
+                                   key=jax.random.key(0),
+                                   cache=cache)
+  for name, r in run(ev.expert_policy()).items():
+    assert r['success'] >= 0.95, ('expert', name, r)
+  for name, r in run(ev.random_policy()).items():
+    assert r['success'] <= 0.10, ('random', name, r)

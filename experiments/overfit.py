@@ -161,8 +161,12 @@ def run(cfg, workdir: str) -> dict:
   expert = expert_lib.Expert(ecfg)
   key = jax.random.key(cfg.data.seed)
   t0 = time.time()
+  say = lambda text: print(f'[overfit] {text}', flush=True) if o.progress else None
+  say(f'recording {int(o.episodes)} expert episodes (compiles the env and the expert first: '
+      'minutes on a CPU) ...')
   batch, reset_keys, expert_game = demo_batch(env, expert, key, int(o.episodes))
   batch = jax.device_get(batch)
+  say(f'recorded in {time.time() - t0:.0f} s; compiling the train step ...')
   res = {
       'episodes': int(o.episodes),
       'macro_steps': int(batch['mask'].sum()),

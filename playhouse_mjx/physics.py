@@ -133,6 +133,20 @@ def prim_bounds(c: jax.Array, pos: jax.Array, quat: jax.Array):
   return lo, hi
 
 
+def solid_separation(c: jax.Array, pos: jax.Array, quat: jax.Array, half: jax.Array,
+                     house: types.House):
+  """Depth f32[O, B] and way out f32[O, B, 3] of objects (categories c, poses, half extents)
+  against every house box (`geometry.box_separation`), measured as both backends simulate them:
+  the turned box exactly, round objects (`ROUND`) by their primitives' world bounds. Used by
+  `violations` and by the MJX backend's landing correction, so both mean the same "in a solid"."""
+  rnd = jnp.asarray(ROUND)[c]
+  lo, hi = prim_bounds(c, pos, quat)
+  centre = jnp.where(rnd[:, None], (lo + hi) / 2, pos)
+  rot = jnp.where(rnd[:, None, None], jnp.eye(3), geo.quat_to_mat(quat))
+  h = jnp.where(rnd[:, None], (hi - lo) / 2, half)
+  return geo.box_separation(centre, rot, h, house.box_center, house.box_half)
+
+
 def object_check_bounds(objects: types.Objects):
   """World-axis bounds (lo, hi) f32[O, 3] that `violations` checks: the turned bounding box, which
   is what both backends simulate for every object but the round ones (`ROUND`), and for those the
@@ -491,9 +505,8 @@ def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
 
   nan: non-finite positions/orientations; below_floor: free objects whose bottom is below z = 0;
   outside_house: objects whose centre is outside every room; in_solid: free objects that overlap a
-  wall or furniture box by more than `tol` (bottom: `object_check_bounds`; overlap: the turned box,
-  exactly (`geometry.box_overlap_depth`), or for round objects the world bounds of their
-  primitives);
+  wall or furniture box by more than `tol` (bottom: `object_check_bounds`; overlap:
+  `solid_separation`, the turned box exactly, round objects by their primitives' world bounds);
   avatar_escape: the solver outside every room or overlapping a solid box by more than `tol`.
   """
   objs, house, solver = state.objects, state.house, state.solver
@@ -505,11 +518,7 @@ def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
   below = jnp.sum(free & (lo[:, 2] < -tol))
   outside = jnp.sum(objs.mask & ~geo.inside_rooms(house, objs.pos[:, :2]))
   solid = house.box_mask & house.box_solid
-  d = jnp.abs((lo + hi)[:, None, :] / 2 - house.box_center[None])
-  ov_round = jnp.min((hi - lo)[:, None, :] / 2 + house.box_half[None] - d, -1)
-  ov_box = geo.box_overlap_depth(objs.pos, geo.quat_to_mat(objs.quat), objs.half, house.box_center,
-                                 house.box_half)
-  ov = jnp.where(jnp.asarray(ROUND)[objs.category][:, None], ov_round, ov_box)
+  ov = solid_separation(objs.category, objs.pos, objs.quat, objs.half, house)[0]
   in_solid = jnp.sum(free & jnp.any((ov > tol) & solid[None], -1))
   c, h = house.box_center[:, :2], house.box_half[:, :2]
   q = jnp.clip(solver.pos, c - h, c + h)

@@ -377,23 +377,18 @@ def _proxy_bottom(cat_k, pos, quat):
 
 def _out_of_solids(house: types.House, cat_k, half_k, pos, quat, vel, used):
   """Awake proxies left inside a wall or furniture box after the MuJoCo steps, moved out the
-  shortest way (`geometry.box_separation`) with their speed into it removed: (pos, vel) [K, 3].
+  shortest way (`physics.solid_separation`, what `physics.violations` checks) with their speed
+  into it removed: (pos, vel) [K, 3].
 
   MJX's soft contacts let a landing object sink about speed x timestep into what it lands on (5 mm
   seen on a shelf at 0.3 m/s) and climb out over the next steps; as the floor lift does, the State
-  shows it on the surface. Boxes are checked as `physics.violations` does: the turned bounding box
-  exactly, round objects by the world bounds of their primitives.
+  shows it on the surface.
   """
   solid = house.box_mask & house.box_solid
-  rnd = jnp.asarray(physics.ROUND)[cat_k]
-  rot = jnp.where(rnd[:, None, None], jnp.eye(3), geo.quat_to_mat(geo.quat_normalize(quat)))
 
   def once(carry, _):
     p, v = carry
-    lo, hi = physics.prim_bounds(cat_k, p, quat)
-    c = jnp.where(rnd[:, None], (lo + hi) / 2, p)
-    h = jnp.where(rnd[:, None], (hi - lo) / 2, half_k)
-    depth, normal = geo.box_separation(c, rot, h, house.box_center, house.box_half)
+    depth, normal = physics.solid_separation(cat_k, p, quat, half_k, house)
     hit = (solid[None] & (depth > 0) & used[:, None])[..., None]
     p = p + jnp.sum(jnp.where(hit, depth[..., None] * normal, 0.0), 1)
     into = jnp.minimum(jnp.einsum('ki,kbi->kb', v, normal), 0.0)[..., None] * normal
@@ -486,18 +481,18 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   # Lifted by the lower of the proxy and the drawn shape: a carrot's leaves box (not in its capsule
   # proxy) pointing down would otherwise sink into the floor while the capsule rests on it.
   cat_k = objects.category[jnp.maximum(slot_obj, 0)]
-  bottom = jnp.minimum(
-      _proxy_bottom(cat_k, qk[:, :3], qk[:, 3:]),
-      physics.prim_bounds(cat_k, qk[:, :3], geo.quat_normalize(qk[:, 3:]))[0][:, 2])
+  quat_k = geo.quat_normalize(qk[:, 3:])
+  bottom = jnp.minimum(_proxy_bottom(cat_k, qk[:, :3], quat_k),
+                       physics.prim_bounds(cat_k, qk[:, :3], quat_k)[0][:, 2])
   sink = jnp.where(used, jnp.maximum(-bottom, 0.0), 0.0)
   qk = qk.at[:, 2].add(sink)
   qvk = qvk.at[:, 2].set(jnp.where(sink > 0, jnp.maximum(qvk[:, 2], 0.0), qvk[:, 2]))
   pos_k, vel_k = _out_of_solids(house, cat_k, objects.half[jnp.maximum(slot_obj, 0)], qk[:, :3],
-                                qk[:, 3:], qvk[:, :3], used)
+                                quat_k, qvk[:, :3], used)
   qk, qvk = qk.at[:, :3].set(pos_k), qvk.at[:, :3].set(vel_k)
   so = jnp.where(used, slot_obj, objects.mask.shape[0])  # out of range = dropped by the scatter
   pos = objects.pos.at[so].set(qk[:, :3], mode='drop')
-  quat = objects.quat.at[so].set(geo.quat_normalize(qk[:, 3:]), mode='drop')
+  quat = objects.quat.at[so].set(quat_k, mode='drop')
   v_end, w_end = qvk[:, :3], qvk[:, 3:]
   calm = ((jnp.linalg.norm(v_end, axis=-1) < SLEEP_V) &
           (jnp.linalg.norm(w_end, axis=-1) < SLEEP_W) &

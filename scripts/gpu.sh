@@ -1,7 +1,7 @@
 #!/bin/bash
 # One GPU window (issue 16; replaces gpu_issue7.sh): run from the repo root on the device, carry .whl.
-#   bash scripts/gpu.sh bench                 # <= 4 min: env, render, train MFU at batch 32 (profiled)
-#                                             # and 128, stream play-hours per GPU-hour, soak
+#   bash scripts/gpu.sh bench                 # <= 6 min: env and render, train MFU at batch 32 and
+#                                             # 128 (profiled), soak, MJX env-steps/s
 #   bash scripts/gpu.sh train RUN SECONDS [VARIANT]  # mia.py:VARIANT (default gpu_window) in runs/RUN;
 #                                             # a later call of the same lease resumes from runs/RUN
 #   bash scripts/gpu.sh eval RUN NAME [SECONDS]      # six probes (agent, expert, random), curve,
@@ -34,14 +34,15 @@ case "$1" in
       --device-agnostic
     bench_one 70 train_b32 python3 benchmarks/bench_train.py --config baseline --steps 10 \
       --profile runs/profile_b32
-    bench_one 60 train_b32_onehot python3 benchmarks/bench_train.py --config baseline --steps 10 \
-      --onehot_embed 1
-    bench_one 45 stream python3 benchmarks/bench_data.py stream --env default --batch 512 \
-      --seq-len 10 --calls 3
+    bench_one 90 train_b128 python3 benchmarks/bench_train.py --config baseline --steps 5 \
+      --batch_size 128 --profile runs/profile_b128
     bench_one 30 soak python3 benchmarks/soak_physics.py --houses 256 --steps 1000 --chunk 250 \
       --out runs/logs/soak.json
-    bench_one 50 train_b128 python3 benchmarks/bench_train.py --config baseline --steps 5 \
-      --batch_size 128 --profile runs/profile_b128
+    bench_one 120 env_mjx python3 benchmarks/bench_env.py --physics mjx --batch-sizes 4096 \
+      --steps 20 --skip-render --device-agnostic
+    # Measured on an H200 on 2026-12-16 and not repeated here (python3 benchmarks/...):
+    #   bench_train.py --config baseline --steps 10 --onehot_embed 1 (mfu.md), and
+    #   bench_data.py stream --env default --batch 512 --seq-len 10 --calls 3.
     phase "bench done"; tail -c 3000 "$OUT/bench.jsonl" ;;
   train)
     run=$2; secs=$3; variant=${4:-gpu_window}; cfg=""

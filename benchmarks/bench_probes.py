@@ -28,10 +28,15 @@ def main(argv=None):
   p.add_argument('--episodes', type=int, default=100)
   p.add_argument('--batch-size', type=int, default=100)
   p.add_argument('--config', choices=('default', 'tiny'), default='default')
+  p.add_argument('--physics',
+                 choices=('kinematic', 'mjx'),
+                 default='kinematic',
+                 help='cfg.physics backend the episodes run on')
   p.add_argument('--seed', type=int, default=0)
   p.add_argument('--out', default='', help='also write results.{csv,md,json,png} here')
   a = p.parse_args(argv)
   cfg = config_lib.tiny_config() if a.config == 'tiny' else config_lib.default_config()
+  cfg.physics = a.physics
   policy = ev.expert_policy() if a.policy == 'expert' else ev.random_policy()
   t0 = time.time()
   res = ev.evaluate(policy,
@@ -52,6 +57,8 @@ def main(argv=None):
           a.policy,
       'config':
           a.config,
+      'physics':
+          a.physics,
       'episodes':
           a.episodes,
       'batch_size':

@@ -55,6 +55,12 @@ of the step's cost on CPU. Objects weigh `OBJ_MASS`; free joints carry linear an
 damping (`LIN_DAMP`, `ANG_DAMP`) standing in for rolling resistance, which condim 3 lacks, so a
 pushed ball stops within a few metres instead of rolling until it hits a wall.
 
+Vmapped on CPU, the MuJoCo steps run in sequential chunks of `lapack_serial_chunk(nv)` envs (30
+for the 27 degrees of freedom of 4 slots and the avatar): jaxlib spreads a large batched LAPACK
+call (the Newton solver's Cholesky) over the intra-op thread pool and blocks its caller, and on a
+2-core machine two such calls deadlock. Measured: the default house at batch 64 hung before, and
+runs at 249 env-steps/s after (2-core CPU). GPUs vmap the whole batch.
+
 Grab (what differs from the kinematic backend): the grab/release/rotate/push_pull logic is the
 kinematic one (`physics.grab_and_hold`); during the MuJoCo steps the held object is a body pinned
 to its hold pose for the view at the start of the step (it pushes objects it meets, it is not
@@ -428,6 +434,82 @@ def held_out_of_walls(house: types.House, objects: types.Objects, solver: types.
   return objects.replace(pos=jnp.where(is_held[:, None], p, objects.pos))
 
 
+# jaxlib's CPU LAPACK kernels split a batch over the intra-op thread pool once it holds this much
+# work (FLOP; `kMinWorkPerTask` in jaxlib/cpu/lapack_kernels.cc) and wait for the pieces.
+LAPACK_MIN_WORK = 200_000
+
+
+def lapack_serial_chunk(nv: int) -> int:
+  """Envs per vmapped chunk for which every batched LAPACK call in the MJX step stays serial.
+
+  MJX's Newton solver factorises an nv x nv matrix (Cholesky, n^3/3 FLOP by jaxlib's count) and
+  solves with it (n^2 per right-hand side). Vmapped over B envs these are B-batched LAPACK calls;
+  on CPU, a call over LAPACK_MIN_WORK is split across the intra-op pool and its caller thread
+  blocks until the pieces finish. With two such calls in flight on a 2-thread pool (a 2-core
+  machine) both threads wait and nothing runs the pieces: the step never returns, with the CPU
+  idle (seen on the default house at batch 64, 2026-12-17, jax 0.10.2).
+  """
+  return max(1, (LAPACK_MIN_WORK - 1) // max(nv**3 // 3, nv * nv, 1))
+
+
+def _simulate(m, d, held_slot, pin_q, v_cmd, cfg):
+  """`cfg.mjx_substeps` MJX steps, the avatar driven at v_cmd and held slots pinned; -> qpos, qvel.
+
+  Vmapped on CPU it runs in sequential chunks of `lapack_serial_chunk(nv)` envs (`chunked_vmap`),
+  elsewhere as one batch.
+  """
+  fn = functools.partial(_substeps, n=cfg.mjx_substeps)
+  return chunked_vmap(fn, lapack_serial_chunk(m.nv))(m, d, held_slot, pin_q, v_cmd)
+
+
+def _substeps(m, d, held_slot, pin_q, v_cmd, n):
+  K = held_slot.shape[0]
+
+  def sub(d, _):
+    qv = d.qvel.at[:3].set(v_cmd)
+    q = d.qpos.reshape(-1)
+    qk = jnp.where(held_slot[:, None], pin_q, q[3:].reshape(K, 7))
+    qvk = jnp.where(held_slot[:, None], 0.0, qv[3:].reshape(K, 6))
+    d = d.replace(qpos=jnp.concatenate([q[:3], qk.reshape(-1)]),
+                  qvel=jnp.concatenate([qv[:3], qvk.reshape(-1)]))
+    return mjx.step(m, d), None
+
+  d, _ = jax.lax.scan(sub, d, None, length=n)
+  return d.qpos, d.qvel
+
+
+def chunked_vmap(fn, chunk: int):
+  """`fn` (array arguments only) whose vmap runs, on CPU, as a sequential map over chunks of
+  `chunk` vmapped calls; other platforms (GPU, TPU) vmap the whole batch at once.
+
+  Keeps jaxlib's batched LAPACK calls under the size at which they wait on the thread pool (see
+  `lapack_serial_chunk`). Not differentiable (`custom_vmap`); nothing here needs gradients.
+  """
+  wrapped = jax.custom_batching.custom_vmap(fn)
+
+  @wrapped.def_vmap
+  def _rule(axis_size, in_batched, *args):
+    leaves, tree = jax.tree.flatten(args)
+    batched = [i for i, b in enumerate(jax.tree.leaves(in_batched)) if b]
+
+    def one(xs):  # fn on one env: the batched leaves are sliced, the others shared
+      full = list(leaves)
+      for i, x in zip(batched, xs):
+        full[i] = x
+      return fn(*jax.tree.unflatten(tree, full))
+
+    xs = [leaves[i] for i in batched]
+    whole = lambda *xs: jax.vmap(one)(list(xs))
+    if axis_size <= chunk:
+      out = whole(*xs)
+    else:
+      chunked = lambda *xs: jax.lax.map(one, list(xs), batch_size=chunk)
+      out = jax.lax.platform_dependent(*xs, cpu=chunked, default=whole)
+    return out, jax.tree.map(lambda _: True, out)
+
+  return wrapped
+
+
 def step(house: types.House, objects: types.Objects, solver: types.Solver, setter: types.Setter,
          action: dict, cfg):
   """One physics step with MJX. Returns (objects, solver, metrics) like `physics.step`."""
@@ -454,18 +536,7 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   pin_q = qpos[3:].reshape(K, 7)
   v_cmd = jnp.concatenate([v_want, yaw_rate[None]])
 
-  def sub(d, _):
-    qv = d.qvel.at[:3].set(v_cmd)
-    q = d.qpos.reshape(-1)
-    qk = jnp.where(held_slot[:, None], pin_q, q[3:].reshape(K, 7))
-    qvk = jnp.where(held_slot[:, None], 0.0, qv[3:].reshape(K, 6))
-    d = d.replace(qpos=jnp.concatenate([q[:3], qk.reshape(-1)]),
-                  qvel=jnp.concatenate([qv[:3], qvk.reshape(-1)]))
-    return mjx.step(m, d), None
-
-  d = d.replace(qpos=qpos, qvel=qvel)
-  d, _ = jax.lax.scan(sub, d, None, length=cfg.mjx_substeps)
-  q, qv = d.qpos, d.qvel
+  q, qv = _simulate(m, d.replace(qpos=qpos, qvel=qvel), held_slot, pin_q, v_cmd, cfg)
   # Residual overlap with walls/furniture (from a contact with an object) is pushed out as the
   # kinematic backend does, so the avatar invariant holds exactly.
   new_pos = physics.push_circle(q[:2], cfg.avatar_radius, house,

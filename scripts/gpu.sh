@@ -1,7 +1,9 @@
 #!/bin/bash
 # One GPU window (issue 16; replaces gpu_issue7.sh): run from the repo root on the device, carry .whl.
-#   bash scripts/gpu.sh bench                 # <= 6 min: env and render, train MFU at batch 32 and
-#                                             # 128 (profiled), soak, MJX env-steps/s
+#   bash scripts/gpu.sh bench                 # <= 6 min: env and render, MJX env-steps/s, train MFU
+#                                             # at batch 32 (profiled), soak, MFU at batch 128
+#   bash scripts/gpu.sh mjx                   # <= 8 min: expert gate (512 games a prompt) and the
+#                                             # expert's six probes (100 episodes), physics='mjx'
 #   bash scripts/gpu.sh train RUN SECONDS [VARIANT]  # mia.py:VARIANT (default gpu_window) in runs/RUN;
 #                                             # a later call of the same lease resumes from runs/RUN
 #   bash scripts/gpu.sh eval RUN NAME [SECONDS]      # six probes (agent, expert, random), curve,
@@ -32,18 +34,23 @@ case "$1" in
   bench)  # most-wanted first: a call cut short by its limit still brings back the earlier figures
     bench_one 45 env python3 benchmarks/bench_env.py --batch-sizes 4096 --steps 50 --frames 5 \
       --device-agnostic
-    bench_one 70 train_b32 python3 benchmarks/bench_train.py --config baseline --steps 10 \
-      --profile runs/profile_b32
-    bench_one 90 train_b128 python3 benchmarks/bench_train.py --config baseline --steps 5 \
-      --batch_size 128 --profile runs/profile_b128
-    bench_one 30 soak python3 benchmarks/soak_physics.py --houses 256 --steps 1000 --chunk 250 \
-      --out runs/logs/soak.json
     bench_one 120 env_mjx python3 benchmarks/bench_env.py --physics mjx --batch-sizes 4096 \
       --steps 20 --skip-render --device-agnostic
+    bench_one 70 train_b32 python3 benchmarks/bench_train.py --config baseline --steps 10 \
+      --profile runs/profile_b32
+    bench_one 30 soak python3 benchmarks/soak_physics.py --houses 256 --steps 1000 --chunk 250 \
+      --out runs/logs/soak.json
+    bench_one 90 train_b128 python3 benchmarks/bench_train.py --config baseline --steps 5 \
+      --batch_size 128 --profile runs/profile_b128
     # Measured on an H200 on 2026-12-16 and not repeated here (python3 benchmarks/...):
     #   bench_train.py --config baseline --steps 10 --onehot_embed 1 (mfu.md), and
     #   bench_data.py stream --env default --batch 512 --seq-len 10 --calls 3.
     phase "bench done"; tail -c 3000 "$OUT/bench.jsonl" ;;
+  mjx)  # issue 17 on the GPU: the expert gate and the expert's six probes with physics='mjx'
+    bench_one 280 gate_mjx python3 benchmarks/bench_expert_gate.py --physics mjx --games 512 \
+      --batch 512
+    bench_one 200 probes_mjx python3 benchmarks/bench_probes.py --physics mjx --episodes 100
+    phase "mjx done"; tail -c 3000 "$OUT/bench.jsonl" ;;
   train)
     run=$2; secs=$3; variant=${4:-gpu_window}; cfg=""
     [ -f "runs/$run/config.json" ] || cfg="--config experiments/configs/mia.py:$variant"
@@ -67,5 +74,5 @@ case "$1" in
     tar czf "$OUT/$name.tgz" -C runs "publish/$name" "$run/metrics.jsonl" "$run/config.json" \
       "$run/eval" 2> /dev/null
     pack; phase "eval done" ;;
-  *) echo "usage: $0 bench | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
+  *) echo "usage: $0 bench | mjx | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
 esac

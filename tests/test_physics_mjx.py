@@ -5,6 +5,7 @@ adds (pushing, falling and resting), and agreement of the template with native M
 """
 import re
 
+import chex
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -323,6 +324,38 @@ def _set_geom(xml, name, **attrs):
     return g
 
   return re.sub(rf'<geom name="{name}"[^>]*/>', rep, xml)
+
+
+def test_chunked_vmap_equals_vmap_with_shared_arguments():
+  """`physics_mjx.chunked_vmap` is vmap, batch sizes above, at and below the chunk alike, with
+  some arguments batched and some shared."""
+  f = lambda x, w: (jnp.tanh(x @ w), jnp.sum(x))
+  g = physics_mjx.chunked_vmap(f, 4)
+  w = jnp.arange(12.0).reshape(3, 4) / 10
+  for n in (3, 4, 11):
+    x = jnp.linspace(-1, 1, n * 3).reshape(n, 3)
+    want, got = jax.vmap(f, (0, None))(x, w), jax.jit(jax.vmap(g, (0, None)))(x, w)
+    chex.assert_trees_all_close(got, want, rtol=1e-6)
+  chex.assert_trees_all_close(g(x[0], w), f(x[0], w))  # unbatched: fn itself
+
+
+def test_vmapped_mjx_step_keeps_cpu_lapack_batches_serial():
+  """Regression (2026-12-17): `bench_env.py --physics mjx` at batch 64 hung on a 2-core CPU, CPU
+  idle: jaxlib split the 64-batched Cholesky of MJX's Newton solver over the 2-thread pool, two
+  such calls waited on each other's pieces. Vmapped on CPU, the MJX step now hands LAPACK batches
+  small enough to stay serial (`lapack_serial_chunk`); checked on the lowered step at batch 64."""
+  cfg = _cfg('mjx')
+  env = phx.Playhouse(cfg)
+  B = 64
+  states = jax.eval_shape(jax.vmap(env.reset), jax.random.split(jax.random.PRNGKey(0), B))
+  actions = jax.eval_shape(lambda k: specs.random_action(k, (B,)), jax.random.PRNGKey(1))
+  text = jax.jit(jax.vmap(env.step)).lower(states, actions).as_text()
+  calls = re.findall(r'custom_call @(lapack_\w+)\(.*?\) \{.*\} : \(tensor<(\d+)x', text)
+  nv = physics_mjx.template(cfg)[0].nv
+  chunk = physics_mjx.lapack_serial_chunk(nv)
+  assert {c for c, _ in calls} >= {'lapack_spotrf_ffi', 'lapack_strsm_ffi'}, calls
+  assert chunk < B and max(int(b) for _, b in calls) <= chunk, (chunk, calls)
+  assert chunk * (nv**3 // 3) < physics_mjx.LAPACK_MIN_WORK
 
 
 def test_template_agrees_with_native_mujoco():

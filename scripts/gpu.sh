@@ -2,15 +2,16 @@
 # One GPU window (issue 16; replaces gpu_issue7.sh): run from the repo root on the device, carry .whl.
 #   bash scripts/gpu.sh bench                 # <= 6 min: env and render, MJX env-steps/s, train MFU
 #                                             # at batch 32 (profiled), soak, MFU at batch 128
+#   bash scripts/gpu.sh envs                  # <= 3 min: the env-steps/s of both backends alone
 #   bash scripts/gpu.sh mjx                   # <= 8 min: expert gate (512 games a prompt) and the
 #                                             # expert's six probes (100 episodes), physics='mjx'
 #   bash scripts/gpu.sh train RUN SECONDS [VARIANT]  # mia.py:VARIANT (default gpu_window) in runs/RUN;
 #                                             # a later call of the same lease resumes from runs/RUN
 #   bash scripts/gpu.sh eval RUN NAME [SECONDS]      # six probes (agent, expert, random), curve,
 #                                             # videos; publish as NAME
-# A 30-minute window: bench (<= 4 min); train w1 400; train w1 400 (<= 9.2 min each with the
-# 150-s margin for start, stream compile and the last checkpoint); eval w1 gpu_window_1 300:
-# ~27.5 min of calls. runs/ (git-ignored) is kept between the calls of one lease: checkpoints, XLA
+# A 30-minute window, less the machine's start (1-3 min): bench (<= 6 min); train w1 400 (<= 9.2
+# min with the 150-s margin for start, stream compile and the last checkpoint); eval w1
+# gpu_window_1 300: ~22 min of calls. With less time, envs alone. runs/ (git-ignored) is kept between the calls of one lease: checkpoints, XLA
 # compilation cache (JAX_COMPILATION_CACHE_DIR=runs/jaxcache, set by scripts/device_setup.sh).
 # At most 8 files come back through $OUT, so this writes at most 5: gpu.txt, phases.txt,
 # bench.jsonl (every figure, appended as soon as it exists), logs.tgz (repacked after every phase,
@@ -46,6 +47,12 @@ case "$1" in
     #   bench_train.py --config baseline --steps 10 --onehot_embed 1 (mfu.md), and
     #   bench_data.py stream --env default --batch 512 --seq-len 10 --calls 3.
     phase "bench done"; tail -c 3000 "$OUT/bench.jsonl" ;;
+  envs)  # the first two figures of `bench` alone (a short window): both backends' env-steps/s
+    bench_one 45 env python3 benchmarks/bench_env.py --batch-sizes 4096 --steps 50 --frames 5 \
+      --device-agnostic
+    bench_one 120 env_mjx python3 benchmarks/bench_env.py --physics mjx --batch-sizes 4096 \
+      --steps 20 --skip-render --device-agnostic
+    phase "envs done"; cat "$OUT/bench.jsonl" ;;
   mjx)  # issue 17 on the GPU: the expert gate and the expert's six probes with physics='mjx'
     bench_one 280 gate_mjx python3 benchmarks/bench_expert_gate.py --physics mjx --games 512 \
       --batch 512
@@ -74,5 +81,5 @@ case "$1" in
     tar czf "$OUT/$name.tgz" -C runs "publish/$name" "$run/metrics.jsonl" "$run/config.json" \
       "$run/eval" 2> /dev/null
     pack; phase "eval done" ;;
-  *) echo "usage: $0 bench | mjx | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
+  *) echo "usage: $0 bench | envs | mjx | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
 esac

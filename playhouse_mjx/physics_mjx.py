@@ -58,8 +58,10 @@ pushed ball stops within a few metres instead of rolling until it hits a wall.
 Vmapped on CPU, the MuJoCo steps run in sequential chunks of `lapack_serial_chunk(nv)` envs (30
 for the 27 degrees of freedom of 4 slots and the avatar): jaxlib spreads a large batched LAPACK
 call (the Newton solver's Cholesky) over the intra-op thread pool and blocks its caller, and on a
-2-core machine two such calls deadlock. Measured: the default house at batch 64 hung before, and
-runs at 249 env-steps/s after (2-core CPU). GPUs vmap the whole batch.
+2-core machine two such calls deadlock. Measured on the 2-core CPU: the default house at batch 64
+hung before (CPU idle, 20 min); after, 296 env-steps/s at batch 64 and 268 at batch 256 (the
+kinematic backend: 2,681 / 2,673 in the same run). How much the chunks cost against one whole
+batch cannot be measured there, as the whole batch never finishes. GPUs vmap the whole batch.
 
 Grab (what differs from the kinematic backend): the grab/release/rotate/push_pull logic is the
 kinematic one (`physics.grab_and_hold`); during the MuJoCo steps the held object is a body pinned

@@ -11,8 +11,9 @@
 #                                             # videos; publish as NAME
 # A 30-minute window, less the machine's start (1-3 min): bench (<= 6 min); train w1 400 (<= 9.2
 # min with the 150-s margin for start, stream compile and the last checkpoint); eval w1
-# gpu_window_1 300: ~22 min of calls. With less time, envs alone. runs/ (git-ignored) is kept between the calls of one lease: checkpoints, XLA
-# compilation cache (JAX_COMPILATION_CACHE_DIR=runs/jaxcache, set by scripts/device_setup.sh).
+# gpu_window_1 300: ~22 min of calls. With less time, envs alone. runs/ (git-ignored) is kept
+# between the calls of one lease: checkpoints, XLA compilation cache
+# (JAX_COMPILATION_CACHE_DIR=runs/jaxcache, set by scripts/device_setup.sh).
 # At most 8 files come back through $OUT, so this writes at most 5: gpu.txt, phases.txt,
 # bench.jsonl (every figure, appended as soon as it exists), logs.tgz (repacked after every phase,
 # so a call cut short keeps what finished) and RUN.tgz / NAME.tgz (metrics, config, results).
@@ -31,12 +32,16 @@ bench_one() {
     | grep --line-buffered '^{' >> "$OUT/bench.jsonl"
   phase "$name rc=${PIPESTATUS[0]}"; pack
 }
+# env_figures: both backends' env-steps/s (the kinematic one with its render): wanted first.
+env_figures() {
+  bench_one 45 env python3 benchmarks/bench_env.py --batch-sizes 4096 --steps 50 --frames 5 \
+    --device-agnostic
+  bench_one 120 env_mjx python3 benchmarks/bench_env.py --physics mjx --batch-sizes 4096 \
+    --steps 20 --skip-render --device-agnostic
+}
 case "$1" in
   bench)  # most-wanted first: a call cut short by its limit still brings back the earlier figures
-    bench_one 45 env python3 benchmarks/bench_env.py --batch-sizes 4096 --steps 50 --frames 5 \
-      --device-agnostic
-    bench_one 120 env_mjx python3 benchmarks/bench_env.py --physics mjx --batch-sizes 4096 \
-      --steps 20 --skip-render --device-agnostic
+    env_figures
     bench_one 70 train_b32 python3 benchmarks/bench_train.py --config baseline --steps 10 \
       --profile runs/profile_b32
     bench_one 30 soak python3 benchmarks/soak_physics.py --houses 256 --steps 1000 --chunk 250 \
@@ -48,10 +53,7 @@ case "$1" in
     #   bench_data.py stream --env default --batch 512 --seq-len 10 --calls 3.
     phase "bench done"; tail -c 3000 "$OUT/bench.jsonl" ;;
   envs)  # the first two figures of `bench` alone (a short window): both backends' env-steps/s
-    bench_one 45 env python3 benchmarks/bench_env.py --batch-sizes 4096 --steps 50 --frames 5 \
-      --device-agnostic
-    bench_one 120 env_mjx python3 benchmarks/bench_env.py --physics mjx --batch-sizes 4096 \
-      --steps 20 --skip-render --device-agnostic
+    env_figures
     phase "envs done"; cat "$OUT/bench.jsonl" ;;
   mjx)  # issue 17 on the GPU: the expert gate and the expert's six probes with physics='mjx'
     bench_one 280 gate_mjx python3 benchmarks/bench_expert_gate.py --physics mjx --games 512 \

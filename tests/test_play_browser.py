@@ -96,9 +96,22 @@ def test_setter_session_end_to_end(tmp_path):
     frames = driver.find_element(By.ID, 'frames')
     _wait(lambda: int(frames.get_attribute('data-count')) >= 5, 30, 'first frames')
     n0 = int(frames.get_attribute('data-count'))
-    # The fake env keeps real time easily: the page shows the rate and no slow-down warning.
-    _wait(lambda: ' Hz (target 15)' in driver.find_element(By.ID, 'status').text, 20, 'the rate')
-    assert 'hidden' in driver.find_element(By.ID, 'rate-warning').get_attribute('class')
+    # The page shows the rate, and warns exactly when it is below 90 % of the target. Whether the
+    # fake env keeps real time depends on the machine's load (CI runs two test workers on 2 cores),
+    # so the test checks that the warning agrees with the rate on the page, read in one snapshot.
+    # The first status says 0 Hz: the rate is measured over each second of play.
+    _wait(
+        lambda: re.search(r'[1-9][\d.]* Hz \(target 15\)',
+                          driver.find_element(By.ID, 'status').text), 20, 'the rate')
+    snap = driver.execute_script("return [document.getElementById('status').textContent,"
+                                 " document.getElementById('rate-warning').className,"
+                                 " document.getElementById('rate-warning').textContent];")
+    rate = float(re.search(r'([\d.]+) Hz \(target 15\)', snap[0]).group(1))
+    warned = 'hidden' not in snap[1]
+    if rate < 0.9 * 15:
+      assert warned and 'slower than real time' in snap[2], snap
+    elif rate >= 13.6:  # (the page shows the rate rounded to 0.1 Hz; 13.5 itself is ambiguous)
+      assert not warned, snap
     step0 = int(driver.find_element(By.ID, 'status').get_attribute('data-step'))
     # Type an instruction (with an unknown word) and send it with Enter.
     box = driver.find_element(By.ID, 'text')

@@ -383,11 +383,23 @@ def support_height(pos, whalf, house, objects_free, all_pos, all_whalf):
   return jnp.maximum(jnp.maximum(sup_b, sup_o), 0.0)
 
 
-def settle_objects(objects, solver, house, cfg, released):
-  """Falling, landing and support checks for every object not in the hand."""
+def settle_objects(objects, solver, house, cfg, released, rest_bounds=None):
+  """Falling, landing and support checks for every object not in the hand.
+
+  An object stands on (and lands with) its world box `rest_bounds` = (lo, hi) f32[O, 3]; by default
+  the turned bounding box, the shape the kinematic backend simulates. The MJX backend passes
+  `object_check_bounds`: a round object that MuJoCo tipped over lies on its primitives, and its
+  turned bounding box reaches below the shelf it lies on, so that shelf would not count as a
+  support and the object would drop through it.
+  """
   held_mask = jnp.arange(objects.mask.shape[0]) == solver.held
   free = objects.mask & ~held_mask
   whalf = object_world_half(objects)
+  if rest_bounds is None:
+    off, rhalf = jnp.zeros_like(whalf), whalf  # rest box: centre offset from pos, half extents
+  else:
+    off = 0.5 * (rest_bounds[0] + rest_bounds[1]) - objects.pos
+    rhalf = 0.5 * (rest_bounds[1] - rest_bounds[0])
   solid = house.box_mask & house.box_solid
   moving = free & (~objects.resting | released)
   pos = push_objects_out(objects.pos, whalf, house, solid, moving)
@@ -396,13 +408,14 @@ def settle_objects(objects, solver, house, cfg, released):
   pos = jnp.where(
       bad[:, None],
       jnp.concatenate([jnp.broadcast_to(solver.pos, (pos.shape[0], 2)), pos[:, 2:]], -1), pos)
-  sup = support_height(pos, whalf, house, free, pos, whalf)
-  bottom = pos[:, 2] - whalf[:, 2]
+  sup = support_height(pos + off, rhalf, house, free, pos + off, rhalf)
+  below = rhalf[:, 2] - off[:, 2]  # from pos down to the bottom of the rest box
+  bottom = pos[:, 2] - below
   airborne = free & (bottom > sup + REST_EPS)
   vz = jnp.where(airborne, objects.vel[:, 2] - cfg.gravity * cfg.dt, 0.0)
   z_new = pos[:, 2] + vz * cfg.dt
-  landed = airborne & (z_new - whalf[:, 2] <= sup)
-  z_new = jnp.where(landed | ~airborne, jnp.maximum(z_new, sup + whalf[:, 2]), z_new)
+  landed = airborne & (z_new - below <= sup)
+  z_new = jnp.where(landed | ~airborne, jnp.maximum(z_new, sup + below), z_new)
   z_new = jnp.where(free & ~airborne, pos[:, 2], z_new)
   vz = jnp.where(landed, 0.0, vz)
   pos = jnp.where(free[:, None], pos.at[:, 2].set(z_new), objects.pos)

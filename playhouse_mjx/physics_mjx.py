@@ -578,7 +578,14 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   # Objects that got no slot follow the kinematic rules (fall if moving or unsupported), with the
   # simulated ones (at their new poses) as supports.
   left = objects.mask & ~awake
-  kin = physics.settle_objects(sim, solver, house, cfg, released & left)
+  # They stand on what `violations` checks (a tipped round object on its primitives, not on its
+  # turned bounding box, which reaches below the shelf it lies on).
+  kin = physics.settle_objects(sim,
+                               solver,
+                               house,
+                               cfg,
+                               released & left,
+                               rest_bounds=physics.object_check_bounds(sim))
   pick = lambda x, y: jnp.where(left.reshape(left.shape + (1,) * (x.ndim - 1)), x, y)
   objects = sim.replace(pos=pick(kin.pos, sim.pos),
                         vel=pick(kin.vel, sim.vel),

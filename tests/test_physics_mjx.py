@@ -251,6 +251,40 @@ def test_fast_landing_on_furniture_never_sinks_into_it(world):
   assert bool(objs.resting[0]) and float(objs.pos[0, 2]) > z, (np.asarray(objs.pos[0]), z)
 
 
+def test_tipped_apple_asleep_on_furniture_stays_on_it(world):
+  """An apple that MuJoCo tipped over and put to sleep on a furniture top, away from the avatar
+  (so with no MJX slot), stays where it lies (soak seed 0, house 27, steps 123-124: the pose is
+  that soak step's, rounded). Its turned bounding box reaches 4 cm below the top its sphere lies
+  on; the kinematic support test on that box found no support there, and the apple fell 4.4 cm
+  into the furniture in one step before MJX pushed it back out."""
+  st = world['state']
+  h = st.house
+  # (a top well above the floor: the floor always holds up what reaches below it)
+  surf = np.nonzero(
+      np.asarray(h.surf_mask & (h.surf_furn >= 0) & ~h.surf_container & (h.surf_z > 0.2)))[0]
+  rects = np.asarray(h.surf_rect)[surf]
+  centres = 0.5 * (rects[:, :2] + rects[:, 2:])
+  far = np.linalg.norm(centres - np.asarray(st.solver.pos), axis=-1)
+  k = int(surf[np.argmax(far)])
+  assert far.max() > CFG.mjx_wake_dist + 0.5, far  # asleep: no slot for it
+  xy, z = centres[np.argmax(far)], float(h.surf_z[k])
+  objs = _one_object(st.objects, 'apple', (xy[0], xy[1], 0.0))
+  q = geo.quat_normalize(jnp.asarray([-0.3568, 0.3118, -0.8454, 0.2466]))
+  objs = objs.replace(quat=objs.quat.at[0].set(q))
+  lift = z - float(physics.object_check_bounds(objs)[0][0, 2])
+  objs = objs.replace(pos=objs.pos.at[0, 2].add(lift))
+  start = np.asarray(objs.pos[0])
+  box_bottom = float(objs.pos[0, 2] - physics.object_world_half(objs)[0, 2])
+  assert box_bottom < z - 0.02, (box_bottom, z)  # the case: its turned box is below the top
+  s = st.solver
+  for _ in range(10):
+    objs, s, _ = world['step'](h, objs, s, _act(noop=1))
+    state = st.replace(objects=objs, solver=s)
+    assert int(physics.violations(state, CFG)['in_solid']) == 0, np.asarray(objs.pos[0])
+  assert bool(objs.resting[0])
+  np.testing.assert_allclose(np.asarray(objs.pos[0]), start, atol=1e-6)
+
+
 @pytest.mark.parametrize('tilt', [-0.5, 0.5])
 def test_carrot_leaves_stay_above_the_floor(world, tilt):
   """A carrot let go tilted, leaves end down (-0.5 rad about y) or up: its capsule proxy lands on

@@ -74,8 +74,8 @@ def _time_renders(renders, state, n, frames, repeats):
   return fps, first, images
 
 
-def _time_steps(env, physics, n, args, info):
-  """Print env-steps/s of `env` at batch n (physics + game, no render); return the last state."""
+def time_steps(env, physics, n, args, info):
+  """env-steps/s of `env` at batch n (physics + game, no render): (last state, JSON record)."""
   keys = jax.random.split(jax.random.PRNGKey(0), n)
   t0 = time.perf_counter()
   state = jax.block_until_ready(jax.jit(jax.vmap(env.reset))(keys))
@@ -99,19 +99,16 @@ def _time_steps(env, physics, n, args, info):
     state = jax.block_until_ready(run(state, acts))
     secs.append(time.perf_counter() - t0)
     rates.append(n * args.steps / secs[-1])
-  print(json.dumps(
-      dict(measure='env_steps_per_s',
-           physics=physics,
-           batch=n,
-           value=max(rates),
-           all=[round(x, 1) for x in rates],
-           steps=args.steps,
-           seconds=min(secs),
-           first_call_s=t_compile,
-           reset_first_call_s=t_reset,
-           **info)),
-        flush=True)
-  return state
+  return state, dict(measure='env_steps_per_s',
+                     physics=physics,
+                     batch=n,
+                     value=max(rates),
+                     all=[round(x, 1) for x in rates],
+                     steps=args.steps,
+                     seconds=min(secs),
+                     first_call_s=t_compile,
+                     reset_first_call_s=t_reset,
+                     **info)
 
 
 def main():
@@ -155,7 +152,8 @@ def main():
   base = _render_at(args.render_baseline) if args.render_baseline else None
   for n in [int(x) for x in args.batch_sizes.split(',')]:
     for b in backends:
-      state = _time_steps(envs[b], b, n, args, info)
+      state, rec = time_steps(envs[b], b, n, args, info)
+      print(json.dumps(rec), flush=True)
     if args.skip_render:
       continue
     renders = {'current': jax.jit(jax.vmap(env.render))}

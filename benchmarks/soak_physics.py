@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 
 import jax
@@ -24,6 +25,9 @@ import numpy as np
 
 import playhouse_mjx as phx
 from playhouse_mjx import physics, specs
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from variants import env_overrides  # noqa: E402  (benchmarks/ is not a package)
 
 
 def main():
@@ -41,10 +45,15 @@ def main():
   p.add_argument('--out', default='/tmp/soak_physics.json')
   p.add_argument('--dump_actions', default='', help='npz of the offending houses\' actions')
   p.add_argument('--machine', default='', help='free text recorded in the JSON (e.g. shared CPU)')
+  p.add_argument('--set',
+                 nargs='*',
+                 default=[],
+                 help='env config overrides key=value (e.g. mjx_static_slots=4), recorded')
   args = p.parse_args()
   cfg = phx.default_config() if args.config == 'default' else phx.tiny_config()
   cfg.render_every_step = False
   cfg.physics = args.physics
+  cfg = env_overrides(cfg, args.set)
   env = phx.Playhouse(cfg)
   n = args.houses
   state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(args.seed), n))
@@ -129,6 +138,7 @@ def main():
              wall_seconds=time.perf_counter() - t_start,
              device=jax.devices()[0].device_kind,
              machine=args.machine,
+             overrides=args.set,
              date=time.strftime('%Y-%m-%d'),
              **totals,
              all_zero=all(totals[k] == 0 for k in ('nan', 'below_floor', 'outside_house',

@@ -1,0 +1,24 @@
+"""`key=value` overrides of the env config for benchmarks that compare or soak config variants."""
+from __future__ import annotations
+
+import playhouse_mjx as phx
+
+
+def env_overrides(cfg, items, where: str = '--set'):
+  """`cfg` with each `key=value` of `items` set (typed like the default) and validated.
+
+  A key that is not in the env config, or a value out of range, stops with a message that names
+  it and lists the MJX keys, instead of silently benchmarking the default.
+  """
+  for item in items:
+    key, sep, value = item.partition('=')
+    if not sep or key not in cfg:
+      raise SystemExit(f'{where}: {item!r} is not key=value with a key of the env config '
+                       '(e.g. mjx_static_slots=4); MJX keys: ' +
+                       ', '.join(k for k in cfg if k.startswith('mjx_')))
+    cfg[key] = type(cfg[key])(value)
+  try:
+    phx.validate(cfg)
+  except ValueError as e:
+    raise SystemExit(f'{where}: {e}') from None
+  return cfg

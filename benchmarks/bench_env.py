@@ -19,6 +19,7 @@ import importlib.util
 import json
 import os
 import subprocess
+import sys
 import tempfile
 import time
 
@@ -27,6 +28,9 @@ import jax.numpy as jnp
 
 import playhouse_mjx as phx
 from playhouse_mjx import specs
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from variants import env_config  # noqa: E402  (benchmarks/ is not a package)
 
 
 def _actions(key, n):
@@ -137,9 +141,7 @@ def main():
   backends = args.physics.split(',')
   envs = {}
   for b in backends:
-    cfg = phx.default_config() if args.config == 'default' else phx.tiny_config()
-    cfg.render_every_step = False
-    cfg.physics = b
+    cfg = env_config(args.config, b)
     envs[b] = phx.Playhouse(cfg)
   env = envs[backends[0]]
   dev = jax.devices()[0]

@@ -15,14 +15,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-import playhouse_mjx as phx
 from playhouse_mjx import catalogue as cat
 from playhouse_mjx.expert import gate
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from variants import env_config  # noqa: E402  (benchmarks/ is not a package)
 
 
 def _r(x, digits: int) -> list:
@@ -44,8 +48,7 @@ def main():
   p.add_argument('--from-step', type=int, default=0, help='first step to print')
   p.add_argument('--steps', type=int, default=0, help='steps to run (default instr_timeout)')
   args = p.parse_args()
-  cfg = phx.default_config() if args.config == 'default' else phx.tiny_config()
-  cfg.physics = args.physics
+  cfg = env_config(args.config, args.physics)
   ids = [int(x) for x in args.ids.split(',')]
   runner = gate.Runner(cfg, chunk=1)
   mask = gate.prompt_variants(args.prompt)

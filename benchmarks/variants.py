@@ -1,4 +1,4 @@
-"""`key=value` overrides of the env config for benchmarks that compare or soak config variants."""
+"""The env config a benchmark runs: house by name, physics backend, `key=value` overrides."""
 from __future__ import annotations
 
 import playhouse_mjx as phx
@@ -22,3 +22,12 @@ def env_overrides(cfg, items, where: str = '--set'):
   except ValueError as e:
     raise SystemExit(f'{where}: {e}') from None
   return cfg
+
+
+def env_config(name: str, physics: str, overrides=(), where: str = '--set'):
+  """`default_config()` or `tiny_config()` (`name`) with `physics`, no per-step rendering (the
+  benchmarks time or check physics and game, not frames) and `overrides` applied and validated."""
+  cfg = phx.default_config() if name == 'default' else phx.tiny_config()
+  cfg.render_every_step = False
+  cfg.physics = physics
+  return env_overrides(cfg, overrides, where)

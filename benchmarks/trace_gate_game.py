@@ -7,7 +7,7 @@ A game is `gate.game_keys(seed, prompt, [id])`, as in the gate; the games run ba
 (as the gate runs them; numerics may differ from a batch of another size, so a failure seen in the
 gate may not repeat here). From --from-step on, one line per game and step: the solver's position,
 the held object, the instruction's first two objects (position, velocity, spin, at rest) and the
-objects not at rest; a game whose state turns non-finite is reported at that step and then left
+objects not at rest (height, speed, spin, how far they moved and turned in the step); a game whose state turns non-finite is reported at that step and then left
 out. The last line is JSON: for each game, success, the step the instruction ended (-1: never),
 and the first non-finite step (-1: none).
 """
@@ -34,6 +34,12 @@ def _r(x, digits: int) -> list:
   return np.round(np.asarray(x, np.float64), digits).tolist()
 
 
+def _turn(q, q0) -> float:
+  """Degrees between two unit quaternions (w, x, y, z)."""
+  c = abs(float(np.dot(np.asarray(q, np.float64), np.asarray(q0, np.float64))))
+  return float(np.degrees(2 * np.arccos(min(c, 1.0))))
+
+
 def _finite(tree, j) -> bool:
   return all(bool(np.all(np.isfinite(np.asarray(x[j])))) for x in jax.tree.leaves(tree))
 
@@ -57,6 +63,7 @@ def main():
       jnp.asarray(np.broadcast_to(mask, (len(ids),) + mask.shape)))
   first_bad = {i: -1 for i in ids}
   for t in range(1, (args.steps or runner.steps) + 1):
+    prev_pos, prev_quat = np.asarray(carry[0].objects.pos), np.asarray(carry[0].objects.quat)
     carry = runner._run(carry)  # pylint: disable=protected-access
     st = carry[0]
     o = st.objects
@@ -82,7 +89,12 @@ def main():
                        f'spin {_r(o.angvel[j, k], 1)} '
                        f'rest {bool(o.resting[j, k])}')
       moving = np.nonzero(np.asarray(o.mask[j]) & ~np.asarray(o.resting[j]))[0].tolist()
-      parts.append(f'not at rest {moving}')
+      parts.append('not at rest ' + ', '.join(
+          f'{k}:{cat.OBJECT_NAMES[int(o.category[j, k])]} z {float(o.pos[j, k, 2]):.3f} '
+          f'|v| {np.linalg.norm(np.asarray(o.vel[j, k])):.2f} '
+          f'|w| {np.linalg.norm(np.asarray(o.angvel[j, k])):.1f} '
+          f'moved {np.linalg.norm(np.asarray(o.pos[j, k]) - prev_pos[j, k]):.3f} m '
+          f'turned {_turn(o.quat[j, k], prev_quat[j, k]):.0f} deg' for k in moving))
       print(' | '.join(parts), flush=True)
     if bool(jnp.all((carry[3] >= 0) | ~ok)):
       break

@@ -42,7 +42,9 @@ domain randomisation):
   separating-axis test `physics.violations` uses), its speed into it removed.
 - Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V`
   at the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env
-  step apart cannot both be near zero in free flight). A non-resting object left without a slot
+  step apart cannot both be near zero in free flight). The speed and spin an object hands on to
+  the next env step are limited to `MAX_SPEED` and `MAX_SPIN` (Euler's explicit gyroscopic term
+  diverges above a few hundred rad/s). A non-resting object left without a slot
   (more moving objects than slots of its type) falls under the kinematic rules of `physics.py`.
 
 Timestep and solver: timestep = dt / `mjx_substeps` = 1/60 s by default. At 2 m/s the avatar
@@ -93,6 +95,16 @@ LIN_DAMP = 0.5 * OBJ_MASS  # N s/m on each free joint's linear dofs (time consta
 ANG_DAMP = 2e-3  # N m s/rad on the angular dofs: a ball pushed at 2 m/s rolls about 2 m
 SLEEP_V = 0.05  # m/s
 SLEEP_W = 0.5  # rad/s
+# Speed limits of awake objects between env steps (`_substeps`). MuJoCo's Euler integrator takes
+# the gyroscopic torque explicitly, so a body spinning at a few hundred rad/s (5 rad per 1/60 s
+# step) spins up without bound in free flight: seen in the expert gate, an aeroplane knocked up by
+# a held bowl went 125 -> 287 -> 815 -> 3.6e5 rad/s and NaN in four env steps. 50 rad/s is a ball
+# (9 cm) rolling at 4.5 m/s; 10 m/s is a fall of 5 m. Applied only to what a step hands on, not
+# inside it: limited before every MuJoCo step, a body thrown out of an overlap could not shed the
+# impulse as spin, left faster (a duck woken inside the avatar: 9.7 m/s instead of 3.0) and the
+# 'together' expert gate fell from 0.98 to 0.83 (seed 1, 121 games).
+MAX_SPIN = 50.0  # rad/s
+MAX_SPEED = 10.0  # m/s
 AVATAR_LOW = 0.02  # m: boxes whose top is lower than this do not block the avatar (as kinematic)
 PARK = np.asarray([0.0, 0.0, -50.0], np.float32)  # where unused things wait, far below the house
 PROXY_BOX, PROXY_SPHERE, PROXY_CAPSULE = 0, 1, 2
@@ -464,6 +476,12 @@ def _simulate(m, d, held_slot, pin_q, v_cmd, cfg):
   return chunked_vmap(fn, lapack_serial_chunk(m.nv))(m, d, held_slot, pin_q, v_cmd)
 
 
+def _limit(v, vmax):
+  """Vectors v [K, 3] scaled down to length <= vmax (direction kept)."""
+  n = jnp.linalg.norm(v, axis=-1, keepdims=True)
+  return v * jnp.minimum(1.0, vmax / jnp.maximum(n, 1e-9))
+
+
 def _substeps(m, d, held_slot, pin_q, v_cmd, n):
   K = held_slot.shape[0]
 
@@ -477,7 +495,9 @@ def _substeps(m, d, held_slot, pin_q, v_cmd, n):
     return mjx.step(m, d), None
 
   d, _ = jax.lax.scan(sub, d, None, length=n)
-  return d.qpos, d.qvel
+  qvk = d.qvel[3:].reshape(K, 6)
+  qvk = jnp.concatenate([_limit(qvk[:, :3], MAX_SPEED), _limit(qvk[:, 3:], MAX_SPIN)], -1)
+  return d.qpos, jnp.concatenate([d.qvel[:3], qvk.reshape(-1)])
 
 
 def chunked_vmap(fn, chunk: int):

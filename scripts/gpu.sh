@@ -3,8 +3,10 @@
 #   bash scripts/gpu.sh bench                 # <= 6 min: env and render, MJX env-steps/s, train MFU
 #                                             # at batch 32 (profiled), soak, MFU at batch 128
 #   bash scripts/gpu.sh envs                  # <= 3 min: the env-steps/s of both backends alone
-#   bash scripts/gpu.sh mjx                   # <= 8 min: expert gate (512 games a prompt) and the
-#                                             # expert's six probes (100 episodes), physics='mjx'
+#   bash scripts/gpu.sh mjx_env               # <= 9 min: both backends' env-steps/s at 4,096 and
+#                                             # 16,384; MJX soak 256 x 1,000, seeds 0-2
+#   bash scripts/gpu.sh mjx                   # <= 9.5 min: expert gate (512 games a prompt), the
+#                                             # six probes (100 episodes), expert and random, MJX
 #   bash scripts/gpu.sh train RUN SECONDS [VARIANT]  # mia.py:VARIANT (default gpu_window) in runs/RUN;
 #                                             # a later call of the same lease resumes from runs/RUN
 #   bash scripts/gpu.sh eval RUN NAME [SECONDS]      # six probes (agent, expert, random), curve,
@@ -55,10 +57,21 @@ case "$1" in
   envs)  # the first two figures of `bench` alone (a short window): both backends' env-steps/s
     env_figures
     phase "envs done"; cat "$OUT/bench.jsonl" ;;
+  mjx_env)  # issue 17 on the GPU, part 1: both backends' env-steps/s at 4,096 and 16,384 side by
+    # side, then the full-size MJX soak (256 houses x 1,000 steps, default house) on seeds 0, 1, 2
+    bench_one 240 env_both python3 benchmarks/bench_env.py --physics mjx,kinematic \
+      --batch-sizes 4096,16384 --steps 20 --skip-render --device-agnostic
+    for s in 0 1 2; do
+      bench_one 110 "soak_mjx$s" python3 benchmarks/soak_physics.py --physics mjx --houses 256 \
+        --steps 1000 --chunk 250 --seed "$s" --out "runs/logs/soak_mjx$s.json"
+    done
+    phase "mjx_env done"; tail -c 3000 "$OUT/bench.jsonl" ;;
   mjx)  # issue 17 on the GPU: the expert gate and the expert's six probes with physics='mjx'
     bench_one 280 gate_mjx python3 benchmarks/bench_expert_gate.py --physics mjx --games 512 \
       --batch 512
     bench_one 200 probes_mjx python3 benchmarks/bench_probes.py --physics mjx --episodes 100
+    bench_one 90 probes_mjx_random python3 benchmarks/bench_probes.py --physics mjx \
+      --policy random --episodes 100
     phase "mjx done"; tail -c 3000 "$OUT/bench.jsonl" ;;
   train)
     run=$2; secs=$3; variant=${4:-gpu_window}; cfg=""
@@ -83,5 +96,5 @@ case "$1" in
     tar czf "$OUT/$name.tgz" -C runs "publish/$name" "$run/metrics.jsonl" "$run/config.json" \
       "$run/eval" 2> /dev/null
     pack; phase "eval done" ;;
-  *) echo "usage: $0 bench | envs | mjx | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
+  *) echo "usage: $0 bench | envs | mjx_env | mjx | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
 esac

@@ -206,6 +206,26 @@ def test_rocking_box_settles_on_the_floor_not_in_it(world):
   assert bool(objs.resting[0]), (np.asarray(objs.vel[0]), np.asarray(objs.angvel[0]))
 
 
+def test_fast_spin_in_free_flight_stays_bounded(world):
+  """An aeroplane thrown up spinning at 125 rad/s about a tilted axis (expert gate, together seed 2,
+  game 32, step 52: knocked up by a held bowl) stays finite and spins no faster than MAX_SPIN.
+  MuJoCo's Euler step takes the gyroscopic torque explicitly: unbounded, this spin went 325 -> 923
+  -> 1.8e7 rad/s and NaN in four env steps."""
+  st, h = world['state'], world['empty']
+  sv = st.solver
+  fwd = np.asarray([np.cos(float(sv.yaw)), np.sin(float(sv.yaw))])
+  xy = np.asarray(sv.pos) + 1.0 * fwd
+  objs = _one_object(st.objects, 'aeroplane', (xy[0], xy[1], 1.5), resting=False)
+  objs = objs.replace(vel=objs.vel.at[0].set(jnp.asarray([0.0, 0.0, 4.0])),
+                      angvel=objs.angvel.at[0].set(jnp.asarray([80.0, -60.0, 70.0])))
+  s = sv
+  for _ in range(8):
+    objs, s, _ = world['step'](h, objs, s, _act(noop=1))
+    assert np.all(np.isfinite(np.asarray(objs.pos))), np.asarray(objs.pos[0])
+    assert float(jnp.linalg.norm(objs.angvel[0])) <= physics_mjx.MAX_SPIN + 1e-3
+    assert float(jnp.linalg.norm(objs.vel[0])) <= physics_mjx.MAX_SPEED + 1e-3
+
+
 def test_dropped_object_rests_on_furniture(world):
   """A block let go 40 cm above a furniture top lands on it (box proxy vs static boxes)."""
   st = world['state']

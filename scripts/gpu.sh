@@ -5,6 +5,7 @@
 #   bash scripts/gpu.sh envs                  # <= 3 min: the env-steps/s of both backends alone
 #   bash scripts/gpu.sh mjx_env               # <= 9 min: both backends' env-steps/s at 4,096 and
 #                                             # 16,384; MJX soak 256 x 1,000, seeds 0-2
+#   bash scripts/gpu.sh mjx_all               # <= 9.7 min: env-steps/s as mjx_env, soak seed 0, gate
 #   bash scripts/gpu.sh mjx                   # <= 9.5 min: expert gate (512 games a prompt), the
 #                                             # six probes (100 episodes), expert and random, MJX
 #   bash scripts/gpu.sh train RUN SECONDS [VARIANT]  # mia.py:VARIANT (default gpu_window) in runs/RUN;
@@ -66,6 +67,15 @@ case "$1" in
         --steps 1000 --chunk 250 --seed "$s" --out "runs/logs/soak_mjx$s.json"
     done
     phase "mjx_env done"; tail -c 3000 "$OUT/bench.jsonl" ;;
+  mjx_all)  # one call for a short window: env-steps/s, one soak seed, the gate (prompt lines as
+    # they finish), in this order
+    bench_one 150 env_both python3 benchmarks/bench_env.py --physics mjx,kinematic \
+      --batch-sizes 4096,16384 --steps 20 --skip-render --device-agnostic
+    bench_one 90 soak_mjx0 python3 benchmarks/soak_physics.py --physics mjx --houses 256 \
+      --steps 1000 --chunk 250 --seed 0 --out runs/logs/soak_mjx0.json
+    bench_one 320 gate_mjx python3 benchmarks/bench_expert_gate.py --physics mjx --games 512 \
+      --batch 512
+    phase "mjx_all done"; tail -c 3000 "$OUT/bench.jsonl" ;;
   mjx)  # issue 17 on the GPU: the expert gate and the expert's six probes with physics='mjx'
     bench_one 280 gate_mjx python3 benchmarks/bench_expert_gate.py --physics mjx --games 512 \
       --batch 512
@@ -96,5 +106,5 @@ case "$1" in
     tar czf "$OUT/$name.tgz" -C runs "publish/$name" "$run/metrics.jsonl" "$run/config.json" \
       "$run/eval" 2> /dev/null
     pack; phase "eval done" ;;
-  *) echo "usage: $0 bench | envs | mjx_env | mjx | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
+  *) echo "usage: $0 bench | envs | mjx_env | mjx_all | mjx | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
 esac

@@ -98,8 +98,8 @@ SLEEP_W = 0.5  # rad/s
 # Speed limits of awake objects between env steps (`_substeps`). MuJoCo's Euler integrator takes
 # the gyroscopic torque explicitly, so a body spinning at a few hundred rad/s (5 rad per 1/60 s
 # step) spins up without bound in free flight: seen in the expert gate, an aeroplane knocked up by
-# a held bowl went 125 -> 287 -> 815 -> 3.6e5 rad/s and NaN in four env steps. 50 rad/s is a ball
-# (9 cm) rolling at 4.5 m/s; 10 m/s is a fall of 5 m. Applied only to what a step hands on, not
+# a held bowl spun 624 -> 3,270 -> 6.7e16 rad/s on successive env steps, then NaN. 50 rad/s is a
+# ball (9 cm) rolling at 4.5 m/s; 10 m/s is a fall of 5 m. Applied only to what a step hands on, not
 # inside it: limited before every MuJoCo step, a body thrown out of an overlap could not shed the
 # impulse as spin, left faster (a duck woken inside the avatar: 9.7 m/s instead of 3.0) and the
 # 'together' expert gate fell from 0.98 to 0.83 (seed 1, 121 games).

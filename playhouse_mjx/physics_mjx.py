@@ -102,7 +102,7 @@ SLEEP_W = 0.5  # rad/s
 # ball (9 cm) rolling at 4.5 m/s; 10 m/s is a fall of 5 m. Applied only to what a step hands on, not
 # inside it: limited before every MuJoCo step, a body thrown out of an overlap could not shed the
 # impulse as spin, left faster (a duck woken inside the avatar: 9.7 m/s instead of 3.0) and the
-# 'together' expert gate fell from 0.98 to 0.83 (seed 1, 121 games).
+# 'together' expert gate fell to 0.83 (seed 1, 121 games; 0.99 with the limit applied here).
 MAX_SPIN = 50.0  # rad/s
 MAX_SPEED = 10.0  # m/s
 AVATAR_LOW = 0.02  # m: boxes whose top is lower than this do not block the avatar (as kinematic)

@@ -35,6 +35,20 @@ bench_one() {
     | grep --line-buffered '^{' >> "$OUT/bench.jsonl"
   phase "$name rc=${PIPESTATUS[0]}"; pack
 }
+# The MJX runs of issue 17, each with its time limit: both backends side by side at 4,096 and
+# 16,384, the full-size MJX soak for one seed, the 512-game gate (one JSON line per prompt type).
+env_both() {
+  bench_one "$1" env_both python3 benchmarks/bench_env.py --physics mjx,kinematic \
+    --batch-sizes 4096,16384 --steps 20 --skip-render --device-agnostic
+}
+soak_mjx() {
+  bench_one "$1" "soak_mjx$2" python3 benchmarks/soak_physics.py --physics mjx --houses 256 \
+    --steps 1000 --chunk 250 --seed "$2" --out "runs/logs/soak_mjx$2.json"
+}
+gate_mjx() {
+  bench_one "$1" gate_mjx python3 benchmarks/bench_expert_gate.py --physics mjx --games 512 \
+    --batch 512
+}
 # env_figures: both backends' env-steps/s (the kinematic one with its render): wanted first.
 env_figures() {
   bench_one 45 env python3 benchmarks/bench_env.py --batch-sizes 4096 --steps 50 --frames 5 \
@@ -60,25 +74,15 @@ case "$1" in
     phase "envs done"; cat "$OUT/bench.jsonl" ;;
   mjx_env)  # issue 17 on the GPU, part 1: both backends' env-steps/s at 4,096 and 16,384 side by
     # side, then the full-size MJX soak (256 houses x 1,000 steps, default house) on seeds 0, 1, 2
-    bench_one 240 env_both python3 benchmarks/bench_env.py --physics mjx,kinematic \
-      --batch-sizes 4096,16384 --steps 20 --skip-render --device-agnostic
-    for s in 0 1 2; do
-      bench_one 110 "soak_mjx$s" python3 benchmarks/soak_physics.py --physics mjx --houses 256 \
-        --steps 1000 --chunk 250 --seed "$s" --out "runs/logs/soak_mjx$s.json"
-    done
+    env_both 240
+    for s in 0 1 2; do soak_mjx 110 "$s"; done
     phase "mjx_env done"; tail -c 3000 "$OUT/bench.jsonl" ;;
   mjx_all)  # one call for a short window: env-steps/s, one soak seed, the gate (prompt lines as
     # they finish), in this order
-    bench_one 150 env_both python3 benchmarks/bench_env.py --physics mjx,kinematic \
-      --batch-sizes 4096,16384 --steps 20 --skip-render --device-agnostic
-    bench_one 90 soak_mjx0 python3 benchmarks/soak_physics.py --physics mjx --houses 256 \
-      --steps 1000 --chunk 250 --seed 0 --out runs/logs/soak_mjx0.json
-    bench_one 320 gate_mjx python3 benchmarks/bench_expert_gate.py --physics mjx --games 512 \
-      --batch 512
+    env_both 150; soak_mjx 90 0; gate_mjx 320
     phase "mjx_all done"; tail -c 3000 "$OUT/bench.jsonl" ;;
   mjx)  # issue 17 on the GPU: the expert gate and the expert's six probes with physics='mjx'
-    bench_one 280 gate_mjx python3 benchmarks/bench_expert_gate.py --physics mjx --games 512 \
-      --batch 512
+    gate_mjx 280
     bench_one 200 probes_mjx python3 benchmarks/bench_probes.py --physics mjx --episodes 100
     bench_one 90 probes_mjx_random python3 benchmarks/bench_probes.py --physics mjx \
       --policy random --episodes 100

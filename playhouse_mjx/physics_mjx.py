@@ -34,11 +34,11 @@ domain randomisation):
   1 mm per MuJoCo step met the floor on one edge at a time, flipped edges every step and stayed
   ~9 mm in the floor; spheres and capsules: the plane), the setter's capsule (objects only: the
   solver walks through the setter, as in the kinematic backend, so the setter never blocks a
-  door) and with the other awake bodies. Unused slots are parked far below the house, where they
-  touch nothing. After the MuJoCo steps a proxy left below the floor (a landing one: contacts act
-  only once it touches, so it ends a step up to speed x timestep deep) is lifted onto it, by the
-  lower of the proxy and the drawn shape (a carrot's leaves are not in its capsule proxy), and one
-  left in a wall or furniture box is moved out the shortest way (`_out_of_solids`, the exact
+  door) and with the other awake bodies. Unused static boxes wait far below the house and unused
+  slots far above it (`SLOT_PARK`), where they touch nothing. After the MuJoCo steps a proxy left
+  below the floor (a landing one: contacts act only once it touches, so it ends a step up to
+  speed x timestep deep) is lifted onto it, by the lower of the proxy and the drawn shape (a
+  carrot's leaves are not in its capsule proxy), and one left in a wall or furniture box is moved out the shortest way (`_out_of_solids`, the exact
   separating-axis test `physics.violations` uses), its speed into it removed.
 - Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V`
   at the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env
@@ -106,7 +106,13 @@ SLEEP_W = 0.5  # rad/s
 MAX_SPIN = 50.0  # rad/s
 MAX_SPEED = 10.0  # m/s
 AVATAR_LOW = 0.02  # m: boxes whose top is lower than this do not block the avatar (as kinematic)
-PARK = np.asarray([0.0, 0.0, -50.0], np.float32)  # where unused things wait, far below the house
+PARK = np.asarray([0.0, 0.0, -50.0], np.float32)  # where unused static boxes wait, far below
+# Unused object slots wait far above the house: the floor plane is a half-space, so a sphere or
+# capsule slot parked below it was 50 m deep in it, and the Newton solver, which solves every
+# contact of the scene together, spent its few iterations on that contact (the parked body rose
+# ~12 m per MuJoCo step) instead of the real ones: with 3 iterations and 4 static boxes, an
+# aeroplane nudged by the avatar left at 8.2 m/s (1.0 m/s parked above; soak seed 1, house 28).
+SLOT_PARK = np.asarray([0.0, 0.0, 50.0], np.float32)
 PROXY_BOX, PROXY_SPHERE, PROXY_CAPSULE = 0, 1, 2
 _SPHERES = physics.SPHERE_PROXY
 _CAPSULES = physics.CAPSULE_PROXY
@@ -190,11 +196,12 @@ def model_xml(cfg) -> str:
   gsize = {PROXY_BOX: '.05 .05 .05', PROXY_SPHERE: '.05', PROXY_CAPSULE: '.02 .05'}
   for k, t in enumerate(kinds):
     aff = (floor_box if t == PROXY_BOX else 1) | (1 << (2 + k)) | moving
-    out.append(f'<body name="slot{k}" pos="{PARK[0] + 3 * (k + 1)} {PARK[1]} {PARK[2]}">'
-               f'<freejoint name="slot{k}"/><inertial pos="0 0 0" mass="{OBJ_MASS}" '
-               'diaginertia="1e-3 1e-3 1e-3"/>'
-               f'<geom name="slot{k}" type="{gtype[int(t)]}" size="{gsize[int(t)]}" '
-               f'contype="{moving}" conaffinity="{aff}"/></body>')
+    out.append(
+        f'<body name="slot{k}" pos="{SLOT_PARK[0] + 3 * (k + 1)} {SLOT_PARK[1]} {SLOT_PARK[2]}">'
+        f'<freejoint name="slot{k}"/><inertial pos="0 0 0" mass="{OBJ_MASS}" '
+        'diaginertia="1e-3 1e-3 1e-3"/>'
+        f'<geom name="slot{k}" type="{gtype[int(t)]}" size="{gsize[int(t)]}" '
+        f'contype="{moving}" conaffinity="{aff}"/></body>')
   out += ['</worldbody>', '</mujoco>']
   return '\n'.join(out)
 
@@ -329,7 +336,7 @@ def _scene(house, objects, solver, setter, slot_obj, awake, cfg):
   used = slot_obj >= 0
   so = jnp.maximum(slot_obj, 0)
   cat_k = objects.category[so]
-  park_k = jnp.asarray(PARK) + jnp.asarray([3.0, 0.0, 0.0]) * (jnp.arange(K)[:, None] + 1)
+  park_k = jnp.asarray(SLOT_PARK) + jnp.asarray([3.0, 0.0, 0.0]) * (jnp.arange(K)[:, None] + 1)
   slot_pos = jnp.where(used[:, None], objects.pos[so], park_k)
   slot_quat = jnp.where(used[:, None], objects.quat[so], jnp.asarray([1.0, 0, 0, 0]))
   # Static boxes nearest each moving body.

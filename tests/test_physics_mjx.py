@@ -226,6 +226,27 @@ def test_fast_spin_in_free_flight_stays_bounded(world):
     assert float(jnp.linalg.norm(objs.vel[0])) <= physics_mjx.MAX_SPEED + 1e-3
 
 
+def test_unused_slots_touch_nothing(world):
+  """With one box-shaped object awake, the sphere and capsule slots are unused: parked, they have
+  no contact and fall freely. Parked below the floor plane (a half-space) they were 50 m deep in
+  it and rose ~12 m per MuJoCo step, and the Newton solver, which solves all contacts together,
+  spent its iterations there (an aeroplane beside them left at 8.2 m/s instead of 1.0)."""
+  st, h = world['state'], world['empty']
+  sv = st.solver
+  objs = _one_object(st.objects, 'block', (*(np.asarray(sv.pos) + 0.5), 1.0), resting=False)
+  slot_obj, awake = physics_mjx._assign_slots(objs, sv, CFG)  # pylint: disable=protected-access
+  kinds = physics_mjx.slot_types(CFG)
+  unused = np.asarray(slot_obj) < 0
+  assert unused[kinds != physics_mjx.PROXY_BOX].all() and not unused.all(), slot_obj
+  scene = physics_mjx._scene  # pylint: disable=protected-access
+  m, d, qpos, qvel = scene(h, objs, sv, st.setter, slot_obj, awake, CFG)
+  d = jax.jit(mjx.step)(m, d.replace(qpos=qpos, qvel=qvel))
+  qv = np.asarray(d.qvel[3:]).reshape(-1, 6)[unused]
+  free_fall = CFG.gravity * CFG.dt / CFG.mjx_substeps
+  np.testing.assert_allclose(qv[:, 2], -free_fall, rtol=0.02)  # less the joint damping
+  np.testing.assert_allclose(qv[:, [0, 1, 3, 4, 5]], 0.0, atol=1e-6)
+
+
 def test_dropped_object_rests_on_furniture(world):
   """A block let go 40 cm above a furniture top lands on it (box proxy vs static boxes)."""
   st = world['state']

@@ -1,7 +1,7 @@
 """What the MJX backend's speed is bound by: env-steps/s of config variants, side by side in one run.
 
     python benchmarks/bench_mjx_cost.py --batch 256 --steps 10
-    python benchmarks/bench_mjx_cost.py --variants 'mjx_static_slots=4' 'mjx_substeps=2'
+    python benchmarks/bench_mjx_cost.py --variants base 'mjx_static_slots=8' 'mjx_substeps=2'
 
 Each variant changes a few MJX keys of the default house config (`key=value,key=value`; 'base' is
 the config as it is, 'kinematic' the other backend, the floor the game itself costs). For every
@@ -27,9 +27,9 @@ from variants import env_config  # noqa: E402
 import playhouse_mjx as phx  # noqa: E402
 from playhouse_mjx import physics_mjx  # noqa: E402
 
-DEFAULT_VARIANTS = ('base', 'kinematic', 'mjx_static_slots=6', 'mjx_static_slots=4',
-                    'mjx_iterations=3', 'mjx_iterations=2,mjx_ls_iterations=3',
-                    'mjx_static_slots=4,mjx_iterations=3', 'mjx_substeps=2', 'mjx_box_slots=1')
+DEFAULT_VARIANTS = ('base', 'kinematic', 'mjx_static_slots=8', 'mjx_static_slots=2',
+                    'mjx_iterations=3', 'mjx_iterations=2,mjx_ls_iterations=3', 'mjx_substeps=2',
+                    'mjx_box_slots=1')
 
 
 def _config(variant: str, config: str):

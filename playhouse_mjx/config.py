@@ -46,7 +46,9 @@ def default_config() -> ml_collections.ConfigDict:
   c.mjx_box_slots = 2  # awake-object slots whose collision proxy is a box
   c.mjx_sphere_slots = 1  # ... a sphere (ball, apple)
   c.mjx_capsule_slots = 1  # ... a capsule (banana, carrot, pencil)
-  c.mjx_static_slots = 8  # nearest static boxes (walls, furniture, sleeping objects) per body
+  # Nearest static boxes (walls, furniture, sleeping objects) per body; 4 rather than 8 halves
+  # the Newton solver's work (see physics_mjx.py, "Timestep and solver").
+  c.mjx_static_slots = 4
   c.mjx_wake_dist = 0.5  # an object this close (m, footprint gap) to the solver avatar wakes up
   # --- camera -------------------------------------------------------------------------------
   c.fov_y = 1.0  # radians (about 57 degrees)

@@ -57,6 +57,15 @@ of the step's cost on CPU. Objects weigh `OBJ_MASS`; free joints carry linear an
 damping (`LIN_DAMP`, `ANG_DAMP`) standing in for rolling resistance, which condim 3 lacks, so a
 pushed ball stops within a few metres instead of rolling until it hits a wall.
 
+The step's cost is bound by the constraint rows the Newton solver factorises every iteration,
+and most rows are the contacts of each body with its static boxes: `mjx_static_slots` = 4 gives
+302 rows (486 with 8) and 1.58x the env-steps/s (688 against 436 at batch 256, default house,
+idle 2-core CPU, 2026-12-18, `benchmarks/bench_mjx_cost.py`); four cover a corner's two walls,
+the furniture a body stands on and one more (the floor is not among them). Three Newton iterations instead
+of four (1.72x with 4 boxes) were not kept: in the 32-house soak (tiny, seed 1, house 24) a lamp
+hit by a held car left at 10 m/s in the batch, 1.2 m/s replayed alone, the mark of a solve not
+converged.
+
 Vmapped on CPU, the MuJoCo steps run in sequential chunks of `lapack_serial_chunk(nv)` envs (30
 for the 27 degrees of freedom of 4 slots and the avatar): jaxlib spreads a large batched LAPACK
 call (the Newton solver's Cholesky) over the intra-op thread pool and blocks its caller, and on a

@@ -383,6 +383,23 @@ def support_height(pos, whalf, house, objects_free, all_pos, all_whalf):
   return jnp.maximum(jnp.maximum(sup_b, sup_o), 0.0)
 
 
+def _rest_box(objects, whalf, rest_bounds):
+  """Centre offset from pos and half extents [O, 3] of the box each object stands on."""
+  if rest_bounds is None:
+    return jnp.zeros_like(whalf), whalf
+  return 0.5 * (rest_bounds[0] + rest_bounds[1]) - objects.pos, 0.5 * (rest_bounds[1] -
+                                                                       rest_bounds[0])
+
+
+def unsupported(objects, solver, house, rest_bounds=None):
+  """bool[O]: objects not in the hand whose rest box is above every support under it (by more
+  than REST_EPS); `settle_objects` lets such objects fall. `rest_bounds` as there."""
+  free = objects.mask & (jnp.arange(objects.mask.shape[0]) != solver.held)
+  off, rhalf = _rest_box(objects, object_world_half(objects), rest_bounds)
+  sup = support_height(objects.pos + off, rhalf, house, free, objects.pos + off, rhalf)
+  return free & (objects.pos[:, 2] + off[:, 2] - rhalf[:, 2] > sup + REST_EPS)
+
+
 def settle_objects(objects, solver, house, cfg, released, rest_bounds=None):
   """Falling, landing and support checks for every object not in the hand.
 
@@ -395,11 +412,7 @@ def settle_objects(objects, solver, house, cfg, released, rest_bounds=None):
   held_mask = jnp.arange(objects.mask.shape[0]) == solver.held
   free = objects.mask & ~held_mask
   whalf = object_world_half(objects)
-  if rest_bounds is None:
-    off, rhalf = jnp.zeros_like(whalf), whalf  # rest box: centre offset from pos, half extents
-  else:
-    off = 0.5 * (rest_bounds[0] + rest_bounds[1]) - objects.pos
-    rhalf = 0.5 * (rest_bounds[1] - rest_bounds[0])
+  off, rhalf = _rest_box(objects, whalf, rest_bounds)
   solid = house.box_mask & house.box_solid
   moving = free & (~objects.resting | released)
   pos = push_objects_out(objects.pos, whalf, house, solid, moving)

@@ -277,8 +277,15 @@ def _aabb_dist(p, c, h):
   return jnp.linalg.norm(jnp.maximum(q, 0.0), axis=-1)
 
 
-def _assign_slots(objects, solver, cfg):
-  """Object index of every slot i32[K] (-1 = unused) and awake mask bool[O]."""
+def _assign_slots(objects, solver, cfg, lost):
+  """Object index of every slot i32[K] (-1 = unused) and awake mask bool[O].
+
+  `lost` bool[O]: objects at rest that the kinematic support test finds unsupported; they are
+  woken like moving ones, so MuJoCo, not the kinematic fall, decides whether they stay (an object
+  MuJoCo left at rest tilted across the top edges of a toy box's walls has no kinematic support
+  under its lowest corner: dropped kinematically it fell 4 cm into the walls; default house, soak
+  seed 0, house 1, step 100).
+  """
   kinds = slot_types(cfg)
   O = objects.mask.shape[0]
   ptype = jnp.asarray(PROXY_TYPE)[objects.category]
@@ -287,8 +294,8 @@ def _assign_slots(objects, solver, cfg):
                         axis=-1) - cfg.avatar_radius
   held = jnp.arange(O) == solver.held
   near = gap < cfg.mjx_wake_dist
-  score = jnp.where(held, 3.0,
-                    jnp.where(~objects.resting, 2.0, jnp.where(near, 1.0 - gap / 100.0, -1.0)))
+  score = jnp.where(
+      held, 3.0, jnp.where(~objects.resting | lost, 2.0, jnp.where(near, 1.0 - gap / 100.0, -1.0)))
   score = jnp.where(objects.mask, score, -1.0)
   slots = []
   for t in (PROXY_BOX, PROXY_SPHERE, PROXY_CAPSULE):
@@ -567,7 +574,9 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   moved = is_held | released
   objects = objects.replace(angvel=jnp.where(moved[:, None], 0.0, objects.angvel))
   vel_in = objects.vel
-  slot_obj, awake = _assign_slots(objects, solver, cfg)
+  lost = objects.resting & physics.unsupported(objects, solver, house,
+                                               physics.object_check_bounds(objects))
+  slot_obj, awake = _assign_slots(objects, solver, cfg, lost)
   m, d, qpos, qvel = _scene(house, objects, solver, setter, slot_obj, awake, cfg)
   K = slot_obj.shape[0]
   held_slot = (slot_obj == solver.held) & (solver.held >= 0)

@@ -234,7 +234,7 @@ def test_unused_slots_touch_nothing(world):
   st, h = world['state'], world['empty']
   sv = st.solver
   objs = _one_object(st.objects, 'block', (*(np.asarray(sv.pos) + 0.5), 1.0), resting=False)
-  slot_obj, awake = physics_mjx._assign_slots(objs, sv, CFG)  # pylint: disable=protected-access
+  slot_obj, awake = physics_mjx._assign_slots(objs, sv, CFG, ~objs.mask)  # pylint: disable=protected-access
   kinds = physics_mjx.slot_types(CFG)
   unused = np.asarray(slot_obj) < 0
   assert unused[kinds != physics_mjx.PROXY_BOX].all() and not unused.all(), slot_obj
@@ -245,6 +245,43 @@ def test_unused_slots_touch_nothing(world):
   free_fall = CFG.gravity * CFG.dt / CFG.mjx_substeps
   np.testing.assert_allclose(qv[:, 2], -free_fall, rtol=0.02)  # less the joint damping
   np.testing.assert_allclose(qv[:, [0, 1, 3, 4, 5]], 0.0, atol=1e-6)
+
+
+def test_object_at_rest_without_kinematic_support_is_left_to_mujoco(world):
+  """A bus MuJoCo left at rest tilted across the top edges of a toy box's walls (default house,
+  soak seed 0, house 1, step 99; pose rounded, the toy box moved in front of the avatar). The
+  kinematic support test finds nothing under its lowest corner; dropped kinematically, it fell
+  4 cm into both walls in one step (in_solid). Woken instead, MuJoCo lets it slide into the box
+  and it is never inside a wall. (It does not come to rest in 3 s: wedged against the thin walls it
+  keeps moving at 0.05-0.6 m/s.)"""
+  st, h = world['state'], world['empty']
+  sv = st.solver
+  fwd = np.asarray([np.cos(float(sv.yaw)), np.sin(float(sv.yaw))])
+  base = np.concatenate([np.asarray(sv.pos) + 1.6 * fwd, [0.0]])  # centre of the toy box floor
+  parts = [((0, 0, 0.015), (0.28, 0.28, 0.015)), ((0, 0.265, 0.11), (0.28, 0.015, 0.11)),
+           ((0.265, 0, 0.11), (0.015, 0.25, 0.11))]  # floor, back wall, side wall
+  slots = np.nonzero(np.asarray(h.box_furn) >= 0)[0][:3]
+  mask, centre, half = h.box_mask, h.box_center, h.box_half
+  for (c, hh), i in zip(parts, slots):
+    mask = mask.at[i].set(True)
+    centre = centre.at[i].set(jnp.asarray(base + np.asarray(c), jnp.float32))
+    half = half.at[i].set(jnp.asarray(hh, jnp.float32))
+  house = h.replace(box_mask=mask,
+                    box_solid=h.box_solid.at[slots].set(True),
+                    box_center=centre,
+                    box_half=half)
+  objs = _one_object(st.objects, 'bus', base + np.asarray([0.12, 0.187, 0.314]))
+  objs = objs.replace(
+      quat=objs.quat.at[0].set(geo.quat_normalize(jnp.asarray([-0.007, -0.081, -0.457, 0.886]))))
+  assert bool(physics.unsupported(objs, sv, house, physics.object_check_bounds(objs))[0])
+  solid = np.asarray(house.box_mask & house.box_solid)
+  s = sv
+  for t in range(45):  # 3 s
+    objs, s, _ = world['step'](house, objs, s, _act(noop=1))
+    depth = physics.solid_separation(objs.category, objs.pos, objs.quat, objs.half, house)[0][0]
+    assert float(np.max(np.where(solid, depth, 0.0))) <= 2e-3, (t, np.asarray(objs.pos[0]))
+  assert float(objs.pos[0, 2]) < 0.26 and np.all(
+      np.abs(np.asarray(objs.pos[0, :2]) - base[:2]) < 0.3), np.asarray(objs.pos[0])  # in the box
 
 
 def test_dropped_object_rests_on_furniture(world):

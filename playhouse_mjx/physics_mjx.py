@@ -23,9 +23,10 @@ domain randomisation):
 - Awake objects: `mjx_box_slots + mjx_sphere_slots + mjx_capsule_slots` free bodies, each with
   one collision proxy of a fixed type (boxes: the catalogue bounding box; spheres: the ball's and
   apple's main sphere; capsules: the banana's, carrot's and pencil's capsule). An object is awake
-  while held, while not `resting` (released, falling, rolling) and while within `mjx_wake_dist`
-  of the solver avatar; awake objects of one proxy type compete for that type's slots (held
-  first, then moving, then nearest). Rendering and rays still use the catalogue primitives.
+  while held, while not `resting` (released, falling, rolling), while at rest with no support by
+  the kinematic test (`physics.unsupported`: MuJoCo, not the kinematic fall, decides whether it
+  stays) and while within `mjx_wake_dist` of the solver avatar; awake objects of one proxy type
+  compete for that type's slots (held first, then moving or unsupported, then nearest). Rendering and rays still use the catalogue primitives.
 - Everything else sleeps: walls, furniture parts and objects at rest are static world boxes. Each
   body (avatar and every slot) collides only with its own `mjx_static_slots` nearest static boxes
   (a broad phase done in JAX before the MuJoCo step, one contype bit per body), with the floor

@@ -26,7 +26,8 @@ domain randomisation):
   while held, while not `resting` (released, falling, rolling), while at rest with no support by
   the kinematic test (`physics.unsupported`: MuJoCo, not the kinematic fall, decides whether it
   stays) and while within `mjx_wake_dist` of the solver avatar; awake objects of one proxy type
-  compete for that type's slots (held first, then moving or unsupported, then nearest). Rendering and rays still use the catalogue primitives.
+  compete for that type's slots (held first, then moving or unsupported, then nearest).
+  Rendering and rays still use the catalogue primitives.
 - Everything else sleeps: walls, furniture parts and objects at rest are static world boxes. Each
   body (avatar and every slot) collides only with its own `mjx_static_slots` nearest static boxes
   (a broad phase done in JAX before the MuJoCo step, one contype bit per body), with the floor
@@ -39,8 +40,9 @@ domain randomisation):
   slots far above it (`SLOT_PARK`), where they touch nothing. After the MuJoCo steps a proxy left
   below the floor (a landing one: contacts act only once it touches, so it ends a step up to
   speed x timestep deep) is lifted onto it, by the lower of the proxy and the drawn shape (a
-  carrot's leaves are not in its capsule proxy), and one left in a wall or furniture box is moved out the shortest way (`_out_of_solids`, the exact
-  separating-axis test `physics.violations` uses), its speed into it removed.
+  carrot's leaves are not in its capsule proxy), and one left in a wall or furniture box is
+  moved out the shortest way (`_out_of_solids`, the exact separating-axis test
+  `physics.violations` uses), its speed into it removed.
 - Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V`
   at the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env
   step apart cannot both be near zero in free flight). The speed and spin an object hands on to
@@ -62,10 +64,11 @@ The step's cost is bound by the constraint rows the Newton solver factorises eve
 and most rows are the contacts of each body with its static boxes: `mjx_static_slots` = 4 gives
 302 rows (486 with 8) and 1.58x the env-steps/s (688 against 436 at batch 256, default house,
 idle 2-core CPU, 2026-12-18, `benchmarks/bench_mjx_cost.py`); four cover a corner's two walls,
-the furniture a body stands on and one more (the floor is not among them). Three Newton iterations instead
-of four (1.72x with 4 boxes) were not kept: in the 32-house soak (tiny, seed 1, house 24) a lamp
-hit by a held car left at 10 m/s in the batch, 1.2 m/s replayed alone, the mark of a solve not
-converged.
+the furniture a body stands on and one more (the floor is not among them). Three Newton
+iterations instead of four (1.72x with 4 boxes) were not kept: in the 32-house soak (tiny, seed 1,
+house 24) a lamp hit by a held car left at 10 m/s in the batch, 1.2 m/s replayed alone, the mark
+of a solve not converged. Open: in the default-house soak (seed 2, house 8) 4 boxes let three
+objects be thrown at once, one out of the house, where 8 boxes did not.
 
 Vmapped on CPU, the MuJoCo steps run in sequential chunks of `lapack_serial_chunk(nv)` envs (30
 for the 27 degrees of freedom of 4 slots and the avatar): jaxlib spreads a large batched LAPACK

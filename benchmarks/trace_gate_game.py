@@ -8,8 +8,9 @@ A game is `gate.game_keys(seed, prompt, [id])`, as in the gate; the games run ba
 gate may not repeat here). From --from-step on, one line per game and step: the solver's position,
 the held object, the instruction's first two objects (position, velocity, spin, at rest) and the
 objects not at rest (height, speed, spin, how far they moved and turned in the step); a game whose
-state turns non-finite is reported at that step and then left out. The last line is JSON: for each game, success, the step the instruction ended (-1: never),
-and the first non-finite step (-1: none).
+state turns non-finite is reported at that step and then left out. The last line is JSON: for
+each game, success, the step the instruction ended (-1: never), and the first non-finite step
+(-1: none).
 """
 from __future__ import annotations
 

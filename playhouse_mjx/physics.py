@@ -391,13 +391,19 @@ def _rest_box(objects, whalf, rest_bounds):
                                                                        rest_bounds[0])
 
 
+def _support(pos, off, rhalf, house, free):
+  """Highest support under each object's rest box and the box's bottom, f32[O] each."""
+  sup = support_height(pos + off, rhalf, house, free, pos + off, rhalf)
+  return sup, pos[:, 2] + off[:, 2] - rhalf[:, 2]
+
+
 def unsupported(objects, solver, house, rest_bounds=None):
   """bool[O]: objects not in the hand whose rest box is above every support under it (by more
   than REST_EPS); `settle_objects` lets such objects fall. `rest_bounds` as there."""
   free = objects.mask & (jnp.arange(objects.mask.shape[0]) != solver.held)
   off, rhalf = _rest_box(objects, object_world_half(objects), rest_bounds)
-  sup = support_height(objects.pos + off, rhalf, house, free, objects.pos + off, rhalf)
-  return free & (objects.pos[:, 2] + off[:, 2] - rhalf[:, 2] > sup + REST_EPS)
+  sup, bottom = _support(objects.pos, off, rhalf, house, free)
+  return free & (bottom > sup + REST_EPS)
 
 
 def settle_objects(objects, solver, house, cfg, released, rest_bounds=None):
@@ -421,9 +427,8 @@ def settle_objects(objects, solver, house, cfg, released, rest_bounds=None):
   pos = jnp.where(
       bad[:, None],
       jnp.concatenate([jnp.broadcast_to(solver.pos, (pos.shape[0], 2)), pos[:, 2:]], -1), pos)
-  sup = support_height(pos + off, rhalf, house, free, pos + off, rhalf)
+  sup, bottom = _support(pos, off, rhalf, house, free)
   below = rhalf[:, 2] - off[:, 2]  # from pos down to the bottom of the rest box
-  bottom = pos[:, 2] - below
   airborne = free & (bottom > sup + REST_EPS)
   vz = jnp.where(airborne, objects.vel[:, 2] - cfg.gravity * cfg.dt, 0.0)
   z_new = pos[:, 2] + vz * cfg.dt

@@ -235,7 +235,7 @@ def test_unused_slots_touch_nothing(world):
   sv = st.solver
   objs = _one_object(st.objects, 'block', (*(np.asarray(sv.pos) + 0.5), 1.0), resting=False)
   assign = physics_mjx._assign_slots  # pylint: disable=protected-access
-  slot_obj, awake = assign(objs, sv, CFG, ~objs.mask)  # nothing lost its support
+  slot_obj, awake = assign(objs, sv, CFG, jnp.zeros_like(objs.mask))  # nothing lost support
   kinds = physics_mjx.slot_types(CFG)
   unused = np.asarray(slot_obj) < 0
   assert unused[kinds != physics_mjx.PROXY_BOX].all() and not unused.all(), slot_obj

@@ -41,7 +41,7 @@ def default_config() -> ml_collections.ConfigDict:
   # MuJoCo MJX rigid bodies for the avatar and a few awake objects; see that module's docstring).
   c.physics = 'kinematic'
   c.mjx_substeps = 4  # MuJoCo steps per env step (timestep = dt / mjx_substeps)
-  c.mjx_iterations = 4  # Newton solver iterations per MuJoCo step
+  c.mjx_iterations = 10  # most Newton solver iterations per MuJoCo step (it stops when converged)
   c.mjx_ls_iterations = 6  # line-search iterations per solver iteration
   c.mjx_box_slots = 2  # awake-object slots whose collision proxy is a box
   c.mjx_sphere_slots = 1  # ... a sphere (ball, apple)

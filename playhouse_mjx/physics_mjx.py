@@ -50,25 +50,33 @@ domain randomisation):
   diverges above a few hundred rad/s). A non-resting object left without a slot
   (more moving objects than slots of its type) falls under the kinematic rules of `physics.py`.
 
-Timestep and solver: timestep = dt / `mjx_substeps` = 1/60 s by default. At 2 m/s the avatar
-moves 3.3 cm per MuJoCo step (far below its radius) and an object falling from eye height
-(~5 m/s) moves ~8 cm, about the size of the smallest proxies. Contacts use solref time constant
-2 * timestep (MuJoCo's own stability floor; at rest this sinks an object ~0.5 mm) and the Newton
-solver with `mjx_iterations` = 4 (6 line-search steps): the scenes are a handful of bodies with
-few contacts, and Newton converges in 2-3 iterations there, while each iteration is a large part
-of the step's cost on CPU. Objects weigh `OBJ_MASS`; free joints carry linear and angular
-damping (`LIN_DAMP`, `ANG_DAMP`) standing in for rolling resistance, which condim 3 lacks, so a
-pushed ball stops within a few metres instead of rolling until it hits a wall.
+Timestep and solver: timestep = dt / `mjx_substeps` = 1/60 s by default. At 2 m/s the avatar moves
+3.3 cm per MuJoCo step (far below its radius) and an object falling from eye height (~5 m/s) moves
+~8 cm, about the size of the smallest proxies. Contacts use solref time constant 2 * timestep
+(MuJoCo's own stability floor; at rest this sinks an object ~0.5 mm) and the Newton solver, at most
+`mjx_iterations` = 10 iterations (6 line-search steps each); it stops as soon as it has converged.
+Counted over the default-house soak (32 houses x 300 steps x 4 MuJoCo steps, seed 2, cap 20): 65 %
+of solves need no iteration, 26 % one or two, 2.3 % more than four, 0.03 % more than eight, and one
+of the 38,400 needed 14. An unconverged solve is not just a little off: MJX's Newton takes one
+line-search step for the whole scene, so a hard new contact (the avatar walking into a box) can
+throw bodies that touch nothing but the floor: with a cap of 4, a bus the avatar walked into left at
+10 m/s and two objects a metre away at 5-6 m/s; converged, native MuJoCo and MJX push the bus at 1.9
+m/s (default house, soak seed 2, house 8, step 208; the test
+`test_avatar_walking_into_a_box_throws_nothing`). The cap costs little where solves converge early:
+the vmapped `while_loop` runs until the slowest env of the batch (a 30-env chunk on CPU, the whole
+batch on a GPU) has converged, so large GPU batches run close to the cap. Objects weigh `OBJ_MASS`;
+free joints carry linear and angular damping (`LIN_DAMP`, `ANG_DAMP`) standing in for rolling
+resistance, which condim 3 lacks, so a pushed ball stops within a few metres instead of rolling
+until it hits a wall.
 
 The step's cost is bound by the constraint rows the Newton solver factorises every iteration,
 and most rows are the contacts of each body with its static boxes: `mjx_static_slots` = 4 gives
 302 rows (486 with 8) and 1.58x the env-steps/s (688 against 436 at batch 256, default house,
 idle 2-core CPU, 2026-12-18, `benchmarks/bench_mjx_cost.py`); four cover a corner's two walls,
-the furniture a body stands on and one more (the floor is not among them). Three Newton
-iterations instead of four (1.72x with 4 boxes) were not kept: in the 32-house soak (tiny, seed 1,
-house 24) a lamp hit by a held car left at 10 m/s in the batch, 1.2 m/s replayed alone, the mark
-of a solve not converged. Open: in the default-house soak (seed 2, house 8) 4 boxes let three
-objects be thrown at once, one out of the house, where 8 boxes did not.
+the furniture a body stands on and one more (the floor is not among them). A cap of 3 or 4
+Newton iterations was cheaper on CPU (3: 1.72x, 4: 1.58x against 8 boxes) and unsafe: the soaks
+of 2026-12-18 threw objects out of the house (tiny, seed 1, cap 3, house 24: a lamp at 10 m/s;
+default house, seed 2, cap 4, house 8: the bus above).
 
 Vmapped on CPU, the MuJoCo steps run in sequential chunks of `lapack_serial_chunk(nv)` envs (30
 for the 27 degrees of freedom of 4 slots and the avatar): jaxlib spreads a large batched LAPACK

@@ -285,6 +285,47 @@ def test_object_at_rest_without_kinematic_support_is_left_to_mujoco(world):
       np.abs(np.asarray(objs.pos[0, :2]) - base[:2]) < 0.3), np.asarray(objs.pos[0])  # in the box
 
 
+def test_avatar_walking_into_a_box_throws_nothing(world):
+  """The avatar walks into a bus at rest while a train rolls and a pencil lies a metre away
+  (default house, soak seed 2, house 8, step 208; poses rounded, moved to the empty tiny house).
+  With 4 Newton iterations the solve of the new avatar-bus contact had not converged, and MJX's
+  iterate (one line search for the whole scene) threw all three at once: the bus at 10 m/s (the
+  speed limit), the train and the pencil, touching nothing but the floor, at 5.4 and 5.8 m/s; one of the
+  three left the house 19 steps later. Native MuJoCo, converged (6 iterations), pushes the bus at
+  1.9 m/s and leaves the others as they were."""
+  st = world['state']
+  avatar = np.asarray([2.5, 2.5])
+  sv = st.solver.replace(pos=jnp.asarray(avatar, jnp.float32),
+                         yaw=jnp.float32(-1.05),
+                         pitch=jnp.float32(-0.4),
+                         vel=jnp.asarray([-0.86, 0.06], jnp.float32))
+  O = st.objects.mask.shape[0]
+  rows = [  # name, offset from the avatar, quat, velocity, spin, resting
+      ('bus', (-0.104, -0.428, 0.08), (1, 0, 0, 0), (0, 0, 0), (0, 0, 0), True),
+      ('pencil', (0.308, -0.646, 0.0151), (0.4908, 0.185, 0.3014, 0.7963), (0, 0, 0), (0, 0, 0),
+       True),
+      ('train', (0.937, -0.531, 0.1207), (0.1114, -0.0057, -0.0462, 0.9927), (0.024, 0.104, 0),
+       (0.877, 0.008, 0.009), False),
+  ]
+  objs = st.objects
+  for i, (name, off, q, v, w, rest) in enumerate(rows):
+    c = cat.OBJECT_NAMES.index(name)
+    objs = objs.replace(category=objs.category.at[i].set(c),
+                        half=objs.half.at[i].set(jnp.asarray(cat.OBJ_HALF[c])),
+                        pos=objs.pos.at[i].set(
+                            jnp.asarray(np.concatenate([avatar, [0.0]]) + off, jnp.float32)),
+                        quat=objs.quat.at[i].set(geo.quat_normalize(jnp.asarray(q, jnp.float32))),
+                        vel=objs.vel.at[i].set(jnp.asarray(v, jnp.float32)),
+                        angvel=objs.angvel.at[i].set(jnp.asarray(w, jnp.float32)),
+                        resting=objs.resting.at[i].set(rest))
+  objs = objs.replace(mask=jnp.arange(O) < len(rows))
+  a = _act(move=(74, 100))
+  a['look'] = jnp.asarray([48, 17], jnp.int32)
+  objs, _, _ = world['step'](world['empty'], objs, sv, a)
+  speed = np.linalg.norm(np.asarray(objs.vel[:3]), axis=-1)
+  assert speed[0] < 3.0 and np.all(speed[1:] < 0.5), speed
+
+
 def test_dropped_object_rests_on_furniture(world):
   """A block let go 40 cm above a furniture top lands on it (box proxy vs static boxes)."""
   st = world['state']

@@ -252,9 +252,9 @@ def test_object_at_rest_without_kinematic_support_is_left_to_mujoco(world):
   """A bus MuJoCo left at rest tilted across the top edges of a toy box's walls (default house,
   soak seed 0, house 1, step 99; pose rounded, the toy box moved in front of the avatar). The
   kinematic support test finds nothing under its lowest corner; dropped kinematically, it fell
-  4 cm into both walls in one step (in_solid). Woken instead, MuJoCo lets it slide into the box
-  and it is never inside a wall. (It does not come to rest in 3 s: wedged against the thin walls it
-  keeps moving at 0.05-0.6 m/s.)"""
+  4 cm into both walls in one step (in_solid). Woken instead, MuJoCo lets it slide into the box,
+  it is never inside a wall, and it comes to rest (9 steps; with a Newton cap of 4 iterations it
+  kept moving at 0.05-0.6 m/s for the whole 3 s, wedged against the thin walls)."""
   st, h = world['state'], world['empty']
   sv = st.solver
   fwd = np.asarray([np.cos(float(sv.yaw)), np.sin(float(sv.yaw))])
@@ -283,6 +283,7 @@ def test_object_at_rest_without_kinematic_support_is_left_to_mujoco(world):
     assert float(np.max(np.where(solid, depth, 0.0))) <= 2e-3, (t, np.asarray(objs.pos[0]))
   assert float(objs.pos[0, 2]) < 0.26 and np.all(
       np.abs(np.asarray(objs.pos[0, :2]) - base[:2]) < 0.3), np.asarray(objs.pos[0])  # in the box
+  assert bool(objs.resting[0])
 
 
 def test_avatar_walking_into_a_box_throws_nothing(world):

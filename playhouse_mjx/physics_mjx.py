@@ -116,6 +116,15 @@ LIN_DAMP = 0.5 * OBJ_MASS  # N s/m on each free joint's linear dofs (time consta
 ANG_DAMP = 2e-3  # N m s/rad on the angular dofs: a ball pushed at 2 m/s rolls about 2 m
 SLEEP_V = 0.05  # m/s
 SLEEP_W = 0.5  # rad/s
+# An object at rest that wakes only because the avatar is near (`mjx_wake_dist`) stays at rest, at
+# its pose, unless MuJoCo moves it faster than this in the step: a push or a knock does (walked into
+# at 0.5 m/s a ball leaves at about that), settling does not. Rest poses are exact contacts and
+# MuJoCo's soft contacts rest ~0.5 mm deep, so every wake dropped a resting object into its support
+# and bounced it: a plate on a table beside the standing expert ended each step at 0.05 m/s, just
+# over SLEEP_V, went to sleep, woke again, and was never at rest for the judge (expert gate,
+# together, seed 1, game 60).
+WAKE_V = 0.15  # m/s
+WAKE_W = 1.5  # rad/s
 # Speed limits of awake objects between env steps (`_substeps`). MuJoCo's Euler integrator takes
 # the gyroscopic torque explicitly, so a body spinning at a few hundred rad/s (5 rad per 1/60 s
 # step) spins up without bound in free flight: seen in the expert gate, an aeroplane knocked up by
@@ -620,13 +629,18 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   pos_k, vel_k = _out_of_solids(house, cat_k, objects.half[jnp.maximum(slot_obj, 0)], qk[:, :3],
                                 quat_k, qvk[:, :3], used)
   qk, qvk = qk.at[:, :3].set(pos_k), qvk.at[:, :3].set(vel_k)
-  so = jnp.where(used, slot_obj, objects.mask.shape[0])  # out of range = dropped by the scatter
-  pos = objects.pos.at[so].set(qk[:, :3], mode='drop')
-  quat = objects.quat.at[so].set(quat_k, mode='drop')
   v_end, w_end = qvk[:, :3], qvk[:, 3:]
+  sk = jnp.maximum(slot_obj, 0)
   calm = ((jnp.linalg.norm(v_end, axis=-1) < SLEEP_V) &
           (jnp.linalg.norm(w_end, axis=-1) < SLEEP_W) &
-          (jnp.linalg.norm(vel_in[jnp.maximum(slot_obj, 0)], axis=-1) < SLEEP_V))
+          (jnp.linalg.norm(vel_in[sk], axis=-1) < SLEEP_V))
+  # Woken at rest only by the avatar's nearness and not pushed (WAKE_V): at rest where it was.
+  stay = (used & objects.resting[sk] & ~lost[sk] & (jnp.linalg.norm(v_end, axis=-1) < WAKE_V) &
+          (jnp.linalg.norm(w_end, axis=-1) < WAKE_W))
+  calm = calm | stay
+  so = jnp.where(used, slot_obj, objects.mask.shape[0])  # out of range = dropped by the scatter
+  pos = objects.pos.at[so].set(jnp.where(stay[:, None], objects.pos[sk], qk[:, :3]), mode='drop')
+  quat = objects.quat.at[so].set(jnp.where(stay[:, None], objects.quat[sk], quat_k), mode='drop')
   vel = objects.vel.at[so].set(jnp.where(calm[:, None], 0.0, v_end), mode='drop')
   angvel = objects.angvel.at[so].set(jnp.where(calm[:, None], 0.0, w_end), mode='drop')
   resting = objects.resting.at[so].set(calm, mode='drop')

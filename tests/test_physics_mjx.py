@@ -327,6 +327,33 @@ def test_avatar_walking_into_a_box_throws_nothing(world):
   assert speed[0] < 3.0 and np.all(speed[1:] < 0.5), speed
 
 
+def test_object_at_rest_beside_a_standing_avatar_stays_at_rest(world):
+  """A plate at rest on a table, slightly tilted, 0.6 m from the avatar, which stands still (expert
+  gate, together, seed 1, game 60; pose rounded). It is within `mjx_wake_dist`, so MuJoCo
+  simulates it every step: from its rest pose (an exact contact) it dropped into the soft contact,
+  bounced, and ended each step at 0.05 m/s, went to sleep, woke again, and was never at rest for
+  the judge. Not pushed, it must stay at rest where it is."""
+  st, h = world['state'], world['empty']
+  sv = st.solver
+  side = np.asarray([np.cos(float(sv.yaw) + 1.0), np.sin(float(sv.yaw) + 1.0)])
+  top = np.concatenate([np.asarray(sv.pos) + 0.6 * side, [0.75]])
+  i = int(np.nonzero(np.asarray(h.box_furn) >= 0)[0][0])
+  house = h.replace(box_mask=h.box_mask.at[i].set(True),
+                    box_solid=h.box_solid.at[i].set(True),
+                    box_center=h.box_center.at[i].set(
+                        jnp.asarray(top - np.asarray([0.0, 0.0, 0.025]), jnp.float32)),
+                    box_half=h.box_half.at[i].set(jnp.asarray([0.4, 0.4, 0.025], jnp.float32)))
+  objs = _one_object(st.objects, 'plate', top + np.asarray([0.0, 0.0, 0.01205]))
+  q = geo.quat_normalize(jnp.asarray([0.70706, 0.00452, -0.004564, 0.70712]))
+  objs = objs.replace(quat=objs.quat.at[0].set(q))
+  p0 = np.asarray(objs.pos[0])
+  s = sv
+  for t in range(15):
+    objs, s, _ = world['step'](house, objs, s, _act(noop=1))
+    assert bool(objs.resting[0]), (t, np.linalg.norm(np.asarray(objs.vel[0])))
+  np.testing.assert_allclose(np.asarray(objs.pos[0]), p0, atol=1e-4)
+
+
 def test_dropped_object_rests_on_furniture(world):
   """A block let go 40 cm above a furniture top lands on it (box proxy vs static boxes)."""
   st = world['state']

@@ -43,12 +43,16 @@ domain randomisation):
   carrot's leaves are not in its capsule proxy), and one left in a wall or furniture box is
   moved out the shortest way (`_out_of_solids`, the exact separating-axis test
   `physics.violations` uses), its speed into it removed.
-- Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V`
-  at the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env
-  step apart cannot both be near zero in free flight). The speed and spin an object hands on to
-  the next env step are limited to `MAX_SPEED` and `MAX_SPIN` (Euler's explicit gyroscopic term
-  diverges above a few hundred rad/s). A non-resting object left without a slot
-  (more moving objects than slots of its type) falls under the kinematic rules of `physics.py`.
+- Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V` at
+  the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env step
+  apart cannot both be near zero in free flight). An object at rest woken only because the avatar is
+  near stays at rest, at its pose, unless MuJoCo moves it faster than `WAKE_V` or spins it faster
+  than `WAKE_W` in the step (pushed or knocked): rest poses are exact contacts, MuJoCo's soft
+  contacts rest slightly deeper, and each wake would otherwise drop it into its support and bounce
+  it. The speed and spin an object hands on to the next env step are limited to `MAX_SPEED` and
+  `MAX_SPIN` (Euler's explicit gyroscopic term diverges above a few hundred rad/s). A non-resting
+  object left without a slot (more moving objects than slots of its type) falls under the kinematic
+  rules of `physics.py`.
 
 Timestep and solver: timestep = dt / `mjx_substeps` = 1/60 s by default. At 2 m/s the avatar moves
 3.3 cm per MuJoCo step (far below its radius) and an object falling from eye height (~5 m/s) moves

@@ -287,11 +287,11 @@ def test_object_at_rest_without_kinematic_support_is_left_to_mujoco(world):
 
 
 def test_avatar_walking_into_a_box_throws_nothing(world):
-  """The avatar walks into a bus at rest while a train rolls and a pencil lies a metre away
-  (default house, soak seed 2, house 8, step 208; poses rounded, moved to the empty tiny house).
-  With 4 Newton iterations the solve of the new avatar-bus contact had not converged, and MJX's
-  iterate (one line search for the whole scene) threw all three at once: the bus at 10 m/s (the
-  speed limit), the train and the pencil, touching nothing but the floor, at 5.4 and 5.8 m/s; one of the
+  """The avatar walks into a bus at rest while a train rolls and a pencil lies a metre away (default
+  house, soak seed 2, house 8, step 208; poses rounded, moved to the empty tiny house). With 4
+  Newton iterations the solve of the new avatar-bus contact had not converged, and MJX's iterate
+  (one line search for the whole scene) threw all three at once: the bus at 10 m/s (the speed
+  limit), the train and the pencil, touching nothing but the floor, at 5.4 and 5.8 m/s; one of the
   three left the house 19 steps later. Native MuJoCo, converged (6 iterations), pushes the bus at
   1.9 m/s and leaves the others as they were."""
   st = world['state']

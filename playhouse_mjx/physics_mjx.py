@@ -59,19 +59,19 @@ Timestep and solver: timestep = dt / `mjx_substeps` = 1/60 s by default. At 2 m/
 ~8 cm, about the size of the smallest proxies. Contacts use solref time constant 2 * timestep
 (MuJoCo's own stability floor; at rest this sinks an object ~0.5 mm) and the Newton solver, at most
 `mjx_iterations` = 10 iterations (6 line-search steps each); it stops as soon as it has converged.
-Counted over the default-house soak (32 houses x 300 steps x 4 MuJoCo steps, seed 2, cap 20): 65 %
-of solves need no iteration, 26 % one or two, 2.3 % more than four, 0.03 % more than eight, and one
-of the 38,400 needed 14. An unconverged solve is not just a little off: MJX's Newton takes one
-line-search step for the whole scene, so a hard new contact (the avatar walking into a box) can
-throw bodies that touch nothing but the floor: with a cap of 4, a bus the avatar walked into left at
-10 m/s and two objects a metre away at 5-6 m/s; converged, native MuJoCo and MJX push the bus at 1.9
-m/s (default house, soak seed 2, house 8, step 208; the test
-`test_avatar_walking_into_a_box_throws_nothing`). The cap costs little where solves converge early:
-the vmapped `while_loop` runs until the slowest env of the batch (a 30-env chunk on CPU, the whole
-batch on a GPU) has converged, so large GPU batches run close to the cap. Objects weigh `OBJ_MASS`;
-free joints carry linear and angular damping (`LIN_DAMP`, `ANG_DAMP`) standing in for rolling
-resistance, which condim 3 lacks, so a pushed ball stops within a few metres instead of rolling
-until it hits a wall.
+Counted over the default-house soak (32 houses x 300 steps x 4 MuJoCo steps, seed 2, cap 20;
+`benchmarks/mjx_newton_iterations.py`): 65 % of the 38,400 solves need no iteration, 25 % one or
+two, 2.7 % more than four, 0.03 % (10) more than eight, none more than ten. An unconverged solve is
+not just a little off: MJX's Newton takes one line-search step for the whole scene, so a hard new
+contact (the avatar walking into a box) can throw bodies that touch nothing but the floor: with a
+cap of 4, a bus the avatar walked into left at 10 m/s and two objects a metre away at 5-6 m/s;
+converged, native MuJoCo and MJX push the bus at 1.9 m/s (default house, soak seed 2, house 8, step
+208; the test `test_avatar_walking_into_a_box_throws_nothing`). The cap costs little where solves
+converge early: the vmapped `while_loop` runs until the slowest env of the batch (a 30-env chunk on
+CPU, the whole batch on a GPU) has converged, so large GPU batches run close to the cap. Objects
+weigh `OBJ_MASS`; free joints carry linear and angular damping (`LIN_DAMP`, `ANG_DAMP`) standing in
+for rolling resistance, which condim 3 lacks, so a pushed ball stops within a few metres instead of
+rolling until it hits a wall.
 
 The step's cost is bound by the constraint rows the Newton solver factorises every iteration,
 and most rows are the contacts of each body with its static boxes: `mjx_static_slots` = 4 gives

@@ -46,13 +46,13 @@ domain randomisation):
 - Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V` at
   the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env step
   apart cannot both be near zero in free flight). An object at rest woken only because the avatar is
-  near stays at rest, at its pose, unless MuJoCo moves it faster than `WAKE_V` or spins it faster
-  than `WAKE_W` in the step (pushed or knocked): rest poses are exact contacts, MuJoCo's soft
-  contacts rest slightly deeper, and each wake would otherwise drop it into its support and bounce
-  it. The speed and spin an object hands on to the next env step are limited to `MAX_SPEED` and
-  `MAX_SPIN` (Euler's explicit gyroscopic term diverges above a few hundred rad/s). A non-resting
-  object left without a slot (more moving objects than slots of its type) falls under the kinematic
-  rules of `physics.py`.
+  near, while the avatar stands still and holds nothing, stays at rest, at its pose, unless MuJoCo
+  moves it faster than `WAKE_V` or spins it faster than `WAKE_W` in the step (pushed or knocked):
+  rest poses are exact contacts, MuJoCo's soft contacts rest slightly deeper, and each wake would
+  otherwise drop it into its support and bounce it. The speed and spin an object hands on to the
+  next env step are limited to `MAX_SPEED` and `MAX_SPIN` (Euler's explicit gyroscopic term diverges
+  above a few hundred rad/s). A non-resting object left without a slot (more moving objects than
+  slots of its type) falls under the kinematic rules of `physics.py`.
 
 Timestep and solver: timestep = dt / `mjx_substeps` = 1/60 s by default. At 2 m/s the avatar moves
 3.3 cm per MuJoCo step (far below its radius) and an object falling from eye height (~5 m/s) moves
@@ -120,13 +120,13 @@ LIN_DAMP = 0.5 * OBJ_MASS  # N s/m on each free joint's linear dofs (time consta
 ANG_DAMP = 2e-3  # N m s/rad on the angular dofs: a ball pushed at 2 m/s rolls about 2 m
 SLEEP_V = 0.05  # m/s
 SLEEP_W = 0.5  # rad/s
-# An object at rest that wakes only because the avatar is near (`mjx_wake_dist`) stays at rest, at
-# its pose, unless MuJoCo moves it faster than this in the step: a push or a knock does (walked into
-# at 0.5 m/s a ball leaves at about that), settling does not. Rest poses are exact contacts and
-# MuJoCo's soft contacts rest ~0.5 mm deep, so every wake dropped a resting object into its support
-# and bounced it: a plate on a table beside the standing expert ended each step at 0.05 m/s, just
-# over SLEEP_V, went to sleep, woke again, and was never at rest for the judge (expert gate,
-# together, seed 1, game 60).
+# An object at rest that wakes only because the avatar is near (`mjx_wake_dist`), while the avatar
+# stands still and holds nothing, stays at rest, at its pose, unless MuJoCo moves it faster than
+# this in the step: a push or a knock does (walked into at 0.5 m/s a ball leaves at about that),
+# settling does not. Rest poses are exact contacts and MuJoCo's soft contacts rest ~0.5 mm deep, so
+# every wake dropped a resting object into its support and bounced it: a plate on a table beside the
+# standing expert ended each step at 0.05 m/s, just over SLEEP_V, went to sleep, woke again, and was
+# never at rest for the judge (expert gate, together, seed 1, game 60).
 WAKE_V = 0.15  # m/s
 WAKE_W = 1.5  # rad/s
 # Speed limits of awake objects between env steps (`_substeps`). MuJoCo's Euler integrator takes
@@ -638,9 +638,12 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   calm = ((jnp.linalg.norm(v_end, axis=-1) < SLEEP_V) &
           (jnp.linalg.norm(w_end, axis=-1) < SLEEP_W) &
           (jnp.linalg.norm(vel_in[sk], axis=-1) < SLEEP_V))
-  # Woken at rest only by the avatar's nearness and not pushed (WAKE_V): at rest where it was.
-  stay = (used & objects.resting[sk] & ~lost[sk] & (jnp.linalg.norm(v_end, axis=-1) < WAKE_V) &
-          (jnp.linalg.norm(w_end, axis=-1) < WAKE_W))
+  # Woken at rest only by the nearness of an avatar that stands still and holds nothing, and not
+  # pushed (WAKE_V): at rest where it was. (Not while the avatar moves: walked into slowly, an
+  # object put back every step would let the avatar walk into it.)
+  still = (jnp.linalg.norm(v_want) < 1e-3) & (solver.held < 0)
+  stay = (used & still & objects.resting[sk] & ~lost[sk] &
+          (jnp.linalg.norm(v_end, axis=-1) < WAKE_V) & (jnp.linalg.norm(w_end, axis=-1) < WAKE_W))
   calm = calm | stay
   so = jnp.where(used, slot_obj, objects.mask.shape[0])  # out of range = dropped by the scatter
   pos = objects.pos.at[so].set(jnp.where(stay[:, None], objects.pos[sk], qk[:, :3]), mode='drop')

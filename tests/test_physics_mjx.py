@@ -342,7 +342,7 @@ def test_object_at_rest_beside_a_standing_avatar_stays_at_rest(world):
                     box_solid=h.box_solid.at[i].set(True),
                     box_center=h.box_center.at[i].set(
                         jnp.asarray(top - np.asarray([0.0, 0.0, 0.025]), jnp.float32)),
-                    box_half=h.box_half.at[i].set(jnp.asarray([0.4, 0.4, 0.025], jnp.float32)))
+                    box_half=h.box_half.at[i].set(jnp.asarray([0.2, 0.2, 0.025], jnp.float32)))
   objs = _one_object(st.objects, 'plate', top + np.asarray([0.0, 0.0, 0.01205]))
   q = geo.quat_normalize(jnp.asarray([0.70706, 0.00452, -0.004564, 0.70712]))
   objs = objs.replace(quat=objs.quat.at[0].set(q))

@@ -635,15 +635,13 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   qk, qvk = qk.at[:, :3].set(pos_k), qvk.at[:, :3].set(vel_k)
   v_end, w_end = qvk[:, :3], qvk[:, 3:]
   sk = jnp.maximum(slot_obj, 0)
-  calm = ((jnp.linalg.norm(v_end, axis=-1) < SLEEP_V) &
-          (jnp.linalg.norm(w_end, axis=-1) < SLEEP_W) &
-          (jnp.linalg.norm(vel_in[sk], axis=-1) < SLEEP_V))
+  speed, spin = jnp.linalg.norm(v_end, axis=-1), jnp.linalg.norm(w_end, axis=-1)
+  calm = (speed < SLEEP_V) & (spin < SLEEP_W) & (jnp.linalg.norm(vel_in[sk], axis=-1) < SLEEP_V)
   # Woken at rest only by the nearness of an avatar that stands still and holds nothing, and not
   # pushed (WAKE_V): at rest where it was. (Not while the avatar moves: walked into slowly, an
   # object put back every step would let the avatar walk into it.)
   still = (jnp.linalg.norm(v_want) < 1e-3) & (solver.held < 0)
-  stay = (used & still & objects.resting[sk] & ~lost[sk] &
-          (jnp.linalg.norm(v_end, axis=-1) < WAKE_V) & (jnp.linalg.norm(w_end, axis=-1) < WAKE_W))
+  stay = used & still & objects.resting[sk] & ~lost[sk] & (speed < WAKE_V) & (spin < WAKE_W)
   calm = calm | stay
   so = jnp.where(used, slot_obj, objects.mask.shape[0])  # out of range = dropped by the scatter
   pos = objects.pos.at[so].set(jnp.where(stay[:, None], objects.pos[sk], qk[:, :3]), mode='drop')

@@ -134,6 +134,17 @@ def _one_object(objects, name, pos, resting=True):
                          resting=objects.resting.at[0].set(resting))
 
 
+def _with_boxes(house, boxes):
+  """`house` with solid furniture boxes (centre, half) in its first furniture box slots."""
+  slots = np.nonzero(np.asarray(house.box_furn) >= 0)[0][:len(boxes)]
+  centre = jnp.asarray(np.stack([c for c, _ in boxes]), jnp.float32)
+  half = jnp.asarray(np.stack([h for _, h in boxes]), jnp.float32)
+  return house.replace(box_mask=house.box_mask.at[slots].set(True),
+                       box_solid=house.box_solid.at[slots].set(True),
+                       box_center=house.box_center.at[slots].set(centre),
+                       box_half=house.box_half.at[slots].set(half))
+
+
 def _act(move=(50, 50), grab=0, noop=0):
   a = specs.noop_action()
   a.update(move=jnp.asarray(move, jnp.int32),
@@ -261,16 +272,7 @@ def test_object_at_rest_without_kinematic_support_is_left_to_mujoco(world):
   base = np.concatenate([np.asarray(sv.pos) + 1.6 * fwd, [0.0]])  # centre of the toy box floor
   parts = [((0, 0, 0.015), (0.28, 0.28, 0.015)), ((0, 0.265, 0.11), (0.28, 0.015, 0.11)),
            ((0.265, 0, 0.11), (0.015, 0.25, 0.11))]  # floor, back wall, side wall
-  slots = np.nonzero(np.asarray(h.box_furn) >= 0)[0][:3]
-  mask, centre, half = h.box_mask, h.box_center, h.box_half
-  for (c, hh), i in zip(parts, slots):
-    mask = mask.at[i].set(True)
-    centre = centre.at[i].set(jnp.asarray(base + np.asarray(c), jnp.float32))
-    half = half.at[i].set(jnp.asarray(hh, jnp.float32))
-  house = h.replace(box_mask=mask,
-                    box_solid=h.box_solid.at[slots].set(True),
-                    box_center=centre,
-                    box_half=half)
+  house = _with_boxes(h, [(base + np.asarray(c), hh) for c, hh in parts])
   objs = _one_object(st.objects, 'bus', base + np.asarray([0.12, 0.187, 0.314]))
   objs = objs.replace(
       quat=objs.quat.at[0].set(geo.quat_normalize(jnp.asarray([-0.007, -0.081, -0.457, 0.886]))))
@@ -337,12 +339,7 @@ def test_object_at_rest_beside_a_standing_avatar_stays_at_rest(world):
   sv = st.solver
   side = np.asarray([np.cos(float(sv.yaw) + 1.0), np.sin(float(sv.yaw) + 1.0)])
   top = np.concatenate([np.asarray(sv.pos) + 0.6 * side, [0.75]])
-  i = int(np.nonzero(np.asarray(h.box_furn) >= 0)[0][0])
-  house = h.replace(box_mask=h.box_mask.at[i].set(True),
-                    box_solid=h.box_solid.at[i].set(True),
-                    box_center=h.box_center.at[i].set(
-                        jnp.asarray(top - np.asarray([0.0, 0.0, 0.025]), jnp.float32)),
-                    box_half=h.box_half.at[i].set(jnp.asarray([0.2, 0.2, 0.025], jnp.float32)))
+  house = _with_boxes(h, [(top - np.asarray([0.0, 0.0, 0.025]), (0.2, 0.2, 0.025))])
   objs = _one_object(st.objects, 'plate', top + np.asarray([0.0, 0.0, 0.01205]))
   q = geo.quat_normalize(jnp.asarray([0.70706, 0.00452, -0.004564, 0.70712]))
   objs = objs.replace(quat=objs.quat.at[0].set(q))

@@ -25,7 +25,8 @@ domain randomisation):
   apple's main sphere; capsules: the banana's, carrot's and pencil's capsule). An object is awake
   while held, while not `resting` (released, falling, rolling), while at rest with no support by
   the kinematic test (`physics.unsupported`: MuJoCo, not the kinematic fall, decides whether it
-  stays) and while within `mjx_wake_dist` of the solver avatar; awake objects of one proxy type
+  stays) and while within `mjx_wake_dist` of the solver avatar when it moves or holds something
+  (an avatar that stands still and holds nothing pushes nothing); awake objects of one proxy type
   compete for that type's slots (held first, then moving or unsupported, then nearest).
   Rendering and rays still use the catalogue primitives.
 - Everything else sleeps: walls, furniture parts and objects at rest are static world boxes. Each
@@ -45,11 +46,12 @@ domain randomisation):
   `physics.violations` uses), its speed into it removed.
 - Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V` at
   the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env step
-  apart cannot both be near zero in free flight). An object at rest woken only because the avatar is
-  near, while the avatar stands still and holds nothing, stays at rest, at its pose, unless MuJoCo
-  moves it faster than `WAKE_V` or spins it faster than `WAKE_W` in the step (pushed or knocked):
-  rest poses are exact contacts, MuJoCo's soft contacts rest slightly deeper, and each wake would
-  otherwise drop it into its support and bounce it. The speed and spin an object hands on to the
+  apart cannot both be near zero in free flight). Rest poses are exact contacts and MuJoCo's soft
+  contacts rest ~0.5 mm deeper, so every wake drops a resting object into its support and bounces
+  it a little: woken by the nearness of an avatar that stood still beside it, a plate on a table
+  ended each step at 0.05 m/s, just over `SLEEP_V`, went to sleep, was woken again, and was never
+  at rest for the judge (expert gate, together, seed 1, game 60); hence no nearness wake while the
+  avatar stands still and holds nothing. The speed and spin an object hands on to the
   next env step are limited to `MAX_SPEED` and `MAX_SPIN` (Euler's explicit gyroscopic term diverges
   above a few hundred rad/s). A non-resting object left without a slot (more moving objects than
   slots of its type) falls under the kinematic rules of `physics.py`.
@@ -120,15 +122,6 @@ LIN_DAMP = 0.5 * OBJ_MASS  # N s/m on each free joint's linear dofs (time consta
 ANG_DAMP = 2e-3  # N m s/rad on the angular dofs: a ball pushed at 2 m/s rolls about 2 m
 SLEEP_V = 0.05  # m/s
 SLEEP_W = 0.5  # rad/s
-# An object at rest that wakes only because the avatar is near (`mjx_wake_dist`), while the avatar
-# stands still and holds nothing, stays at rest, at its pose, unless MuJoCo moves it faster than
-# this in the step: a push or a knock does (walked into at 0.5 m/s a ball leaves at about that),
-# settling does not. Rest poses are exact contacts and MuJoCo's soft contacts rest ~0.5 mm deep, so
-# every wake dropped a resting object into its support and bounced it: a plate on a table beside the
-# standing expert ended each step at 0.05 m/s, just over SLEEP_V, went to sleep, woke again, and was
-# never at rest for the judge (expert gate, together, seed 1, game 60).
-WAKE_V = 0.15  # m/s
-WAKE_W = 1.5  # rad/s
 # Speed limits of awake objects between env steps (`_substeps`). MuJoCo's Euler integrator takes
 # the gyroscopic torque explicitly, so a body spinning at a few hundred rad/s (5 rad per 1/60 s
 # step) spins up without bound in free flight: seen in the expert gate, an aeroplane knocked up by
@@ -302,7 +295,7 @@ def _aabb_dist(p, c, h):
   return jnp.linalg.norm(jnp.maximum(q, 0.0), axis=-1)
 
 
-def _assign_slots(objects, solver, cfg, lost):
+def _assign_slots(objects, solver, cfg, lost, still):
   """Object index of every slot i32[K] (-1 = unused) and awake mask bool[O].
 
   `lost` bool[O]: objects at rest that the kinematic support test finds unsupported; they are
@@ -310,6 +303,8 @@ def _assign_slots(objects, solver, cfg, lost):
   MuJoCo left at rest tilted across the top edges of a toy box's walls has no kinematic support
   under its lowest corner: dropped kinematically it fell 4 cm into the walls; default house, soak
   seed 0, house 1, step 100).
+  `still` bool[]: the avatar stands still and holds nothing; then nearness wakes nothing, as the
+  avatar can push nothing (see the module docstring, Sleep).
   """
   kinds = slot_types(cfg)
   O = objects.mask.shape[0]
@@ -318,7 +313,7 @@ def _assign_slots(objects, solver, cfg, lost):
   gap = jnp.linalg.norm(jnp.maximum(jnp.abs(objects.pos[:, :2] - solver.pos) - whalf[:, :2], 0.0),
                         axis=-1) - cfg.avatar_radius
   held = jnp.arange(O) == solver.held
-  near = gap < cfg.mjx_wake_dist
+  near = (gap < cfg.mjx_wake_dist) & ~still
   score = jnp.where(
       held, 3.0, jnp.where(~objects.resting | lost, 2.0, jnp.where(near, 1.0 - gap / 100.0, -1.0)))
   score = jnp.where(objects.mask, score, -1.0)
@@ -601,7 +596,8 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   vel_in = objects.vel
   lost = objects.resting & physics.unsupported(objects, solver, house,
                                                physics.object_check_bounds(objects))
-  slot_obj, awake = _assign_slots(objects, solver, cfg, lost)
+  still = (jnp.linalg.norm(v_want) < 1e-3) & (solver.held < 0)
+  slot_obj, awake = _assign_slots(objects, solver, cfg, lost, still)
   m, d, qpos, qvel = _scene(house, objects, solver, setter, slot_obj, awake, cfg)
   K = slot_obj.shape[0]
   held_slot = (slot_obj == solver.held) & (solver.held >= 0)
@@ -637,15 +633,9 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   sk = jnp.maximum(slot_obj, 0)
   speed, spin = jnp.linalg.norm(v_end, axis=-1), jnp.linalg.norm(w_end, axis=-1)
   calm = (speed < SLEEP_V) & (spin < SLEEP_W) & (jnp.linalg.norm(vel_in[sk], axis=-1) < SLEEP_V)
-  # Woken at rest only by the nearness of an avatar that stands still and holds nothing, and not
-  # pushed (WAKE_V): at rest where it was. (Not while the avatar moves: walked into slowly, an
-  # object put back every step would let the avatar walk into it.)
-  still = (jnp.linalg.norm(v_want) < 1e-3) & (solver.held < 0)
-  stay = used & still & objects.resting[sk] & ~lost[sk] & (speed < WAKE_V) & (spin < WAKE_W)
-  calm = calm | stay
   so = jnp.where(used, slot_obj, objects.mask.shape[0])  # out of range = dropped by the scatter
-  pos = objects.pos.at[so].set(jnp.where(stay[:, None], objects.pos[sk], qk[:, :3]), mode='drop')
-  quat = objects.quat.at[so].set(jnp.where(stay[:, None], objects.quat[sk], quat_k), mode='drop')
+  pos = objects.pos.at[so].set(qk[:, :3], mode='drop')
+  quat = objects.quat.at[so].set(quat_k, mode='drop')
   vel = objects.vel.at[so].set(jnp.where(calm[:, None], 0.0, v_end), mode='drop')
   angvel = objects.angvel.at[so].set(jnp.where(calm[:, None], 0.0, w_end), mode='drop')
   resting = objects.resting.at[so].set(calm, mode='drop')

@@ -246,7 +246,8 @@ def test_unused_slots_touch_nothing(world):
   sv = st.solver
   objs = _one_object(st.objects, 'block', (*(np.asarray(sv.pos) + 0.5), 1.0), resting=False)
   assign = physics_mjx._assign_slots  # pylint: disable=protected-access
-  slot_obj, awake = assign(objs, sv, CFG, jnp.zeros_like(objs.mask))  # nothing lost support
+  slot_obj, awake = assign(objs, sv, CFG, jnp.zeros_like(objs.mask),
+                           jnp.asarray(False))  # nothing lost support, the avatar moves
   kinds = physics_mjx.slot_types(CFG)
   unused = np.asarray(slot_obj) < 0
   assert unused[kinds != physics_mjx.PROXY_BOX].all() and not unused.all(), slot_obj
@@ -334,7 +335,8 @@ def test_object_at_rest_beside_a_standing_avatar_stays_at_rest(world):
   gate, together, seed 1, game 60; pose rounded). It is within `mjx_wake_dist`, so MuJoCo
   simulates it every step: from its rest pose (an exact contact) it dropped into the soft contact,
   bounced, and ended each step at 0.05 m/s, went to sleep, woke again, and was never at rest for
-  the judge. Not pushed, it must stay at rest where it is."""
+  the judge. Not pushed, it must stay at rest where it is (an avatar that stands still and holds
+  nothing wakes nothing by nearness)."""
   st, h = world['state'], world['empty']
   sv = st.solver
   side = np.asarray([np.cos(float(sv.yaw) + 1.0), np.sin(float(sv.yaw) + 1.0)])

@@ -10,6 +10,8 @@ many grabs happened (random play must actually carry things around). Writes JSON
 `offenders`: for each violation, the houses that hit it and the first step (1-based, = state.t)
 they did. A house is `jax.random.split(jax.random.PRNGKey(seed), houses)[i]` passed to reset;
 `--dump_actions PATH` saves every offender's actions up to that step (npz) to replay it alone.
+A progress bar counts steps; after every chunk --out holds the counts so far (`partial: true`), so
+a run stopped early keeps what it found.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from tqdm import tqdm
 
 import playhouse_mjx as phx
 from playhouse_mjx import physics, specs
@@ -103,6 +106,7 @@ def main():
   t0 = time.perf_counter()
   done = 0
   key = jax.random.PRNGKey(args.seed + 1)
+  bar = tqdm(total=args.steps, unit='step', desc=f'soak {args.physics} x{n}')
   while done < args.steps:
     key, k = jax.random.split(key)
     state, (v, per_house, a) = run(state, k)
@@ -114,37 +118,54 @@ def main():
     if args.dump_actions:
       actions.append(jax.tree.map(np.asarray, a))
     done += args.chunk
-  dt = time.perf_counter() - t0
-  offenders = {
-      name: [dict(house=h, step=t) for h, t in sorted(d.items())] for name, d in first.items()
-  }
-  if args.dump_actions and offenders:
+    bar.update(args.chunk)
+    bar.set_postfix(bad=sum(totals[k] for k in VIOLATIONS))
+    if done < args.steps:
+      _write(args.out, _result(args, n, done, t0, t_start, totals, first, partial=True))
+  bar.close()
+  res = _result(args, n, done, t0, t_start, totals, first, partial=False)
+  if args.dump_actions and res['offenders']:
     acts = {k: np.concatenate([a[k] for a in actions]) for k in actions[0]}  # [steps, n, ...]
     out = {}
-    for name, rows in offenders.items():
+    for name, rows in res['offenders'].items():
       for r in rows:
         for k, x in acts.items():
           out[f'{name}/{r["house"]}/{k}'] = x[:r['step'], r['house']].astype(np.int16)
     np.savez_compressed(args.dump_actions, seed=args.seed, houses=n, **out)
-  res = dict(houses=n,
-             steps=done,
-             config=args.config,
-             physics=args.physics,
-             seed=args.seed,
-             seconds=dt,
-             wall_seconds=time.perf_counter() - t_start,
-             device=jax.devices()[0].device_kind,
-             machine=args.machine,
-             overrides=args.set,
-             date=time.strftime('%Y-%m-%d'),
-             **totals,
-             all_zero=all(totals[k] == 0 for k in ('nan', 'below_floor', 'outside_house',
-                                                   'in_solid', 'avatar_escape')),
-             offenders=offenders)
   print(json.dumps(res))
-  os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-  with open(args.out, 'w') as f:
+  _write(args.out, res)
+
+
+VIOLATIONS = ('nan', 'below_floor', 'outside_house', 'in_solid', 'avatar_escape')
+
+
+def _result(args, n, done, t0, t_start, totals, first, partial):
+  """The soak's JSON record after `done` steps."""
+  offenders = {
+      name: [dict(house=h, step=t) for h, t in sorted(d.items())] for name, d in first.items()
+  }
+  return dict(houses=n,
+              steps=done,
+              config=args.config,
+              physics=args.physics,
+              seed=args.seed,
+              seconds=time.perf_counter() - t0,
+              wall_seconds=time.perf_counter() - t_start,
+              device=jax.devices()[0].device_kind,
+              machine=args.machine,
+              overrides=args.set,
+              date=time.strftime('%Y-%m-%d'),
+              partial=partial,
+              **totals,
+              all_zero=all(totals[k] == 0 for k in VIOLATIONS),
+              offenders=offenders)
+
+
+def _write(path, res):
+  os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+  with open(path + '.tmp', 'w') as f:
     json.dump(res, f, indent=1)
+  os.replace(path + '.tmp', path)
 
 
 if __name__ == '__main__':

@@ -131,6 +131,12 @@ SLEEP_W = 0.5  # rad/s
 # impulse as spin, left faster (a duck woken inside the avatar: 9.7 m/s instead of 3.0) and the
 # 'together' expert gate fell to 0.83 (seed 1, 121 games; 0.99 with the limit applied here).
 MAX_SPIN = 50.0  # rad/s
+# An awake object still this deep in a wall or furniture box after `_out_of_solids` is wedged (half
+# `physics.violations`' tolerance, so a wedged object is never counted in a solid): seen in the
+# full-size soak (default house, seed 2, house 198, step 257), an aeroplane the avatar walked into
+# was pressed into a 0.42 m gap between two furniture boxes, 5 cm into one; pushed out of it, it
+# was 3 cm in the other.
+WEDGE_TOL = 1e-3  # m
 MAX_SPEED = 10.0  # m/s
 AVATAR_LOW = 0.02  # m: boxes whose top is lower than this do not block the avatar (as kinematic)
 PARK = np.asarray([0.0, 0.0, -50.0], np.float32)  # where unused static boxes wait, far below
@@ -441,11 +447,13 @@ def _proxy_bottom(cat_k, pos, quat):
 def _out_of_solids(house: types.House, cat_k, half_k, pos, quat, vel, used):
   """Awake proxies left inside a wall or furniture box after the MuJoCo steps, moved out the
   shortest way (`physics.solid_separation`, what `physics.violations` checks) with their speed
-  into it removed: (pos, vel) [K, 3].
+  into it removed: (pos, vel) [K, 3], and bool[K]: still inside one by more than `WEDGE_TOL`.
 
   MJX's soft contacts let a landing object sink about speed x timestep into what it lands on (5 mm
   seen on a shelf at 0.3 m/s) and climb out over the next steps; as the floor lift does, the State
-  shows it on the surface.
+  shows it on the surface. An object pressed into a gap narrower than itself (by the avatar, whose
+  velocity is set) has no way out of one box that is not into the other: it stays inside (`step`
+  puts it back where it was).
   """
   solid = house.box_mask & house.box_solid
 
@@ -458,7 +466,8 @@ def _out_of_solids(house: types.House, cat_k, half_k, pos, quat, vel, used):
     return (p, v - jnp.sum(jnp.where(hit, into, 0.0), 1)), None
 
   (pos, vel), _ = jax.lax.scan(once, (pos, vel), None, length=physics.PUSH_ITERS)
-  return pos, vel
+  depth = physics.solid_separation(cat_k, pos, quat, half_k, house)[0]
+  return pos, vel, used & jnp.any(solid[None] & (depth > WEDGE_TOL), -1)
 
 
 def held_out_of_walls(house: types.House, objects: types.Objects, solver: types.Solver):
@@ -626,11 +635,15 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   sink = jnp.where(used, jnp.maximum(-bottom, 0.0), 0.0)
   qk = qk.at[:, 2].add(sink)
   qvk = qvk.at[:, 2].set(jnp.where(sink > 0, jnp.maximum(qvk[:, 2], 0.0), qvk[:, 2]))
-  pos_k, vel_k = _out_of_solids(house, cat_k, objects.half[jnp.maximum(slot_obj, 0)], qk[:, :3],
-                                quat_k, qvk[:, :3], used)
-  qk, qvk = qk.at[:, :3].set(pos_k), qvk.at[:, :3].set(vel_k)
-  v_end, w_end = qvk[:, :3], qvk[:, 3:]
+  pos_k, vel_k, wedged = _out_of_solids(house, cat_k, objects.half[jnp.maximum(slot_obj, 0)],
+                                        qk[:, :3], quat_k, qvk[:, :3], used)
+  # Wedged between two boxes (pushed into a gap narrower than itself): back to its pose at the
+  # start of the step, which was clear, and stopped, as a real object jammed there would be.
   sk = jnp.maximum(slot_obj, 0)
+  pos_k = jnp.where(wedged[:, None], objects.pos[sk], pos_k)
+  quat_k = jnp.where(wedged[:, None], objects.quat[sk], quat_k)
+  qk, qvk = qk.at[:, :3].set(pos_k), jnp.where(wedged[:, None], 0.0, qvk.at[:, :3].set(vel_k))
+  v_end, w_end = qvk[:, :3], qvk[:, 3:]
   speed, spin = jnp.linalg.norm(v_end, axis=-1), jnp.linalg.norm(w_end, axis=-1)
   calm = (speed < SLEEP_V) & (spin < SLEEP_W) & (jnp.linalg.norm(vel_in[sk], axis=-1) < SLEEP_V)
   so = jnp.where(used, slot_obj, objects.mask.shape[0])  # out of range = dropped by the scatter

@@ -330,6 +330,35 @@ def test_avatar_walking_into_a_box_throws_nothing(world):
   assert speed[0] < 3.0 and np.all(speed[1:] < 0.5), speed
 
 
+def test_object_walked_into_a_narrow_gap_never_ends_inside_furniture(world):
+  """An aeroplane at rest in a 0.42 m gap between a sofa and a bookshelf's side panel, by a wall
+  (default house, soak seed 2, house 198, step 257; poses rounded, moved beside the avatar in the
+  empty tiny house). The avatar walks into it: MuJoCo pressed it 5 cm into the panel, and pushed
+  out of that it was 3 cm in the sofa (in_solid). Jammed, it must stay where it was."""
+  st = world['state']
+  avatar = np.asarray([2.5, 2.5])
+  off = np.concatenate([avatar - np.asarray([5.9005, 8.0028]), [0.0]])
+  boxes = [((5.58, 8.5, 0.3), (0.3, 0.08, 0.3)), ((5.26, 7.98, 0.75), (0.18, 0.02, 0.75)),
+           ((5.0, 8.775, 1.25), (0.05, 1.275, 1.25))]  # sofa part, panel, wall
+  house = _with_boxes(world['empty'], [(np.asarray(c) + off, hh) for c, hh in boxes])
+  sv = st.solver.replace(pos=jnp.asarray(avatar, jnp.float32),
+                         yaw=jnp.float32(-2.276),
+                         pitch=jnp.float32(-0.632),
+                         vel=jnp.zeros(2, jnp.float32))
+  objs = _one_object(st.objects, 'aeroplane', np.asarray([5.4653, 8.1882, 0.0627]) + off)
+  q = geo.quat_normalize(jnp.asarray([0.17897, 0.000307, 0.00025, 0.98386]))
+  objs = objs.replace(quat=objs.quat.at[0].set(q))
+  solid = np.asarray(house.box_mask & house.box_solid)
+  s, worst = sv, 0.0
+  for _ in range(8):
+    objs, s, _ = world['step'](house, objs, s, _act(move=(94, 66)))
+    d = physics.solid_separation(objs.category[:1], objs.pos[:1], objs.quat[:1], objs.half[:1],
+                                 house)[0]
+    worst = max(worst, float(np.max(np.where(solid[None], np.asarray(d), -1.0))))
+  assert worst < 2e-3, worst
+  assert float(np.linalg.norm(np.asarray(s.pos) - avatar)) > 0.1  # the avatar did walk
+
+
 def test_object_at_rest_beside_a_standing_avatar_stays_at_rest(world):
   """A plate at rest on a table, slightly tilted, 0.6 m from the avatar, which stands still (expert
   gate, together, seed 1, game 60; pose rounded). It is within `mjx_wake_dist`, so MuJoCo

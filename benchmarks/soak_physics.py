@@ -58,41 +58,11 @@ def main():
   n = args.houses
   state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(args.seed), n))
 
-  def seek(s, target):
-    """Look/move bins that steer towards object `target` (so random play does grab things)."""
-    o, _ = physics.view_ray(s.solver, cfg)
-    d = s.objects.pos[target] - o
-    yaw_err = jnp.mod(jnp.arctan2(d[1], d[0]) - s.solver.yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
-    pitch_err = jnp.arctan2(d[2], jnp.linalg.norm(d[:2])) - s.solver.pitch
-    look = jnp.stack([
-        specs.unit_to_bin(-yaw_err * 3, specs.LOOK_BINS),
-        specs.unit_to_bin(pitch_err * 3, specs.LOOK_BINS)
-    ])
-    fwd = jnp.where(jnp.linalg.norm(d[:2]) > 1.0, 0.6, 0.0)
-    move = jnp.stack([specs.MOVE_STILL, specs.unit_to_bin(fwd, specs.MOVE_BINS)])
-    return look.astype(jnp.int32), move.astype(jnp.int32)
-
   @jax.jit
-  def run(state, key):
+  def run(state, keys):
 
     def body(s, k):
-      ks = jax.random.split(k, 11)
-      a = {
-          name: jax.random.randint(ks[i], (n,) + shape, 0, nv)
-          for i, (name, (shape, nv)) in enumerate(specs.ACTION_SPEC.items())
-      }
-      # phases of 40 steps: seek an object and grab it (hold the button) / carry it around
-      # randomly / release it; plus 10% no-op steps.
-      phase = (s.t[0] // 40) % 3
-      target = (s.t[0] // 120 + jnp.arange(n)) % cfg.num_objects
-      look_s, move_s = jax.vmap(seek)(s, target)
-      seeking = (phase == 0) & ~(s.solver.held >= 0)
-      a['look'] = jnp.where(seeking[:, None], look_s, a['look'])
-      a['move'] = jnp.where(seeking[:, None], move_s, a['move'])
-      a['grab'] = jnp.where(phase == 2, 0,
-                            jnp.where(seeking, (jax.random.uniform(ks[10], (n,)) < 0.5),
-                                      1)).astype(jnp.int32)
-      a['move_noop'] = (jax.random.uniform(ks[9], (n,)) < 0.1).astype(jnp.int32)
+      a = play_actions(s, k, cfg)
       s = jax.vmap(env.step)(s, a)
       per_house = jax.vmap(lambda st: physics.violations(st, cfg))(s)
       v = {k: jnp.sum(x) for k, x in per_house.items()}
@@ -100,16 +70,14 @@ def main():
       v['releases'] = jnp.sum(s.metrics['released'])
       return s, (v, per_house, a if args.dump_actions else None)
 
-    return jax.lax.scan(body, state, jax.random.split(key, args.chunk))
+    return jax.lax.scan(body, state, keys)
 
   totals, first, actions = {}, {}, []
   t0 = time.perf_counter()
   done = 0
-  key = jax.random.PRNGKey(args.seed + 1)
   bar = tqdm(total=args.steps, unit='step', desc=f'soak {args.physics} x{n}')
-  while done < args.steps:
-    key, k = jax.random.split(key)
-    state, (v, per_house, a) = run(state, k)
+  for keys in chunk_keys(args.seed, args.steps, args.chunk):
+    state, (v, per_house, a) = run(state, keys)
     for name, x in v.items():
       totals[name] = totals.get(name, 0) + int(np.sum(np.asarray(x)))
     for name, x in per_house.items():  # x: [chunk, n] counts
@@ -137,6 +105,51 @@ def main():
 
 
 VIOLATIONS = ('nan', 'below_floor', 'outside_house', 'in_solid', 'avatar_escape')
+
+
+def chunk_keys(seed: int, steps: int, chunk: int):
+  """The soak's per-step keys, one [chunk, 2] array per jitted scan, in the order it uses them."""
+  key = jax.random.PRNGKey(seed + 1)
+  for _ in range(0, steps, chunk):
+    key, k = jax.random.split(key)
+    yield jax.random.split(k, chunk)
+
+
+def _seek(s, target, cfg):
+  """Look/move bins that steer towards object `target` (so random play does grab things)."""
+  o, _ = physics.view_ray(s.solver, cfg)
+  d = s.objects.pos[target] - o
+  yaw_err = jnp.mod(jnp.arctan2(d[1], d[0]) - s.solver.yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
+  pitch_err = jnp.arctan2(d[2], jnp.linalg.norm(d[:2])) - s.solver.pitch
+  look = jnp.stack([
+      specs.unit_to_bin(-yaw_err * 3, specs.LOOK_BINS),
+      specs.unit_to_bin(pitch_err * 3, specs.LOOK_BINS)
+  ])
+  fwd = jnp.where(jnp.linalg.norm(d[:2]) > 1.0, 0.6, 0.0)
+  move = jnp.stack([specs.MOVE_STILL, specs.unit_to_bin(fwd, specs.MOVE_BINS)])
+  return look.astype(jnp.int32), move.astype(jnp.int32)
+
+
+def play_actions(s, k, cfg) -> dict:
+  """The soak's actions for a batch of states at one step (key k): in phases of 40 steps, seek an
+  object and grab it (hold the button) / carry it around randomly / release it; 10% no-op steps."""
+  n = s.t.shape[0]
+  ks = jax.random.split(k, 11)
+  a = {
+      name: jax.random.randint(ks[i], (n,) + shape, 0, nv)
+      for i, (name, (shape, nv)) in enumerate(specs.ACTION_SPEC.items())
+  }
+  phase = (s.t[0] // 40) % 3
+  target = (s.t[0] // 120 + jnp.arange(n)) % cfg.num_objects
+  look_s, move_s = jax.vmap(lambda st, tg: _seek(st, tg, cfg))(s, target)
+  seeking = (phase == 0) & ~(s.solver.held >= 0)
+  a['look'] = jnp.where(seeking[:, None], look_s, a['look'])
+  a['move'] = jnp.where(seeking[:, None], move_s, a['move'])
+  a['grab'] = jnp.where(phase == 2, 0,
+                        jnp.where(seeking, (jax.random.uniform(ks[10], (n,)) < 0.5),
+                                  1)).astype(jnp.int32)
+  a['move_noop'] = (jax.random.uniform(ks[9], (n,)) < 0.1).astype(jnp.int32)
+  return a
 
 
 def _result(args, n, done, t0, t_start, totals, first, partial):

@@ -43,7 +43,9 @@ domain randomisation):
   speed x timestep deep) is lifted onto it, by the lower of the proxy and the drawn shape (a
   carrot's leaves are not in its capsule proxy), and one left in a wall or furniture box is
   moved out the shortest way (`_out_of_solids`, the exact separating-axis test
-  `physics.violations` uses), its speed into it removed.
+  `physics.violations` uses), its speed into it removed; one still inside (wedged between two
+  boxes, pressed by the avatar into a gap narrower than itself) goes back to its pose at the start
+  of the step, stopped.
 - Sleep: an awake object that is not held goes back to rest when its speed was below `SLEEP_V` at
   the start and at the end of the step and its spin is below `SLEEP_W` (two readings one env step
   apart cannot both be near zero in free flight). Rest poses are exact contacts and MuJoCo's soft

@@ -45,7 +45,7 @@ def main(argv=None):
                     jax.random.key(a.seed),
                     a.batch_size,
                     cfg,
-                    progress=False)
+                    progress=True)  # tqdm bars on stderr; the JSON lines stay on stdout
   wall = time.time() - t0
   for name, r in res.items():
     print(json.dumps({'bench': 'probes', 'probe': name, 'policy': a.policy, **r}), flush=True)

@@ -5,6 +5,8 @@
 #   bash scripts/gpu.sh envs                  # <= 3 min: the env-steps/s of both backends alone
 #   bash scripts/gpu.sh mjx_env               # <= 9 min: both backends' env-steps/s at 4,096 and
 #                                             # 16,384; MJX soak 256 x 1,000, seeds 0-2
+#   bash scripts/gpu.sh env_both [SECONDS]    # <= 4 min: both backends' env-steps/s at 4,096 and
+#                                             # 16,384, side by side, alone (budget nearly spent)
 #   bash scripts/gpu.sh mjx_all               # <= 9.7 min: env-steps/s as mjx_env, soak seed 0, gate
 #   bash scripts/gpu.sh mjx                   # <= 9.5 min: expert gate (512 games a prompt), the
 #                                             # six probes (100 episodes), expert and random, MJX
@@ -77,6 +79,9 @@ case "$1" in
     env_both 240
     for s in 0 1 2; do soak_mjx 110 "$s"; done
     phase "mjx_env done"; tail -c 3000 "$OUT/bench.jsonl" ;;
+  env_both)  # the least device time (~4 min with the start): both backends side by side only
+    env_both "${2:-240}"
+    phase "env_both done"; cat "$OUT/bench.jsonl" ;;
   mjx_all)  # one call for a short window: env-steps/s, one soak seed, the gate (prompt lines as
     # they finish), in this order
     env_both 150; soak_mjx 90 0; gate_mjx 320
@@ -110,5 +115,5 @@ case "$1" in
     tar czf "$OUT/$name.tgz" -C runs "publish/$name" "$run/metrics.jsonl" "$run/config.json" \
       "$run/eval" 2> /dev/null
     pack; phase "eval done" ;;
-  *) echo "usage: $0 bench | envs | mjx_env | mjx_all | mjx | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
+  *) echo "usage: $0 bench | envs | env_both [SECONDS] | mjx_env | mjx_all | mjx | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
 esac

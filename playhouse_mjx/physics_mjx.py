@@ -25,12 +25,9 @@ domain randomisation):
   apple's main sphere; capsules: the banana's, carrot's and pencil's capsule). An object is awake
   while held, while not `resting` (released, falling, rolling), while at rest with no support by
   the kinematic test (`physics.unsupported`: MuJoCo, not the kinematic fall, decides whether it
-  stays), while its bounding box is within `CONTACT_WAKE` (plus the mover's speed x dt) of a free
-  object in motion (so a pushed or rolling object pushes what it meets instead of meeting a static
-  box), and while within `mjx_wake_dist` of the solver avatar when it moves or holds something
+  stays) and while within `mjx_wake_dist` of the solver avatar when it moves or holds something
   (an avatar that stands still and holds nothing pushes nothing); awake objects of one proxy type
-  compete for that type's slots (held first, then moving or unsupported, then touched by a mover,
-  then nearest the avatar).
+  compete for that type's slots (held first, then moving or unsupported, then nearest).
   Rendering and rays still use the catalogue primitives.
 - Everything else sleeps: walls, furniture parts and objects at rest are static world boxes. Each
   body (avatar and every slot) collides only with its own `mjx_static_slots` nearest static boxes
@@ -143,11 +140,6 @@ MAX_SPIN = 50.0  # rad/s
 # was 3 cm in the other.
 WEDGE_TOL = 1e-3  # m
 MAX_SPEED = 10.0  # m/s
-# An object at rest whose bounding box is this close (plus the mover's speed x dt) to a free object
-# in motion wakes up, so the mover pushes it: asleep it was a static box, and an aeroplane the
-# avatar pushed into a sleeping rocket was squeezed between two bodies that never give way, and
-# chattered in place at 1.5 m/s and 10 rad/s, never at rest (expert gate, together, seed 4, game 60).
-CONTACT_WAKE = 0.02  # m
 AVATAR_LOW = 0.02  # m: boxes whose top is lower than this do not block the avatar (as kinematic)
 PARK = np.asarray([0.0, 0.0, -50.0], np.float32)  # where unused static boxes wait, far below
 # Unused object slots wait far above the house: the floor plane is a half-space, so a sphere or
@@ -320,8 +312,7 @@ def _assign_slots(objects, solver, cfg, lost, still):
   under its lowest corner: dropped kinematically it fell 4 cm into the walls; default house, soak
   seed 0, house 1, step 100).
   `still` bool[]: the avatar stands still and holds nothing; then nearness wakes nothing, as the
-  avatar can push nothing (see the module docstring, Sleep). Objects at rest within reach of a
-  free object in motion (`CONTACT_WAKE`) wake whether or not the avatar moves.
+  avatar can push nothing (see the module docstring, Sleep).
   """
   kinds = slot_types(cfg)
   O = objects.mask.shape[0]
@@ -331,17 +322,8 @@ def _assign_slots(objects, solver, cfg, lost, still):
                         axis=-1) - cfg.avatar_radius
   held = jnp.arange(O) == solver.held
   near = (gap < cfg.mjx_wake_dist) & ~still
-  # Objects at rest within reach of a free object in motion wake too, so it pushes them instead of
-  # meeting a static box (see the module docstring, Sleep).
-  mover = objects.mask & (~objects.resting | lost) & ~held
-  sep = jnp.abs(objects.pos[:, None] - objects.pos[None]) - (whalf[:, None] + whalf[None])
-  pair_gap = jnp.linalg.norm(jnp.maximum(sep, 0.0), axis=-1)  # [O, O]
-  reach = CONTACT_WAKE + jnp.linalg.norm(objects.vel, axis=-1) * cfg.dt
-  touched = jnp.any(mover[None] & (pair_gap < reach[None]) & ~jnp.eye(O, dtype=bool), axis=-1)
   score = jnp.where(
-      held, 3.0,
-      jnp.where(~objects.resting | lost, 2.0,
-                jnp.where(touched, 1.5, jnp.where(near, 1.0 - gap / 100.0, -1.0))))
+      held, 3.0, jnp.where(~objects.resting | lost, 2.0, jnp.where(near, 1.0 - gap / 100.0, -1.0)))
   score = jnp.where(objects.mask, score, -1.0)
   slots = []
   for t in (PROXY_BOX, PROXY_SPHERE, PROXY_CAPSULE):

@@ -359,46 +359,6 @@ def test_object_walked_into_a_narrow_gap_never_ends_inside_furniture(world):
   assert float(np.linalg.norm(np.asarray(s.pos) - avatar)) > 0.1  # the avatar did walk
 
 
-def test_object_pushed_into_a_sleeping_one_pushes_it(world):
-  """An aeroplane, just dropped, lies 8 mm into a rocket at rest, and the avatar walks into it
-  (expert gate, together, seed 4, game 60, step 44; poses rounded, moved beside the avatar in the
-  empty tiny house). Asleep, the rocket was a static box: the aeroplane, squeezed between it and
-  the avatar, chattered in place at 1.5 m/s and 10 rad/s and was never at rest for the judge. The
-  rocket must wake and be pushed, and both must come to rest."""
-  st = world['state']
-  avatar = np.asarray([2.5, 2.5])
-  off = np.concatenate([avatar - np.asarray([2.465, 7.5962]), [0.0]])
-  sv = st.solver.replace(pos=jnp.asarray(avatar, jnp.float32),
-                         yaw=jnp.float32(-1.16655),
-                         pitch=jnp.float32(-1.024),
-                         vel=jnp.asarray([0.0537, -0.1037], jnp.float32))
-  objs = _one_object(st.objects, 'aeroplane', np.asarray([2.5727, 7.2226, 0.0676]) + off, False)
-  # The rocket, and a cup at rest nearer the avatar, which takes the other box slot by nearness.
-  c = np.asarray([cat.OBJECT_NAMES.index('rocket'), cat.OBJECT_NAMES.index('cup')])
-  q = geo.quat_normalize(jnp.asarray([-0.98639, 0.0016, 0.00098, -0.16443]))
-  objs = objs.replace(mask=objs.mask.at[1:3].set(True),
-                      category=objs.category.at[1:3].set(c),
-                      half=objs.half.at[1:3].set(jnp.asarray(cat.OBJ_HALF[c])),
-                      pos=objs.pos.at[1:3].set(
-                          jnp.asarray(
-                              np.asarray([[2.736, 6.9624, 0.155], [2.104, 7.685, 0.06]]) + off,
-                              jnp.float32)),
-                      quat=objs.quat.at[0].set(q).at[1:3].set(
-                          jnp.asarray([[0.0, 0, 0, 1], [1.0, 0, 0, 0]])),
-                      vel=objs.vel.at[0].set(jnp.asarray([-0.211, -0.144, 0.0024])),
-                      angvel=objs.angvel.at[0].set(jnp.asarray([0.023, -0.012, 1.44])),
-                      resting=objs.resting.at[1:3].set(True))
-  rocket0 = np.asarray(objs.pos[1])
-  s, spin = sv, []
-  for t in range(30):
-    objs, s, _ = world['step'](world['empty'], objs, s,
-                               _act(move=(50, 55)) if t < 8 else _act(noop=1))
-    spin.append(float(np.linalg.norm(np.asarray(objs.angvel[0]))))
-  assert max(spin) < 5.0, spin  # 8-15 rad/s while squeezed against a sleeping rocket
-  assert float(np.linalg.norm(np.asarray(objs.pos[1]) - rocket0)) > 0.01  # the rocket was pushed
-  assert bool(objs.resting[0]) and bool(objs.resting[1])
-
-
 def test_object_at_rest_beside_a_standing_avatar_stays_at_rest(world):
   """A plate at rest on a table, slightly tilted, 0.6 m from the avatar, which stands still (expert
   gate, together, seed 1, game 60; pose rounded). It is within `mjx_wake_dist`, so MuJoCo

@@ -30,7 +30,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from variants import env_config  # noqa: E402  (benchmarks/ is not a package)
 
 
-def _r(x, digits: int) -> list:
+def rounded(x, digits: int) -> list:
   """A rounded list for printing (float64 first, so 7.45 does not print as 7.449999809)."""
   return np.round(np.asarray(x, np.float64), digits).tolist()
 
@@ -79,15 +79,15 @@ def main():
         continue
       a = np.asarray(st.game.args[j])
       parts = [
-          f'step {t} game {gid}', f'solver {_r(st.solver.pos[j], 3)}',
+          f'step {t} game {gid}', f'solver {rounded(st.solver.pos[j], 3)}',
           f'held {int(st.solver.held[j])}'
       ]
       for k in (int(a[0]), int(a[1])):
         if k >= 0:
           parts.append(f'{k}:{cat.OBJECT_NAMES[int(o.category[j, k])]} '
-                       f'pos {_r(o.pos[j, k], 3)} '
-                       f'vel {_r(o.vel[j, k], 2)} '
-                       f'spin {_r(o.angvel[j, k], 1)} '
+                       f'pos {rounded(o.pos[j, k], 3)} '
+                       f'vel {rounded(o.vel[j, k], 2)} '
+                       f'spin {rounded(o.angvel[j, k], 1)} '
                        f'rest {bool(o.resting[j, k])}')
       moving = np.nonzero(np.asarray(o.mask[j]) & ~np.asarray(o.resting[j]))[0].tolist()
       parts.append('not at rest ' + ', '.join(

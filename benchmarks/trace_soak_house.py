@@ -30,7 +30,7 @@ from playhouse_mjx import physics
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from soak_physics import chunk_keys, play_actions  # noqa: E402  (benchmarks/ is not a package)
-from trace_gate_game import _r  # noqa: E402
+from trace_gate_game import rounded  # noqa: E402
 from variants import env_config  # noqa: E402
 
 
@@ -44,10 +44,10 @@ def report(name: str, state, cfg, tol: float = 2e-3) -> None:
   for i in np.nonzero(np.asarray(objs.mask))[0]:
     boxes = np.nonzero((depth[i] > tol) & solid)[0]
     if len(boxes):
-      rows = [(int(j), _r(depth[i, j], 4), _r(house.box_center[j], 3), _r(house.box_half[j], 3))
+      rows = [(int(j), rounded(depth[i, j], 4), rounded(house.box_center[j], 3), rounded(house.box_half[j], 3))
               for j in boxes]
       print(f'  object {i} ({cat.OBJECT_NAMES[int(objs.category[i])]}) at '
-            f'{_r(objs.pos[i], 3)}, resting {bool(objs.resting[i])}, '
+            f'{rounded(objs.pos[i], 3)}, resting {bool(objs.resting[i])}, '
             f'held {int(state.solver.held) == i}: in boxes (index, depth, centre, half) {rows}')
 
 

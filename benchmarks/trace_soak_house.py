@@ -44,8 +44,8 @@ def report(name: str, state, cfg, tol: float = 2e-3) -> None:
   for i in np.nonzero(np.asarray(objs.mask))[0]:
     boxes = np.nonzero((depth[i] > tol) & solid)[0]
     if len(boxes):
-      rows = [(int(j), rounded(depth[i, j], 4), rounded(house.box_center[j], 3), rounded(house.box_half[j], 3))
-              for j in boxes]
+      c, h = house.box_center, house.box_half
+      rows = [(int(j), rounded(depth[i, j], 4), rounded(c[j], 3), rounded(h[j], 3)) for j in boxes]
       print(f'  object {i} ({cat.OBJECT_NAMES[int(objs.category[i])]}) at '
             f'{rounded(objs.pos[i], 3)}, resting {bool(objs.resting[i])}, '
             f'held {int(state.solver.held) == i}: in boxes (index, depth, centre, half) {rows}')

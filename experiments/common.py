@@ -171,6 +171,10 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     cfg.train.update(probe_every=0, probe_episodes=32, probes=('go', 'lift'))
   if 'train' in cfg and 'flat_optimizer' not in cfg.train:  # their per-array optimizer state
     cfg.train.flat_optimizer = False
+  if 'train' in cfg and 'prefetch' not in cfg.train:  # reading ahead changes no batch
+    cfg.train.prefetch = 2
+  if 'data' in cfg and 'cache_mb' not in cfg.data:  # a bigger cache changes no batch
+    cfg.data.cache_mb = 4096
   if 'eval' in cfg and 'greedy_heads' not in cfg.eval:
     cfg.eval.greedy_heads = ()
   if 'eval' in cfg and 'xla_cpu_opt_level' in cfg.eval:  # where it sat for part of 2026-12-17
@@ -266,6 +270,12 @@ def validate(cfg: ml_collections.ConfigDict):
   _check(int(t.batch_size) >= 1, 'train.batch_size', t.batch_size, 'an integer >= 1')
   _check(d.source in ('disk', 'stream'), 'data.source', d.source, "'disk' or 'stream'")
   _check(0.0 < float(d.fraction) <= 1.0, 'data.fraction', d.fraction, 'a number in (0, 1]')
+  _check(
+      int(t.prefetch) >= 0, 'train.prefetch', t.prefetch,
+      'an integer >= 0 (batches read ahead in a background thread; 0 = none)')
+  _check(
+      float(d.cache_mb) > 0, 'data.cache_mb', d.cache_mb,
+      'a number > 0 (MB of decoded episodes the disk loader keeps in memory)')
   if d.source == 'disk':
     _check(int(d.episodes) >= 1, 'data.episodes', d.episodes, 'an integer >= 1')
   _check(int(e.episodes) >= 1, 'eval.episodes', e.episodes, 'an integer >= 1')

@@ -42,7 +42,8 @@ def _disk_batches(cfg, path: str, seed: int, fraction: float = 1.0):
                          seq_len=cfg.train.unroll,
                          seed=seed,
                          episodes=idx,
-                         start_step=start_step)
+                         start_step=start_step,
+                         cache_mb=float(cfg.data.cache_mb))
 
   return make
 

@@ -9,6 +9,8 @@ The flat agent uses the same batch: each frame is fed on its 8 low-level steps (
 """
 from __future__ import annotations
 
+import queue
+import threading
 from typing import Callable, Iterator
 
 import jax
@@ -106,3 +108,51 @@ def fake_batches(config: ml_collections.ConfigDict,
       step += 1
 
   return make
+
+
+class Prefetch:
+  """`it` read `depth` batches ahead in a background thread, so that reading and decoding the
+  next batches overlaps the current train step (on a 2-core CPU the disk loader's episode misses
+  otherwise add ~30 % to a `cpu`-config step). The batches and their order are those of `it`:
+  a loader whose batch i is a function of i resumes exactly as without it. An exception in the
+  thread (`StopIteration` included) is raised by the `next` that would have returned that batch.
+  `close()` stops the thread (it may still finish the batch it is reading)."""
+
+  _END = object()
+
+  def __init__(self, it: Iterator[dict], depth: int = 2):
+    if depth < 1:
+      raise ValueError(f'prefetch depth must be >= 1, got {depth}')
+    self._q = queue.Queue(maxsize=depth)
+    self._stop = threading.Event()
+    self._thread = threading.Thread(target=self._fill, args=(it,), daemon=True, name='prefetch')
+    self._thread.start()
+
+  def _fill(self, it):
+    while not self._stop.is_set():
+      try:
+        item = (next(it), None)
+      except BaseException as e:  # pylint: disable=broad-except  (re-raised by __next__)
+        item = (self._END, e)
+      while not self._stop.is_set():
+        try:
+          self._q.put(item, timeout=0.1)
+          break
+        except queue.Full:  # check _stop, then try again
+          continue
+      if item[0] is self._END:
+        return
+
+  def __iter__(self):
+    return self
+
+  def __next__(self) -> dict:
+    batch, err = self._q.get()
+    if batch is self._END:
+      self._q.put((batch, err))  # every later call raises the same
+      raise err
+    return batch
+
+  def close(self):
+    self._stop.set()
+    self._thread.join(timeout=5.0)

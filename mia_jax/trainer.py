@@ -24,6 +24,7 @@ import numpy as np
 import tqdm
 from jax.sharding import PartitionSpec as P
 
+from mia_jax import data as data_lib
 from mia_jax import parallel
 from mia_jax.checkpoint import Checkpointer
 from mia_jax.train_step import TrainState, create_train_state, make_eval_step, make_train_step
@@ -173,7 +174,7 @@ def train(config: ml_collections.ConfigDict,
   wall0 = time.time()
   acc, n_acc = None, 0
   done = start
-  writer = log = bar = None
+  writer = log = bar = prefetch = None
   stop_signal = _StopSignal()
 
   def check():
@@ -195,6 +196,8 @@ def train(config: ml_collections.ConfigDict,
     log = open(os.path.join(workdir, 'metrics.jsonl'), 'a') if main else _NoLog()
     bar = tqdm.tqdm(total=end, initial=start, disable=not (progress and main), desc='train')
     batches = make_batches(start)
+    if t.prefetch:
+      batches = prefetch = data_lib.Prefetch(batches, int(t.prefetch))
     for step in range(start, end):
       if step >= end:
         break
@@ -260,7 +263,7 @@ def train(config: ml_collections.ConfigDict,
     raise
   finally:
     stop_signal.restore()
-    for f in (bar, writer, log):
+    for f in (bar, writer, log, prefetch):
       if f is not None:
         f.close()
     ckpt.close()

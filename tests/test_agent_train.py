@@ -56,15 +56,14 @@ def test_non_finite_step_leaves_state_unchanged(stepper):
 def test_resume_is_exact(tmp_path):
   c = tiny()
   c.train.update(steps=4, ckpt_every=2, keep=2, log_every=2)
-  seen = {'a': [], 'b': []}
+  starts = {'a': [], 'b': []}  # batches are read ahead (train.prefetch): count the iterators
 
   def batches(tag):
     make = mia_jax.fake_batches(c, seed=7)
 
     def f(start):
-      for i, b in enumerate(make(start)):
-        seen[tag].append(start + i)
-        yield b
+      starts[tag].append(start)
+      yield from make(start)
 
     return f
 
@@ -73,7 +72,7 @@ def test_resume_is_exact(tmp_path):
   assert s1['end_step'] == 2 and s1['last_checkpoint'] == 2
   resumed, s2 = trainer.train(c, str(tmp_path / 'b'), batches('b'), progress=False)
   assert s2['start_step'] == 2
-  assert seen['a'][:4] == [0, 1, 2, 3] and seen['b'][:2] == [0, 1] and seen['b'][-2:] == [2, 3]
+  assert starts == {'a': [0], 'b': [0, 2]}
   eq = jax.tree.map(lambda x, y: bool(np.array_equal(np.asarray(x), np.asarray(y))),
                     straight.params, resumed.params)
   assert all(jax.tree.leaves(eq))
@@ -126,7 +125,7 @@ def test_sigterm_stops_with_a_checkpoint_and_restores_the_handler(tmp_path):
   and returns cleanly; the previous SIGTERM handler is back afterwards."""
   import signal
   c = tiny()
-  c.train.update(steps=50, ckpt_every=100, keep=2, log_every=100)
+  c.train.update(steps=50, ckpt_every=100, keep=2, log_every=100, prefetch=0)  # read in step
   base = mia_jax.fake_batches(c, seed=1)
 
   def batches(start):

@@ -144,3 +144,42 @@ def test_make_batches_interface(ds_dir):
   it = make(0)
   first = [next(it) for _ in range(3)]
   jax.tree.map(np.testing.assert_array_equal, first[2], next(make(2)))
+
+
+def test_cache_is_bounded_by_megabytes_and_changes_no_batch(ds_dir):
+  """A cache too small for one episode keeps only the newest; batches equal an unbounded cache's."""
+  big = loader.Loader(ds_dir, batch_size=4, seq_len=K, seed=3)
+  small = loader.Loader(ds_dir, batch_size=4, seq_len=K, seed=3, cache_mb=1e-6)
+  seen = set()
+  for i in range(3):
+    jax.tree.map(np.testing.assert_array_equal, next(big), next(small))
+    seen |= {e for e, _, _ in big.windows_of(i)}
+  assert len(small._cache) == 1 and len(big._cache) == len(seen) >= 2
+  assert big._cache_bytes == sum(e['nbytes'] for e in big._cache.values()) > 0
+  with pytest.raises(ValueError, match='cache_mb'):
+    loader.Loader(ds_dir, batch_size=4, seq_len=K, cache_mb=0)
+
+
+def test_prefetch_keeps_order_and_reraises(ds_dir):
+  """Read ahead in a thread: the same batches in the same order, then the iterator's own error."""
+  from mia_jax.data import Prefetch
+
+  def batches():
+    ld = loader.Loader(ds_dir, batch_size=4, seq_len=K, seed=5)
+    for _ in range(4):
+      yield next(ld)
+    raise OSError('disk gone')
+
+  want = list(zip(range(4), batches()))
+  pf = Prefetch(batches(), depth=2)
+  for _, w in want:
+    jax.tree.map(np.testing.assert_array_equal, w, next(pf))
+  for _ in range(2):  # the error, and again on the next call
+    with pytest.raises(OSError, match='disk gone'):
+      next(pf)
+  pf.close()
+  ends = Prefetch(iter([1]), depth=1)
+  assert next(ends) == 1
+  with pytest.raises(StopIteration):
+    next(ends)
+  ends.close()

@@ -94,6 +94,7 @@ def _base():
           async_ckpt=True,
           text_rows=1.0,  # share of macro steps the language policy trains on (speaking first)
           flat_optimizer=True,  # Adam on concatenated vectors: faster compile (make_optimizer)
+          prefetch=2,  # batches read ahead in a background thread (0 = read in the step's loop)
           # Closed-loop probe success during training (`probe/<name>` in metrics.jsonl and
           # TensorBoard): every `probe_every` steps (0 = never) and at the end, `probe_episodes`
           # episodes of each of `probes`, decoded as `eval.decoding`; compiled once per run.
@@ -111,6 +112,9 @@ def _base():
           fraction=1.0,
           seed=0,
           dir='',  # where generate writes / train reads the data sets; '' = WORKDIR/data
+          # Decoded episodes the disk loader keeps in memory (frames stay zlib-compressed, ~2 MB
+          # per 600-step episode): a set that fits is read from disk once.
+          cache_mb=4096,
           gen_batch=8))  # episodes generated in parallel (one vmapped batch) by generate
   c.eval = ml_collections.ConfigDict(
       dict(

@@ -10,7 +10,8 @@ Batch i is a pure function of (seed, process index, i), so `state()` / `restore(
 process_index) and yields `batch_size // process_count` rows; `split_for_devices` /
 `to_global` hand them to pmap or a sharded jit. Episodes are decoded once into compact numpy
 arrays (records are parsed straight from their bytes; frames stay zlib-compressed until used) and
-kept in an LRU cache; with `pool_size` set,
+kept in an LRU cache of `cache_mb` megabytes (a set that fits is read from disk once; a 64-episode
+cache over 250 episodes made a `cpu`-config batch ~60 ms of reads and parses); with `pool_size` set,
 windows of `pool_batches` consecutive batches come from one random pool of episodes, which keeps
 the cache hot for long episodes.
 """
@@ -56,6 +57,12 @@ def _stack_episode(ep: dict) -> dict:
   }
 
 
+def _nbytes(ep: dict) -> int:
+  """Memory held by one cached episode (compressed frames and action / text arrays)."""
+  return (sum(len(f) for f in ep['rgb']) + ep['text'].nbytes +
+          sum(a.nbytes for a in ep['action'].values()))
+
+
 class Loader:
   """Iterator of training batches (see module doc); `next(loader)` -> batch dict of numpy."""
 
@@ -69,7 +76,7 @@ class Loader:
                start_step: int = 0,
                process_index: int | None = None,
                process_count: int | None = None,
-               cache_episodes: int = 64,
+               cache_mb: float = 4096.0,
                pool_size: int | None = None,
                pool_batches: int = 1):
     self.pi = jax.process_index() if process_index is None else int(process_index)
@@ -99,7 +106,9 @@ class Loader:
     self.seed, self.step = int(seed), int(start_step)
     self.pool_size, self.pool_batches = pool_size, pool_batches
     self._cache: collections.OrderedDict = collections.OrderedDict()
-    self._cache_size = max(1, cache_episodes)
+    if cache_mb <= 0:
+      raise ValueError(f'cache_mb must be > 0, got {cache_mb}')
+    self._cache_bytes, self._cache_limit = 0, float(cache_mb) * 2**20
 
   # --- iterator state -------------------------------------------------------------------------
   def state(self) -> dict:
@@ -125,9 +134,11 @@ class Loader:
       return self._cache[idx]
     rec = self.source[int(idx)]
     ep = _from_parsed(self._parse(rec)) if self._parse else _stack_episode(rec)
+    ep['nbytes'] = _nbytes(ep)
     self._cache[idx] = ep
-    if len(self._cache) > self._cache_size:
-      self._cache.popitem(last=False)
+    self._cache_bytes += ep['nbytes']
+    while self._cache_bytes > self._cache_limit and len(self._cache) > 1:  # the newest stays
+      self._cache_bytes -= self._cache.popitem(last=False)[1]['nbytes']
     return ep
 
   def windows_of(self, i: int) -> list[tuple[int, int, int]]:

@@ -5,7 +5,9 @@
 Loads the latest checkpoint of WORKDIR, runs `eval.episodes` episodes of each of `eval.probes`
 (vmapped batches of `eval.batch_size`) for the agent, the scripted expert and a random policy,
 writes WORKDIR/eval/results.json (all policies) and WORKDIR/eval/POLICY/results.{md,csv,png} and GIFs of one agent and one
-expert episode per probe (the first `eval.videos` probes) under WORKDIR/videos.
+expert episode per probe (the first `eval.videos` probes) under WORKDIR/videos. Each probe's result
+holds its phases too (`playhouse_mjx.phases`: how far the episodes got; `experiments.report` puts
+them side by side).
 With several processes (--coordinator ...) the episodes are split over them and process 0
 writes everything.
 

@@ -114,12 +114,15 @@ def _with_final_point(curve: list[dict], s: dict) -> list[dict]:
 
 def train_curve(rows: list[dict], cfg: dict) -> list[dict]:
   """The in-training probe scores of metrics.jsonl (`probe/<name>`, train.probe_every) as curve
-  rows (the form of `evaluate --curve`'s curve.json)."""
+  rows (the form of `evaluate --curve`'s curve.json); the phases (`probe/<name>/<phase>`) are
+  left out."""
   from playhouse_mjx import specs  # pylint: disable=g-import-not-at-top
   out = []
   for r in rows:
-    probes = {
-        k[len('probe/'):]: v for k, v in r.items() if k.startswith('probe/') and k != 'probe/mean'
+    probes = {  # probe/<name>/<phase> (the phases) are not success rates
+        k[len('probe/'):]: v
+        for k, v in r.items()
+        if k.startswith('probe/') and k != 'probe/mean' and k.count('/') == 1
     }
     if probes:
       t = cfg['train']
@@ -240,6 +243,9 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
         f"(target 0.75). Probes where the agent's lower 95% bound is above the random "
         f"policy: {s.get('probes_above_random', '?')} / {len(probes)}."
     ]
+  phase_lines = report.phase_table(cols)
+  if phase_lines:
+    lines += [''] + phase_lines[:-1]
   for title, fig in figs:
     lines += ['', f'## {title}', '', f'![{title}]({fig})']
   if gifs:

@@ -4,7 +4,8 @@
   python -m experiments.report --compare runs/size_5m runs/size_16m --out runs/scaling
 
 One run: loss curves (train and validation per loss, as the paper's Figure 3A), the probe bar
-chart with 95% intervals beside the expert and a random policy (Figure 3C), the videos the
+chart with 95% intervals beside the expert and a random policy (Figure 3C), where the episodes fail
+(each probe's phases, `playhouse_mjx.phases`, agent beside expert and random), the videos the
 evaluation wrote, and a table of everything, in `WORKDIR/report/report.md`. Several runs: probe
 success against parameter count and against data fraction (Figure 4) and a table.
 """
@@ -21,6 +22,9 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
 from experiments.common import read_jsonl  # noqa: E402
+
+# playhouse_mjx.phases.ORDER, repeated so that reports need no JAX import
+PHASE_ORDER = ('min_dist', 'end_within_reach', 'reach', 'aimed', 'grabbed', 'lifted', 'released')
 
 
 def read_metrics(workdir: str) -> list[dict]:
@@ -143,6 +147,34 @@ def _fmt(r):
   return f"{r['success']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}] (n={r['n']})"
 
 
+def phase_table(results: dict) -> list[str]:
+  """Markdown lines: each probe's phases (`playhouse_mjx.phases`, in `evaluate`'s results as
+  'phases') with one column per policy of `results` ({policy: {probe: result}}); [] when no
+  probe has any (results written before phases were)."""
+  pols = list(results)
+  rows = []
+  for probe in results[pols[0]]:
+    seen = [
+        ph for ph in PHASE_ORDER
+        if any(ph in results[p].get(probe, {}).get('phases', {}) for p in pols)
+    ]
+    for ph in seen:
+      cells = []
+      for p in pols:
+        v = results[p].get(probe, {}).get('phases', {}).get(ph)
+        cells.append('-' if v is None else (f'{v:.2f} m' if ph == 'min_dist' else f'{v:.0%}'))
+      rows.append(f'| {probe} | {ph} | ' + ' | '.join(cells) + ' |')
+  if not rows:
+    return []
+  return [
+      '## Where episodes fail (probe phases)', '',
+      'Share of episodes that got the target within reach, aimed at it (the grab\'s pick), '
+      'grabbed, lifted it above the judge\'s height and released it; min_dist: the closest the '
+      'solver came (mean, m); end_within_reach: go episodes ending within the judge\'s distance.',
+      '', '| probe | phase | ' + ' | '.join(pols) + ' |', '|---' * (len(pols) + 2) + '|'
+  ] + rows + ['']
+
+
 def report_run(workdir: str) -> str:
   """Write WORKDIR/report/ and return the path of its report.md."""
   out = os.path.join(workdir, 'report')
@@ -193,6 +225,7 @@ def report_run(workdir: str) -> str:
       ratio = (sum(a) / len(a)) / max(sum(e) / len(e), 1e-9)
       lines += ['', f'Agent / expert success averaged over probes: {ratio:.3f}.']
     lines.append('')
+    lines += phase_table({p: results[p] for p in pols})
   vids = os.path.join(workdir, 'videos')
   if os.path.isdir(vids):
     gifs = sorted(f for f in os.listdir(vids) if f.endswith('.gif'))

@@ -78,9 +78,12 @@ def _stream_batches(cfg, seed: int):
 
 
 def probe_fn(cfg):
-  """params -> {'probe/<name>': success, 'probe/mean'}: `train.probe_episodes` closed-loop episodes
-  of each of `train.probes` (decoded as `eval.decoding`, the same episodes every time: one key), for
-  the learning curve during training. Envs and rollouts compile on the first call only."""
+  """params -> {'probe/<name>': success, 'probe/mean', 'probe/<name>/<phase>': value}:
+  `train.probe_episodes` closed-loop episodes of each of `train.probes` (decoded as `eval.decoding`,
+  the same episodes every time: one key), for the learning curve during training; the phases
+  (`playhouse_mjx.phases`: how far the episodes got, e.g. `probe/lift/grabbed`) say where the agent
+  fails. `probe/mean` averages the successes only. Envs and rollouts compile on the first call
+  only."""
   import numpy as np
   from experiments.evaluate import agent_policy
   from playhouse_mjx import evaluate as ev
@@ -102,6 +105,7 @@ def probe_fn(cfg):
                       compiler_options=ev.cpu_compiler_options(cfg.xla_cpu_opt_level))
     out = {f'probe/{p}': r['success'] for p, r in res.items()}
     out['probe/mean'] = sum(out.values()) / len(out)
+    out.update({f'probe/{p}/{k}': v for p, r in res.items() for k, v in r['phases'].items()})
     return out
 
   return fn

@@ -21,6 +21,10 @@ Several processes (`jax.distributed`, see experiments.common.initialize): batch 
 on process b % process_count and the outcomes are gathered on all, so the results are those of
 one process for the same key and batch size (each batch's keys depend only on b).
 A probe episode succeeds when the judge scored its one instruction a success (`n_success > 0`).
+Beside success, each probe's result has 'phases' (`playhouse_mjx.phases`: for go the closest
+distance reached and the share ending within the judge's distance; for lift and position the
+shares of episodes that got the object within reach, aimed at, grabbed, lifted, released), read
+from the true state after every env step of the rollout ({} for the other probes).
 """
 from __future__ import annotations
 
@@ -40,6 +44,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from playhouse_mjx import catalogue
+from playhouse_mjx import phases as phases_lib
 from playhouse_mjx import probes as probes_lib
 from playhouse_mjx import specs
 from playhouse_mjx.language import game as game_lib
@@ -236,8 +241,11 @@ def make_rollout(env: Any,
   its own), not as constants folded into the program, so one compile serves any parameters.
   `trace` (default of the call's `trace=`): also return the first episode's state after each macro
   step (leading axis n_chunk), so a GIF can be drawn from a scored episode without a second
-  rollout. `compiler_options`: XLA options of the compiles (see `cpu_compiler_options`).
-  `rollout.jitted` is the policy's compiled program (tests count its compiles)."""
+  rollout. `acc=` (a `phases.init` accumulator): also return it (last) with every env step of the
+  chunk folded in (`phases.update`, one more small program per env step; the scan path folds in
+  each macro step's end state). `compiler_options`: XLA options of the compiles (see
+  `cpu_compiler_options`). `rollout.jitted` is the policy's compiled program (tests count its
+  compiles)."""
   bindable = hasattr(policy, 'bind')
   pol_at = lambda params: policy.bind(params) if bindable else policy
   jit = lambda f: jax.jit(f, compiler_options=compiler_options)
@@ -249,11 +257,13 @@ def make_rollout(env: Any,
   if 'step' not in progs:
     progs['step'] = jit(jax.vmap(step_env.step))
     progs['first'] = jit(first_episode)
+  if 'phases' not in progs:
+    progs['phases'] = jit(lambda acc, st: phases_lib.update(acc, st, step_env.cfg))
   pixels = bool(getattr(policy, 'needs_pixels', True))
   fk = 'finish' if pixels else 'finish_no_render'
   if not per_step and fk not in progs:
     progs[fk] = jit(lambda st, r, d: _finish_macro(env, st, r, d, pixels))
-  step, first_of = progs['step'], progs['first']
+  step, first_of, fold = progs['step'], progs['first'], progs['phases']
   if per_step:
     act = jit(lambda st, c, k, p: pol_at(p).step_actions(step_env, st, c, k))
   else:
@@ -265,31 +275,34 @@ def make_rollout(env: Any,
     act = jit(_macro)
     finish = progs[fk]
 
-  def advance(states, carry, key, params):
+  def advance(states, carry, key, params, acc):
     if per_step:
       for k in jax.random.split(key, specs.MACRO):
         a, carry = act(states, carry, k, params)
         states = step(states, a)
-      return states, carry
+        acc = acc if acc is None else fold(acc, states)
+      return states, carry, acc
     actions, carry = act(states, carry, key, params)
     rewards, dones = [], []
     for a in actions:
       states = step(states, a)
+      acc = acc if acc is None else fold(acc, states)
       rewards.append(states.reward)
       dones.append(states.done)
-    return finish(states, rewards, dones), carry
+    return finish(states, rewards, dones), carry, acc
 
-  def rollout(states, carry, key, params=None, trace=trace):
+  def rollout(states, carry, key, params=None, trace=trace, acc=None):
     if params is None and bindable:
       params = policy.params
     path = []
     for k in jax.random.split(key, n_chunk):
-      states, carry = advance(states, carry, k, params)
+      states, carry, acc = advance(states, carry, k, params, acc)
       if trace:
         path.append(first_of(states))
-    if not trace:
-      return states, carry
-    return states, carry, jax.tree.map(lambda *x: jnp.stack(x), *path)
+    out = (states, carry)
+    if trace:
+      out += (jax.tree.map(lambda *x: jnp.stack(x), *path),)
+    return out if acc is None else out + (acc,)
 
   rollout.jitted = act
   rollout.programs = progs
@@ -306,24 +319,28 @@ def _finish_macro(env, states, rewards, dones, render):
 
 
 def _scan_rollout(env, pol_at, n_chunk, trace, compiler_options, bindable, policy):
-  """make_rollout for a policy with only `advance`: one jitted scan over env + policy."""
+  """make_rollout for a policy with only `advance`: one jitted scan over env + policy (phases, if
+  asked for, are folded in at the end of each macro step: `advance` hides the env steps)."""
 
-  def run(states, carry, key, params, trace):
+  def run(states, carry, key, params, trace, acc):
     pol = pol_at(params)
 
     def body(sc, k):
-      sc = pol.advance(env, sc[0], sc[1], k)
-      return sc, (first_episode(sc[0]) if trace else None)
+      states, carry = pol.advance(env, sc[0], sc[1], k)
+      acc = sc[2] if sc[2] is None else phases_lib.update(sc[2], states, env.cfg)
+      return (states, carry, acc), (first_episode(states) if trace else None)
 
-    (states, carry), first = jax.lax.scan(body, (states, carry), jax.random.split(key, n_chunk))
-    return (states, carry, first) if trace else (states, carry)
+    (states, carry, acc), first = jax.lax.scan(body, (states, carry, acc),
+                                               jax.random.split(key, n_chunk))
+    out = (states, carry) + ((first,) if trace else ())
+    return out if acc is None else out + (acc,)
 
   jitted = jax.jit(run, static_argnums=4, compiler_options=compiler_options)
 
-  def rollout(states, carry, key, params=None, trace=trace):
+  def rollout(states, carry, key, params=None, trace=trace, acc=None):
     if params is None and bindable:
       params = policy.params
-    return jitted(states, carry, key, params, bool(trace))
+    return jitted(states, carry, key, params, bool(trace), acc)
 
   rollout.jitted = jitted
   rollout.programs = {}
@@ -395,6 +412,29 @@ def _gather(wins: dict, n_batches: int, batch_size: int) -> np.ndarray:
   return out.astype(bool)
 
 
+def _gather_values(vals: dict, n_batches: int, batch_size: int, keys: Sequence[str]) -> dict:
+  """{batch b: {name: f32[batch]}} of this process -> {name: every batch's values in order}, the
+  float counterpart of `_gather` (NaN marks a batch a process did not run)."""
+  if not keys:
+    return {}
+  rows = {b: np.stack([np.asarray(v[k], np.float32) for k in keys], -1) for b, v in vals.items()}
+  pc = jax.process_count()
+  if pc == 1:
+    out = np.concatenate([rows[b] for b in range(n_batches)])
+  else:
+    from jax.experimental import multihost_utils  # pylint: disable=g-import-not-at-top
+    from mia_jax import parallel  # pylint: disable=g-import-not-at-top
+    parallel.barrier('evaluate_gather_values')
+    slots = -(-n_batches // pc)
+    mine = np.full((slots, batch_size, len(keys)), np.nan, np.float32)
+    for b, r in rows.items():
+      mine[b // pc] = r
+    every = np.asarray(multihost_utils.process_allgather(mine))  # [P, slots, batch, K]
+    out = np.concatenate([every[b % pc, b // pc] for b in range(n_batches)])
+    assert not np.isnan(out).any(), 'a batch phase value is missing after the gather'
+  return {k: out[:, i] for i, k in enumerate(keys)}
+
+
 def cpu_compiler_options(level: int | None) -> dict | None:
   """XLA options that set the CPU backend's optimisation level `level` (0-3; XLA's default is 3,
   None leaves it); None on other backends. On a 2-core CPU a short evaluation is mostly compiles:
@@ -438,7 +478,10 @@ def _compiled_group(group, env_config, env_factory, policy, batch_size, cache, o
                  jax.jit(lambda k, s: call_init(policy, k, batch_size, s, env),
                          compiler_options=options))
   rollout, init = cache[pk]
-  return env, rollout, cache[rk], init
+  fk = ('phases_init', g)
+  if fk not in cache:
+    cache[fk] = jax.jit(lambda s: phases_lib.init(s, env.cfg), compiler_options=options)
+  return env, rollout, cache[rk], init, cache[fk]
 
 
 def evaluate(policy: Any,
@@ -454,7 +497,10 @@ def evaluate(policy: Any,
              trajectories: dict | None = None,
              record: Sequence[str] = (),
              compiler_options: dict | None = None) -> dict:
-  """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'seconds'}}.
+  """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'seconds', 'phases'}}.
+
+  'phases': {name: value} of `playhouse_mjx.phases` (`phases.names(probe)`; {} for probes without
+  phases), averaged over the episodes: shares of episodes, `min_dist` in metres.
 
   `outcomes`: also 'won', each episode's success (0/1) in episode order.
   `cache`: a dict kept by the caller between calls (e.g. an agent's checkpoints during training,
@@ -491,14 +537,15 @@ def evaluate(policy: Any,
   cache = {} if cache is None else cache
   device = jax.local_devices()[0]
   for group in _groups(probes):
-    env, rollout, reset, init = _compiled_group(group, env_config, env_factory, policy, batch_size,
-                                                cache, compiler_options)
+    env, rollout, reset, init, phase_init = _compiled_group(group, env_config, env_factory, policy,
+                                                            batch_size, cache, compiler_options)
     params = getattr(policy, 'params', None)
     for name in group:
       pid = jnp.int32(probes_lib.PROBE_NAMES.index(name))
       n_chunks = -(-probes_lib.probe_steps(name) // (specs.MACRO * CHUNK))
       bar = tqdm(total=len(mine) * n_chunks, desc=name, disable=not progress)
-      wins, t0 = {}, time.time()
+      wins, vals, t0 = {}, {}, time.time()
+      phase_names = phases_lib.names(name)
       pkey = jax.random.fold_in(key, probes_lib.PROBE_NAMES.index(name))
       for b in mine:
         k_reset, k_init, k_run = jax.random.split(jax.random.fold_in(pkey, b), 3)
@@ -506,6 +553,7 @@ def evaluate(policy: Any,
         # a checkpoint), so the second chunk does not compile the rollout again.
         states = jax.device_put(reset(jax.random.split(k_reset, batch_size), pid), device)
         carry = jax.device_put(init(k_init, states), device)
+        acc = phase_init(states) if phase_names else None
         path = None
         if b == 0 and name in record:
           path = [jax.tree.map(lambda x: x[None], first_episode(states))]
@@ -514,23 +562,31 @@ def evaluate(policy: Any,
                         carry,
                         jax.random.fold_in(k_run, ci),
                         params,
-                        trace=path is not None)
+                        trace=path is not None,
+                        acc=acc)
           states, carry = out[:2]
+          acc = acc if acc is None else out[-1]
           if path is not None:
             path.append(out[2])
           bar.update(1)
         wins[b] = np.asarray(states.game.n_success > 0)
+        if acc is not None:
+          vals[b] = jax.device_get(phases_lib.episode_values(acc))
         if path is not None:
           n = probes_lib.probe_steps(name) // specs.MACRO + 1
           trajectories[name] = jax.tree.map(lambda *x: np.concatenate(x)[:n], *jax.device_get(path))
       bar.close()
       won = _gather(wins, n_batches, batch_size)[:episodes]
+      per_episode = _gather_values(vals, n_batches, batch_size, phase_names)
       k = int(won.sum())
       results[name] = {
           'success': k / episodes,
           'ci95': wilson(k, episodes),
           'n': int(episodes),
-          'seconds': time.time() - t0
+          'seconds': time.time() - t0,
+          'phases': phases_lib.summary({
+              p: v[:episodes] for p, v in per_episode.items()
+          }, name)
       }
       if outcomes:
         results[name]['won'] = [int(w) for w in won]
@@ -538,17 +594,27 @@ def evaluate(policy: Any,
 
 
 # ---- reports -----------------------------------------------------------------------------------
+def phase_columns(results: dict) -> list[str]:
+  """The phase names any probe of `results` reports, in `phases.ORDER` (results written before
+  phases existed have none)."""
+  seen = {k for r in results.values() for k in r.get('phases', {})}
+  return [k for k in phases_lib.ORDER if k in seen]
+
+
 def write_report(results: dict, out: str, title: str = '') -> dict:
-  """results.csv, results.md, results.json and results.png (bars + 95% CI) under `out`."""
+  """results.csv, results.md, results.json and results.png (bars + 95% CI) under `out`; the csv
+  has a column per phase (empty where a probe has none), the md a second table of them."""
   os.makedirs(out, exist_ok=True)
   names = list(results)
+  cols = phase_columns(results)
   paths = {k: os.path.join(out, f'results.{k}') for k in ('csv', 'md', 'json', 'png')}
   with open(paths['csv'], 'w', newline='') as f:
     w = csv.writer(f)
-    w.writerow(['probe', 'success', 'ci95_lo', 'ci95_hi', 'n'])
+    w.writerow(['probe', 'success', 'ci95_lo', 'ci95_hi', 'n'] + cols)
     for p in names:
-      r = results[p]
-      w.writerow([p, f"{r['success']:.4f}", f"{r['ci95'][0]:.4f}", f"{r['ci95'][1]:.4f}", r['n']])
+      r, ph = results[p], results[p].get('phases', {})
+      w.writerow([p, f"{r['success']:.4f}", f"{r['ci95'][0]:.4f}", f"{r['ci95'][1]:.4f}", r['n']] +
+                 [f'{ph[c]:.4f}' if c in ph else '' for c in cols])
   with open(paths['md'], 'w') as f:
     f.write((f'### {title}\n\n' if title else '') +
             '| probe | success | 95% CI | n |\n|---|---|---|---|\n')
@@ -556,6 +622,14 @@ def write_report(results: dict, out: str, title: str = '') -> dict:
       r = results[p]
       f.write(
           f"| {p} | {r['success']:.1%} | {r['ci95'][0]:.1%} – {r['ci95'][1]:.1%} | {r['n']} |\n")
+    if cols:
+      f.write('\nPhases (share of episodes; min_dist: closest distance to the target, mean, m)\n\n'
+              '| probe | ' + ' | '.join(cols) + ' |\n' + '|---' * (len(cols) + 1) + '|\n')
+      for p in names:
+        ph = results[p].get('phases', {})
+        if ph:
+          f.write(f'| {p} | ' +
+                  ' | '.join(phases_lib.fmt(c, ph[c]) if c in ph else '-' for c in cols) + ' |\n')
   with open(paths['json'], 'w') as f:
     json.dump(results, f, indent=1)
   import matplotlib  # pylint: disable=g-import-not-at-top

@@ -118,6 +118,7 @@ EVAL = textwrap.dedent('''
   res = ev.evaluate(ev.expert_policy(), ('go',), 5, jax.random.key(3), 2, cfg, progress=False,
                     outcomes=True)
   print('RESULT', jax.process_index(), json.dumps({p: r['won'] for p, r in res.items()}))
+  print('PHASES', jax.process_index(), json.dumps({p: r['phases'] for p, r in res.items()}))
 ''')
 
 
@@ -127,10 +128,14 @@ def test_two_processes_evaluate_like_one(tmp_path, capfd):
   script.write_text(EVAL)
   one = _one_process([str(script)], devices=1)
   two = _two_processes([str(script)], capfd)
-  res = lambda text, i: next(
-      l.split(f'RESULT {i} ', 1)[1]
+  res = lambda text, i, tag='RESULT': next(
+      l.split(f'{tag} {i} ', 1)[1]
       for l in text.splitlines()
-      if l.startswith((f'RESULT {i} ', f'[p{i}] RESULT {i} ')))
+      if l.startswith((f'{tag} {i} ', f'[p{i}] {tag} {i} ')))
   ref = json.loads(res(one, 0))
   assert all(len(w) == 5 for w in ref.values()), ref  # 3 batches of 2: process 0 runs 2, 1 runs 1
   assert json.loads(res(two, 0)) == ref and json.loads(res(two, 1)) == ref
+  # the phases are gathered like the outcomes (`_gather_values`): the same means on every process
+  ph = lambda text, i: json.loads(res(text, i, 'PHASES'))
+  assert set(ph(one, 0)['go']) == {'min_dist', 'end_within_reach'}
+  assert ph(two, 0) == ph(one, 0) == ph(two, 1)

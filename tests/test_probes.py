@@ -1,4 +1,6 @@
 """Probe definitions, Wilson intervals, argument errors, and the evaluate pipeline on a stand-in env."""
+import json
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -7,6 +9,7 @@ import pytest
 
 from playhouse_mjx import config
 from playhouse_mjx import evaluate as ev
+from playhouse_mjx import phases
 from playhouse_mjx import probes
 from playhouse_mjx import specs
 from playhouse_mjx.language import answers
@@ -112,12 +115,18 @@ def test_stepwise_rollout_equals_the_scan_and_compiles_the_env_step_once():
   st = reset(jax.random.split(jax.random.key(2), 4))
   programs, key = {}, jax.random.key(9)
   agent = ev.agent_policy(noisy_agent, jnp.int32(3), lambda b: jnp.zeros((b,), jnp.int32))
+  acc = phases.init(st, cfg)
   for pol in (ev.random_policy(), agent):
     carry = pol.init(jax.random.key(0), 4)
-    got = ev.make_rollout(env, pol, 3, step_env=env, programs=programs)(st, carry, key, trace=True)
-    want = ev.make_rollout(env, ScanOnly(pol), 3)(st, carry, key, trace=True)
-    chex.assert_trees_all_equal(_raw(got), _raw(want))
+    got = ev.make_rollout(env, pol, 3, step_env=env, programs=programs)(st,
+                                                                        carry,
+                                                                        key,
+                                                                        trace=True,
+                                                                        acc=acc)
+    want = ev.make_rollout(env, ScanOnly(pol), 3)(st, carry, key, trace=True, acc=acc)
+    chex.assert_trees_all_equal(_raw(got), _raw(want))  # nothing moves: the phases agree too
     assert int(np.asarray(got[0].t)[0]) == 3 * specs.MACRO
+    assert len(got) == 4 and set(got[-1]) == set(acc)
   assert programs['step']._cache_size() == 1
   assert not np.array_equal(np.asarray(got[0].game.solver_text), np.asarray(st.game.solver_text))
 
@@ -176,10 +185,18 @@ def test_evaluate_pipeline_scores_and_reports(tmp_path):
   assert res['lift']['success'] == 0.0  # nothing moves: nothing is lifted
   lo, hi = res['lift']['ci95']
   assert lo == 0.0 and 0.3 < hi < 0.5
+  # phases (the scan path: Answerer has only `advance`): nothing moves, so nothing is held
+  assert res['color']['phases'] == {} and list(res['lift']['phases']) == list(phases.LIFT)
+  assert res['lift']['phases']['grabbed'] == res['lift']['phases']['lifted'] == 0.0
+  assert res['lift']['phases']['min_dist'] > 0.0
   paths = ev.write_report(res, str(tmp_path), 'stand-in')
   text = open(paths['csv']).read().splitlines()
-  assert text[0] == 'probe,success,ci95_lo,ci95_hi,n' and text[1].startswith('color,1.0000')
-  assert '| lift | 0.0% |' in open(paths['md']).read()
+  assert text[0] == 'probe,success,ci95_lo,ci95_hi,n,' + ','.join(phases.LIFT)
+  assert text[1].startswith('color,1.0000') and text[1].endswith(',6' + ',' * len(phases.LIFT))
+  assert text[4].startswith('lift,0.0000') and text[4].endswith(',0.0000,0.0000')
+  md = open(paths['md']).read()
+  assert '| lift | 0.0% |' in md and '| probe | ' + ' | '.join(phases.LIFT) + ' |' in md
+  assert json.load(open(paths['json']))['lift']['phases'] == res['lift']['phases']
   assert open(paths['png'], 'rb').read(4) == b'\x89PNG'
 
 

@@ -27,7 +27,7 @@ def main(argv=None):
   p.add_argument('--probes', default=','.join(probes.PAPER_PROBES))
   p.add_argument('--episodes', type=int, default=100)
   p.add_argument('--batch-size', type=int, default=100)
-  p.add_argument('--config', choices=('default', 'tiny'), default='default')
+  p.add_argument('--config', choices=tuple(config_lib.PRESETS), default='default')
   p.add_argument('--physics',
                  choices=('kinematic', 'mjx'),
                  default='kinematic',
@@ -35,7 +35,7 @@ def main(argv=None):
   p.add_argument('--seed', type=int, default=0)
   p.add_argument('--out', default='', help='also write results.{csv,md,json,png} here')
   a = p.parse_args(argv)
-  cfg = config_lib.tiny_config() if a.config == 'tiny' else config_lib.default_config()
+  cfg = config_lib.preset(a.config)
   cfg.physics = a.physics
   policy = ev.expert_policy() if a.policy == 'expert' else ev.random_policy()
   t0 = time.time()

@@ -40,7 +40,7 @@ def main():
   p.add_argument('--steps', type=int, default=200)
   p.add_argument('--chunk', type=int, default=100, help='steps per jitted scan')
   p.add_argument('--seed', type=int, default=0)
-  p.add_argument('--config', default='default', choices=['default', 'tiny'])
+  p.add_argument('--config', default='default', choices=list(phx.PRESETS))
   p.add_argument('--physics',
                  default='kinematic',
                  choices=['kinematic', 'mjx'],

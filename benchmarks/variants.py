@@ -25,9 +25,9 @@ def env_overrides(cfg, items, where: str = '--set'):
 
 
 def env_config(name: str, physics: str, overrides=(), where: str = '--set'):
-  """`default_config()` or `tiny_config()` (`name`) with `physics`, no per-step rendering (the
+  """The house preset `name` (playhouse_mjx.PRESETS) with `physics`, no per-step rendering (the
   benchmarks time or check physics and game, not frames) and `overrides` applied and validated."""
-  cfg = phx.default_config() if name == 'default' else phx.tiny_config()
+  cfg = phx.preset(name)
   cfg.render_every_step = False
   cfg.physics = physics
   return env_overrides(cfg, overrides, where)

@@ -1,7 +1,10 @@
 """Playhouse configuration (ml_collections) and its validation.
 
-`default_config()` is the house of the paper-scale experiments; `tiny_config()` is a small house
-for CPU tests and the README's first command. Slot maxima (`max_*`) fix array shapes; the
+A ladder of house presets (`PRESETS`, `preset(name)`): `playroom_config()` is one room with a few
+toys and one instruction per episode, the single-room world of the 2020 Playroom that the MIA paper
+compares with (the first rung an agent should learn); `tiny_config()` is a small two-room house for
+CPU tests and the README's first command; `default_config()` is the house of the paper-scale
+experiments. Slot maxima (`max_*`) fix array shapes; the
 `num_*` fields say how many slots a generated house fills.
 """
 from __future__ import annotations
@@ -104,12 +107,40 @@ def tiny_config() -> ml_collections.ConfigDict:
   return c
 
 
-# Fields the house presets differ in from the run-time switches: `house_name` compares all but these.
-_SWITCHES = ('enable_drum', 'enable_clear', 'episode_steps')
+def playroom_config() -> ml_collections.ConfigDict:
+  """One room, at most one piece of furniture, 4 objects (on the floor grid in the middle of the
+  room or on that piece), one instruction per episode and episodes as long as the go / lift probes'
+  limit (30 s). No door and no other room: turning on the spot brings every object into view."""
+  c = default_config()
+  c.min_rooms = c.max_rooms = 1
+  c.max_furniture = 1
+  c.furniture_per_room = (0, 1)
+  c.max_objects = c.num_objects = 4
+  c.episode_steps = 450  # 30 s
+  c.instr_timeout = 450
+  c.instr_per_episode = 1
+  # 8 wall boxes and one piece of furniture (<= 6 parts): every box and object in view is drawn.
+  c.render_max_boxes = 16
+  c.render_max_objects = 4
+  return c
+
+
+PRESETS = {'playroom': playroom_config, 'tiny': tiny_config, 'default': default_config}
+
+
+def preset(name: str) -> ml_collections.ConfigDict:
+  """The house preset called `name` (one of PRESETS)."""
+  if name not in PRESETS:
+    raise ValueError(f'unknown house preset {name!r}; presets: {", ".join(PRESETS)}')
+  return PRESETS[name]()
+
+
+# Run-time switches (not the house): `house_name` compares every field but these.
+_SWITCHES = ('enable_drum', 'enable_clear', 'episode_steps', 'instr_per_episode')
 
 
 def house_name(cfg) -> str:
-  """'tiny' or 'default' when cfg is that preset up to the drum / clear switches and the episode
+  """The name of the preset (PRESETS) cfg is, up to the drum / clear switches and the episode
   length (the label a data set records), else 'custom'. `cfg` may be a plain dict (a run's
   config.json)."""
   import json  # pylint: disable=g-import-not-at-top
@@ -120,8 +151,8 @@ def house_name(cfg) -> str:
     return {k: v for k, v in d.items() if k not in _SWITCHES}
 
   mine = plain(cfg)
-  for name, preset in (('tiny', tiny_config), ('default', default_config)):
-    if mine == plain(preset()):
+  for name, make in PRESETS.items():
+    if mine == plain(make()):
       return name
   return 'custom'
 

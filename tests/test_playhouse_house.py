@@ -106,19 +106,24 @@ def _checks(key, cfg):
   return out
 
 
-@pytest.fixture(scope='module')
-def stats():
-  cfg = config.default_config()
-  keys = jax.random.split(jax.random.PRNGKey(123), N_KEYS)
+def _stats(cfg, n):
+  keys = jax.random.split(jax.random.PRNGKey(123), n)
   res = jax.jit(jax.vmap(lambda k: _checks(k, cfg)))(keys)
   return {k: np.asarray(v) for k, v in res.items()}
 
 
-@pytest.mark.parametrize('name', [
-    'disconnected', 'door_bad_rooms', 'door_blocked', 'furn_outside_room', 'furn_overlap',
-    'furn_in_door_approach', 'obj_outside', 'obj_below_floor', 'obj_in_solid', 'obj_overlap',
-    'obj_floating', 'obj_unreachable', 'solver_blocked', 'setter_blocked', 'extra_objects'
-])
+@pytest.fixture(scope='module')
+def stats():
+  return _stats(config.default_config(), N_KEYS)
+
+
+INVARIANTS = ('disconnected', 'door_bad_rooms', 'door_blocked', 'furn_outside_room', 'furn_overlap',
+              'furn_in_door_approach', 'obj_outside', 'obj_below_floor', 'obj_in_solid',
+              'obj_overlap', 'obj_floating', 'obj_unreachable', 'solver_blocked', 'setter_blocked',
+              'extra_objects')
+
+
+@pytest.mark.parametrize('name', INVARIANTS)
 def test_invariant_holds_on_1000_keys(stats, name):
   bad = np.nonzero(stats[name])[0]
   assert len(bad) == 0, f'{name} violated for {len(bad)} of {N_KEYS} keys, e.g. key #{bad[:5]}'
@@ -129,6 +134,21 @@ def test_houses_vary(stats):
   assert stats['n_furn'].min() >= 2 and stats['n_furn'].max() > stats['n_furn'].min()
   # default: 16 objects almost always placed (a 1-room house with few surfaces may hold fewer)
   assert np.mean(stats['n_objects'] == 16) > 0.95, np.bincount(stats['n_objects'])
+
+
+def test_playroom_is_one_room_with_four_objects_and_at_most_one_piece_of_furniture():
+  """The first rung of the house ladder: every house invariant holds, and each house is one room
+  with 0 or 1 piece of furniture (both occur) and all 4 objects placed."""
+  cfg = config.preset('playroom')
+  s = _stats(cfg, 256)
+  for name in INVARIANTS:
+    assert not np.any(s[name]), (name, np.nonzero(s[name])[0][:5])
+  assert set(np.unique(s['n_rooms'])) == {1}
+  assert set(np.unique(s['n_furn'])) == {0, 1}
+  assert np.all(s['n_objects'] == 4), np.bincount(s['n_objects'])
+  assert config.house_name(cfg) == 'playroom' and cfg.instr_per_episode == 1
+  with pytest.raises(ValueError, match='presets: playroom, tiny, default'):
+    config.preset('attic')
 
 
 def test_drum_only_when_enabled():

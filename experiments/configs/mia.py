@@ -18,7 +18,8 @@ from playhouse_mjx import config as env_config
 
 ABLATIONS = ('no_vision', 'no_language', 'no_cr', 'flat')
 VARIANTS = ('baseline', *ABLATIONS, 'low_res', 'size_5m', 'size_16m', 'size_56m', 'size_121m',
-            'tiny', 'cpu', 'gpu', 'gpu_window', 'overfit', *(f'gpu_{a}' for a in ABLATIONS))
+            'tiny', 'cpu', 'playroom', 'gpu', 'gpu_window', 'overfit',
+            *(f'gpu_{a}' for a in ABLATIONS))
 
 
 def _model():
@@ -192,6 +193,8 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.eval.update(episodes=4, batch_size=4)
   elif arg == 'cpu':
     _cpu(c)
+  elif arg == 'playroom':
+    _playroom(c)
   elif arg == 'overfit':
     _overfit(c)
   elif arg == 'gpu':
@@ -226,6 +229,26 @@ def _cpu(c):
   c.env = env_config.tiny_config()
   c.data.update(episodes=500, val_episodes=50, gen_batch=100, dir='runs/data_cpu')
   c.eval.update(episodes=100, batch_size=100, curve_episodes=50)
+
+
+def _playroom(c):
+  """The first rung of the house ladder (one room, 4 objects; playhouse_mjx.playroom_config): the
+  `cpu` agent trained on the 2-core machine in <= 2 h (`--time_limit`; `steps` sets the cosine's
+  length to what ~0.18 s a step fits in 90 minutes). The data's setter instructs until the episode ends
+  (`env.instr_per_episode` 40 instead of the preset's 1, which leaves most of a 30-s episode idle
+  after the one instruction); probes are the preset's own (one instruction, the probe's limit)."""
+  _cpu(c)
+  c.env = env_config.playroom_config()
+  c.env.instr_per_episode = 40
+  c.loss.bin_sigma = 1.5
+  c.train.update(steps=30_000,
+                 warmup=300,
+                 ckpt_every=1_000,
+                 keep=5,
+                 log_every=100,
+                 val_every=1_000,
+                 probe_every=5_000)
+  c.data.update(episodes=1_000, val_episodes=50, gen_batch=100, dir='runs/data_playroom')
 
 
 def _overfit(c):

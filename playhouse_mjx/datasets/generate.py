@@ -1,6 +1,7 @@
 """CLI: write an expert demonstration dataset (TFDS/RLDS, ArrayRecord) and print its statistics.
 
-  python -m playhouse_mjx.datasets.generate --out DIR --episodes N --env tiny|default --seed S \
+  python -m playhouse_mjx.datasets.generate --out DIR --episodes N --env playroom|tiny|default \
+      --seed S \
       [--shard-size M] [--drum] [--clear] [--batch B] [--episode-steps T]
 
 Rerunning the same command after a crash or Ctrl-C continues from the last finished shard.
@@ -14,7 +15,7 @@ import os
 import sys
 import time
 
-ENVS = ('tiny', 'default', 'fake')
+ENVS = ('playroom', 'tiny', 'default', 'fake')  # the house presets (config.PRESETS) and the fake
 JAX_CACHE = os.path.expanduser('~/.cache/playhouse_mjx/jax')
 
 
@@ -25,7 +26,7 @@ def make_config(env: str,
   import playhouse_mjx as ph
   if env not in ENVS:
     raise ValueError(f'--env must be one of {ENVS}, got {env!r}')
-  cfg = ph.default_config() if env == 'default' else ph.tiny_config()
+  cfg = ph.tiny_config() if env == 'fake' else ph.preset(env)
   cfg.enable_drum = bool(drum)
   cfg.enable_clear = bool(clear)
   if episode_steps is not None:
@@ -112,6 +113,10 @@ def generate(cfg,
     print(f'error: episode_steps must be >= 8 for a data set, got {cfg.episode_steps}',
           file=sys.stderr)
     return 2
+  # A shard keeps the episodes of one rollout batch, less a 10 % margin for those the expert fails
+  # (dropped): with shards smaller than that, each shard rolled out a whole batch and threw the
+  # rest away (5/6 of the work at batch 100 with shards of 16).
+  shard_size = max(int(shard_size), int(batch) * 9 // 10)
   run_args = {
       'seed': seed,
       'env': env_name,

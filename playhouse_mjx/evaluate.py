@@ -43,6 +43,7 @@ import ml_collections
 import numpy as np
 from tqdm.auto import tqdm
 
+from playhouse_mjx import config as config_lib
 from playhouse_mjx import catalogue
 from playhouse_mjx import phases as phases_lib
 from playhouse_mjx import probes as probes_lib
@@ -658,7 +659,7 @@ def main(argv=None):
   p.add_argument('--episodes', type=int, default=100)
   p.add_argument('--batch-size', type=int, default=None)
   p.add_argument('--seed', type=int, default=0)
-  p.add_argument('--config', choices=('default', 'tiny'), default='default')
+  p.add_argument('--config', choices=tuple(config_lib.PRESETS), default='default')
   p.add_argument('--physics',
                  choices=('kinematic', 'mjx'),
                  default='kinematic',
@@ -666,8 +667,7 @@ def main(argv=None):
   p.add_argument('--out', default='eval_results')
   p.add_argument('--no-progress', action='store_true')
   a = p.parse_args(argv)
-  from playhouse_mjx import config as config_lib  # pylint: disable=g-import-not-at-top
-  cfg = config_lib.tiny_config() if a.config == 'tiny' else config_lib.default_config()
+  cfg = config_lib.preset(a.config)
   cfg.physics = a.physics
   policy = random_policy() if a.policy == 'random' else expert_policy()
   try:

@@ -5,7 +5,10 @@
   python -m experiments.play --mode solver           # a scripted setter instructs you
   open http://127.0.0.1:PORT/?role=solver in a second tab (setter mode) to play both roles
 
-Serves on loopback by default and prints the address. Sessions go to --out DIR/<session id>/
+Serves on loopback by default and prints the address with a token made at start
+(http://127.0.0.1:PORT/?token=...): every request needs it (the first visit leaves it in a
+cookie), and the websocket opens only from the page's own origin, so other pages open in the
+same browser cannot play or record into the session. Sessions go to --out DIR/<session id>/
 (episodes as a TFDS/RLDS dataset, judgements.jsonl); /summary shows success rates by prompt kind
 with Wilson 95% intervals. Everything is compiled once at start (the page says 'compiling...').
 The page shows the loop's achieved rate and warns when it falls below real time (15 Hz);
@@ -90,6 +93,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 async def serve(args) -> None:
   from aiohttp import web  # pylint: disable=g-import-not-at-top
+  from experiments.play_app import access  # pylint: disable=g-import-not-at-top
   from experiments.play_app import backend as backend_lib  # pylint: disable=g-import-not-at-top
   from experiments.play_app import recorder as recorder_lib  # pylint: disable=g-import-not-at-top
   from experiments.play_app import server  # pylint: disable=g-import-not-at-top
@@ -118,7 +122,13 @@ async def serve(args) -> None:
           'argv': sys.argv
       })
   sess = session_lib.Session(backend, args.mode, rec, seed=args.seed)
-  app = server.make_app(sess, os.path.abspath(args.out), args.hz, args.third_person_hz)
+  token = secrets.token_urlsafe(24)
+  app = server.make_app(sess,
+                        os.path.abspath(args.out),
+                        args.hz,
+                        args.third_person_hz,
+                        token=token,
+                        host=args.host)
   app['play_autostart'] = False  # compile only once the port is ours
   runner = web.AppRunner(app, handle_signals=False)
   await runner.setup()
@@ -134,10 +144,14 @@ async def serve(args) -> None:
   app['play'].launch()
   port = site._server.sockets[0].getsockname()[1]  # pylint: disable=protected-access
   host = f'[{args.host}]' if ':' in args.host else args.host
-  if args.host not in ('127.0.0.1', 'localhost', '::1'):
-    print(f'warning: listening on {args.host}, reachable beyond this machine', flush=True)
+  if not access.is_loopback(args.host):
+    print(
+        f'warning: listening on {args.host}, reachable beyond this machine: the token is what '
+        f'protects this server (whoever has it can play and record into the session); '
+        f'token {token}',
+        flush=True)
   print(
-      f'serving on http://{host}:{port}/  (mode {args.mode}, env {args.env}, solver '
+      f'serving on http://{host}:{port}/?token={token}  (mode {args.mode}, env {args.env}, solver '
       f'{backend.solver_name}; session {rec.dir}; compiling...)',
       flush=True)
   stop = asyncio.Event()

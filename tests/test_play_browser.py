@@ -1,4 +1,5 @@
-"""End to end in real headless Chromium: start the play server, type, watch frames, judge, save.
+"""End to end in real headless Chromium: start the play server, open the URL it printed (with its
+token; the page without it is refused), type, watch frames, judge, save.
 
 Needs Debian's chromium + chromium-driver (/usr/bin/chromium, /usr/bin/chromedriver) and the
 `selenium` package (test extra); skipped when they are missing. The server runs the dataset tests'
@@ -32,6 +33,7 @@ START_TIMEOUT = 60 if ENV == 'fake' else 900
 
 
 def _start_server(out_dir, *extra):
+  """The server's process, the base URL it printed and the token in that URL."""
   cmd = [
       sys.executable, '-m', 'experiments.play', '--env', ENV, '--port', '0', '--out', out_dir,
       '--third-person-hz', '2', *extra
@@ -48,9 +50,9 @@ def _start_server(out_dir, *extra):
     if not line:
       break
     lines.append(line)
-    m = re.search(r'serving on (http://127\.0\.0\.1:\d+/)', line)
+    m = re.search(r'serving on (http://127\.0\.0\.1:\d+/)\?token=([\w-]+)\s', line)
     if m:
-      return proc, m.group(1)
+      return proc, m.group(1), m.group(2)
   proc.kill()
   raise AssertionError('server did not print its address:\n' + ''.join(lines))
 
@@ -85,11 +87,13 @@ def test_setter_session_end_to_end(tmp_path):
   from selenium.webdriver.common.by import By
   from selenium.webdriver.common.keys import Keys
   out = str(tmp_path / 'sessions')
-  proc, url = _start_server(out)
+  proc, url, token = _start_server(out)
   driver = None
   try:
     driver = _driver()
-    driver.get(url)
+    driver.get(url + 'summary')  # without the token: refused, saying what to open
+    assert 'open the URL the play server printed' in driver.find_element(By.TAG_NAME, 'body').text
+    driver.get(f'{url}?token={token}')  # the printed URL; its cookie serves the tabs below
     overlay = driver.find_element(By.ID, 'overlay')
     # Until the env is compiled the page says so; then frames advance.
     _wait(lambda: 'hidden' in overlay.get_attribute('class'), START_TIMEOUT, 'compile to finish')

@@ -106,18 +106,26 @@ def test_two_roles_one_game(fake_backend, tmp_path):
   assert not s.human_solver
 
 
-def test_app_ignores_malformed_messages(fake_backend, tmp_path):
+def test_app_refuses_malformed_messages(fake_backend, tmp_path):
+  """Malformed messages are refused with a reason and reach nothing; well-formed ones do."""
   from experiments.play_app import server
   s, _ = _session(fake_backend, tmp_path)
   app = server.App(s, str(tmp_path))
   for bad in ('not json', '[1, 2]', '{"type": "controls", "move": "x"}', '{"type": "say"}',
-              '{"type": "judge", "verdict": 3}', '{"type": 7}', 'null'):
-    app.handle('setter', bad)
-    app.handle('solver', bad)
+              '{"type": "say", "text": 123}', '{"type": "judge", "verdict": 3}', '{"type": 7}',
+              'null', b'{"type": "save"}'):
+    assert app.handle('setter', bad) and app.handle('solver', bad), bad
   s.join('setter')
   s.tick()
-  assert s.ctrl == {'type': 'controls', 'move': 'x'}  # stored, and quantised as "still":
-  assert controls.action_from_controls(s.ctrl)['move'].tolist() == [specs.MOVE_STILL] * 2
+  assert s.ctrl == {} and not s.save_requested
+  assert [x for x in s.conversation if x['who'] == 'setter'] == [] and s.interactions == []
+  assert app.handle('solver', '{"type": "controls", "move": [1, 0], "grab": true}') is None
+  assert app.handle('setter', '{"type": "say", "text": "lift the red duck"}') is None
+  s.tick()
+  assert s.ctrl == {'move': [1, 0], 'grab': True}
+  assert [x['text'] for x in s.conversation if x['who'] == 'setter'] == ['lift the red duck']
+  s.say('setter', 123)  # the session refuses a non-string too
+  assert s.pending_setter == []
 
 
 def test_controls_quantise_and_never_fail():

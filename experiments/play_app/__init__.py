@@ -9,5 +9,7 @@ Modules (one job each):
   session    one live game: the 15 Hz loop body, roles, conversation, interactions
   viewer     the third-person view in a low-priority child process (and the JPEG encoder)
   server     the aiohttp app (page, websocket, real-time game clock, summary)
+  access     who may use it: the token printed at start, the page's own origin
+  messages   what a client may send, type-checked before it reaches the session
 Entry point: `python -m experiments.play --help`.
 """

@@ -1,15 +1,19 @@
 """The aiohttp app: the page, one websocket per client, the 15 Hz game loop, the summary page.
 
+Every request needs the token printed at start and a websocket only opens from the page's own
+origin (access.py); every client message is checked before it reaches the session (messages.py).
+
 Routes:
-  GET /              the page (static/index.html); `?role=setter|solver|watch` picks a role
+  GET /?token=...    the page (static/index.html); `?role=setter|solver|watch` picks a role
   GET /static/...    its JS and CSS
   GET /ws?role=...   websocket: JSON messages both ways, frames as binary messages
                      (byte 0 = view: 0 first-person, 1 third-person; the rest a JPEG)
   GET /summary       success rates by prompt kind with Wilson 95% intervals (HTML; ?format=json)
   GET /api/status    the session's status as JSON
-Client -> server: {type: controls|say|judge|save, ...}. Server -> client: status, line, notice,
-interaction, judged, saved (see session.py). The env is compiled in a worker thread at start;
-until it is ready every client sees status.ready = false ('compiling...').
+Client -> server: {type: controls|say|judge|save, ...} (messages.py; a refused one gets a
+notice back). Server -> client: status, line, notice, interaction, judged, saved (session.py).
+The env is compiled in a worker thread at start; until it is ready every client sees
+status.ready = false ('compiling...').
 
 Real time: the game keeps a fixed 1/hz clock. A producer computes the ticks, a deliverer sends
 each tick's events, frame and status when it is due. A slow tick (a busy CPU) is caught up by the
@@ -39,6 +43,8 @@ import time
 import numpy as np
 from aiohttp import web, WSMsgType
 
+from experiments.play_app import access
+from experiments.play_app import messages
 from experiments.play_app import recorder as recorder_lib
 from experiments.play_app import viewer
 
@@ -59,8 +65,10 @@ class App:
                hz: float = 15.0,
                third_person_hz: float = 4.0,
                max_lag_s: float = 0.5,
-               max_lead_s: float | None = None):
+               max_lead_s: float | None = None,
+               token: str | None = None):
     self.session, self.out_dir = session, out_dir
+    self.token = token or access.new_token()
     self.hz, self.third_person_hz = float(hz), float(third_person_hz)
     self.max_lag_s = float(max_lag_s)
     # an agent's 8-step cycle: one slow step (its forward pass), 7 fast ones
@@ -308,32 +316,34 @@ class App:
           }))
       await ws.send_str(json.dumps(self.status()))
       async for msg in ws:
-        if msg.type != WSMsgType.TEXT:
+        if msg.type not in (WSMsgType.TEXT, WSMsgType.BINARY):
           continue
-        self.handle(role, msg.data)
+        refused = self.handle(role, msg.data)
+        if refused:
+          await ws.send_str(json.dumps({'type': 'notice', 'text': f'message refused: {refused}'}))
     finally:
       self.clients.pop(ws, None)
       self.session.leave(role)
     return ws
 
-  def handle(self, role: str, data: str) -> None:
-    """One client message; malformed ones are ignored (never break the session)."""
+  def handle(self, role: str, data) -> str | None:
+    """One client message, checked by `messages.parse` before anything of it reaches the session
+    (a refused one is logged and never recorded); returns why it was refused, None if taken."""
     try:
-      msg = json.loads(data)
-    except (json.JSONDecodeError, TypeError):
-      return
-    if not isinstance(msg, dict):
-      return
-    kind = msg.get('type')
-    if kind == 'controls' and role == 'solver':
-      self.session.set_controls(msg)
-    elif kind == 'say' and role in ('setter', 'solver'):
-      self.session.say(role, str(msg.get('text', '')))
-    elif kind == 'judge' and role == 'setter':
-      ident = msg.get('id')
-      self.session.judge(str(msg.get('verdict', '')), ident if isinstance(ident, int) else None)
-    elif kind == 'save' and role in ('setter', 'solver'):
+      msg = messages.parse(data, role)
+    except messages.Refused as e:
+      log.warning('refused a message from the %s: %s', role, e)
+      return str(e)
+    kind = msg['type']
+    if kind == 'controls':
+      self.session.set_controls({k: v for k, v in msg.items() if k != 'type'})
+    elif kind == 'say':
+      self.session.say(role, msg['text'])
+    elif kind == 'judge':
+      self.session.judge(msg['verdict'], msg.get('id'))
+    elif kind == 'save':
       self.session.request_save()
+    return None
 
 
 def summary_html(summ: dict, out_dir: str) -> str:
@@ -356,9 +366,13 @@ def make_app(session,
              hz: float = 15.0,
              third_person_hz: float = 4.0,
              max_lag_s: float = 0.5,
-             max_lead_s: float | None = None) -> web.Application:
-  a = App(session, out_dir, hz, third_person_hz, max_lag_s, max_lead_s)
-  app = web.Application()
+             max_lead_s: float | None = None,
+             token: str | None = None,
+             host: str = '127.0.0.1') -> web.Application:
+  """The app; every request needs `token` (a new random one if None: read `app['play'].token`)
+  and a page origin of `host` or loopback (access.py)."""
+  a = App(session, out_dir, hz, third_person_hz, max_lag_s, max_lead_s, token)
+  app = web.Application(middlewares=[access.middleware(a.token, access.own_hosts(host))])
   app['play'] = a
   app.router.add_get('/', a.index)
   app.router.add_get('/ws', a.websocket)

@@ -108,7 +108,10 @@ class Session:
       self.ctrl = ctrl if isinstance(ctrl, dict) else {}
 
   def say(self, role: str, text: str) -> None:
-    text = str(text or '')[:10 * textio.MAX_CHARS]
+    if not isinstance(text, str):  # (the server refuses these first: messages.py)
+      log.warning('say: refused a %s from the %s (not a string)', type(text).__name__, role)
+      return
+    text = text[:10 * textio.MAX_CHARS]
     if not text.strip():
       return
     with self.lock:

@@ -4,6 +4,11 @@
   const $ = (id) => document.getElementById(id);
   const params = new URLSearchParams(location.search);
   let role = params.get('role') || '';
+  // The server's token: from the printed URL (?token=) when the page was opened with it, else the
+  // page came in on the HttpOnly cookie that URL set, which its requests then carry themselves.
+  const token = params.get('token') || '';
+  const withToken = (path) =>
+    (token ? path + (path.includes('?') ? '&' : '?') + 'token=' + encodeURIComponent(token) : path);
   let ws = null, frames = 0, openIds = [], ready = false;
   const urls = {0: null, 1: null};
   const keys = new Set();
@@ -12,7 +17,8 @@
 
   function connect() {
     const proto = location.protocol === 'https:' ? 'wss:' : 'ws:';
-    ws = new WebSocket(`${proto}//${location.host}/ws?role=${encodeURIComponent(role)}`);
+    const path = withToken(`/ws?role=${encodeURIComponent(role)}`);
+    ws = new WebSocket(`${proto}//${location.host}${path}`);
     ws.binaryType = 'arraybuffer';
     ws.onmessage = (ev) => (typeof ev.data === 'string' ? onJson(JSON.parse(ev.data)) : onFrame(ev.data));
     ws.onclose = () => { $('status').textContent = 'disconnected: reconnecting…'; setTimeout(connect, 1000); };
@@ -136,5 +142,7 @@
     wheel = 0;
   }, 66);
 
+  $('other-role').href = withToken('/?role=solver');
+  $('summary-link').href = withToken('/summary');
   connect();
 })();

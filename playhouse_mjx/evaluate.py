@@ -498,7 +498,12 @@ def evaluate(policy: Any,
              trajectories: dict | None = None,
              record: Sequence[str] = (),
              compiler_options: dict | None = None) -> dict:
-  """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'seconds', 'phases'}}.
+  """Run `episodes` episodes of each probe; {probe: {'success', 'ci95', 'n', 'episodes', 'posed',
+  'seconds', 'phases'}}.
+
+  An episode whose house does not allow the probe's instruction (the setter finds no feasible
+  one at reset: e.g. `position` in a playroom with no furniture) gets no instruction and is not
+  scored: 'n' counts the scored episodes, 'posed' = n / episodes, 'success' is over those n.
 
   'phases': {name: value} of `playhouse_mjx.phases` (`phases.names(probe)`; {} for probes without
   phases), averaged over the episodes: shares of episodes, `min_dist` in metres.
@@ -545,7 +550,7 @@ def evaluate(policy: Any,
       pid = jnp.int32(probes_lib.PROBE_NAMES.index(name))
       n_chunks = -(-probes_lib.probe_steps(name) // (specs.MACRO * CHUNK))
       bar = tqdm(total=len(mine) * n_chunks, desc=name, disable=not progress)
-      wins, vals, t0 = {}, {}, time.time()
+      wins, posed, vals, t0 = {}, {}, {}, time.time()
       phase_names = phases_lib.names(name)
       pkey = jax.random.fold_in(key, probes_lib.PROBE_NAMES.index(name))
       for b in mine:
@@ -554,6 +559,7 @@ def evaluate(policy: Any,
         # a checkpoint), so the second chunk does not compile the rollout again.
         states = jax.device_put(reset(jax.random.split(k_reset, batch_size), pid), device)
         carry = jax.device_put(init(k_init, states), device)
+        posed[b] = np.asarray(states.game.prompt >= 0)  # the house allowed the probe's instruction
         acc = phase_init(states) if phase_names else None
         path = None
         if b == 0 and name in record:
@@ -577,16 +583,22 @@ def evaluate(policy: Any,
           n = probes_lib.probe_steps(name) // specs.MACRO + 1
           trajectories[name] = jax.tree.map(lambda *x: np.concatenate(x)[:n], *jax.device_get(path))
       bar.close()
-      won = _gather(wins, n_batches, batch_size)[:episodes]
+      won = _gather(wins, n_batches, batch_size)[:episodes].astype(bool)
+      ok = _gather(posed, n_batches, batch_size)[:episodes].astype(bool)
       per_episode = _gather_values(vals, n_batches, batch_size, phase_names)
-      k = int(won.sum())
+      # Scored over the episodes whose house allowed the probe's instruction (a position probe in
+      # a room with no furniture and every object already near another has none): the others
+      # measure nothing, for any policy.
+      n, k = int(ok.sum()), int((won & ok).sum())
       results[name] = {
-          'success': k / episodes,
-          'ci95': wilson(k, episodes),
-          'n': int(episodes),
+          'success': k / n if n else 0.0,
+          'ci95': wilson(k, n),
+          'n': n,
+          'episodes': int(episodes),
+          'posed': n / episodes,
           'seconds': time.time() - t0,
           'phases': phases_lib.summary({
-              p: v[:episodes] for p, v in per_episode.items()
+              p: v[:episodes][ok] for p, v in per_episode.items()
           }, name)
       }
       if outcomes:

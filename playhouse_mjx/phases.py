@@ -150,7 +150,8 @@ def episode_values(acc: dict) -> dict:
 def summary(values: dict, probe: str) -> dict:
   """{phase: float} of a probe: each of `names(probe)` averaged over the episodes of `values`
   ({phase: array [n]}, e.g. gathered `episode_values`); {} for probes without phases."""
-  return {k: float(np.mean(np.asarray(values[k], np.float64))) for k in names(probe)}
+  mean = lambda v: float(np.mean(v)) if v.size else float('nan')  # no scored episode: NaN
+  return {k: mean(np.asarray(values[k], np.float64)) for k in names(probe)}
 
 
 def fmt(name: str, value: float) -> str:

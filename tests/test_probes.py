@@ -274,3 +274,39 @@ def test_recorded_episode_is_the_first_scored_one_and_resets_are_shared():
   assert sorted(k for k in cache if k[0] == 'reset') == resets and len(resets) == 1
   with pytest.raises(ValueError, match='record'):
     run(Answerer(), trajectories={}, record=('go',))
+
+
+class BareEnv(StillEnv):
+  """One room, no furniture, one object: the house poses lift but no position instruction."""
+
+  def __init__(self, cfg):
+    self.cfg = cfg
+    self._st = fake_state.fake_state(0, n_rooms=1, n_furn=0, n_obj=1)
+
+
+def test_a_probe_the_house_cannot_pose_is_not_scored_and_never_replaced():
+  """No feasible position instruction at reset: the episode stays without one (a retry drew from
+  every prompt and scored another task as `position`) and the evaluation leaves it unscored."""
+  cfg = probes.group_config(('position', 'lift'), config.tiny_config())
+  st = fake_state.fake_state(0, n_rooms=1, n_furn=0, n_obj=1)
+  pid = lambda n: jnp.int32(probes.PROBE_NAMES.index(n))
+  lift = game_lib.init_game(jax.random.key(0), st, cfg, probe_id=pid('lift'))
+  assert int(lift.prompt) == prompts.PROMPT_ID['lift']
+  g = game_lib.init_game(jax.random.key(0), st, cfg, probe_id=pid('position'))
+  assert int(g.prompt) < 0
+  step = jax.jit(lambda g, k: game_lib.step_game(g, st.replace(game=g), specs.noop_action(
+      ()), k, cfg)[0])
+  for t in range(cfg.instr_gap + 4):
+    g = step(g, jax.random.key(t))
+  assert int(g.prompt) < 0, prompts.PROMPTS[int(g.prompt)]
+  res = ev.evaluate(Answerer(),
+                    probes=('position', 'lift'),
+                    episodes=4,
+                    batch_size=4,
+                    env_config=config.tiny_config(),
+                    progress=False,
+                    env_factory=BareEnv,
+                    key=jax.random.key(2))
+  assert res['position']['n'] == 0 and res['position']['posed'] == 0.0
+  assert res['position']['success'] == 0.0 and np.isnan(res['position']['phases']['grabbed'])
+  assert res['lift']['n'] == res['lift']['episodes'] == 4 and res['lift']['posed'] == 1.0

@@ -109,7 +109,12 @@ def init_game(key: jax.Array, state: types.State, cfg, probe_id=None) -> types.G
   game = game.replace(extra={**game.extra, 'timeout': timeout})
   if cfg.instr_per_episode == 0:
     return game
-  return _new_instruction(game, key, state, cfg, probe_id)
+  game = _new_instruction(game, key, state, cfg, probe_id)
+  if probe_id is not None:
+    # A forced probe instruction is posed at reset or never: a later retry (step_game) would draw
+    # from `cfg.probe`'s variants, not the forced probe's, and score another task.
+    game = game.replace(n_instr=jnp.asarray(cfg.instr_per_episode, jnp.int32))
+  return game
 
 
 def step_game(game: types.Game, state: types.State, action: dict, key: jax.Array,

@@ -123,7 +123,7 @@ async def live(sess, seconds: float, hz: float, tp_hz: float, every: float) -> d
   from experiments.play_app import server  # pylint: disable=g-import-not-at-top
   app = server.make_app(sess, tempfile.mkdtemp(), hz, tp_hz)
   async with TestClient(TestServer(app)) as client:
-    ws = await client.ws_connect('/ws?role=setter')
+    ws = await client.ws_connect(f"/ws?role=setter&token={app['play'].token}")
     n_fp = n_tp = 0
     t0, last, gaps, t_prev, said, texts = None, {}, [], None, 0, []
     while t0 is None or time.perf_counter() - t0 < seconds:

@@ -13,7 +13,11 @@ writes everything.
 
 `--decoding greedy|sample` scores the same checkpoint with the other decoding than the run's
 `eval.decoding` without touching its config: results then go to WORKDIR/eval_DECODING and the
-GIFs get a `_DECODING` suffix, so both evaluations of one run sit side by side.
+GIFs get a `_DECODING` suffix, so both evaluations of one run sit side by side. `--seed N` does
+the same for other episodes (WORKDIR/eval_seedN). A published run (experiments/results/NAME, with
+its `params.msgpack`) scores again from a copy of its folder, without retraining:
+
+  cp -r experiments/results/NAME runs/NAME && python -m experiments.evaluate --workdir runs/NAME --seed 7
 """
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ import json
 import os
 
 import jax
+import numpy as np
 
 from experiments import common
 from experiments.train import env_config
@@ -44,14 +49,60 @@ def checkpoint_steps(cfg, workdir: str) -> list[int]:
   return steps
 
 
-def load_params(cfg, workdir: str, step: int | None = None):
-  """-> (params, step) of the checkpoint at `step` (default: the latest)."""
+PARAMS_FILE = 'params.msgpack'  # a published run's final parameters (experiments.publish)
+
+
+def _template(cfg):
+  """The train state's shapes and dtypes on one device (no initialiser runs: creating a real
+  state is a ~50-s compile on a 2-core CPU for the tiny agent, only to be overwritten)."""
   from mia_jax.train_step import create_train_state
-  # Shapes only: creating a real state runs the parameter initialisers (a ~50-s compile on a
-  # 2-core CPU for the tiny agent) only to be overwritten by the checkpoint.
   dev = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
-  template = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=dev),
-                          jax.eval_shape(lambda k: create_train_state(cfg, k), jax.random.key(0)))
+  return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=dev),
+                      jax.eval_shape(lambda k: create_train_state(cfg, k), jax.random.key(0)))
+
+
+def save_published_params(params, step: int, path: str) -> None:
+  """Parameters only (flax msgpack, a few MB for the CPU agents) and their step, for
+  `load_params` of a published run's folder (no optimizer state, no checkpoint manager)."""
+  from flax import serialization
+  with open(path, 'wb') as f:
+    f.write(serialization.to_bytes({'params': jax.device_get(params), 'step': int(step)}))
+
+
+def load_published_params(cfg, path: str):
+  """-> (params, step) from `save_published_params`' file, checked against `cfg`'s model."""
+  from flax import serialization
+  want = {
+      'params': jax.tree.map(lambda x: np.zeros(x.shape, x.dtype),
+                             _template(cfg).params),
+      'step': 0
+  }
+  with open(path, 'rb') as f:
+    try:
+      out = serialization.from_bytes(want, f.read())
+    except (ValueError, KeyError) as e:
+      raise SystemExit(f'error: {path} does not hold parameters of this config\'s model '
+                       f'({cfg.variant}): {str(e)[:200]}') from None
+  bad = [
+      k
+      for k, (a,
+              b) in enumerate(zip(jax.tree.leaves(want['params']), jax.tree.leaves(out['params'])))
+      if np.shape(a) != np.shape(b)
+  ]
+  if bad:
+    raise SystemExit(f'error: {path}: {len(bad)} parameter arrays differ in shape from the '
+                     f'config\'s model ({cfg.variant}); was it published from another config?')
+  return out['params'], int(out['step'])
+
+
+def load_params(cfg, workdir: str, step: int | None = None):
+  """-> (params, step) of the checkpoint at `step` (default: the latest); a folder without
+  checkpoints but with a published run's `params.msgpack` (experiments.publish) gives those."""
+  published = os.path.join(workdir, PARAMS_FILE)
+  if step is None and not os.path.isdir(os.path.join(workdir,
+                                                     'ckpt')) and os.path.exists(published):
+    return load_published_params(cfg, published)
+  template = _template(cfg)
   ckpt = _checkpointer(cfg, workdir)
   state, meta = ckpt.restore(template, step)
   ckpt.close()
@@ -142,7 +193,8 @@ def run(cfg,
         workdir: str,
         baselines: bool = True,
         curve: bool = False,
-        decoding_override: str | None = None) -> dict:
+        decoding_override: str | None = None,
+        seed_override: int | None = None) -> dict:
   import mia_jax
   from playhouse_mjx import evaluate as ev
   from experiments import videos
@@ -152,9 +204,13 @@ def run(cfg,
     cfg.eval.decoding = decoding_override
     decoding(cfg.eval)  # a bad name fails here, before any work
     suffix = f'_{decoding_override}'
-    if curve:
-      raise SystemExit('error: --curve scores the run with its own eval.decoding; drop --decoding '
-                       'or --curve')
+  if seed_override is not None and seed_override != cfg.eval.seed:
+    cfg = cfg.copy_and_resolve_references()
+    cfg.eval.seed = int(seed_override)
+    suffix += f'_seed{seed_override}'
+  if curve and suffix:
+    raise SystemExit('error: --curve scores the run with its own eval.decoding and eval.seed; '
+                     'drop --decoding / --seed or --curve')
   e = cfg.eval
   out = os.path.join(workdir, 'eval' + suffix)
   os.makedirs(out, exist_ok=True)
@@ -229,4 +285,13 @@ if __name__ == '__main__':
   flags.DEFINE_enum(
       'decoding', None, ['sample', 'greedy'], 'Score with this decoding instead of the run\'s '
       'eval.decoding (results in WORKDIR/eval_DECODING; the config is not changed).')
-  common.launch(run, {'curve': 'curve', 'baselines': 'baselines', 'decoding_override': 'decoding'})
+  flags.DEFINE_integer(
+      'seed', None, 'Score on other episodes: this eval.seed instead of the run\'s (results in '
+      'WORKDIR/eval_seedN; the config is not changed).')
+  common.launch(
+      run, {
+          'curve': 'curve',
+          'baselines': 'baselines',
+          'decoding_override': 'decoding',
+          'seed_override': 'seed'
+      })

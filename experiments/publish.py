@@ -7,9 +7,11 @@
 One run: `summary.json` (device, variant, parameters, steps, frames and hours of play seen,
 training wall time, probe success of agent / expert / random), `README.md` with the table, the
 loss curves, the probe bar chart, the learning curve if `evaluate --curve` wrote one, the config,
-the metrics and up to three GIFs. Several runs: a table and a chart of each variant's mean probe
-success and its drop against the baseline (the paper's Figure 3B). Everything small enough to
-commit; checkpoints are never copied.
+the metrics, up to three GIFs and the evaluated step's parameters (`params.msgpack`, parameters
+only: 5 MB for the 1.2 M `cpu` agent), so that a copy of the folder scores again with
+`python -m experiments.evaluate --workdir COPY --seed N`. Several runs: a table and a chart of each
+variant's mean probe success and its drop against the baseline (the paper's Figure 3B). Everything
+small enough to commit; checkpoints are never copied.
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from experiments import report  # noqa: E402
 
-STEP_HZ, MACRO = 15, 8  # playhouse_mjx.specs; repeated here so publishing needs no JAX import
+STEP_HZ, MACRO = 15, 8  # playhouse_mjx.specs; repeated here so the tables need no JAX import
 POLICIES = ('agent', 'expert', 'random')
 
 
@@ -178,6 +180,11 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
     if os.path.exists(os.path.join(workdir, name)):
       shutil.copy(os.path.join(workdir, name), os.path.join(out, name))
   shutil.copy(os.path.join(workdir, 'eval', 'results.json'), os.path.join(out, 'eval.json'))
+  if os.path.isdir(os.path.join(workdir, 'ckpt')):  # the evaluated parameters, to score again
+    from experiments import common  # pylint: disable=g-import-not-at-top
+    from experiments import evaluate as ev_run  # pylint: disable=g-import-not-at-top
+    params, step = ev_run.load_params(common.resolve_config(None, workdir), workdir, s['step'])
+    ev_run.save_published_params(params, step, os.path.join(out, ev_run.PARAMS_FILE))
   for dec in s['other_decodings']:
     shutil.copy(os.path.join(workdir, f'eval_{dec}', 'results.json'),
                 os.path.join(out, f'eval_{dec}.json'))

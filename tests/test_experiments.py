@@ -388,3 +388,19 @@ def test_xla_cpu_opt_level_migrates_from_old_and_interim_config_files(tmp_path):
   cfg = common.resolve_config(None, str(w))
   assert cfg.xla_cpu_opt_level == 1 and 'xla_cpu_opt_level' not in cfg.eval
   common.validate(cfg)
+
+
+def test_published_params_round_trip_and_refuse_another_model(tmp_path):
+  """publish writes the evaluated parameters alone; evaluate.load_params reads them from a folder
+  with no checkpoints, and refuses a file of another model."""
+  import numpy as np
+  from experiments import evaluate
+  cfg = mia.get_config('tiny')
+  params = jax.tree.map(lambda x: np.full(x.shape, 0.5, x.dtype), evaluate._template(cfg).params)
+  evaluate.save_published_params(params, 123, str(tmp_path / evaluate.PARAMS_FILE))
+  got, step = evaluate.load_params(cfg, str(tmp_path))
+  assert step == 123
+  assert jax.tree.structure(got) == jax.tree.structure(params)
+  assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(params)))
+  with pytest.raises(SystemExit, match='parameter'):
+    evaluate.load_params(mia.get_config('cpu'), str(tmp_path))

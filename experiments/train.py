@@ -126,13 +126,17 @@ def run(cfg, workdir: str, stop_at: int | None = None, time_limit: float | None 
     # Validation: a second stream with its own seed, restarted at the same key every time, so each
     # validation scores the same held-out episodes (never seen in training: the train seeds differ).
     make_val = _stream_batches(cfg, cfg.data.seed + 1_000_003)
-  _, summary = trainer.train(cfg,
-                             workdir,
-                             make,
-                             make_val,
-                             stop_at=stop_at,
-                             time_limit_s=time_limit,
-                             probe_fn=probe_fn(cfg) if cfg.train.probe_every else None)
+  from mia_jax.checkpoint import NoIntactCheckpoint
+  try:
+    _, summary = trainer.train(cfg,
+                               workdir,
+                               make,
+                               make_val,
+                               stop_at=stop_at,
+                               time_limit_s=time_limit,
+                               probe_fn=probe_fn(cfg) if cfg.train.probe_every else None)
+  except NoIntactCheckpoint as e:
+    raise SystemExit(f'error: {e}') from None
   return summary
 
 

@@ -13,6 +13,10 @@ import jax
 import orbax.checkpoint as ocp
 
 
+class NoIntactCheckpoint(RuntimeError):
+  """Checkpoints exist but none restores (`Checkpointer.restore_intact`)."""
+
+
 class Checkpointer:
   """CheckpointManager with every-N saving, keep-k retention and async saves where available."""
 
@@ -56,6 +60,42 @@ class Checkpointer:
                                args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
                                                        meta=ocp.args.JsonRestore()))
     return out['state'], dict(out['meta'])
+
+  def restore_intact(self, template, log=print):
+    """-> (state, meta) of the newest checkpoint that restores. A step that fails (a file cut
+    short by a full disk or a copy, a missing shard) is reported in one line through `log` and
+    moved aside to `<directory>.damaged/<step>` (kept, not deleted); the next newest is tried.
+    Raises NoIntactCheckpoint (naming each step tried) when none restores."""
+    tried = []
+    for step in sorted(self.all_steps(), reverse=True):
+      try:
+        return self.restore(template, step)
+      except Exception as e:  # pylint: disable=broad-except  (any failure: try the next one)
+        reason = ' '.join(f'{type(e).__name__}: {e}'.split()).split(' See full')[0][:160]
+        aside = self._move_aside(step)
+        tried.append(f'step {step} ({reason})')
+        log(f'checkpoint step {step} in {self.manager.directory} does not restore ({reason}); '
+            f'moved to {aside}, trying the one before')
+    raise NoIntactCheckpoint(
+        f'no checkpoint in {self.manager.directory} restores; tried ' + '; '.join(tried) +
+        '. Start afresh with --overwrite, or move the workdir away (the damaged steps are in '
+        f'{self.manager.directory}.damaged)')
+
+  def _move_aside(self, step: int) -> str:
+    import shutil  # pylint: disable=g-import-not-at-top
+    src = os.path.join(str(self.manager.directory), str(step))
+    if not os.path.exists(src):  # another process of the run moved it first
+      self.manager.reload()
+      return str(self.manager.directory) + '.damaged'
+    dst_dir = str(self.manager.directory) + '.damaged'
+    os.makedirs(dst_dir, exist_ok=True)
+    dst = os.path.join(dst_dir, str(step))
+    n = 1
+    while os.path.exists(dst):
+      dst, n = os.path.join(dst_dir, f'{step}.{n}'), n + 1
+    shutil.move(src, dst)
+    self.manager.reload()
+    return dst
 
   def wait(self):
     self.manager.wait_until_finished()

@@ -13,6 +13,7 @@ import json
 import math
 import os
 import signal
+import sys
 import threading
 import time
 from typing import Any, Callable, Iterator, Sequence
@@ -151,7 +152,7 @@ def train(config: ml_collections.ConfigDict,
   ckpt = Checkpointer(os.path.join(workdir, 'ckpt'), t.ckpt_every, t.keep, t.async_ckpt)
   start, wall_before = 0, 0.0
   if ckpt.latest_step() is not None:  # restored straight into the mesh layout (every process)
-    state, meta = ckpt.restore(state)
+    state, meta = ckpt.restore_intact(state, log=lambda m: print(m, file=sys.stderr))
     start, wall_before = int(meta['step']), float(meta.get('wall_s', 0.0))
   step_fn = parallel.synced_first_call(
       _cached(

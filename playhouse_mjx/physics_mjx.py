@@ -1,7 +1,7 @@
 """The 'mjx' physics backend: MuJoCo MJX rigid bodies for the avatar and the objects that move.
 
 Same entry point and return as `physics.step` (`step(house, objects, solver, setter, action, cfg)
--> (objects, solver, metrics)`); `physics_backend.step` picks one of the two from `cfg.physics`.
+-> (objects, solver, metrics)`); `env.physics_step(cfg)` picks one of the two from `cfg.physics`.
 The backend keeps no state of its own: every env step rebuilds the MuJoCo scene from the State
 (poses, `Objects.vel`/`angvel`, `resting`), runs `cfg.mjx_substeps` MJX steps and writes back.
 

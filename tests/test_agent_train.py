@@ -202,3 +202,36 @@ def test_a_broken_data_iterator_leaves_closed_logs_and_a_restorable_checkpoint(
                         progress=False,
                         stop_at=4)
   assert s2['start_step'] == 2 and s2['end_step'] == 4 and s2['stopped'] == 'done'
+
+
+def _damage(step_dir):
+  """Cut the largest file of a checkpoint step (an array shard) in half, as a full disk or an
+  interrupted copy leaves it; the step's metadata stays whole."""
+  files = [os.path.join(r, n) for r, _, ns in os.walk(step_dir) for n in ns]
+  path = max(files, key=os.path.getsize)
+  with open(path, 'r+b') as f:
+    f.truncate(os.path.getsize(path) // 2)
+
+
+def test_a_damaged_newest_checkpoint_is_moved_aside_and_training_resumes_from_the_one_before(
+    tmp_path, capsys):
+  from mia_jax.checkpoint import NoIntactCheckpoint
+  c = tiny()
+  c.train.update(steps=4, ckpt_every=2, keep=2, log_every=2)
+  make = mia_jax.fake_batches(c, seed=4)
+  trainer.train(c, str(tmp_path / 'a'), make, progress=False)
+  ckpt = tmp_path / 'a' / 'ckpt'
+  assert sorted(os.listdir(ckpt)) == ['2', '4']
+  _damage(ckpt / '4')
+  c.train.steps = 6
+  _, s = trainer.train(c, str(tmp_path / 'a'), make, progress=False)
+  assert s['start_step'] == 2 and s['end_step'] == 6
+  err = capsys.readouterr().err
+  assert 'checkpoint step 4' in err and 'moved to' in err
+  assert os.listdir(tmp_path / 'a' / 'ckpt.damaged') == ['4']  # kept, not deleted
+  # every step damaged: one short error naming the steps tried and the way out
+  for step in os.listdir(ckpt):
+    _damage(ckpt / step)
+  c.train.steps = 8
+  with pytest.raises(NoIntactCheckpoint, match=r'tried step 6 .*step 4 .*--overwrite'):
+    trainer.train(c, str(tmp_path / 'a'), make, progress=False)

@@ -40,6 +40,25 @@ def _privileged(state) -> dict:
   }
 
 
+def step_record(state, action: dict, nxt) -> dict:
+  """What a rollout keeps of one env step: the observation of `state`, the action recorded for
+  it, privileged fields for analysis and the game counters after the step (`nxt`)."""
+  return {
+      'observation': {
+          'rgb': state.obs['rgb'],
+          'text': state.obs['text']
+      },
+      'action': action,
+      'privileged': _privileged(state),
+      'post': {
+          'done': nxt.done,
+          'n_instr': nxt.game.n_instr,
+          'n_success': nxt.game.n_success,
+          'prompt': nxt.game.prompt
+      }
+  }
+
+
 def _has_drum(state) -> jax.Array:
   drum = text_lib.drum_category()
   objs = state.objects
@@ -77,21 +96,7 @@ class Rollout:
     action, estate = self.expert.act(estate, state, k_act)
     action = specs.clip_action(action)
     nxt = self.env.step(state, action)
-    out = {
-        'observation': {
-            'rgb': state.obs['rgb'],
-            'text': state.obs['text']
-        },
-        'action': action,
-        'privileged': _privileged(state),
-        'post': {
-            'done': nxt.done,
-            'n_instr': nxt.game.n_instr,
-            'n_success': nxt.game.n_success,
-            'prompt': nxt.game.prompt
-        }
-    }
-    return (nxt, estate, key), out
+    return (nxt, estate, key), step_record(state, action, nxt)
 
   def _chunk_one(self, carry):
     return jax.lax.scan(self._step_one, carry, None, length=self.chunk)

@@ -177,6 +177,9 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     cfg.data.cache_mb = 4096
   if 'eval' in cfg and 'greedy_heads' not in cfg.eval:
     cfg.eval.greedy_heads = ()
+  if 'train' in cfg and 'dagger' not in cfg:  # runs before DAgger existed: none
+    cfg.dagger = ml_collections.ConfigDict(
+        dict(rounds=0, episodes=200, batch=50, steps=2_000, beta=0.0))
   if 'eval' in cfg and 'xla_cpu_opt_level' in cfg.eval:  # where it sat for part of 2026-12-17
     cfg.xla_cpu_opt_level = cfg.eval.xla_cpu_opt_level
     del cfg.eval['xla_cpu_opt_level']
@@ -279,6 +282,12 @@ def validate(cfg: ml_collections.ConfigDict):
   if d.source == 'disk':
     _check(int(d.episodes) >= 1, 'data.episodes', d.episodes, 'an integer >= 1')
   _check(int(e.episodes) >= 1, 'eval.episodes', e.episodes, 'an integer >= 1')
+  g = cfg.dagger
+  _check(int(g.rounds) >= 0, 'dagger.rounds', g.rounds, 'an integer >= 0 (0 = no DAgger)')
+  for name in ('episodes', 'batch', 'steps'):
+    _check(int(g[name]) >= 1, f'dagger.{name}', g[name], 'an integer >= 1')
+  _check(0.0 <= float(g.beta) <= 1.0, 'dagger.beta', g.beta,
+         'a number in [0, 1] (share of macro steps the expert drives)')
   _check(cfg.xla_cpu_opt_level in (0, 1, 2, 3), 'xla_cpu_opt_level', cfg.xla_cpu_opt_level,
          "0, 1, 2 or 3 (XLA's CPU backend optimisation level; 3 is XLA's default)")
   _check(

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 
 import jax
+import numpy as np
 from absl import flags
 
 from experiments import common
@@ -26,7 +27,9 @@ def env_config(cfg):
   return cfg.env.copy_and_resolve_references()
 
 
-def _disk_batches(cfg, path: str, seed: int, fraction: float = 1.0):
+def _disk_batches(cfg, path: str, seed: int, fraction: float = 1.0, extra: tuple[str, ...] = ()):
+  """`make(start_step)` of the disk loader over `path` (its base episodes, `data.fraction` of
+  them) plus every episode of the sets in `extra` (DAgger rounds)."""
   from playhouse_mjx.datasets import loader, splits, writer
   table = writer.episode_table(path)
   idx = splits.fraction(splits.base(table)
@@ -35,9 +38,12 @@ def _disk_batches(cfg, path: str, seed: int, fraction: float = 1.0):
                         seed=cfg.data.seed)
   if len(idx) == 0:
     raise SystemExit(f'error: no episodes selected from {path} (data.fraction={fraction})')
+  n_extra = sum(len(writer.episode_table(p)) for p in extra)
+  idx = np.concatenate([idx, len(table) + np.arange(n_extra)]).astype(np.int64)
+  source = [path, *extra] if extra else path
 
   def make(start_step: int):
-    return loader.Loader(path,
+    return loader.Loader(source,
                          batch_size=cfg.train.batch_size,
                          seq_len=cfg.train.unroll,
                          seed=seed,
@@ -111,7 +117,13 @@ def probe_fn(cfg):
   return fn
 
 
-def run(cfg, workdir: str, stop_at: int | None = None, time_limit: float | None = None) -> dict:
+def run(cfg,
+        workdir: str,
+        stop_at: int | None = None,
+        time_limit: float | None = None,
+        extra_train_dirs: tuple[str, ...] = ()) -> dict:
+  """Train (or resume) the run; `extra_train_dirs`: more data sets to train on beside the run's
+  own (experiments.dagger's rounds)."""
   from mia_jax import trainer
   if cfg.data.source == 'disk':
     train_dir, val_dir = data_dirs(cfg, workdir)
@@ -119,7 +131,7 @@ def run(cfg, workdir: str, stop_at: int | None = None, time_limit: float | None 
       if not os.path.isdir(p):
         raise SystemExit(f'error: no dataset at {p}; run `python -m experiments.generate '
                          f'--workdir {workdir}` first (or experiments.run, which chains it)')
-    make = _disk_batches(cfg, train_dir, cfg.data.seed, cfg.data.fraction)
+    make = _disk_batches(cfg, train_dir, cfg.data.seed, cfg.data.fraction, tuple(extra_train_dirs))
     make_val = _disk_batches(cfg, val_dir, cfg.data.seed + 1)
   else:
     make = _stream_batches(cfg, cfg.data.seed)

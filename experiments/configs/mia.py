@@ -117,6 +117,13 @@ def _base():
           # per 600-step episode): a set that fits is read from disk once.
           cache_mb=4096,
           gen_batch=8))  # episodes generated in parallel (one vmapped batch) by generate
+  # DAgger (`python -m experiments.dagger`, after experiments.train): `rounds` rounds, each rolls
+  # the current agent out for `episodes` episodes (`batch` at a time) of the run's house with the
+  # scripted expert labelling every state it visits (`beta`: share of macro steps the expert
+  # drives instead), then trains `steps` more steps on the run's data plus every round so far.
+  # rounds = 0: plain BC + CR, the paper.
+  c.dagger = ml_collections.ConfigDict(dict(rounds=0, episodes=200, batch=50, steps=2_000,
+                                            beta=0.0))
   c.eval = ml_collections.ConfigDict(
       dict(
           probes=('go', 'lift', 'position', 'color', 'count', 'exist'),

@@ -5,6 +5,7 @@ augmentation) and a first macro step k0 are drawn; macro step k covers env steps
 [o + 8 (k0 + k), o + 8 (k0 + k) + 8). Steps past the episode's end (or a partial last macro step)
 are padding with mask False; `is_first` is True on the episode's first macro step (k0 + k == 0).
 
+`path_or_source` may be a list of data set paths, read as one set (records in list order).
 Batch i is a pure function of (seed, process index, i), so `state()` / `restore()` (or
 `start_step`) resume exactly. Each process reads only its own episodes (index % process_count ==
 process_index) and yields `batch_size // process_count` rows; `split_for_devices` /
@@ -57,6 +58,23 @@ def _stack_episode(ep: dict) -> dict:
   }
 
 
+class ConcatSource:
+  """Several data sources as one: record i is record i - start[j] of the j-th source."""
+
+  def __init__(self, sources):
+    self.sources = list(sources)
+    self.starts = np.cumsum([0] + [len(s) for s in self.sources])
+
+  def __len__(self) -> int:
+    return int(self.starts[-1])
+
+  def __getitem__(self, i: int):
+    if not 0 <= i < len(self):
+      raise IndexError(f'record {i} of {len(self)}')
+    j = int(np.searchsorted(self.starts, i, side='right')) - 1
+    return self.sources[j][int(i - self.starts[j])]
+
+
 def _nbytes(ep: dict) -> int:
   """Memory held by one cached episode (compressed frames and action / text arrays)."""
   return (sum(len(f) for f in ep['rgb']) + ep['text'].nbytes +
@@ -92,6 +110,9 @@ class Loader:
       raise ValueError(f'pool_size ({pool_size}) and pool_batches ({pool_batches}) must be >= 1')
     if isinstance(path_or_source, str):  # raw records + our parser: fastest path
       self.source = writer.open_dataset(path_or_source, raw=True)
+      self._parse = feat.parser().parse_example
+    elif isinstance(path_or_source, (list, tuple)):  # several sets read as one (e.g. + DAgger)
+      self.source = ConcatSource([writer.open_dataset(p, raw=True) for p in path_or_source])
       self._parse = feat.parser().parse_example
     else:  # a data source opened with features.skip_rgb_decoders()
       self.source, self._parse = path_or_source, None

@@ -84,8 +84,8 @@ def summarize(workdir: str) -> dict:
   if 'mean_agent' in out and out.get('mean_expert'):
     out['agent_over_expert'] = out['mean_agent'] / out['mean_expert']
   if 'agent' in res and 'random' in res:
-    out['probes_above_random'] = sum(
-        res['agent'][p]['ci95'][0] > res['random'][p]['success'] for p in res['agent'])
+    out['probes_above_random'] = sum(  # the two 95 % intervals apart, not just the point
+        res['agent'][p]['ci95'][0] > res['random'][p]['ci95'][1] for p in res['agent'])
   out['decoding'] = info.get('decoding')
   out['greedy_heads'] = info.get('greedy_heads', [])  # under 'sample': heads taking the argmax
   out['other_decodings'] = {}  # `evaluate --decoding X` of the same checkpoint: WORKDIR/eval_X
@@ -247,8 +247,8 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
   if 'agent_over_expert' in s:
     lines += [
         '', f"Agent / expert, averaged over probes: **{s['agent_over_expert']:.3f}** "
-        f"(target 0.75). Probes where the agent's lower 95% bound is above the random "
-        f"policy: {s.get('probes_above_random', '?')} / {len(probes)}."
+        f"(target 0.75). Probes where the agent's whole 95% interval lies above the random "
+        f"policy's: {s.get('probes_above_random', '?')} / {len(probes)}."
     ]
   phase_lines = report.phase_table(cols)
   if phase_lines:

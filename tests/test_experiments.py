@@ -404,3 +404,17 @@ def test_published_params_round_trip_and_refuse_another_model(tmp_path):
   assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(params)))
   with pytest.raises(SystemExit, match='parameter'):
     evaluate.load_params(mia.get_config('cpu'), str(tmp_path))
+
+
+def test_the_published_playroom_run_loads_for_scoring_again():
+  """experiments/results/playroom_cpu carries its parameters: they load against its own config
+  (as `experiments.evaluate --workdir COPY` does) with the step and size the run reports."""
+  import numpy as np
+  from experiments import evaluate
+  pub = os.path.join(ROOT, 'experiments', 'results', 'playroom_cpu')
+  cfg = common.resolve_config(None, pub)
+  params, step = evaluate.load_params(cfg, pub)
+  summary = json.load(open(os.path.join(pub, 'summary.json')))
+  assert step == summary['step'] == 10_808
+  assert sum(x.size for x in jax.tree.leaves(params)) == summary['params'] == 1_229_626
+  assert all(np.isfinite(x).all() for x in jax.tree.leaves(params))

@@ -178,8 +178,8 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   if 'eval' in cfg and 'greedy_heads' not in cfg.eval:
     cfg.eval.greedy_heads = ()
   if 'train' in cfg and 'dagger' not in cfg:  # runs before DAgger existed: none
-    cfg.dagger = ml_collections.ConfigDict(
-        dict(rounds=0, episodes=200, batch=50, steps=2_000, beta=0.0))
+    from experiments.configs import mia  # pylint: disable=g-import-not-at-top
+    cfg.dagger = ml_collections.ConfigDict(mia.DAGGER)
   if 'eval' in cfg and 'xla_cpu_opt_level' in cfg.eval:  # where it sat for part of 2026-12-17
     cfg.xla_cpu_opt_level = cfg.eval.xla_cpu_opt_level
     del cfg.eval['xla_cpu_opt_level']

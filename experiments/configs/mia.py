@@ -21,6 +21,8 @@ VARIANTS = ('baseline', *ABLATIONS, 'low_res', 'size_5m', 'size_16m', 'size_56m'
             'tiny', 'cpu', 'playroom', 'gpu', 'gpu_window', 'overfit',
             *(f'gpu_{a}' for a in ABLATIONS))
 
+DAGGER = dict(rounds=0, episodes=200, batch=50, steps=2_000, beta=0.0)  # rounds 0: no DAgger
+
 
 def _model():
   return ml_collections.ConfigDict(
@@ -122,8 +124,7 @@ def _base():
   # scripted expert labelling every state it visits (`beta`: share of macro steps the expert
   # drives instead), then trains `steps` more steps on the run's data plus every round so far.
   # rounds = 0: plain BC + CR, the paper.
-  c.dagger = ml_collections.ConfigDict(dict(rounds=0, episodes=200, batch=50, steps=2_000,
-                                            beta=0.0))
+  c.dagger = ml_collections.ConfigDict(DAGGER)
   c.eval = ml_collections.ConfigDict(
       dict(
           probes=('go', 'lift', 'position', 'color', 'count', 'exist'),

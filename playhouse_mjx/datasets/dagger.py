@@ -98,30 +98,16 @@ class DaggerRollout(rollout_lib.Rollout):
 
   def run(self, keys: jax.Array, params=None) -> tuple[list[dict], np.ndarray]:
     """keys [batch_size], the driver's params -> (raw episodes, has_drum), as `Rollout.run`."""
-    chunk = self._chunk
-    self._chunk = lambda carry: chunk(carry, params)
-    try:
-      return super().run(keys)
-    finally:
-      self._chunk = chunk
+    return super().run(keys, params)
 
 
 def dagger_episodes(ro: DaggerRollout, params, seed: int, episode_ids, *, env_name: str):
-  """RLDS episodes (expert labels on the driver's states) of the given ids, in batches of
-  `ro.batch_size` (the last padded), each with the expert's would-be success flag replaced by
-  True: every labelled state is kept, whoever failed the instruction."""
-  out, ids, B = [], list(episode_ids), ro.batch_size
-  for i in range(0, len(ids), B):
-    part = ids[i:i + B]
-    pad = part + [part[-1] + 1 + j for j in range(B - len(part))]
-    keys = jax.vmap(lambda e: rollout_lib.episode_key(seed, e))(jnp.asarray(pad, jnp.uint32))
-    raws, drum = ro.run(keys, params)
-    for j, eid in enumerate(part):
-      ep, _ = rollout_lib.to_episode(raws[j],
-                                     seed=seed,
-                                     episode_id=eid,
+  """RLDS episodes (expert labels on the driver's states) of the given ids, as
+  `rollout.rollout_episodes`, each kept (flag True) whoever failed its instructions: every
+  labelled state is a right label."""
+  eps = rollout_lib.rollout_episodes(ro,
+                                     seed,
+                                     episode_ids,
                                      env_name=env_name,
-                                     has_drum=bool(drum[j]),
-                                     instr_timeout=ro.env.cfg.instr_timeout)
-      out.append((ep, True))
-  return out
+                                     run=lambda keys: ro.run(keys, params))
+  return [(ep, True) for ep, _ in eps]

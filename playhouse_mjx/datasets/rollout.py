@@ -101,14 +101,15 @@ class Rollout:
   def _chunk_one(self, carry):
     return jax.lax.scan(self._step_one, carry, None, length=self.chunk)
 
-  def run(self, keys: jax.Array) -> tuple[list[dict], np.ndarray]:
-    """keys [batch_size] -> (per-episode step dicts of numpy [T, ...], has_drum bool[B])."""
+  def run(self, keys: jax.Array, *chunk_args) -> tuple[list[dict], np.ndarray]:
+    """keys [batch_size] -> (per-episode step dicts of numpy [T, ...], has_drum bool[B]).
+    `chunk_args` go to every chunk's program after the carry (a driver's parameters)."""
     if keys.shape[0] != self.batch_size:
       raise ValueError(f'expected {self.batch_size} keys, got {keys.shape[0]}')
     carry, has_drum = self._init(keys)
     chunks, seen = [], np.zeros((self.batch_size,), bool)
     for _ in range(-(-self.max_steps // self.chunk)):
-      carry, out = self._chunk(carry)
+      carry, out = self._chunk(carry, *chunk_args)
       out = jax.device_get(out)
       chunks.append(out)
       seen |= out['post']['done'].any(axis=1)
@@ -221,8 +222,12 @@ def rollout_episodes(rollout: Rollout,
                      episode_ids: Sequence[int],
                      *,
                      env_name: str,
-                     decode=None) -> list[tuple[dict, bool]]:
-  """Run the ids in batches of rollout.batch_size (the last batch padded with extra ids)."""
+                     decode=None,
+                     run: Callable | None = None) -> list[tuple[dict, bool]]:
+  """Run the ids in batches of rollout.batch_size (the last batch padded with extra ids).
+
+  `run(keys) -> (raw episodes, has_drum)` rolls out one batch (default `rollout.run`)."""
+  run = rollout.run if run is None else run
   out = []
   ids = list(episode_ids)
   B = rollout.batch_size
@@ -230,7 +235,7 @@ def rollout_episodes(rollout: Rollout,
     part = ids[i:i + B]
     pad = part + [part[-1] + 1 + j for j in range(B - len(part))]
     keys = jax.vmap(functools.partial(episode_key, seed))(jnp.asarray(pad, jnp.uint32))
-    raws, drum = rollout.run(keys)
+    raws, drum = run(keys)
     for j, eid in enumerate(part):
       out.append(
           to_episode(raws[j],

@@ -96,7 +96,7 @@ def fused_ticks(sess, n: int) -> None:
     rgb = sess.tick()
     t0 = time.perf_counter()
     server.jpeg(rgb, 90)
-    sess._phase('jpeg', t0)  # pylint: disable=protected-access
+    sess.phase('jpeg', t0)
 
 
 def view_cost(render_jpeg, state, n: int) -> float:

@@ -59,13 +59,12 @@ def main():
   ids = [int(x) for x in args.ids.split(',')]
   runner = gate.Runner(cfg, chunk=1)
   mask = gate.prompt_variants(args.prompt)
-  carry, ok = runner._start(  # pylint: disable=protected-access
-      gate.game_keys(args.seed, args.prompt, ids),
-      jnp.asarray(np.broadcast_to(mask, (len(ids),) + mask.shape)))
+  carry, ok = runner.start(gate.game_keys(args.seed, args.prompt, ids),
+                           jnp.asarray(np.broadcast_to(mask, (len(ids),) + mask.shape)))
   first_bad = {i: -1 for i in ids}
   for t in range(1, (args.steps or runner.steps) + 1):
     prev_pos, prev_quat = np.asarray(carry[0].objects.pos), np.asarray(carry[0].objects.quat)
-    carry = runner._run(carry)  # pylint: disable=protected-access
+    carry = runner.run_chunk(carry)
     st = carry[0]
     o = st.objects
     for j, gid in enumerate(ids):

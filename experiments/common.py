@@ -13,6 +13,7 @@ reports, all processes train/evaluate their share and write checkpoints (docs/mu
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import sys
@@ -99,13 +100,37 @@ def init_processes(f) -> int:
   try:
     return initialize(f.coordinator, f.num_processes, f.process_id)
   except ValueError as e:
-    raise SystemExit(f'error: {e}') from None
+    raise UsageError(f'error: {e}') from None
 
 
 def is_main() -> bool:
   """Process 0 (or the only process): the one that writes config, logs and reports."""
   import jax
   return jax.process_index() == 0
+
+
+class UsageError(SystemExit):
+  """Bad input: a flag, a config value, a path, or stages run out of order. The front doors
+  (`launch`, `usage_errors`) print its message, which says what was wrong and how to fix it, with
+  no traceback, and exit with status 2, the usual code for a usage error."""
+
+
+USAGE_EXIT = 2
+
+
+def usage_errors(main_fn):
+  """`main_fn` as a command's entry point: a UsageError it raises prints its message on stderr and
+  exits with status 2 (any other error keeps its traceback)."""
+
+  @functools.wraps(main_fn)
+  def wrapped(*args, **kwargs):
+    try:
+      return main_fn(*args, **kwargs)
+    except UsageError as e:
+      print(e.code, file=sys.stderr)
+      raise SystemExit(USAGE_EXIT) from None
+
+  return wrapped
 
 
 def launch(run_fn, extra_flags=None):
@@ -115,6 +140,7 @@ def launch(run_fn, extra_flags=None):
   """
   define_flags()
 
+  @usage_errors
   def main(argv):
     del argv
     f = flags.FLAGS
@@ -131,8 +157,11 @@ def launch(run_fn, extra_flags=None):
     except Exception as e:  # noqa: BLE001  a bad --config key/value: say which, no traceback
       msg = str(e.args[0] if isinstance(e, KeyError) and e.args else e)
       msg = msg.replace('\\n', ' ').replace("\\'", "'").strip("'\" ")
-      raise SystemExit(f'error: bad command-line flag: {msg}\n(config fields are those of the file '
-                       'given to --config; other flags: --helpshort)') from None
+      print(
+          f'error: bad command-line flag: {msg}\n(config fields are those of the file given to '
+          '--config; other flags: --helpshort)',
+          file=sys.stderr)
+      raise SystemExit(USAGE_EXIT) from None
 
   app.run(main, flags_parser=parse)
 
@@ -144,11 +173,23 @@ def wait_for_all(name: str, timeout_s: float = 24 * 3600):
   parallel.barrier(name, timeout_s)
 
 
+def playhouse_config(cfg) -> ml_collections.ConfigDict:
+  """A copy of the run's Playhouse config (`cfg.env`), free to adjust (e.g. no rendering) without
+  touching the run's own."""
+  return cfg.env.copy_and_resolve_references()
+
+
+def data_dirs(cfg, workdir: str) -> tuple[str, str]:
+  """(train, val) data set folders of the run: under `data.dir`, or WORKDIR/data when it is ''."""
+  root = cfg.data.dir or os.path.join(workdir, 'data')
+  return os.path.join(root, 'train'), os.path.join(root, 'val')
+
+
 def _to_json(cfg: ml_collections.ConfigDict) -> str:
   return cfg.to_json_best_effort(indent=2, sort_keys=True)
 
 
-def _from_json(text: str) -> ml_collections.ConfigDict:
+def config_from_json(text: str) -> ml_collections.ConfigDict:
 
   def tuplify(x):
     if isinstance(x, dict):
@@ -189,7 +230,7 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     # Playhouse fields added later (`physics` and the `mjx_*` knobs): their defaults are what those
     # runs did (kinematic physics).
     from playhouse_mjx import config as env_config  # pylint: disable=g-import-not-at-top
-    new = _from_json(env_config.default_config().to_json())
+    new = config_from_json(env_config.default_config().to_json())
     for k in ('physics', *(k for k in new if k.startswith('mjx_'))):
       if k not in cfg.env:
         setattr(cfg.env, k, new[k])
@@ -208,7 +249,7 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
       for k, v in out['data'].items()
       if k not in ('env', 'include_drum', 'include_clear', 'episode_steps')
   }
-  out['env'] = _from_json(env.to_json()).to_dict()
+  out['env'] = config_from_json(env.to_json()).to_dict()
   return ml_collections.ConfigDict(out)
 
 
@@ -232,10 +273,10 @@ def resolve_config(cfg: ml_collections.ConfigDict | None,
   saved = None
   if os.path.exists(path):
     with open(path) as f:
-      saved = _migrate(_from_json(f.read()))
+      saved = _migrate(config_from_json(f.read()))
   if cfg is None:
     if saved is None:
-      raise SystemExit(
+      raise UsageError(
           f'error: {workdir} holds no run ({CONFIG_FILE} missing); pass --config, e.g. '
           f'--config {_DEFAULT_CONFIG}')
     return saved
@@ -243,7 +284,7 @@ def resolve_config(cfg: ml_collections.ConfigDict | None,
   if saved is not None:
     changes = _diff(json.loads(_to_json(saved)), json.loads(_to_json(cfg)))
     if changes and not overwrite:
-      raise SystemExit(
+      raise UsageError(
           f'error: {workdir} already holds a run with another config; differences:\n  ' +
           '\n  '.join(changes[:20]) +
           '\nUse another --workdir, drop --config to resume that run, or pass --overwrite.')
@@ -262,7 +303,7 @@ def resolve_config(cfg: ml_collections.ConfigDict | None,
 
 def _check(cond: bool, field: str, value: Any, expect: str):
   if not cond:
-    raise SystemExit(f'error: config field {field}={value!r} is invalid: expected {expect}.')
+    raise UsageError(f'error: config field {field}={value!r} is invalid: expected {expect}.')
 
 
 def validate(cfg: ml_collections.ConfigDict):
@@ -306,7 +347,7 @@ def validate(cfg: ml_collections.ConfigDict):
   try:
     env_config.validate(cfg.env, 'config.env')
   except ValueError as err:
-    raise SystemExit(f'error: {err}') from None
+    raise UsageError(f'error: {err}') from None
 
 
 def read_jsonl(path: str) -> list[dict]:

@@ -55,12 +55,11 @@ def _finished(path: str) -> bool:
 def write_round(cfg, workdir: str, r: int, env_factory=None, expert_factory=None) -> dict:
   """Round r's data set (resumable, as experiments.generate): the latest checkpoint drives."""
   from experiments.evaluate import load_params
-  from experiments.train import env_config
   from playhouse_mjx import config as config_lib
   from playhouse_mjx import evaluate as ev
   from playhouse_mjx.datasets import dagger, writer
   g = cfg.dagger
-  ecfg = env_config(cfg)
+  ecfg = common.playhouse_config(cfg)
   if env_factory is None:
     from playhouse_mjx.env import Playhouse as env_factory  # pylint: disable=g-import-not-at-top
   if expert_factory is None:
@@ -99,11 +98,13 @@ def run(cfg, workdir: str, env_factory=None, expert_factory=None) -> dict:
   from experiments.evaluate import checkpoint_steps
   g = cfg.dagger
   if int(g.rounds) < 1:
-    raise SystemExit('error: dagger.rounds is 0; pass --config.dagger.rounds=N (and train first)')
+    raise common.UsageError(
+        'error: dagger.rounds is 0; pass --config.dagger.rounds=N (and train first)')
   if cfg.data.source != 'disk':
-    raise SystemExit("error: DAgger trains on disk data sets: data.source must be 'disk'")
+    raise common.UsageError("error: DAgger trains on disk data sets: data.source must be 'disk'")
   if jax.process_count() > 1:
-    raise SystemExit('error: experiments.dagger runs in one process (its rounds write data sets)')
+    raise common.UsageError(
+        'error: experiments.dagger runs in one process (its rounds write data sets)')
   log_path = os.path.join(workdir, 'dagger', 'rounds.json')
   log = {'first_step': None, 'rounds': []}
   if os.path.exists(log_path):
@@ -115,8 +116,9 @@ def run(cfg, workdir: str, env_factory=None, expert_factory=None) -> dict:
   for r in range(int(g.rounds)):
     target = log['first_step'] + (r + 1) * int(g.steps)
     if target > int(cfg.train.steps):
-      raise SystemExit(f'error: DAgger round {r} would train to step {target}, past train.steps '
-                       f'= {cfg.train.steps}; raise train.steps (the schedule\'s length)')
+      raise common.UsageError(
+          f'error: DAgger round {r} would train to step {target}, past train.steps '
+          f'= {cfg.train.steps}; raise train.steps (the schedule\'s length)')
     if not _finished(dirs[r]):
       info = write_round(cfg, workdir, r, env_factory, expert_factory)
       log['rounds'].append(info)

@@ -28,7 +28,6 @@ import jax
 import numpy as np
 
 from experiments import common
-from experiments.train import env_config
 
 
 def _checkpointer(cfg, workdir: str):
@@ -36,8 +35,8 @@ def _checkpointer(cfg, workdir: str):
   ckpt = Checkpointer(os.path.join(workdir, 'ckpt'), 1, cfg.train.keep, use_async=False)
   if ckpt.latest_step() is None:
     ckpt.close()
-    raise SystemExit(f'error: no checkpoint in {workdir}/ckpt; train first '
-                     f'(python -m experiments.train --workdir {workdir})')
+    raise common.UsageError(f'error: no checkpoint in {workdir}/ckpt; train first '
+                            f'(python -m experiments.train --workdir {workdir})')
   return ckpt
 
 
@@ -81,8 +80,8 @@ def load_published_params(cfg, path: str):
     try:
       out = serialization.from_bytes(want, f.read())
     except (ValueError, KeyError) as e:
-      raise SystemExit(f'error: {path} does not hold parameters of this config\'s model '
-                       f'({cfg.variant}): {str(e)[:200]}') from None
+      raise common.UsageError(f'error: {path} does not hold parameters of this config\'s model '
+                              f'({cfg.variant}): {str(e)[:200]}') from None
   bad = [
       k
       for k, (a,
@@ -90,8 +89,9 @@ def load_published_params(cfg, path: str):
       if np.shape(a) != np.shape(b)
   ]
   if bad:
-    raise SystemExit(f'error: {path}: {len(bad)} parameter arrays differ in shape from the '
-                     f'config\'s model ({cfg.variant}); was it published from another config?')
+    raise common.UsageError(
+        f'error: {path}: {len(bad)} parameter arrays differ in shape from the '
+        f'config\'s model ({cfg.variant}); was it published from another config?')
   return out['params'], int(out['step'])
 
 
@@ -209,13 +209,14 @@ def run(cfg,
     cfg.eval.seed = int(seed_override)
     suffix += f'_seed{seed_override}'
   if curve and suffix:
-    raise SystemExit('error: --curve scores the run with its own eval.decoding and eval.seed; '
-                     'drop --decoding / --seed or --curve')
+    raise common.UsageError(
+        'error: --curve scores the run with its own eval.decoding and eval.seed; '
+        'drop --decoding / --seed or --curve')
   e = cfg.eval
   out = os.path.join(workdir, 'eval' + suffix)
   os.makedirs(out, exist_ok=True)
   params, step = load_params(cfg, workdir)
-  ecfg = env_config(cfg)
+  ecfg = common.playhouse_config(cfg)
   key = jax.random.key(int(e.seed))
   probes = tuple(e.probes)
   results = {}

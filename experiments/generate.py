@@ -13,11 +13,6 @@ import os
 from experiments import common
 
 
-def data_dirs(cfg, workdir: str) -> tuple[str, str]:
-  root = cfg.data.dir or os.path.join(workdir, 'data')
-  return os.path.join(root, 'train'), os.path.join(root, 'val')
-
-
 def run(cfg, workdir: str) -> dict:
   """Write the sets; with several processes process 0 writes while the others wait."""
   if cfg.data.source == 'stream':
@@ -31,13 +26,12 @@ def run(cfg, workdir: str) -> dict:
 
 
 def _generate(cfg, workdir: str) -> dict:
-  from experiments.train import env_config
   from playhouse_mjx import config as config_lib
   from playhouse_mjx import evaluate as ev
   from playhouse_mjx.datasets import generate as gen
   d = cfg.data
-  train_dir, val_dir = data_dirs(cfg, workdir)
-  ecfg = env_config(cfg)
+  train_dir, val_dir = common.data_dirs(cfg, workdir)
+  ecfg = common.playhouse_config(cfg)
   os.makedirs(os.path.dirname(train_dir), exist_ok=True)
   for out, n, seed in ((train_dir, d.episodes, d.seed), (val_dir, d.val_episodes, d.seed + 10_007)):
     rc = gen.generate(ecfg,

@@ -150,12 +150,11 @@ def compare(agent_acts, agent_rgb, batch, n: int) -> dict:
 
 def run(cfg, workdir: str) -> dict:
   import mia_jax
-  from experiments.train import env_config
   from playhouse_mjx import env as env_lib
   from playhouse_mjx import expert as expert_lib
   o = cfg.overfit
   os.makedirs(workdir, exist_ok=True)
-  ecfg = env_config(cfg)
+  ecfg = common.playhouse_config(cfg)
   ecfg.render_every_step = False
   env = env_lib.Playhouse(ecfg)
   expert = expert_lib.Expert(ecfg)

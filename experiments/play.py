@@ -26,6 +26,8 @@ import shutil
 import signal
 import sys
 
+from experiments import common
+
 
 def parse_args(argv=None) -> argparse.Namespace:
   p = argparse.ArgumentParser(prog='python -m experiments.play', description=__doc__.split('\n')[0])
@@ -108,7 +110,7 @@ async def serve(args) -> None:
                                   third_person_size=args.third_person_size,
                                   third_person_worker=args.third_person_worker)
   except backend_lib.PlayError as e:
-    raise SystemExit(f'error: {e}') from e
+    raise common.UsageError(f'error: {e}') from e
   os.makedirs(args.out, exist_ok=True)
   sid = datetime.datetime.now(
       datetime.timezone.utc).strftime('%Y%m%d-%H%M%S-') + secrets.token_hex(2)
@@ -138,11 +140,11 @@ async def serve(args) -> None:
   except OSError as e:
     await runner.cleanup()
     shutil.rmtree(rec.dir, ignore_errors=True)  # nothing was recorded
-    raise SystemExit(
+    raise common.UsageError(
         f'error: cannot listen on {args.host}:{args.port} ({e.strerror}); pick another '
         '--port (0 = any free one) or --host') from e
   app['play'].launch()
-  port = site._server.sockets[0].getsockname()[1]  # pylint: disable=protected-access
+  port = runner.addresses[0][1]  # the bound port (--port 0 picks a free one)
   host = f'[{args.host}]' if ':' in args.host else args.host
   if not access.is_loopback(args.host):
     print(
@@ -167,6 +169,7 @@ async def serve(args) -> None:
   print(f'saved under {rec.dir}', flush=True)
 
 
+@common.usage_errors
 def main(argv=None) -> None:
   args = parse_args(argv)
   logging.basicConfig(level=logging.INFO, format='%(asctime)s %(name)s %(message)s')

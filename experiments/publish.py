@@ -27,7 +27,7 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
-from experiments import report  # noqa: E402
+from experiments import common, report  # noqa: E402
 
 STEP_HZ, MACRO = 15, 8  # playhouse_mjx.specs; repeated here so the tables need no JAX import
 POLICIES = ('agent', 'expert', 'random')
@@ -55,8 +55,8 @@ def summarize(workdir: str) -> dict:
   rows = report.read_metrics(workdir)
   res = report.read_eval(workdir)
   if not res:
-    raise SystemExit(f'error: {workdir}/eval/results.json not found; run '
-                     f'`python -m experiments.evaluate --workdir {workdir}` first')
+    raise common.UsageError(f'error: {workdir}/eval/results.json not found; run '
+                            f'`python -m experiments.evaluate --workdir {workdir}` first')
   info = res.get('info', {})
   t = cfg.get('train', {})
   step = int(info.get('step', rows[-1]['step'] if rows else 0))
@@ -181,7 +181,6 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
       shutil.copy(os.path.join(workdir, name), os.path.join(out, name))
   shutil.copy(os.path.join(workdir, 'eval', 'results.json'), os.path.join(out, 'eval.json'))
   if os.path.isdir(os.path.join(workdir, 'ckpt')):  # the evaluated parameters, to score again
-    from experiments import common  # pylint: disable=g-import-not-at-top
     from experiments import evaluate as ev_run  # pylint: disable=g-import-not-at-top
     params, step = ev_run.load_params(common.resolve_config(None, workdir), workdir, s['step'])
     ev_run.save_published_params(params, step, os.path.join(out, ev_run.PARAMS_FILE))
@@ -265,7 +264,7 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
 def publish_ablation(runs: dict[str, str], out: str, command: str = '') -> list[dict]:
   """Figure 3B: mean probe success of each variant and its drop against `baseline`."""
   if 'baseline' not in runs:
-    raise SystemExit('error: --ablation needs a baseline=DIR entry to compare against')
+    raise common.UsageError('error: --ablation needs a baseline=DIR entry to compare against')
   os.makedirs(out, exist_ok=True)
   sums = {k: summarize(w) for k, w in runs.items()}
   base = sums['baseline']['mean_agent']
@@ -310,6 +309,7 @@ def publish_ablation(runs: dict[str, str], out: str, command: str = '') -> list[
   return table
 
 
+@common.usage_errors
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
   p.add_argument('--workdir', help='one evaluated run to publish')

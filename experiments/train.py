@@ -18,13 +18,6 @@ import numpy as np
 from absl import flags
 
 from experiments import common
-from experiments.generate import data_dirs
-
-
-def env_config(cfg):
-  """A copy of the run's Playhouse config (`cfg.env`), free to adjust (e.g. no rendering) without
-  touching the run's own."""
-  return cfg.env.copy_and_resolve_references()
 
 
 def _disk_batches(cfg, path: str, seed: int, fraction: float = 1.0, extra: tuple[str, ...] = ()):
@@ -37,7 +30,7 @@ def _disk_batches(cfg, path: str, seed: int, fraction: float = 1.0, extra: tuple
                         fraction,
                         seed=cfg.data.seed)
   if len(idx) == 0:
-    raise SystemExit(f'error: no episodes selected from {path} (data.fraction={fraction})')
+    raise common.UsageError(f'error: no episodes selected from {path} (data.fraction={fraction})')
   n_extra = sum(len(writer.episode_table(p)) for p in extra)
   idx = np.concatenate([idx, len(table) + np.arange(n_extra)]).astype(np.int64)
   source = [path, *extra] if extra else path
@@ -58,13 +51,14 @@ def _stream_batches(cfg, seed: int):
   from playhouse_mjx import env as env_lib
   from playhouse_mjx import expert as expert_lib
   from playhouse_mjx.datasets import stream as stream_lib
-  ecfg = env_config(cfg)
+  ecfg = common.playhouse_config(cfg)
   ecfg.render_every_step = False
   env = env_lib.Playhouse(ecfg)
   n_proc = jax.process_count()  # each process streams its own rows of the global batch
   if cfg.train.batch_size % n_proc:
-    raise SystemExit(f'error: train.batch_size={cfg.train.batch_size} must be a multiple of the '
-                     f'{n_proc} processes (each streams batch_size / processes rows)')
+    raise common.UsageError(
+        f'error: train.batch_size={cfg.train.batch_size} must be a multiple of the '
+        f'{n_proc} processes (each streams batch_size / processes rows)')
   st = stream_lib.Stream(env, expert_lib.Expert(ecfg), cfg.train.batch_size // n_proc,
                          cfg.train.unroll)
 
@@ -95,7 +89,7 @@ def probe_fn(cfg):
   from playhouse_mjx import evaluate as ev
   t, n = cfg.train, int(cfg.train.probe_episodes)
   policy, cache = agent_policy(cfg, None), {}
-  key, ecfg = jax.random.key(int(cfg.eval.seed)), env_config(cfg)
+  key, ecfg = jax.random.key(int(cfg.eval.seed)), common.playhouse_config(cfg)
 
   def fn(params):
     # The trainer's parameters are replicated over its mesh: one local copy drives the rollouts.
@@ -126,11 +120,11 @@ def run(cfg,
   own (experiments.dagger's rounds)."""
   from mia_jax import trainer
   if cfg.data.source == 'disk':
-    train_dir, val_dir = data_dirs(cfg, workdir)
+    train_dir, val_dir = common.data_dirs(cfg, workdir)
     for p in (train_dir, val_dir):
       if not os.path.isdir(p):
-        raise SystemExit(f'error: no dataset at {p}; run `python -m experiments.generate '
-                         f'--workdir {workdir}` first (or experiments.run, which chains it)')
+        raise common.UsageError(f'error: no dataset at {p}; run `python -m experiments.generate '
+                                f'--workdir {workdir}` first (or experiments.run, which chains it)')
     make = _disk_batches(cfg, train_dir, cfg.data.seed, cfg.data.fraction, tuple(extra_train_dirs))
     make_val = _disk_batches(cfg, val_dir, cfg.data.seed + 1)
   else:

@@ -15,6 +15,8 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
+from playhouse_mjx.multihost import barrier  # noqa: F401  (the world and the agent share it)
+
 
 def is_main() -> bool:
   """Whether this is process 0, the one that writes logs, configs and reports."""
@@ -25,23 +27,6 @@ def make_mesh(devices=None, axis_name: str = 'data') -> Mesh:
   """1-D mesh over `devices` (default: every device of every process)."""
   devices = jax.devices() if devices is None else devices
   return Mesh(np.asarray(devices), (axis_name,))
-
-
-def barrier(name: str, timeout_s: float = 24 * 3600):
-  """Wait until every process gets here (no-op alone), through the coordination service.
-
-  Needed before a first collective: the CPU (gloo) collectives give up when the processes reach
-  it more than 30 s apart, e.g. after compiles of unequal length on a loaded machine.
-  """
-  if jax.process_count() == 1:
-    return
-  from jax._src import distributed  # the only handle on the coordination service's barrier
-  client = getattr(distributed.global_state, 'client', None)
-  if client is None or not hasattr(client, 'wait_at_barrier'):
-    from jax.experimental import multihost_utils
-    multihost_utils.sync_global_devices(name)
-    return
-  client.wait_at_barrier(name, int(timeout_s * 1000))
 
 
 class synced_first_call:  # noqa: N801  (used like a function wrapper)

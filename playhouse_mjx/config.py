@@ -11,6 +11,31 @@ from __future__ import annotations
 
 import ml_collections
 
+# The scripted probes (playhouse_mjx.probes): the setter variants each may pose and its time
+# limit; `drum` / `clear`: the env switch the probe needs.
+PROBES = {
+    'go':
+        dict(variants=('go_obj', 'go_furn'), seconds=30),
+    'lift':
+        dict(variants=('lift',), seconds=30),
+    'position':
+        dict(variants=('position_on', 'position_in', 'position_near_obj', 'position_near_furn'),
+             seconds=60),
+    'color':
+        dict(variants=('color',), seconds=20),
+    'count':
+        dict(variants=('count_house',), seconds=40),
+    'exist':
+        dict(variants=('exist_room', 'exist_on', 'exist_in', 'exist_house'), seconds=30),
+    'drum_color':
+        dict(variants=('color',), seconds=20, drum=True),
+    'drum_lift':
+        dict(variants=('lift',), seconds=30, drum=True),
+    'clear':
+        dict(variants=('clear',), seconds=60, clear=True),
+}
+PROBE_NAMES = tuple(PROBES)
+
 
 def default_config() -> ml_collections.ConfigDict:
   c = ml_collections.ConfigDict()
@@ -71,7 +96,7 @@ def default_config() -> ml_collections.ConfigDict:
   c.enable_clear = False  # the new-verb prompt, off except for the transfer experiment
   c.render_every_step = True  # env.step renders; macro_step renders once per 8 steps
   c.instr_gap = 8  # steps with no active prompt between one instruction's end and the next
-  c.probe = ''  # '' = normal language games; a name from playhouse_mjx.probes.PROBES = probe episodes
+  c.probe = ''  # '' = normal language games; a name from playhouse_mjx.PROBES = probe episodes
   c.prompts = ()  # names from language.prompts.PROMPTS the setter may give; () = all of them
   # Probability that an instruction whose object shares its category with another one names it by
   # the bare category ("lift the ball"); the setter answers a "which ...?" with the unique
@@ -301,7 +326,6 @@ def _check_house(c: _Checks) -> None:
 
 def _check_game(c: _Checks) -> None:
   """Episodes and the language game (formerly checked in language.game.init_game)."""
-  from playhouse_mjx import probes  # local import: config stays light to import
   from playhouse_mjx.language import prompts
   cfg, num, fail = c.cfg, c.num, c.fail
   num('episode_steps', 1, None, True)
@@ -309,8 +333,8 @@ def _check_game(c: _Checks) -> None:
   num('instr_per_episode', 0, None, True)
   num('instr_gap', 0, None, True)
   num('clarify_prob', 0.0, 1.0)
-  if cfg.probe and cfg.probe not in probes.PROBES:
-    fail('probe', cfg.probe, f'must be \'\' or a probe name ({", ".join(probes.PROBE_NAMES)})',
+  if cfg.probe and cfg.probe not in PROBES:
+    fail('probe', cfg.probe, f'must be \'\' or a probe name ({", ".join(PROBE_NAMES)})',
          "use '' for normal language games")
   bad = [p for p in cfg.prompts if p not in prompts.PROMPTS]
   if not isinstance(cfg.prompts, (tuple, list)) or bad:

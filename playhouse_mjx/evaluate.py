@@ -401,8 +401,8 @@ def _gather(wins: dict, n_batches: int, batch_size: int) -> np.ndarray:
   if pc == 1:
     return np.concatenate([wins[b] for b in range(n_batches)])
   from jax.experimental import multihost_utils  # pylint: disable=g-import-not-at-top
-  from mia_jax import parallel  # pylint: disable=g-import-not-at-top
-  parallel.barrier('evaluate_gather')  # shares differ in length; gloo waits only 30 s
+  from playhouse_mjx.multihost import barrier  # pylint: disable=g-import-not-at-top
+  barrier('evaluate_gather')  # shares differ in length; gloo waits only 30 s
   slots = -(-n_batches // pc)
   mine = np.full((slots, batch_size), -1, np.int8)
   for b, w in wins.items():
@@ -424,8 +424,8 @@ def _gather_values(vals: dict, n_batches: int, batch_size: int, keys: Sequence[s
     out = np.concatenate([rows[b] for b in range(n_batches)])
   else:
     from jax.experimental import multihost_utils  # pylint: disable=g-import-not-at-top
-    from mia_jax import parallel  # pylint: disable=g-import-not-at-top
-    parallel.barrier('evaluate_gather_values')
+    from playhouse_mjx.multihost import barrier  # pylint: disable=g-import-not-at-top
+    barrier('evaluate_gather_values')
     slots = -(-n_batches // pc)
     mine = np.full((slots, batch_size, len(keys)), np.nan, np.float32)
     for b, r in rows.items():

@@ -259,7 +259,7 @@ def cast_ray(house: types.House,
 
 
 # --- avatar movement -------------------------------------------------------------------------
-def _solid_for_avatar(house, cfg):
+def solid_for_avatar(house, cfg):
   bot = house.box_center[:, 2] - house.box_half[:, 2]
   top = house.box_center[:, 2] + house.box_half[:, 2]
   return house.box_mask & house.box_solid & (bot < cfg.avatar_height) & (top > 0.02)
@@ -315,7 +315,7 @@ def look_and_velocity(solver, move, look, enabled, cfg):
 def move_avatar(solver, move, look, enabled, house, cfg):
   """Apply look and move for one step (with collision sub-steps)."""
   yaw, pitch, vel = look_and_velocity(solver, move, look, enabled, cfg)
-  solid = _solid_for_avatar(house, cfg)
+  solid = solid_for_avatar(house, cfg)
   r, d = cfg.avatar_radius, vel * (cfg.dt / cfg.substeps)
   slides = jnp.stack([d * jnp.asarray([1.0, 0.0]), d * jnp.asarray([0.0, 1.0])])
 
@@ -554,7 +554,7 @@ def violations(state: types.State, cfg, tol: float = 2e-3) -> dict:
   c, h = house.box_center[:, :2], house.box_half[:, :2]
   q = jnp.clip(solver.pos, c - h, c + h)
   dist = jnp.linalg.norm(solver.pos - q, axis=-1)
-  sa = _solid_for_avatar(house, cfg)
+  sa = solid_for_avatar(house, cfg)
   esc = jnp.any(sa & (dist < cfg.avatar_radius - tol)) | ~geo.inside_rooms(house, solver.pos)
   return {
       'nan': nan.astype(jnp.int32),

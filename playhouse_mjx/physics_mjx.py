@@ -619,7 +619,7 @@ def step(house: types.House, objects: types.Objects, solver: types.Solver, sette
   # Residual overlap with walls/furniture (from a contact with an object) is pushed out as the
   # kinematic backend does, so the avatar invariant holds exactly.
   new_pos = physics.push_circle(q[:2], cfg.avatar_radius, house,
-                                physics._solid_for_avatar(house, cfg))  # pylint: disable=protected-access
+                                physics.solid_for_avatar(house, cfg))
   solver = solver.replace(pos=new_pos, vel=(new_pos - solver.pos) / cfg.dt)
   # Scatter the awake slots back into the objects.
   qk, qvk = q[3:].reshape(K, 7), qv[3:].reshape(K, 6)

@@ -22,31 +22,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from playhouse_mjx import config as config_lib
 from playhouse_mjx import specs
+from playhouse_mjx.config import PROBE_NAMES, PROBES  # noqa: F401  (the table lives with the config)
 from playhouse_mjx.language import prompts
 
-PROBES = {
-    'go':
-        dict(variants=('go_obj', 'go_furn'), seconds=30),
-    'lift':
-        dict(variants=('lift',), seconds=30),
-    'position':
-        dict(variants=('position_on', 'position_in', 'position_near_obj', 'position_near_furn'),
-             seconds=60),
-    'color':
-        dict(variants=('color',), seconds=20),
-    'count':
-        dict(variants=('count_house',), seconds=40),
-    'exist':
-        dict(variants=('exist_room', 'exist_on', 'exist_in', 'exist_house'), seconds=30),
-    'drum_color':
-        dict(variants=('color',), seconds=20, drum=True),
-    'drum_lift':
-        dict(variants=('lift',), seconds=30, drum=True),
-    'clear':
-        dict(variants=('clear',), seconds=60, clear=True),
-}
-PROBE_NAMES = tuple(PROBES)
 PAPER_PROBES = ('go', 'lift', 'position', 'color', 'count', 'exist')  # Figure 3C
 
 DRUM_PROBES = tuple(n for n, p in PROBES.items() if p.get('drum'))
@@ -76,7 +56,6 @@ def probe_steps(name: str) -> int:
 
 def probe_config(name: str, base=None):
   """A copy of `base` (default: default_config()) that makes `Playhouse` run probe `name`."""
-  from playhouse_mjx import config as config_lib  # pylint: disable=g-import-not-at-top
   check_probe(name)
   cfg = (base if base is not None else config_lib.default_config()).copy_and_resolve_references()
   p = PROBES[name]
@@ -96,7 +75,6 @@ def probe_config(name: str, base=None):
 
 def group_config(names_, base=None):
   """One env config that serves every probe in `names_` (drum/clear switches, longest limit)."""
-  from playhouse_mjx import config as config_lib  # pylint: disable=g-import-not-at-top
   for n in names_:
     check_probe(n)
   cfg = (base if base is not None else config_lib.default_config()).copy_and_resolve_references()

@@ -12,6 +12,8 @@
 #                                             # six probes (100 episodes), expert and random, MJX
 #   bash scripts/gpu.sh train RUN SECONDS [VARIANT]  # mia.py:VARIANT (default gpu_window) in runs/RUN;
 #                                             # a later call of the same lease resumes from runs/RUN
+#   bash scripts/gpu.sh sweep [SECONDS]       # <= SECONDS + 4 min: issue 33's playroom levers, one
+#                                             # arm each, trained at once, go / lift probes
 #   bash scripts/gpu.sh eval RUN NAME [SECONDS]      # six probes (agent, expert, random), curve,
 #                                             # videos; publish as NAME
 # A 30-minute window, less the machine's start (1-3 min): bench (<= 6 min); train w1 400 (<= 9.2
@@ -102,6 +104,35 @@ case "$1" in
     phase "train rc=$?"; tr '\r' '\n' < "runs/logs/train_$run.log" | grep -v "^train:" | tail -n 8
     tar czf "$OUT/$run.tgz" -C runs "$run/metrics.jsonl" "$run/config.json" 2> /dev/null
     pack; ls "runs/$run/ckpt" ;;
+  sweep)  # issue 33's levers side by side: the playroom agent (12x9 tokens) and one change per
+    # arm, trained at once on the one GPU from the on-device expert stream for SECONDS each, then
+    # scored on 100 go and 100 lift episodes (the trainer's final probe, `probe/*` in metrics.jsonl).
+    # Measured (H100, benchmarks/results/sweep_playroom_h100.jsonl): ~190 s of compile, then only
+    # ~6 steps/s per arm at batch 8 (latency-bound, four processes on one GPU): a 270-s call
+    # reaches ~550 steps, too few to tell the arms apart. The 2-core CPU runs 4 steps/s alone.
+    secs=${2:-300}
+    # (each arm names vision_strides once: a tuple given twice is concatenated by the flag parser)
+    base=(--config experiments/configs/mia.py:playroom --config.data.source=stream
+          --config.train.probe_every=1000000 --config.train.probe_episodes=100 --time_limit "$secs")
+    r12="--config.model.vision_strides=(2,2,2,1)"
+    declare -A arms=(
+      [r12]="$r12"
+      [r24]="--config.model.vision_strides=(2,2,1,1)"
+      [w128]="$r12 --config.model.width=128 --config.model.vision_channels=(16,32,64,64) --config.model.memory_sizes=(256,) --config.model.move_lstm=128 --config.model.head_hidden=(128,) --config.model.cr_hidden=(128,)"
+      [b32]="$r12 --config.train.batch_size=32")
+    for a in "${!arms[@]}"; do
+      phase "sweep arm $a: ${arms[$a]}"
+      # shellcheck disable=SC2086  # each arm's overrides are separate words
+      XLA_PYTHON_CLIENT_MEM_FRACTION=0.2 timeout -k 20 $((secs + 200)) python3 -m experiments.train \
+        "${base[@]}" ${arms[$a]} --workdir "runs/sweep_$a" > "runs/logs/train_sweep_$a.log" 2>&1 &
+    done
+    wait; phase "sweep trained"
+    for a in "${!arms[@]}"; do
+      echo "$a $(grep '"probe/go"' "runs/sweep_$a/metrics.jsonl" | tail -n 1 | cut -c 1-400)"
+    done | tee -a "$OUT/phases.txt"
+    tar czf "$OUT/sweep.tgz" -C runs $(cd runs && ls -d sweep_*/metrics.jsonl sweep_*/config.json) \
+      2> /dev/null
+    pack; phase "sweep done" ;;
   eval)
     run=$2; name=$3; secs=${4:-400}
     phase "eval $run (limit $secs s)"
@@ -115,5 +146,5 @@ case "$1" in
     tar czf "$OUT/$name.tgz" -C runs "publish/$name" "$run/metrics.jsonl" "$run/config.json" \
       "$run/eval" 2> /dev/null
     pack; phase "eval done" ;;
-  *) echo "usage: $0 bench | envs | env_both [SECONDS] | mjx_env | mjx_all | mjx | train RUN SECONDS [VARIANT] | eval RUN NAME [SECONDS]"; exit 2 ;;
+  *) echo "usage: $0 bench | envs | env_both [SECONDS] | mjx_env | mjx_all | mjx | train RUN SECONDS [VARIANT] | sweep [SECONDS] | eval RUN NAME [SECONDS]"; exit 2 ;;
 esac

@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 
 import mia_jax
-from experiments import overfit
+from experiments import common, overfit
 from experiments.configs import mia as mia_configs
-from experiments.train import env_config
 from mia_jax import losses
 from mia_jax.layers import lstm_zeros
 from playhouse_mjx import env as env_lib
@@ -25,7 +24,7 @@ from playhouse_mjx import specs
 def test_demonstrations_replay_through_the_evaluation_path():
   cfg = mia_configs.get_config('overfit')
   cfg.env.episode_steps = 96  # 12 macro steps, enough for the first instruction to be solved
-  ecfg = env_config(cfg)
+  ecfg = common.playhouse_config(cfg)
   ecfg.render_every_step = False
   env = env_lib.Playhouse(ecfg)
   batch, reset_keys, expert_game = overfit.demo_batch(env, expert_lib.Expert(ecfg),

@@ -147,7 +147,7 @@ def test_expert_asks_gets_the_reply_and_lifts():
   runner = gate.Runner(cfg)
   keys = gate.game_keys(0, 'lift', np.arange(24))
   masks = np.broadcast_to(gate.prompt_variants('lift'), (24, len(prompts.VARIANT_NAMES)))
-  carry, ok = runner._start(keys, jnp.asarray(masks))  # pylint: disable=protected-access
+  carry, ok = runner.start(keys, jnp.asarray(masks))
   amb = np.asarray(carry[0].game.extra['ambiguous']) & np.asarray(ok)
   idx = np.nonzero(amb)[0][:4]
   assert len(idx) >= 3, amb

@@ -283,7 +283,7 @@ def test_old_config_json_with_data_env_resumes_in_the_tree(tmp_path):
   cfg = common.resolve_config(None, str(w))
   want = env_config.tiny_config()
   want.enable_drum, want.episode_steps = True, 96
-  assert cfg.env.to_dict() == common._from_json(want.to_json()).to_dict()
+  assert cfg.env.to_dict() == common.config_from_json(want.to_json()).to_dict()
   assert 'env' not in cfg.data and env_config.house_name(cfg.env) == 'tiny'
   assert cfg.loss.bin_sigma == 0.0
 

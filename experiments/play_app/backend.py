@@ -144,7 +144,7 @@ class AgentSolver:
     import mia_jax  # pylint: disable=g-import-not-at-top
     from mia_jax import checkpoint as ckpt_lib  # pylint: disable=g-import-not-at-top
     with open(path) as f:
-      config = common._from_json(f.read())  # pylint: disable=protected-access
+      config = common.config_from_json(f.read())
     template = mia_jax.create_train_state(config, jax.random.PRNGKey(0))
     ck = ckpt_lib.Checkpointer(ckpt_dir, every=1, keep=1 << 30, use_async=False)
     try:

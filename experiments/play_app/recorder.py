@@ -149,7 +149,7 @@ class SessionRecorder:
       if os.path.exists(old):
         os.replace(old, os.path.join(ddir, writer.shard_name(j, n)))
     path = os.path.join(ddir, writer.shard_name(n - 1, n))
-    writer._write_records(path, [record])  # pylint: disable=protected-access
+    writer.write_records(path, [record])
     self.shards.append({
         'episodes': 1,
         'dropped': 0,
@@ -168,7 +168,7 @@ class SessionRecorder:
             str(j): s for j, s in enumerate(self.shards)
         }
     }
-    writer._write_json(os.path.join(ddir, writer.PROGRESS), prog)  # pylint: disable=protected-access
+    writer.write_json(os.path.join(ddir, writer.PROGRESS), prog)
     writer.write_info(ddir, [1] * n,
                       sum(s['bytes'] for s in self.shards),
                       description=f'MIA Playhouse human session {self.session_id}')

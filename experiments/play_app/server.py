@@ -218,7 +218,7 @@ class App:
       return None
     t0 = time.perf_counter()
     out = bytes([VIEW_SOLVER]) + jpeg(rgb, 90)
-    self.session._phase('jpeg', t0)  # pylint: disable=protected-access
+    self.session.phase('jpeg', t0)
     return out
 
   def maybe_third_person(self, loop):

@@ -150,7 +150,7 @@ class Session:
   def _t(self) -> int:
     return int(self.host.get('t', 0))
 
-  def _phase(self, name: str, t0: float) -> float:
+  def phase(self, name: str, t0: float) -> float:
     t1 = time.perf_counter()
     self.phase_ms[name] = self.phase_ms.get(name, 0.0) + 1000.0 * (t1 - t0)
     return t1
@@ -314,7 +314,7 @@ class Session:
         if enc.notice:
           self._event({'type': 'notice', 'text': enc.notice})
       action = backend_lib.as_action(controls_lib.action_from_controls(ctrl, ids))
-    t0 = self._phase('host_in', t0)
+    t0 = self.phase('host_in', t0)
     self.state, self.scarry, record = self.backend.tick(self.backend.solver_aux(),
                                                         self.state,
                                                         self.scarry,
@@ -322,18 +322,18 @@ class Session:
                                                         action,
                                                         np.asarray(human_solver),
                                                         human_setter=self.human_setter)
-    t0 = self._phase('dispatch', t0)
+    t0 = self.phase('dispatch', t0)
     record = jax.device_get(record)  # waits for the step: the device time lands here
-    t0 = self._phase('device', t0)
+    t0 = self.phase('device', t0)
     self.rec.add_record(record)
     self.host = record['next']
     self.steps_done += 1
     self._conversation_updates(record['action'], self.host)
-    t0 = self._phase('host_out', t0)
+    t0 = self.phase('host_out', t0)
     if bool(self.host['done']):
       self._save_episode('time limit')
       self._new_episode()
-      self._phase('episode_end', t0)
+      self.phase('episode_end', t0)
     return self.host['rgb']
 
   def _conversation_updates(self, action, nxt: dict) -> None:

@@ -113,6 +113,10 @@ def generate(cfg,
     print(f'error: episode_steps must be >= 8 for a data set, got {cfg.episode_steps}',
           file=sys.stderr)
     return 2
+  for flag, v in (('--batch', batch), ('--chunk', chunk), ('--shard-size', shard_size)):
+    if int(v) < 1:
+      print(f'error: {flag} must be >= 1 (got {v})', file=sys.stderr)
+      return 2
   # A shard keeps the episodes of one rollout batch, less a 10 % margin for those the expert fails
   # (dropped): with shards smaller than that, each shard rolled out a whole batch and threw the
   # rest away (5/6 of the work at batch 100 with shards of 16).

@@ -35,7 +35,7 @@ def shard_name(j: int, n: int) -> str:
   return f'{feat.DATASET_NAME}-{feat.SPLIT}.array_record-{j:05d}-of-{n:05d}'
 
 
-def _write_json(path: str, obj) -> None:
+def write_json(path: str, obj) -> None:
   tmp = path + '.tmp'
   with open(tmp, 'w') as f:
     json.dump(obj, f, indent=1, sort_keys=True)
@@ -44,7 +44,7 @@ def _write_json(path: str, obj) -> None:
   os.replace(tmp, path)
 
 
-def _write_records(path: str, records: Sequence[bytes]) -> None:
+def write_records(path: str, records: Sequence[bytes]) -> None:
   from array_record.python.array_record_module import ArrayRecordWriter
   tmp = os.path.join(os.path.dirname(path), '.' + os.path.basename(path) + '.tmp')
   w = ArrayRecordWriter(tmp, 'group_size:1')
@@ -137,7 +137,7 @@ def write_dataset(out_dir: str,
   n_shards = -(-num_episodes // shard_size)
   if prog is None:
     prog = {'version': feat.VERSION, 'args': args, 'shards': {}}
-    _write_json(os.path.join(out_dir, PROGRESS), prog)
+    write_json(os.path.join(out_dir, PROGRESS), prog)
   stride = shard_size * MAX_TRIES
   features = feat.episode_features()
   for j in range(n_shards):
@@ -160,7 +160,7 @@ def write_dataset(out_dir: str,
           dropped += 1
     records = [features.serialize_example(ep) for ep in kept]
     path = os.path.join(out_dir, shard_name(j, n_shards))
-    _write_records(path, records)
+    write_records(path, records)
     prog['shards'][str(j)] = {
         'episodes': len(kept),
         'dropped': dropped,
@@ -168,7 +168,7 @@ def write_dataset(out_dir: str,
         'episode_ids': [int(ep['episode_metadata']['episode_id']) for ep in kept],
         'summaries': [stats_lib.episode_summary(ep['episode_metadata']) for ep in kept]
     }
-    _write_json(os.path.join(out_dir, PROGRESS), prog)
+    write_json(os.path.join(out_dir, PROGRESS), prog)
     if on_episodes:
       on_episodes(len(kept))
   return finalize(out_dir, prog)
@@ -184,7 +184,7 @@ def finalize(out_dir: str, prog: dict) -> dict:
   summaries = [x for s in shards for x in s['summaries']]
   t = stats_lib.table(summaries, dropped=sum(s['dropped'] for s in shards), num_bytes=num_bytes)
   t['args'] = prog['args']
-  _write_json(os.path.join(out_dir, 'stats.json'), t)
+  write_json(os.path.join(out_dir, 'stats.json'), t)
   with open(os.path.join(out_dir, 'stats.md'), 'w') as f:
     f.write(stats_lib.to_markdown(t))
   return t

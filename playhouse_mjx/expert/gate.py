@@ -91,8 +91,8 @@ class Runner:
     self.env, self.ex = Playhouse(cfg), expert_lib.Expert(cfg)
     self.cfg, self.chunk = cfg, chunk
     self.steps = int(steps or cfg.instr_timeout)
-    self._start = jax.jit(jax.vmap(self._start_one))
-    self._run = jax.jit(jax.vmap(self._chunk_one))
+    self.start = jax.jit(jax.vmap(self._start_one))
+    self.run_chunk = jax.jit(jax.vmap(self._chunk_one))
 
   def _start_one(self, key, mask):
     k_reset, k_instr, k_act = jax.random.split(key, 3)
@@ -114,11 +114,11 @@ class Runner:
     return jax.lax.scan(body, carry, None, length=self.chunk)[0]
 
   def __call__(self, keys, masks) -> dict:
-    carry, ok = self._start(keys, jnp.asarray(masks))
+    carry, ok = self.start(keys, jnp.asarray(masks))
     ambiguous = carry[0].game.extra['ambiguous']  # named ambiguously: the expert must ask first
     done = 0
     while done < self.steps:
-      carry = self._run(carry)
+      carry = self.run_chunk(carry)
       done += self.chunk
       if bool(jnp.all((carry[3] >= 0) | ~ok)):
         break

@@ -38,10 +38,9 @@ def _word(a: int) -> str:
 _N = len(prompts.ANSWERS)
 TPL_FIRST = np.array([lx.ANSWER_TPL_FIRST[_group(a)] for a in range(_N)], np.int32)
 TPL_COUNT = np.array([lx.ANSWER_TPL_COUNT[_group(a)] for a in range(_N)], np.int32)
-WORD = lx._table([_word(a) for a in range(_N)])  # pylint: disable=protected-access
-WORD_ART = lx._table([
-    (prompts.article(_word(a)) + ' ' + _word(a)) if _word(a) else ''  # pylint: disable=protected-access
-    for a in range(_N)
+WORD = lx.table([_word(a) for a in range(_N)])
+WORD_ART = lx.table([
+    (prompts.article(_word(a)) + ' ' + _word(a)) if _word(a) else '' for a in range(_N)
 ])
 
 

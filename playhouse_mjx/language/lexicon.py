@@ -23,7 +23,7 @@ N_SEG = 12  # max segments per template, incl. prefix and suffix
 SLOTS = ('pre', 'suf', 'o', 'o2', 'f', 'r', 'x', 'xs', 'col', 'n', 'cat', 'fk', 'a', 'a_art')
 
 
-def _table(phrases):
+def table(phrases):
   ids = np.zeros((len(phrases), L), np.int32)
   lens = np.zeros((len(phrases),), np.int32)
   for i, p in enumerate(phrases):
@@ -35,21 +35,21 @@ def _table(phrases):
   return ids, lens
 
 
-OBJ = _table(names.OBJECT_NAMES)
-OBJ_PL = _table([prompts.plural(w) for w in names.OBJECT_NAMES])
-OBJ_ART = _table([prompts.article(w) for w in names.OBJECT_NAMES])
-COL = _table(names.COLOUR_NAMES)
-COL_ART = _table([prompts.article(w) for w in names.COLOUR_NAMES])
-FURN = _table(names.FURNITURE_NAMES)
-ROOM = _table(names.ROOM_WORDS)
-NUM = _table(names.NUMBER_WORDS)
+OBJ = table(names.OBJECT_NAMES)
+OBJ_PL = table([prompts.plural(w) for w in names.OBJECT_NAMES])
+OBJ_ART = table([prompts.article(w) for w in names.OBJECT_NAMES])
+COL = table(names.COLOUR_NAMES)
+COL_ART = table([prompts.article(w) for w in names.COLOUR_NAMES])
+FURN = table(names.FURNITURE_NAMES)
+ROOM = table(names.ROOM_WORDS)
+NUM = table(names.NUMBER_WORDS)
 WORDS = ('the', 'in', 'on', 'in the', 'on the', 'a', 'an')
 WORD = {w: i for i, w in enumerate(WORDS)}
-WORD_T = _table(WORDS)
-INSTR_PRE = _table(prompts.INSTR_PREFIX)
-INSTR_SUF = _table(prompts.INSTR_SUFFIX)
-Q_PRE = _table(prompts.QUESTION_PREFIX)
-CLARIFY_PRE = _table(prompts.CLARIFY_PREFIX)
+WORD_T = table(WORDS)
+INSTR_PRE = table(prompts.INSTR_PREFIX)
+INSTR_SUF = table(prompts.INSTR_SUFFIX)
+Q_PRE = table(prompts.QUESTION_PREFIX)
+CLARIFY_PRE = table(prompts.CLARIFY_PREFIX)
 EMPTY = (np.zeros((L,), np.int32), np.zeros((), np.int32))
 
 
@@ -103,7 +103,7 @@ def _build_templates():
 
 
 _codes, TPL_VARIANT, TPL_TEXT, LIT_TEXT, ANSWER_TPL_FIRST = _build_templates()
-SEG = _table(LIT_TEXT)
+SEG = table(LIT_TEXT)
 N_LIT = len(LIT_TEXT)
 # Slot codes map to rows N_LIT + slot in the per-utterance piece table.
 TPL = np.where(_codes >= 10_000, _codes - 10_000 + N_LIT, _codes).astype(np.int32)

@@ -194,7 +194,8 @@ def run(cfg,
         baselines: bool = True,
         curve: bool = False,
         decoding_override: str | None = None,
-        seed_override: int | None = None) -> dict:
+        seed_override: int | None = None,
+        greedy_heads_override: list[str] | None = None) -> dict:
   import mia_jax
   from playhouse_mjx import evaluate as ev
   from experiments import videos
@@ -208,10 +209,19 @@ def run(cfg,
     cfg = cfg.copy_and_resolve_references()
     cfg.eval.seed = int(seed_override)
     suffix += f'_seed{seed_override}'
+  if greedy_heads_override is not None and tuple(greedy_heads_override) != tuple(
+      cfg.eval.greedy_heads):
+    cfg = cfg.copy_and_resolve_references()
+    cfg.eval.greedy_heads = tuple(greedy_heads_override)
+    try:
+      decoding(cfg.eval)  # a bad head name fails here, before any work
+    except ValueError as err:
+      raise common.UsageError(f'error: --greedy_heads: {err}') from None
+    suffix += '_greedy-' + ('-'.join(greedy_heads_override) or 'none')
   if curve and suffix:
     raise common.UsageError(
-        'error: --curve scores the run with its own eval.decoding and eval.seed; '
-        'drop --decoding / --seed or --curve')
+        'error: --curve scores the run with its own eval.decoding, eval.seed and '
+        'eval.greedy_heads; drop --decoding / --seed / --greedy_heads or --curve')
   e = cfg.eval
   out = os.path.join(workdir, 'eval' + suffix)
   os.makedirs(out, exist_ok=True)
@@ -289,10 +299,15 @@ if __name__ == '__main__':
   flags.DEFINE_integer(
       'seed', None, 'Score on other episodes: this eval.seed instead of the run\'s (results in '
       'WORKDIR/eval_seedN; the config is not changed).')
+  flags.DEFINE_list(
+      'greedy_heads', None, 'Under sample decoding, take the argmax of these heads instead of '
+      'the run\'s eval.greedy_heads, e.g. grab (results in WORKDIR/eval_greedy-grab; the config '
+      'is not changed).')
   common.launch(
       run, {
           'curve': 'curve',
           'baselines': 'baselines',
           'decoding_override': 'decoding',
-          'seed_override': 'seed'
+          'seed_override': 'seed',
+          'greedy_heads_override': 'greedy_heads'
       })

@@ -88,8 +88,13 @@ def summarize(workdir: str) -> dict:
         res['agent'][p]['ci95'][0] > res['random'][p]['ci95'][1] for p in res['agent'])
   out['decoding'] = info.get('decoding')
   out['greedy_heads'] = info.get('greedy_heads', [])  # under 'sample': heads taking the argmax
-  out['other_decodings'] = {}  # `evaluate --decoding X` of the same checkpoint: WORKDIR/eval_X
-  for dec in ('sample', 'greedy'):
+  # `evaluate --decoding X` (WORKDIR/eval_X) or `--greedy_heads H` (eval_greedy-H) of the same
+  # checkpoint; other seeds (eval_seedN) are other episodes, not other decodings.
+  out['other_decodings'] = {}
+  others = sorted(d[len('eval_'):]
+                  for d in os.listdir(workdir)
+                  if d.startswith('eval_') and 'seed' not in d) if os.path.isdir(workdir) else []
+  for dec in others:
     other = _load(os.path.join(workdir, f'eval_{dec}', 'results.json'))
     if dec != out['decoding'] and other and other.get('info', {}).get('step') == step:
       out['other_decodings'][dec] = other['agent']

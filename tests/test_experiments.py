@@ -324,6 +324,14 @@ def test_decoding_flag_scores_the_other_decoding_beside_the_run(tmp_path, monkey
   assert os.path.exists(os.path.join(w, 'eval', 'results.json')) and seen[-1] == 'sample'
   with pytest.raises(SystemExit, match='--curve'):
     evaluate.run(cfg, w, baselines=False, curve=True, decoding_override='greedy')
+  heads = []  # --greedy_heads grab: sampled, the grab button by argmax; eval_greedy-grab/
+  monkeypatch.setattr(evaluate, 'agent_policy', lambda c, p: heads.append(c.eval.greedy_heads))
+  evaluate.run(cfg, w, baselines=False, greedy_heads_override=['grab'])
+  assert heads == [('grab',)] and common.resolve_config(None, w).eval.greedy_heads == ()
+  res = json.load(open(os.path.join(w, 'eval_greedy-grab', 'results.json')))
+  assert res['info']['decoding'] == 'sample' and res['info']['greedy_heads'] == ['grab']
+  with pytest.raises(SystemExit, match='greedy_heads'):
+    evaluate.run(cfg, w, baselines=False, greedy_heads_override=['jump'])
 
 
 def test_run_stops_after_a_preempted_training_and_resumes_it(tmp_path, monkeypatch):
@@ -372,6 +380,11 @@ def test_publish_adds_the_other_decoding_of_the_same_checkpoint(tmp_path):
   json.dump(other, open(os.path.join(w, 'eval_sample', 'results.json'), 'w'))
   publish.main(['--workdir', w, '--name', 'r2', '--root', str(out)])
   assert 'agent (sample)' not in open(out / 'r2' / 'README.md').read()
+  other['info']['step'] = 100  # --greedy_heads grab of the same checkpoint (eval_sample: stale)
+  os.makedirs(os.path.join(w, 'eval_greedy-grab'))
+  json.dump(other, open(os.path.join(w, 'eval_greedy-grab', 'results.json'), 'w'))
+  publish.main(['--workdir', w, '--name', 'r3', '--root', str(out)])
+  assert '| agent | agent (greedy-grab) | expert |' in open(out / 'r3' / 'README.md').read()
 
 
 def test_xla_cpu_opt_level_migrates_from_old_and_interim_config_files(tmp_path):

@@ -49,14 +49,45 @@ def _load(path, default=None):
     return json.load(f)
 
 
-def summarize(workdir: str) -> dict:
-  """What a reader needs to know about one run, from its files (config, metrics, eval)."""
+# What makes two runs' probe episodes the same ones: the house, the probes, how many, the seed.
+SAME_EPISODES = (('env',), ('eval', 'probes'), ('eval', 'episodes'), ('eval', 'seed'),
+                 ('eval', 'batch_size'))
+
+
+def baselines_of(cfg: dict, other: str) -> dict:
+  """{'expert': ..., 'random': ...} of the evaluated run (a workdir, or a published folder) `other`,
+  for a run evaluated with `--nobaselines` on the same probe episodes (SAME_EPISODES, checked)."""
+  res = _load(os.path.join(other, 'eval', 'results.json')) or _load(os.path.join(
+      other, 'eval.json'))
+  ocfg = _load(os.path.join(other, 'config.json'))
+  if not res or not ocfg:
+    raise common.UsageError(f'error: --baselines_from {other}: no eval/results.json (or eval.json) '
+                            'and config.json there; give an evaluated run or a published folder')
+  for path in SAME_EPISODES:
+    mine, theirs = cfg, ocfg
+    for k in path:
+      mine, theirs = (mine or {}).get(k), (theirs or {}).get(k)
+    if mine != theirs:
+      raise common.UsageError(
+          f'error: --baselines_from {other}: its {".".join(path)} differs from this run\'s, so its '
+          'expert and random policy played other episodes; evaluate this run with baselines')
+  missing = [p for p in ('expert', 'random') if p not in res]
+  if missing:
+    raise common.UsageError(f'error: --baselines_from {other} has no {" / ".join(missing)} rows')
+  return {p: res[p] for p in ('expert', 'random')}
+
+
+def summarize(workdir: str, baselines_from: str | None = None) -> dict:
+  """What a reader needs to know about one run, from its files (config, metrics, eval);
+  `baselines_from`: the expert and random rows of another run on the same episodes."""
   cfg = _load(os.path.join(workdir, 'config.json'), {})
   rows = report.read_metrics(workdir)
   res = report.read_eval(workdir)
   if not res:
     raise common.UsageError(f'error: {workdir}/eval/results.json not found; run '
                             f'`python -m experiments.evaluate --workdir {workdir}` first')
+  if baselines_from:
+    res = {**baselines_of(cfg, baselines_from), **res}
   info = res.get('info', {})
   t = cfg.get('train', {})
   step = int(info.get('step', rows[-1]['step'] if rows else 0))
@@ -75,6 +106,7 @@ def summarize(workdir: str) -> dict:
       'data_source': cfg.get('data', {}).get('source'),
       'env': _house(cfg),
       'eval_episodes': info.get('episodes'),
+      'baselines_from': baselines_from,
       'probes': {}
   }
   for pol in POLICIES:
@@ -177,9 +209,12 @@ def _fmt(r):
   return f"{r['success']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
 
 
-def publish_run(workdir: str, out: str, command: str = '') -> dict:
+def publish_run(workdir: str,
+                out: str,
+                command: str = '',
+                baselines_from: str | None = None) -> dict:
   os.makedirs(out, exist_ok=True)
-  s = summarize(workdir)
+  s = summarize(workdir, baselines_from)
   rows = report.read_metrics(workdir)
   for name in ('config.json', 'metrics.jsonl'):
     if os.path.exists(os.path.join(workdir, name)):
@@ -234,7 +269,9 @@ def publish_run(workdir: str, out: str, command: str = '') -> dict:
       f"- evaluation: {s['eval_episodes']} episodes per probe, agent decoding "
       f"`{s['decoding']}`" +
       (f" (argmax for {', '.join(s['greedy_heads'])})" if s['greedy_heads'] else '') +
-      ''.join(f', and `{d}` (column "agent ({d})")' for d in s['other_decodings'])
+      ''.join(f', and `{d}` (column "agent ({d})")' for d in s['other_decodings']) +
+      (f"; expert and random policy: `{baselines_from}`'s, on the same episodes (house, probes, "
+       'episodes and seed checked)' if baselines_from else '')
   ]
   if command:
     lines.append(f'- reproduce: `{command}`')
@@ -325,6 +362,9 @@ def main(argv=None):
   p.add_argument('--name', required=True, help='folder name under --root')
   p.add_argument('--root', default='experiments/results')
   p.add_argument('--command', default='', help='the command that reproduces it (for the README)')
+  p.add_argument('--baselines_from',
+                 help='with --workdir evaluated --nobaselines: the expert and random rows of '
+                 'this evaluated run (or published folder), whose probe episodes are the same')
   a = p.parse_args(argv)
   out = os.path.join(a.root, a.name)
   if a.ablation:
@@ -338,7 +378,7 @@ def main(argv=None):
   elif a.workdir:
     if not os.path.isdir(a.workdir):
       p.error(f'--workdir {a.workdir} does not exist')
-    publish_run(a.workdir, out, a.command)
+    publish_run(a.workdir, out, a.command, a.baselines_from)
   else:
     p.error('give --workdir DIR or --ablation baseline=DIR VARIANT=DIR ...')
   print(os.path.join(out, 'README.md'))

@@ -431,3 +431,38 @@ def test_the_published_playroom_run_loads_for_scoring_again():
   assert step == summary['step'] == 10_808
   assert sum(x.size for x in jax.tree.leaves(params)) == summary['params'] == 1_229_626
   assert all(np.isfinite(x).all() for x in jax.tree.leaves(params))
+
+
+def test_publish_takes_baselines_from_a_run_on_the_same_episodes_only(tmp_path, capsys):
+  """`publish --baselines_from B` for a run evaluated --nobaselines: B's expert and random rows
+  join the tables when B played the same probe episodes (house, probes, episodes, seed); B with
+  another eval.seed is refused with the reason."""
+  from experiments import publish
+  base, run = str(tmp_path / 'base'), str(tmp_path / 'run')
+  for w in (base, run):
+    _fake_run(w, 1.0, 0.5)
+    cfg = {
+        'env': {
+            'num_rooms': 1
+        },
+        'eval': {
+            'probes': ['go', 'lift'],
+            'episodes': 10,
+            'seed': 3,
+            'batch_size': 10
+        }
+    }
+    json.dump(cfg, open(os.path.join(w, 'config.json'), 'w'))
+  res = json.load(open(os.path.join(run, 'eval', 'results.json')))
+  for pol in ('expert', 'random'):
+    del res[pol]
+  json.dump(res, open(os.path.join(run, 'eval', 'results.json'), 'w'))
+  out = tmp_path / 'results'
+  publish.main(['--workdir', run, '--name', 'r', '--root', str(out), '--baselines_from', base])
+  md = open(out / 'r' / 'README.md').read()
+  assert '| probe | agent | expert | random |' in md and f"`{base}`'s, on the same episodes" in md
+  cfg['eval']['seed'] = 4
+  json.dump(cfg, open(os.path.join(base, 'config.json'), 'w'))
+  with pytest.raises(SystemExit) as e:
+    publish.main(['--workdir', run, '--name', 'r2', '--root', str(out), '--baselines_from', base])
+  assert e.value.code == 2 and 'its eval.seed differs' in capsys.readouterr().err

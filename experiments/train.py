@@ -111,6 +111,23 @@ def probe_fn(cfg):
   return fn
 
 
+def _check_set(path: str, workdir: str) -> None:
+  """A damaged data set stops the run before training, naming each damaged shard and the mend.
+  Sets up to verify.FULL_READ_MB are read in full (checksums); bigger ones are checked for
+  missing and cut shards only (`experiments.generate --verify` reads those in full)."""
+  from playhouse_mjx.datasets import verify, writer
+  try:
+    full = verify.set_bytes(path) <= verify.FULL_READ_MB * 2**20
+    damaged = verify.check(path, read=full)
+  except writer.DatasetError as e:
+    raise common.UsageError(f'error: {e}') from None
+  if damaged:
+    raise common.UsageError(
+        f'error: the data set {path} is damaged:\n{verify.describe(path, damaged)}\nmend it '
+        f'(only these shards are written again, the same episodes): `python -m '
+        f'experiments.generate --workdir {workdir} --verify`')
+
+
 def run(cfg,
         workdir: str,
         stop_at: int | None = None,
@@ -125,6 +142,7 @@ def run(cfg,
       if not os.path.isdir(p):
         raise common.UsageError(f'error: no dataset at {p}; run `python -m experiments.generate '
                                 f'--workdir {workdir}` first (or experiments.run, which chains it)')
+      _check_set(p, workdir)
     make = _disk_batches(cfg, train_dir, cfg.data.seed, cfg.data.fraction, tuple(extra_train_dirs))
     make_val = _disk_batches(cfg, val_dir, cfg.data.seed + 1)
   else:

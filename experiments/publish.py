@@ -279,12 +279,23 @@ def publish_run(workdir: str,
   if 'agent' in cols:  # the other decoding's column right after the agent's
     cols = dict([('agent', cols.pop('agent'))] +
                 [(f'agent ({d})', r) for d, r in s['other_decodings'].items()] + list(cols.items()))
-  lines += ['', '| probe | ' + ' | '.join(cols) + ' |', '|---' * (1 + len(cols)) + '|']
+  # A question's base rate (playhouse_mjx.evaluate.answer_prior): always the one best answer.
+  prior = {
+      p: r['answer_prior'] for res in cols.values() for p, r in res.items() if 'answer_prior' in r
+  }
+  extra = ' always one answer |' if prior else ''
+  lines += [
+      '', '| probe | ' + ' | '.join(cols) + ' |' + extra,
+      '|---' * (1 + len(cols) + bool(prior)) + '|'
+  ]
   probes = list(s['probes'].get('agent', next(iter(s['probes'].values()))))
   for probe in probes:
-    lines.append(f'| {probe} | ' + ' | '.join(_fmt(r[probe]) for r in cols.values()) + ' |')
+    cell = (f" {prior[probe]['share']:.2f} ({prior[probe]['answer']}) |"
+            if probe in prior else ' - |') if prior else ''
+    lines.append(f'| {probe} | ' + ' | '.join(_fmt(r[probe]) for r in cols.values()) + ' |' + cell)
   lines.append('| **mean** | ' + ' | '.join(
-      f"{sum(x['success'] for x in r.values()) / len(r):.3f}" for r in cols.values()) + ' |')
+      f"{sum(x['success'] for x in r.values()) / len(r):.3f}" for r in cols.values()) + ' |' +
+               (' |' if prior else ''))
   if 'agent_over_expert' in s:
     lines += [
         '', f"Agent / expert, averaged over probes: **{s['agent_over_expert']:.3f}** "

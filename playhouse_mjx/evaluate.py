@@ -48,6 +48,7 @@ from playhouse_mjx import catalogue
 from playhouse_mjx import phases as phases_lib
 from playhouse_mjx import probes as probes_lib
 from playhouse_mjx import specs
+from playhouse_mjx.language import prompts
 from playhouse_mjx.language import game as game_lib
 from playhouse_mjx.language import names
 
@@ -507,6 +508,8 @@ def evaluate(policy: Any,
 
   'phases': {name: value} of `playhouse_mjx.phases` (`phases.names(probe)`; {} for probes without
   phases), averaged over the episodes: shares of episodes, `min_dist` in metres.
+  'answer_prior' (question probes only): `answer_prior` of the scored episodes, the success of
+  always giving the one best answer: the base rate a question answered from habit alone gets.
 
   `outcomes`: also 'won', each episode's success (0/1) in episode order.
   `cache`: a dict kept by the caller between calls (e.g. an agent's checkpoints during training,
@@ -550,7 +553,7 @@ def evaluate(policy: Any,
       pid = jnp.int32(probes_lib.PROBE_NAMES.index(name))
       n_chunks = -(-probes_lib.probe_steps(name) // (specs.MACRO * CHUNK))
       bar = tqdm(total=len(mine) * n_chunks, desc=name, disable=not progress)
-      wins, posed, vals, t0 = {}, {}, {}, time.time()
+      wins, posed, vals, accepts, t0 = {}, {}, {}, {}, time.time()
       phase_names = phases_lib.names(name)
       pkey = jax.random.fold_in(key, probes_lib.PROBE_NAMES.index(name))
       for b in mine:
@@ -560,6 +563,10 @@ def evaluate(policy: Any,
         states = jax.device_put(reset(jax.random.split(k_reset, batch_size), pid), device)
         carry = jax.device_put(init(k_init, states), device)
         posed[b] = np.asarray(states.game.prompt >= 0)  # the house allowed the probe's instruction
+        accepts[b] = {  # each question's accepted answers, for the constant-answer base rate
+            f'accept{i}': np.asarray(states.game.extra['accept'][:, i], np.float32)
+            for i in range(states.game.extra['accept'].shape[-1])
+        }
         acc = phase_init(states) if phase_names else None
         path = None
         if b == 0 and name in record:
@@ -586,6 +593,8 @@ def evaluate(policy: Any,
       won = _gather(wins, n_batches, batch_size)[:episodes].astype(bool)
       ok = _gather(posed, n_batches, batch_size)[:episodes].astype(bool)
       per_episode = _gather_values(vals, n_batches, batch_size, phase_names)
+      acc_keys = sorted(next(iter(accepts.values()))) if accepts else []
+      accepted = _gather_values(accepts, n_batches, batch_size, acc_keys)
       # Scored over the episodes whose house allowed the probe's instruction (a position probe in
       # a room with no furniture and every object already near another has none): the others
       # measure nothing, for any policy.
@@ -601,12 +610,35 @@ def evaluate(policy: Any,
               p: v[:episodes][ok] for p, v in per_episode.items()
           }, name)
       }
+      prior = answer_prior(np.stack([accepted[k][:episodes][ok] for k in acc_keys],
+                                    -1)) if acc_keys and n else None
+      if prior is not None:
+        results[name]['answer_prior'] = prior
       if outcomes:
         results[name]['won'] = [int(w) for w in won]
   return {p: results[p] for p in probes}
 
 
 # ---- reports -----------------------------------------------------------------------------------
+def answer_prior(accept: np.ndarray) -> dict | None:
+  """The question base rate: the share of episodes a solver that always gives one answer would
+  win, with the best such answer. `accept` i32[n, 4]: each scored episode's accepted answer ids
+  (-1 = none; `Game.extra['accept']` at reset). None when no episode asks a question."""
+  ids = np.asarray(accept, np.int64)
+  if ids.size == 0 or (ids < 0).all():
+    return None
+  counts = np.zeros(int(ids.max()) + 1, np.int64)
+  for row in ids:  # an episode counts once per answer it accepts
+    for a in set(int(x) for x in row if x >= 0):
+      counts[a] += 1
+  best = int(counts.argmax())
+  return {
+      'share': float(counts[best] / len(ids)),
+      'answer': prompts.answer_words(best)[0],
+      'answer_id': best
+  }
+
+
 def phase_columns(results: dict) -> list[str]:
   """The phase names any probe of `results` reports, in `phases.ORDER` (results written before
   phases existed have none)."""
@@ -629,12 +661,13 @@ def write_report(results: dict, out: str, title: str = '') -> dict:
       w.writerow([p, f"{r['success']:.4f}", f"{r['ci95'][0]:.4f}", f"{r['ci95'][1]:.4f}", r['n']] +
                  [f'{ph[c]:.4f}' if c in ph else '' for c in cols])
   with open(paths['md'], 'w') as f:
-    f.write((f'### {title}\n\n' if title else '') +
-            '| probe | success | 95% CI | n |\n|---|---|---|---|\n')
+    f.write((f'### {title}\n\n' if title else '') + '| probe | success | 95% CI | n | always one '
+            'answer |\n|---|---|---|---|---|\n')
     for p in names:
-      r = results[p]
+      r, pr = results[p], results[p].get('answer_prior')
       f.write(
-          f"| {p} | {r['success']:.1%} | {r['ci95'][0]:.1%} – {r['ci95'][1]:.1%} | {r['n']} |\n")
+          f"| {p} | {r['success']:.1%} | {r['ci95'][0]:.1%} – {r['ci95'][1]:.1%} | {r['n']} | " +
+          (f"{pr['share']:.1%} ({pr['answer']})" if pr else '-') + ' |\n')
     if cols:
       f.write('\nPhases (share of episodes; min_dist: closest distance to the target, mean, m)\n\n'
               '| probe | ' + ' | '.join(cols) + ' |\n' + '|---' * (len(cols) + 1) + '|\n')

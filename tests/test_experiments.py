@@ -456,11 +456,13 @@ def test_publish_takes_baselines_from_a_run_on_the_same_episodes_only(tmp_path, 
   res = json.load(open(os.path.join(run, 'eval', 'results.json')))
   for pol in ('expert', 'random'):
     del res[pol]
+  res['agent']['lift']['answer_prior'] = {'share': 0.25, 'answer': 'red', 'answer_id': 0}
   json.dump(res, open(os.path.join(run, 'eval', 'results.json'), 'w'))
   out = tmp_path / 'results'
   publish.main(['--workdir', run, '--name', 'r', '--root', str(out), '--baselines_from', base])
   md = open(out / 'r' / 'README.md').read()
-  assert '| probe | agent | expert | random |' in md and f"`{base}`'s, on the same episodes" in md
+  assert '| probe | agent | expert | random | always one answer |' in md
+  assert '| 0.25 (red) |' in md and f"`{base}`'s, on the same episodes" in md
   cfg['eval']['seed'] = 4
   json.dump(cfg, open(os.path.join(base, 'config.json'), 'w'))
   with pytest.raises(SystemExit) as e:

@@ -269,6 +269,7 @@ def test_recorded_episode_is_the_first_scored_one_and_resets_are_shared():
     np.testing.assert_array_equal(t, specs.MACRO * np.arange(len(t)))
     assert bool(traj[p].game.n_success[-1] > 0) == bool(res[p]['won'][0])
   assert res['color']['won'][0] == 1 and res['lift']['won'][0] == 0  # both outcomes are seen
+  assert 0 < res['color']['answer_prior']['share'] <= 1 and 'answer_prior' not in res['lift']
   resets = sorted(k for k in cache if k[0] == 'reset')
   run(ev.random_policy())
   assert sorted(k for k in cache if k[0] == 'reset') == resets and len(resets) == 1
@@ -310,3 +311,19 @@ def test_a_probe_the_house_cannot_pose_is_not_scored_and_never_replaced():
   assert res['position']['n'] == 0 and res['position']['posed'] == 0.0
   assert res['position']['success'] == 0.0 and np.isnan(res['position']['phases']['grabbed'])
   assert res['lift']['n'] == res['lift']['episodes'] == 4 and res['lift']['posed'] == 1.0
+
+
+def test_answer_prior_is_the_best_single_answer_share():
+  """The question base rate: always answering the most often accepted answer; an episode that
+  accepts several answers counts once for each; no question, no base rate."""
+  red, blue = prompts.answer_id('colour', 0), prompts.answer_id('colour', 1)
+  yes = prompts.answer_id('yes', 1)
+  acc = np.full((5, 4), -1, np.int32)
+  acc[:3, 0] = red
+  acc[3:, 0] = blue
+  acc[4, 1] = red  # accepts either
+  pr = ev.answer_prior(acc)
+  assert pr['answer_id'] == red and pr['share'] == 4 / 5 and pr['answer'] == prompts.answer_words(
+      red)[0]
+  assert ev.answer_prior(np.full((3, 4), -1)) is None and ev.answer_prior(np.zeros((0, 4))) is None
+  assert ev.answer_prior(np.array([[yes, -1, -1, -1]]))['share'] == 1.0

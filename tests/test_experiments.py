@@ -468,3 +468,24 @@ def test_publish_takes_baselines_from_a_run_on_the_same_episodes_only(tmp_path, 
   with pytest.raises(SystemExit) as e:
     publish.main(['--workdir', run, '--name', 'r2', '--root', str(out), '--baselines_from', base])
   assert e.value.code == 2 and 'its eval.seed differs' in capsys.readouterr().err
+
+
+def test_run_with_dagger_rounds_trains_to_their_share_then_runs_them(tmp_path, monkeypatch):
+  """`dagger.rounds` R > 0: experiments.run's train stage stops R * dagger.steps before the
+  schedule's end and a dagger stage runs the rounds before the evaluation; rounds that would
+  take the whole schedule are refused with the fix."""
+  from experiments import dagger, evaluate, generate, train
+  from experiments import run as run_lib
+  calls = []
+  monkeypatch.setattr(generate, 'run', lambda c, w: calls.append('generate') or {})
+  monkeypatch.setattr(train, 'run', lambda c, w, stop_at=None: calls.append(('train', stop_at)))
+  monkeypatch.setattr(dagger, 'run', lambda c, w: calls.append('dagger') or {})
+  monkeypatch.setattr(evaluate, 'run', lambda c, w: calls.append('evaluate') or {})
+  monkeypatch.setattr(run_lib.report, 'report_run', lambda w: 'report.md')
+  cfg = mia.get_config('tiny')
+  cfg.train.steps, cfg.dagger.rounds, cfg.dagger.steps = 200, 2, 50
+  run_lib.run(common.resolve_config(cfg, str(tmp_path / 'a')), str(tmp_path / 'a'))
+  assert calls == ['generate', ('train', 100), 'dagger', 'evaluate']
+  cfg.dagger.rounds = 4
+  with pytest.raises(SystemExit, match='leave no behavioural cloning steps'):
+    run_lib.run(common.resolve_config(cfg, str(tmp_path / 'b')), str(tmp_path / 'b'))

@@ -3,6 +3,9 @@
   python -m experiments.train --config experiments/configs/mia.py:playroom --workdir runs/pr \
       --config.dagger.rounds=3 --stop_at 5000
   python -m experiments.dagger --workdir runs/pr          # rounds 0..2, then evaluate as usual
+  # or all in one: BC to train.steps - 3 * dagger.steps, the rounds, the evaluation
+  python -m experiments.run --config experiments/configs/mia.py:playroom --workdir runs/pr \
+      --config.dagger.rounds=3
 
 Each round r (`cfg.dagger`): roll the latest checkpoint's agent out for `dagger.episodes` episodes of
 the run's house (decoded as `eval.decoding`; `dagger.beta` of the macro steps driven by the expert

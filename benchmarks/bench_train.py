@@ -80,6 +80,28 @@ def peak_flops(device) -> float | None:
   return None
 
 
+def _override(p, c, item: str) -> None:
+  """`a.b=value` of --set onto config `c` (a literal of the field's type), or a usage error."""
+  import ast
+  key, sep, text = item.partition('=')
+  node, *path = key.split('.')
+  try:
+    parent = c
+    for k in [node, *path][:-1]:
+      parent = parent[k]
+    old = parent[key.split('.')[-1]]
+  except (KeyError, AttributeError):
+    p.error(f'--set {item!r}: {key!r} is not a field of mia.py:{c.variant}')
+  try:
+    value = ast.literal_eval(text)
+  except (ValueError, SyntaxError):
+    value = text  # a bare word: a string field
+  if not sep or type(value) is not type(old) and not (isinstance(old, float) and
+                                                      isinstance(value, int)):
+    p.error(f'--set {item!r}: expected {key}=<{type(old).__name__}> (now {old!r})')
+  parent[key.split('.')[-1]] = type(old)(value)
+
+
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument('--config', default='baseline', help=f'one of {mia_configs.VARIANTS}')
@@ -98,9 +120,17 @@ def main(argv=None):
                  help='write a jax.profiler trace of 3 steps here '
                  '(and put the top ops by device time, from its perfetto trace, in the JSON line)')
   p.add_argument('--out', default=None, help='append the JSON line to this file')
+  p.add_argument('--set',
+                 action='append',
+                 default=[],
+                 metavar='A.B=VALUE',
+                 help='override a config field (a Python literal, typed like the default), e.g. '
+                 '--set model.width=128 --set "model.vision_strides=(2,2,2,1)"; repeatable')
   a = p.parse_args(argv)
 
   c = mia_configs.get_config(a.config)
+  for item in a.set:
+    _override(p, c, item)
   if a.batch_size:
     c.train.batch_size = a.batch_size
   if a.unroll:
@@ -153,6 +183,7 @@ def main(argv=None):
   res = {
       'bench': 'train_step',
       'config': a.config,
+      'overrides': a.set,
       'device': devices[0].device_kind,
       'platform': devices[0].platform,
       'n_devices': n,

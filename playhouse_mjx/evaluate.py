@@ -564,8 +564,8 @@ def evaluate(policy: Any,
         carry = jax.device_put(init(k_init, states), device)
         posed[b] = np.asarray(states.game.prompt >= 0)  # the house allowed the probe's instruction
         accepts[b] = {  # each question's accepted answers, for the constant-answer base rate
-            f'accept{i}': np.asarray(states.game.extra['accept'][:, i], np.float32)
-            for i in range(states.game.extra['accept'].shape[-1])
+            k: np.asarray(states.game.extra['accept'][:, i], np.float32)
+            for i, k in enumerate(ACCEPT_KEYS)
         }
         acc = phase_init(states) if phase_names else None
         path = None
@@ -593,8 +593,7 @@ def evaluate(policy: Any,
       won = _gather(wins, n_batches, batch_size)[:episodes].astype(bool)
       ok = _gather(posed, n_batches, batch_size)[:episodes].astype(bool)
       per_episode = _gather_values(vals, n_batches, batch_size, phase_names)
-      acc_keys = sorted(next(iter(accepts.values()))) if accepts else []
-      accepted = _gather_values(accepts, n_batches, batch_size, acc_keys)
+      accepted = _gather_values(accepts, n_batches, batch_size, ACCEPT_KEYS)
       # Scored over the episodes whose house allowed the probe's instruction (a position probe in
       # a room with no furniture and every object already near another has none): the others
       # measure nothing, for any policy.
@@ -610,8 +609,8 @@ def evaluate(policy: Any,
               p: v[:episodes][ok] for p, v in per_episode.items()
           }, name)
       }
-      prior = answer_prior(np.stack([accepted[k][:episodes][ok] for k in acc_keys],
-                                    -1)) if acc_keys and n else None
+      prior = answer_prior(np.stack([accepted[a][:episodes][ok] for a in ACCEPT_KEYS],
+                                    -1)) if n else None
       if prior is not None:
         results[name]['answer_prior'] = prior
       if outcomes:
@@ -620,6 +619,11 @@ def evaluate(policy: Any,
 
 
 # ---- reports -----------------------------------------------------------------------------------
+# Game.extra['accept'] (a question's accepted answer ids, -1 = none): one key per slot, the
+# same on every process (a test checks the count against language.game.empty_game).
+ACCEPT_KEYS = ('accept0', 'accept1', 'accept2', 'accept3')
+
+
 def answer_prior(accept: np.ndarray) -> dict | None:
   """The question base rate: the share of episodes a solver that always gives one answer would
   win, with the best such answer. `accept` i32[n, 4]: each scored episode's accepted answer ids

@@ -327,3 +327,4 @@ def test_answer_prior_is_the_best_single_answer_share():
       red)[0]
   assert ev.answer_prior(np.full((3, 4), -1)) is None and ev.answer_prior(np.zeros((0, 4))) is None
   assert ev.answer_prior(np.array([[yes, -1, -1, -1]]))['share'] == 1.0
+  assert len(ev.ACCEPT_KEYS) == game_lib.empty_game().extra['accept'].shape[-1]

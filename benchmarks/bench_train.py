@@ -84,12 +84,12 @@ def _override(p, c, item: str) -> None:
   """`a.b=value` of --set onto config `c` (a literal of the field's type), or a usage error."""
   import ast
   key, sep, text = item.partition('=')
-  node, *path = key.split('.')
+  *parents, leaf = key.split('.')
   try:
     parent = c
-    for k in [node, *path][:-1]:
+    for k in parents:
       parent = parent[k]
-    old = parent[key.split('.')[-1]]
+    old = parent[leaf]
   except (KeyError, AttributeError):
     p.error(f'--set {item!r}: {key!r} is not a field of mia.py:{c.variant}')
   try:
@@ -99,7 +99,7 @@ def _override(p, c, item: str) -> None:
   if not sep or type(value) is not type(old) and not (isinstance(old, float) and
                                                       isinstance(value, int)):
     p.error(f'--set {item!r}: expected {key}=<{type(old).__name__}> (now {old!r})')
-  parent[key.split('.')[-1]] = type(old)(value)
+  parent[leaf] = type(old)(value)
 
 
 def main(argv=None):

@@ -43,7 +43,7 @@ def _set_aside_damaged(out: str) -> int:
   if damaged:
     aside = verify_lib.set_aside(out, damaged)
     print(f'{out}: {len(damaged)} damaged, moved to {aside} and written again:\n' +
-          verify_lib.describe(out, damaged))
+          verify_lib.describe(damaged))
   else:
     print(f'{out}: every shard intact')
   return len(damaged)
@@ -71,9 +71,10 @@ def _generate(cfg, workdir: str, verify: bool = False) -> dict:
                       compiler_options=ev.cpu_compiler_options(cfg.xla_cpu_opt_level))
     if rc:
       raise SystemExit(f'error: generating {out} failed (exit {rc}); see the message above')
-    if verify and verify_lib.check(out):
+    still = verify_lib.check(out) if verify else []
+    if still:
       raise SystemExit(f'error: {out} is still damaged after mending:\n' +
-                       verify_lib.describe(out, verify_lib.check(out)))
+                       verify_lib.describe(still))
   info = {'train': train_dir, 'val': val_dir, 'episodes': int(d.episodes)}
   if verify:
     info['mended_shards'] = mended

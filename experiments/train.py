@@ -123,7 +123,7 @@ def _check_set(path: str, workdir: str) -> None:
     raise common.UsageError(f'error: {e}') from None
   if damaged:
     raise common.UsageError(
-        f'error: the data set {path} is damaged:\n{verify.describe(path, damaged)}\nmend it '
+        f'error: the data set {path} is damaged:\n{verify.describe(damaged)}\nmend it '
         f'(only these shards are written again, the same episodes): `python -m '
         f'experiments.generate --workdir {workdir} --verify`')
 

@@ -91,7 +91,8 @@ def check(out_dir: str, read: bool = True) -> list[dict]:
   return out
 
 
-def describe(out_dir: str, damaged: list[dict]) -> str:
+def describe(damaged: list[dict]) -> str:
+  """One line per damaged shard (or metadata file) of `check`, for error messages."""
   return '\n'.join(f"  shard {d['shard']} ({d['path']}): {d['reason']}"
                    if d['shard'] is not None else f"  {d['path']}: {d['reason']}" for d in damaged)
 

@@ -84,7 +84,8 @@ def test_training_stops_before_any_step_on_a_damaged_set(pristine, tmp_path, cap
 
 def test_generate_verify_mends_only_the_damaged_shards(pristine, tmp_path, monkeypatch):
   """`experiments.generate --verify` (the fake env standing in for the Playhouse): damaged
-  shards moved aside and written again, byte for byte; an intact set is left as it is."""
+  shards moved aside and written again (in this process: the same bytes); an intact set is left
+  as it is."""
   from playhouse_mjx.datasets import generate as gen
   cfg, w = _run_with_sets(tmp_path, pristine)
   train_dir = os.path.join(cfg.data.dir, 'train')

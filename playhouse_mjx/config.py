@@ -115,6 +115,12 @@ def default_config() -> ml_collections.ConfigDict:
   c.expert_look_steps = 10  # steps a question's referent is in view before answering
   c.expert_scan_steps = 40  # steps spent turning round in a room before answering about it
   c.expert_settle_steps = 45  # steps to wait after a release before retrying a failed placement
+  # Walking style. 0: the expert looks at its aim whenever it is within 2.5 m of the goal in the
+  # same room and walks in any body direction (strafing while it turns). > 0: farther than this
+  # many metres from the goal it faces its way and walks forward only (slowing while it turns),
+  # as a person with a keyboard and mouse does, so the view shows where it goes; it aims and
+  # steps sideways only within this distance of the goal.
+  c.expert_walk_ahead = 0.0
   return c
 
 
@@ -350,3 +356,4 @@ def _check_expert(c: _Checks) -> None:
   c.prob('expert_noise_prob')
   for f in ('expert_look_steps', 'expert_scan_steps', 'expert_settle_steps'):
     c.num(f, 1, None, True)
+  c.num('expert_walk_ahead', 0.0, 10.0)

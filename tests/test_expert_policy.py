@@ -294,3 +294,25 @@ def test_actions_match_the_recorded_episode(rollout):
   _golden(os.path.join(os.path.dirname(__file__), 'data', 'expert_actions.npz'), {
       k: np.asarray(v) for k, v in acts.items()
   })
+
+
+def test_walk_ahead_faces_its_way_and_still_solves():
+  """expert_walk_ahead > 0: far from the goal the expert walks forward only (no strafing) and
+  looks where it goes; it still solves go, lift and color. 0 (the default) strafes."""
+  cfg = ph.tiny_config()
+  cfg.expert_walk_ahead = 0.6
+  cases = [CASES[0], CASES[1], CASES[5]]  # go, lift, color
+  (st, _), (acts, _, _) = _rollout(cases, cfg=cfg)
+  (_, _), (acts0, _, _) = _rollout(cases)
+  house0 = jax.tree.map(lambda x: x[0], st.house)
+  assert float(R.dist_to_rect(st.solver.pos[0], R.footprint(house0, 0))) < 1.0
+  assert int(st.solver.held[1]) == 1 and float(st.objects.pos[1, 1, 2]) > 1.0
+  assert (np.asarray(acts['text_noop'][2]) == 0).sum() == 1
+
+  def strafe_share(a):
+    """Share of acting steps that step sideways by more than a fifth of full speed."""
+    acting = np.asarray(a['move_noop']) == 0
+    mx = np.asarray(specs.bin_to_unit(a['move'][..., 0], specs.MOVE_BINS))
+    return float((np.abs(mx) > 0.2)[acting].mean())
+
+  assert strafe_share(acts) < 0.5 * strafe_share(acts0), (strafe_share(acts), strafe_share(acts0))

@@ -136,6 +136,7 @@ def _start(es: ExpertState, state: State, key: jax.Array, cfg) -> _W:
             look_steps=int(cfg.expert_look_steps),
             scan_steps=int(cfg.expert_scan_steps),
             settle_steps=int(cfg.expert_settle_steps),
+            walk_ahead=float(cfg.expert_walk_ahead),
             k_wait=k_wait,
             k_idle=k_idle,
             k_noise=k_noise,
@@ -304,18 +305,32 @@ def _navigate(w: _W) -> _W:
   dist_goal = jnp.linalg.norm(goal - pos)
   arrived = dist_goal < 0.2
   mx, my = C.move_values(pos, sv.yaw, sv.vel, wp, w.max_speed, w.dt)
-  return _W(w, wp=wp, same_room=same_room, dist_goal=dist_goal, arrived=arrived, mx=mx, my=my)
+  # Walking ahead (expert_walk_ahead > 0): far from the goal, forward only, at the speed the
+  # controller asks for scaled by how well the view faces the way (cos^2, none when past 90 deg).
+  head = wp - pos
+  head_yaw = jnp.where(jnp.linalg.norm(head) > 0.05, jnp.arctan2(head[1], head[0]), sv.yaw)
+  walks_ahead = (w.walk_ahead > 0) & (dist_goal > w.walk_ahead)
+  facing = jnp.square(jnp.maximum(jnp.cos(C.wrap_angle(head_yaw - sv.yaw)), 0.0))
+  my = jnp.where(walks_ahead, jnp.minimum(jnp.hypot(mx, my), 1.0) * facing, my)
+  mx = jnp.where(walks_ahead, 0.0, mx)
+  return _W(w,
+            wp=wp,
+            same_room=same_room,
+            dist_goal=dist_goal,
+            arrived=arrived,
+            head_yaw=head_yaw,
+            walks_ahead=walks_ahead,
+            mx=mx,
+            my=my)
 
 
 def _look(w: _W) -> _W:
   """The wanted view (the aim when close, else the way ahead; held up for lift / show; turning
   round to scan a room) and the look values towards it."""
-  sv, pos, mode, max_turn, dt = w.sv, w.pos, w.mode, w.max_turn, w.dt
+  sv, mode, max_turn, dt = w.sv, w.mode, w.max_turn, w.dt
   want_yaw, want_pitch = C.aim_angles(w.eye, w.aim)
-  head = w.wp - pos
-  head_yaw = jnp.where(jnp.linalg.norm(head) > 0.05, jnp.arctan2(head[1], head[0]), sv.yaw)
-  close = w.same_room & (w.dist_goal < 2.5)
-  want_yaw = jnp.where(close, want_yaw, head_yaw)
+  close = w.same_room & (w.dist_goal < 2.5) & ~w.walks_ahead
+  want_yaw = jnp.where(close, want_yaw, w.head_yaw)
   want_pitch = jnp.where(close, want_pitch, -0.15)
   # Holding up (lift/show): raise the object in front, towards the setter for show.
   hold_up = w.carrying & w.holds_up

@@ -86,22 +86,3 @@ def write_gif(trajectory: Any,
   os.makedirs(os.path.dirname(path) or '.', exist_ok=True)
   imageio.mimsave(path, frames, duration=1 / 7.5, loop=0)
   return {'path': path, 'frames': len(frames), 'success': bool(len(won))}
-
-
-def record_probe(policy: Any,
-                 probe: str,
-                 env_config: ml_collections.ConfigDict,
-                 path: str,
-                 seed: int = 0) -> dict:
-  """Roll out one episode of `probe` with `policy` (the evaluate.py protocol) and write a GIF."""
-  from playhouse_mjx import evaluate as ev
-  traj = {}
-  ev.evaluate(policy, (probe,),
-              1,
-              jax.random.key(seed),
-              1,
-              env_config,
-              progress=False,
-              trajectories=traj,
-              record=(probe,))
-  return write_gif(traj[probe], probe, env_config, path)

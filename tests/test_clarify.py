@@ -11,7 +11,7 @@ from playhouse_mjx import config
 from playhouse_mjx import probes
 from playhouse_mjx import specs
 from playhouse_mjx.expert import gate
-from playhouse_mjx.language import fake_state
+import fake_state
 from playhouse_mjx.language import game as game_lib
 from playhouse_mjx.language import judge
 from playhouse_mjx.language import names

@@ -1,4 +1,4 @@
-"""Expert planning and control on a tiny kinematic mock house (playhouse_mjx/expert/mock.py).
+"""Expert planning and control on a tiny kinematic mock house (tests/mock_house.py).
 
 The mock has no judge, so success is checked here with the language module's relations. One
 vmapped, jitted rollout covers every task, so the file runs in well under a minute on CPU.
@@ -11,7 +11,7 @@ import pytest
 import playhouse_mjx as ph
 from playhouse_mjx import expert, specs
 from playhouse_mjx.expert import geometry
-from playhouse_mjx.expert import mock as M
+import mock_house as M
 from playhouse_mjx.language import prompts as P
 from playhouse_mjx.language import relations as R
 

@@ -5,7 +5,7 @@ import numpy as np
 
 from playhouse_mjx import config
 from playhouse_mjx import specs
-from playhouse_mjx.language import fake_state
+import fake_state
 from playhouse_mjx.language import game as game_lib
 from playhouse_mjx.language import judge
 from playhouse_mjx.language import names

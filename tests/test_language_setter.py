@@ -9,7 +9,7 @@ import pytest
 from playhouse_mjx import config
 from playhouse_mjx import probes
 from playhouse_mjx.language import answers
-from playhouse_mjx.language import fake_state
+import fake_state
 from playhouse_mjx.language import game as game_lib
 from playhouse_mjx.language import judge
 from playhouse_mjx.language import names

@@ -10,7 +10,7 @@ from playhouse_mjx import evaluate as ev
 from playhouse_mjx import phases
 from playhouse_mjx import physics
 from playhouse_mjx import probes
-from playhouse_mjx.language import fake_state
+import fake_state
 from playhouse_mjx.language import game as game_lib
 from playhouse_mjx.language import names
 

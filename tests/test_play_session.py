@@ -1,7 +1,7 @@
 """The play app without a browser: session flows on the fake env, text, controls, grounding, Wilson.
 
 Everything runs on the dataset tests' fake env/expert (compiles in seconds); the grounder is tested
-on `language.fake_state` houses.
+on `tests/fake_state.py` houses.
 """
 from __future__ import annotations
 
@@ -155,7 +155,8 @@ def test_text_unknown_and_overlong():
 
 
 def test_grounding_on_fake_houses():
-  from playhouse_mjx.language import fake_state, names, prompts
+  import fake_state
+  from playhouse_mjx.language import names, prompts
   s = fake_state.fake_state(1)
   f = grounding.scene_facts(s)
   o = int(np.flatnonzero(f['active'])[0])

@@ -13,7 +13,7 @@ from playhouse_mjx import phases
 from playhouse_mjx import probes
 from playhouse_mjx import specs
 from playhouse_mjx.language import answers
-from playhouse_mjx.language import fake_state
+import fake_state
 from playhouse_mjx.language import game as game_lib
 from playhouse_mjx.language import prompts
 from playhouse_mjx.language import tokenizer as tk

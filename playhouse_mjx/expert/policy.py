@@ -412,7 +412,7 @@ def _speak(w: _W) -> _W:
   text = jnp.where(say, _answer_tokens(g, w.k_text), jnp.zeros((specs.SOLVER_TEXT_LEN,), jnp.int32))
   # Ambiguous instruction: ask "which ...?" (after the reaction delay, on high-level steps) and
   # wait, idle, until the setter's reply clears the flag. Games without the key (the kinematic
-  # mock's) never clarify.
+  # test mock house's, tests/mock_house.py) never clarify.
   extra = g.extra if isinstance(g.extra, dict) else {}
   unclear = (g.prompt >= 0) & jnp.asarray(extra.get('ambiguous', False), bool)
   ask = unclear & (es.wait <= 0) & (state.t % specs.MACRO == 0)

@@ -113,6 +113,111 @@ def _validate(eval_fn, params, make_val_batches, n, mesh):
   return {f'val/{k}': v / max(count, 1) for k, v in acc.items()}
 
 
+def _compiled_steps(config, mesh, state, with_eval: bool):
+  """(train step, eval step or None), jitted over `mesh` and cached per config and devices."""
+  step_fn = parallel.synced_first_call(
+      _cached(
+          config, mesh, 'train', lambda: parallel.shard_map_step(
+              make_train_step(config, 'data'), mesh, state, donate=True)), 'train_step')
+  if not with_eval:
+    return step_fn, None
+  eval_fn = parallel.synced_first_call(
+      _cached(
+          config, mesh, 'eval', lambda: jax.jit(
+              jax.shard_map(make_eval_step(config, 'data'),
+                            mesh=mesh,
+                            in_specs=(P(), P('data')),
+                            out_specs=P(),
+                            check_vma=False))), 'eval_step')
+  return step_fn, eval_fn
+
+
+class _Meter:
+  """The log row of one interval: each metric's mean over its steps (summed on the device, so
+  the loop never waits for a step), step and frame rates, and the cumulative wall time and
+  frames over resumed runs."""
+
+  def __init__(self, start: int, wall_before: float, frames_per_step: int):
+    self.wall_before, self.frames_per_step = wall_before, frames_per_step
+    self.wall0 = self.t0 = time.time()
+    self.s0, self.acc, self.n = start, None, 0
+
+  def add(self, metrics):
+    self.acc = metrics if self.acc is None else jax.tree.map(jnp.add, self.acc, metrics)
+    self.n += 1
+
+  def wall_s(self) -> float:
+    return self.wall_before + time.time() - self.wall0
+
+  def row(self, done: int) -> dict:
+    out = {k: v / self.n for k, v in _scalars(self.acc).items()}
+    el = time.time() - self.t0
+    out['steps_per_s'] = (done - self.s0) / max(el, 1e-9)
+    out['frames_per_s'] = out['steps_per_s'] * self.frames_per_step
+    out['wall_s'] = self.wall_s()
+    out['frames'] = done * self.frames_per_step
+    self.t0, self.s0, self.acc, self.n = time.time(), done, None, 0
+    return out
+
+
+class _FiniteCheck:
+  """The `finite` flags of the steps since the last look, read only at log / checkpoint /
+  validation / probe steps (reading one waits for its step)."""
+
+  def __init__(self, ckpt, workdir: str):
+    self.ckpt, self.workdir, self.pending = ckpt, workdir, []
+
+  def add(self, step: int, finite):
+    self.pending.append((step, finite))
+
+  def check(self):
+    bad = [s for s, f in self.pending if float(f) < 0.5]
+    self.pending = []
+    if bad:
+      self.ckpt.wait()
+      raise NonFiniteLoss(
+          f'non-finite loss or gradient at step {bad[0]}; stopping. The parameters were not '
+          f'updated by that step; last good checkpoint: step {self.ckpt.latest_step()} in '
+          f'{self.workdir}/ckpt (lower train.lr, check the data, or enable train.clip)')
+
+
+def _due(t, done: int, end: int, has_val: bool, has_probe: bool) -> tuple[bool, bool, bool, bool]:
+  """Which periodic actions step `done` takes: (log, checkpoint, validate, probe); the last step
+  takes them all."""
+  last = done == end
+  return (done % t.log_every == 0 or last, done % t.ckpt_every == 0 or last, has_val and
+          (done % t.val_every == 0 or last), has_probe and t.probe_every > 0 and
+          (done % t.probe_every == 0 or last))
+
+
+def _next_batch(batches, step: int, start: int, end: int, ckpt, workdir: str):
+  try:
+    return next(batches)
+  except StopIteration:
+    raise DataExhausted(
+        f'make_batches({start}) ran out after {step - start} batches, before step '
+        f'{end}; last checkpoint: step {ckpt.latest_step()} in {workdir}/ckpt') from None
+
+
+def _initial_state(config, mesh, ckpt) -> tuple[TrainState, int, float]:
+  """(state on the mesh, its step, wall seconds spent so far): the latest checkpoint's, restored
+  straight into the mesh layout (every process), else a fresh one from `train.seed`."""
+  state = parallel.put_state(create_train_state(config, jax.random.key(config.train.seed)), mesh)
+  if ckpt.latest_step() is None:
+    return state, 0, 0.0
+  state, meta = ckpt.restore_intact(state, log=lambda m: print(m, file=sys.stderr))
+  return state, int(meta['step']), float(meta.get('wall_s', 0.0))
+
+
+def _write_row(writer, log, bar, done: int, row: dict):
+  """One row to TensorBoard and metrics.jsonl (flushed: a crash loses no logged row)."""
+  for k, v in row.items():
+    writer.add_scalar(k, v, done)
+  log.write(json.dumps({'step': done, **row}) + '\n')
+  log.flush()
+  bar.set_postfix(loss=f"{row.get('loss/total', math.nan):.3f}")
+
+
 def train(config: ml_collections.ConfigDict,
           workdir: str,
           make_batches: Callable[[int], Iterator[dict]],
@@ -147,48 +252,16 @@ def train(config: ml_collections.ConfigDict,
   if t.batch_size % n_dev:
     raise ValueError(f'train.batch_size={t.batch_size} must be divisible by the {n_dev} devices')
   main = parallel.is_main()
-  state = create_train_state(config, jax.random.key(t.seed))
-  state = parallel.put_state(state, mesh)
   ckpt = Checkpointer(os.path.join(workdir, 'ckpt'), t.ckpt_every, t.keep, t.async_ckpt)
-  start, wall_before = 0, 0.0
-  if ckpt.latest_step() is not None:  # restored straight into the mesh layout (every process)
-    state, meta = ckpt.restore_intact(state, log=lambda m: print(m, file=sys.stderr))
-    start, wall_before = int(meta['step']), float(meta.get('wall_s', 0.0))
-  step_fn = parallel.synced_first_call(
-      _cached(
-          config, mesh, 'train', lambda: parallel.shard_map_step(
-              make_train_step(config, 'data'), mesh, state, donate=True)), 'train_step')
-  eval_fn = None
-  if make_val_batches is not None:
-    eval_fn = parallel.synced_first_call(
-        _cached(
-            config, mesh, 'eval', lambda: jax.jit(
-                jax.shard_map(make_eval_step(config, 'data'),
-                              mesh=mesh,
-                              in_specs=(P(), P('data')),
-                              out_specs=P(),
-                              check_vma=False))), 'eval_step')
+  state, start, wall_before = _initial_state(config, mesh, ckpt)
+  step_fn, eval_fn = _compiled_steps(config, mesh, state, make_val_batches is not None)
   end = t.steps if stop_at is None else min(stop_at, t.steps)
-  frames_per_step = t.batch_size * t.unroll * specs.MACRO
   summary = {'start_step': start, 'stopped': 'done'}
-  pending, last, t0, s0 = [], {}, time.time(), start
-  wall0 = time.time()
-  acc, n_acc = None, 0
-  done = start
+  meter = _Meter(start, wall_before, t.batch_size * t.unroll * specs.MACRO)
+  finite = _FiniteCheck(ckpt, workdir)
+  last, done = {}, start
   writer = log = bar = prefetch = None
   stop_signal = _StopSignal()
-
-  def check():
-    nonlocal pending
-    bad = [s for s, f in pending if float(f) < 0.5]
-    pending = []
-    if bad:
-      ckpt.wait()
-      msg = (f'non-finite loss or gradient at step {bad[0]}; stopping. The parameters were not '
-             f'updated by that step; last good checkpoint: step {ckpt.latest_step()} in '
-             f'{workdir}/ckpt (lower train.lr, check the data, or enable train.clip)')
-      raise NonFiniteLoss(msg)
-
   # Everything opened here is closed in `finally`, however the loop ends (done, non-finite loss,
   # data exhausted, Ctrl-C): metrics.jsonl keeps whole rows and the checkpointer finishes the
   # saves it started, so the last checkpoint is restorable.
@@ -202,61 +275,38 @@ def train(config: ml_collections.ConfigDict,
     for step in range(start, end):
       if step >= end:
         break
-      try:
-        batch = next(batches)
-      except StopIteration:
-        raise DataExhausted(
-            f'make_batches({start}) ran out after {step - start} batches, before step {end}; '
-            f'last checkpoint: step {ckpt.latest_step()} in {workdir}/ckpt') from None
-      batch = parallel.put_batch(batch, mesh)
+      batch = parallel.put_batch(_next_batch(batches, step, start, end, ckpt, workdir), mesh)
       state, metrics = step_fn(state, batch)
-      pending.append((step, metrics['finite']))
-      # Sum on the device (async); the log row is the mean over the log interval, not one batch.
-      acc = metrics if acc is None else jax.tree.map(jnp.add, acc, metrics)
-      n_acc += 1
+      finite.add(step, metrics['finite'])
+      meter.add(metrics)
       done = step + 1
       bar.update(1)
-      out_of_time = time_limit_s is not None and time.time() - wall0 > time_limit_s
+      out_of_time = time_limit_s is not None and meter.wall_s() - wall_before > time_limit_s
       # Several processes agree through a collective: without a time limit only at log steps.
       ask = time_limit_s is not None or jax.process_count() == 1 or done % t.log_every == 0
       if done < end and ask and _agreed(out_of_time or stop_signal.received):
         end = done  # out of wall time or told to stop: log, validate and checkpoint, then stop
         summary['stopped'] = (f'time limit ({time_limit_s:.0f} s) at step {done}'
                               if out_of_time else f'SIGTERM at step {done}')
-      is_log = done % t.log_every == 0 or done == end
-      is_ckpt = done % t.ckpt_every == 0 or done == end
-      is_val = eval_fn is not None and (done % t.val_every == 0 or done == end)
-      is_probe = probe_fn is not None and t.probe_every > 0 and (done % t.probe_every == 0 or
-                                                                 done == end)
+      is_log, is_ckpt, is_val, is_probe = _due(t, done, end, eval_fn is not None, probe_fn
+                                               is not None)
       if is_log or is_ckpt or is_val or is_probe:
-        check()
+        finite.check()
       if is_log:
-        last = {k: v / n_acc for k, v in _scalars(acc).items()}
-        acc, n_acc = None, 0
-        el = time.time() - t0
-        last['steps_per_s'] = (done - s0) / max(el, 1e-9)
-        last['frames_per_s'] = last['steps_per_s'] * frames_per_step
-        t0, s0 = time.time(), done
-        # Cumulative over resumed runs (from the checkpoint): wall time and data seen so far.
-        last['wall_s'] = wall_before + time.time() - wall0
-        last['frames'] = done * frames_per_step
+        last = meter.row(done)
       if is_val:
         last.update(_validate(eval_fn, state.params, make_val_batches, t.val_batches, mesh))
       if is_probe:
         last.update(probe_fn(state.params))
       if is_log or is_val or is_probe:
-        for k, v in last.items():
-          writer.add_scalar(k, v, done)
-        log.write(json.dumps({'step': done, **last}) + '\n')
-        log.flush()
-        bar.set_postfix(loss=f"{last.get('loss/total', math.nan):.3f}")
+        _write_row(writer, log, bar, done, last)
       if is_ckpt:
         ckpt.maybe_save(done,
                         state, {
                             'data_step': done,
-                            'wall_s': wall_before + time.time() - wall0
+                            'wall_s': meter.wall_s()
                         },
-                        force=(done == end))
+                        force=done == end)
   except BaseException as e:
     # The summary travels with the exception (`e.summary`), with why the run stopped.
     summary.update(stopped=f'{type(e).__name__}: {e}', end_step=done)
@@ -272,7 +322,7 @@ def train(config: ml_collections.ConfigDict,
   summary.update({
       'end_step': end,
       'metrics': last,
-      'wall_s': wall_before + time.time() - wall0,
+      'wall_s': meter.wall_s(),
       'devices': n_dev,
       'processes': jax.process_count()
   })

@@ -30,7 +30,7 @@ import playhouse_mjx as phx
 from playhouse_mjx import specs
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from variants import env_config  # noqa: E402  (benchmarks/ is not a package)
+from variants import preset_config  # noqa: E402  (benchmarks/ is not a package)
 
 
 def _actions(key, n):
@@ -141,7 +141,7 @@ def main():
   backends = args.physics.split(',')
   envs = {}
   for b in backends:
-    cfg = env_config(args.config, b)
+    cfg = preset_config(args.config, b)
     envs[b] = phx.Playhouse(cfg)
   env = envs[backends[0]]
   dev = jax.devices()[0]

@@ -22,7 +22,7 @@ import jax
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_env import time_steps  # noqa: E402  (benchmarks/ is not a package)
-from variants import env_config  # noqa: E402
+from variants import preset_config  # noqa: E402
 
 import playhouse_mjx as phx  # noqa: E402
 from playhouse_mjx import physics_mjx  # noqa: E402
@@ -35,8 +35,8 @@ DEFAULT_VARIANTS = ('base', 'kinematic', 'mjx_static_slots=8', 'mjx_static_slots
 def _config(variant: str, config: str):
   """The config of one variant ('base', 'kinematic' or key=value,...)."""
   if variant in ('base', 'kinematic'):
-    return env_config(config, 'kinematic' if variant == 'kinematic' else 'mjx')
-  return env_config(config, 'mjx', variant.split(','), f'variant {variant!r}')
+    return preset_config(config, 'kinematic' if variant == 'kinematic' else 'mjx')
+  return preset_config(config, 'mjx', variant.split(','), f'variant {variant!r}')
 
 
 def main():

@@ -30,7 +30,7 @@ import playhouse_mjx as phx
 from playhouse_mjx import physics, specs
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from variants import env_config  # noqa: E402  (benchmarks/ is not a package)
+from variants import preset_config  # noqa: E402  (benchmarks/ is not a package)
 
 
 def main():
@@ -53,7 +53,7 @@ def main():
                  default=[],
                  help='env config overrides key=value (e.g. mjx_static_slots=4), recorded')
   args = p.parse_args()
-  cfg = env_config(args.config, args.physics, args.set)
+  cfg = preset_config(args.config, args.physics, args.set)
   env = phx.Playhouse(cfg)
   n = args.houses
   state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(args.seed), n))

@@ -27,7 +27,7 @@ from playhouse_mjx import catalogue as cat
 from playhouse_mjx.expert import gate
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from variants import env_config  # noqa: E402  (benchmarks/ is not a package)
+from variants import preset_config  # noqa: E402  (benchmarks/ is not a package)
 
 
 def rounded(x, digits: int) -> list:
@@ -55,7 +55,7 @@ def main():
   p.add_argument('--from-step', type=int, default=0, help='first step to print')
   p.add_argument('--steps', type=int, default=0, help='steps to run (default instr_timeout)')
   args = p.parse_args()
-  cfg = env_config(args.config, args.physics)
+  cfg = preset_config(args.config, args.physics)
   ids = [int(x) for x in args.ids.split(',')]
   runner = gate.Runner(cfg, chunk=1)
   mask = gate.prompt_variants(args.prompt)

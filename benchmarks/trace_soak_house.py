@@ -31,7 +31,7 @@ from playhouse_mjx import physics
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from soak_physics import chunk_keys, play_actions  # noqa: E402  (benchmarks/ is not a package)
 from trace_gate_game import rounded  # noqa: E402
-from variants import env_config  # noqa: E402
+from variants import preset_config  # noqa: E402
 
 
 def report(name: str, state, cfg, tol: float = 2e-3) -> None:
@@ -66,7 +66,7 @@ def main():
   if not 0 <= args.house < args.houses or args.step < 1:
     p.error(f'--house must be in [0, {args.houses}) and --step >= 1 (got {args.house}, '
             f'{args.step})')
-  cfg = env_config(args.config, args.physics, args.set)
+  cfg = preset_config(args.config, args.physics, args.set)
   env = phx.Playhouse(cfg)
   n, h = args.houses, args.house
   state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(args.seed), n))

@@ -24,7 +24,7 @@ def env_overrides(cfg, items, where: str = '--set'):
   return cfg
 
 
-def env_config(name: str, physics: str, overrides=(), where: str = '--set'):
+def preset_config(name: str, physics: str, overrides=(), where: str = '--set'):
   """The house preset `name` (playhouse_mjx.PRESETS) with `physics`, no per-step rendering (the
   benchmarks time or check physics and game, not frames) and `overrides` applied and validated."""
   cfg = phx.preset(name)

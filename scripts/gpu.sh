@@ -14,6 +14,8 @@
 #                                             # a later call of the same lease resumes from runs/RUN
 #   bash scripts/gpu.sh sweep [SECONDS]       # <= SECONDS + 4 min: issue 33's playroom levers, one
 #                                             # arm each, trained at once, go / lift probes
+#   bash scripts/gpu.sh walk [SECONDS] [STEPS]  # <= SECONDS + 4 min: the expert's walking style,
+#                                             # strafing vs forward, one arm each, at once
 #   bash scripts/gpu.sh eval RUN NAME [SECONDS]      # six probes (agent, expert, random), curve,
 #                                             # videos; publish as NAME
 # A 30-minute window, less the machine's start (1-3 min): bench (<= 6 min); train w1 400 (<= 9.2
@@ -133,6 +135,28 @@ case "$1" in
     tar czf "$OUT/sweep.tgz" -C runs $(cd runs && ls -d sweep_*/metrics.jsonl sweep_*/config.json) \
       2> /dev/null
     pack; phase "sweep done" ;;
+  walk)  # the expert's walking style (env.expert_walk_ahead 0: strafing, 0.6: forward, facing its
+    # way) at once on the one GPU: the playroom agent (12x9 tokens, batch 32) from the on-device
+    # stream, STEPS steps or SECONDS each, then 100 go and 100 lift episodes (`probe/*`).
+    # Measured (H200, benchmarks/results/walk_playroom_h200.jsonl): ~9.5 steps/s per arm at batch
+    # 32 once compiled, ~1,140 steps in a 300-s call: both arms still at the random policy.
+    secs=${2:-330}; steps=${3:-3000}
+    for wa in 0.0 0.6; do
+      phase "walk arm $wa"
+      XLA_PYTHON_CLIENT_MEM_FRACTION=0.4 timeout -k 20 $((secs + 240)) python3 -m experiments.train \
+        --config experiments/configs/mia.py:playroom --config.data.source=stream \
+        --config.model.vision_strides='(2,2,2,1)' --config.train.batch_size=32 \
+        --config.train.steps="$steps" --config.train.probe_every=1000000 \
+        --config.train.probe_episodes=100 --config.env.expert_walk_ahead="$wa" --time_limit "$secs" \
+        --workdir "runs/walk_$wa" > "runs/logs/train_walk_$wa.log" 2>&1 &
+    done
+    wait; phase "walk trained"
+    for wa in 0.0 0.6; do
+      echo "$wa $(grep '"probe/go"' "runs/walk_$wa/metrics.jsonl" | tail -n 1 | cut -c 1-600)"
+    done | tee -a "$OUT/phases.txt"
+    tar czf "$OUT/walk.tgz" -C runs walk_0.0/metrics.jsonl walk_0.0/config.json \
+      walk_0.6/metrics.jsonl walk_0.6/config.json 2> /dev/null
+    pack ;;
   eval)
     run=$2; name=$3; secs=${4:-400}
     phase "eval $run (limit $secs s)"
@@ -146,5 +170,5 @@ case "$1" in
     tar czf "$OUT/$name.tgz" -C runs "publish/$name" "$run/metrics.jsonl" "$run/config.json" \
       "$run/eval" 2> /dev/null
     pack; phase "eval done" ;;
-  *) echo "usage: $0 bench | envs | env_both [SECONDS] | mjx_env | mjx_all | mjx | train RUN SECONDS [VARIANT] | sweep [SECONDS] | eval RUN NAME [SECONDS]"; exit 2 ;;
+  *) echo "usage: $0 bench | envs | env_both [SECONDS] | mjx_env | mjx_all | mjx | train RUN SECONDS [VARIANT] | sweep [SECONDS] | walk [SECONDS] [STEPS] | eval RUN NAME [SECONDS]"; exit 2 ;;
 esac

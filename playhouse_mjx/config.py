@@ -171,15 +171,15 @@ _SWITCHES = ('enable_drum', 'enable_clear', 'episode_steps', 'instr_per_episode'
 
 
 def house_name(cfg) -> str:
-  """The name of the preset (PRESETS) cfg is, up to the drum / clear switches and the episode
-  length (the label a data set records), else 'custom'. `cfg` may be a plain dict (a run's
-  config.json)."""
+  """The name of the preset (PRESETS) cfg is, up to the drum / clear switches, the episode
+  length and the scripted expert's `expert_*` knobs (the demonstrator, not the house), else
+  'custom': the label a data set records. `cfg` may be a plain dict (a run's config.json)."""
   import json  # pylint: disable=g-import-not-at-top
 
   def plain(c):
     d = json.loads(c.to_json()) if isinstance(c, ml_collections.ConfigDict) else json.loads(
         json.dumps(c))
-    return {k: v for k, v in d.items() if k not in _SWITCHES}
+    return {k: v for k, v in d.items() if k not in _SWITCHES and not k.startswith('expert_')}
 
   mine = plain(cfg)
   for name, make in PRESETS.items():

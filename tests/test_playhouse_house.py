@@ -151,6 +151,14 @@ def test_playroom_is_one_room_with_four_objects_and_at_most_one_piece_of_furnitu
     config.preset('attic')
 
 
+def test_house_name_is_the_house_not_the_run_or_the_expert():
+  cfg = config.preset('playroom')
+  cfg.instr_per_episode, cfg.expert_walk_ahead, cfg.expert_idle_prob = 40, 0.6, 0.1
+  assert config.house_name(cfg) == 'playroom'
+  cfg.max_objects = cfg.num_objects = 3
+  assert config.house_name(cfg) == 'custom'
+
+
 def test_drum_only_when_enabled():
   cfg = config.default_config()
   keys = jax.random.split(jax.random.PRNGKey(0), 64)

@@ -309,10 +309,12 @@ def _navigate(w: _W) -> _W:
   # controller asks for scaled by how well the view faces the way (cos^2, none when past 90 deg).
   head = wp - pos
   head_yaw = jnp.where(jnp.linalg.norm(head) > 0.05, jnp.arctan2(head[1], head[0]), sv.yaw)
-  walks_ahead = (w.walk_ahead > 0) & (dist_goal > w.walk_ahead)
-  facing = jnp.square(jnp.maximum(jnp.cos(C.wrap_angle(head_yaw - sv.yaw)), 0.0))
-  my = jnp.where(walks_ahead, jnp.minimum(jnp.hypot(mx, my), 1.0) * facing, my)
-  mx = jnp.where(walks_ahead, 0.0, mx)
+  walks_ahead = jnp.asarray(False)
+  if w.walk_ahead > 0:  # a static setting: the default expert traces none of this
+    walks_ahead = dist_goal > w.walk_ahead
+    facing = jnp.square(jnp.maximum(jnp.cos(C.wrap_angle(head_yaw - sv.yaw)), 0.0))
+    my = jnp.where(walks_ahead, jnp.minimum(jnp.hypot(mx, my), 1.0) * facing, my)
+    mx = jnp.where(walks_ahead, 0.0, mx)
   return _W(w,
             wp=wp,
             same_room=same_room,

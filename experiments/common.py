@@ -205,9 +205,11 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   """A config.json written before the Playhouse config became the `env` sub-tree (the house was
   named by `data.env`, with `data.include_drum`, `data.include_clear`, `data.episode_steps`):
   the same run in today's layout, so such a workdir still resumes. Keys added later get the value
-  that reproduces what those runs did (`loss.bin_sigma` 0: hard labels)."""
+  that reproduces what those runs did (`loss.bin_sigma` 0: hard labels; `loss.grab_edge` 1)."""
   if 'loss' in cfg and 'bin_sigma' not in cfg.loss:
     cfg.loss.bin_sigma = 0.0
+  if 'loss' in cfg and 'grab_edge' not in cfg.loss:  # every grab label weighed alike
+    cfg.loss.grab_edge = 1.0
   if 'train' in cfg and 'probe_every' not in cfg.train:
     cfg.train.update(probe_every=0, probe_episodes=32, probes=('go', 'lift'))
   if 'train' in cfg and 'flat_optimizer' not in cfg.train:  # their per-array optimizer state
@@ -334,6 +336,9 @@ def validate(cfg: ml_collections.ConfigDict):
   _check(
       float(cfg.loss.bin_sigma) >= 0.0, 'loss.bin_sigma', cfg.loss.bin_sigma,
       'a number >= 0 (0: hard labels; 1-2: smoothing over neighbouring bins)')
+  _check(
+      float(cfg.loss.grab_edge) > 0.0, 'loss.grab_edge', cfg.loss.grab_edge,
+      'a number > 0 (the grab loss weight at presses and releases; 1 = like every other step)')
   _check(
       int(t.probe_every) >= 0, 'train.probe_every', t.probe_every,
       'an integer >= 0 (steps between in-training probe evaluations; 0 = none)')

@@ -59,6 +59,18 @@ def _majority(target, w, n, lead):
   return counts.max(-1).sum() / jnp.maximum(w.sum(), 1.0)
 
 
+def grab_edges(grab, noop):
+  """bool [B, K, 8]: the sub-steps where the grab the env applies changes (a press or a
+  release). A no-op sub-step keeps the previous grab (physics.grab_and_hold), so edges are taken
+  on the grab in force; the window's first sub-step has no predecessor and is no edge."""
+  b, k, n = grab.shape
+  g, acting = grab.reshape(b, k * n), noop.reshape(b, k * n) == 0
+  idx = jnp.where(acting, jnp.arange(k * n)[None], 0)
+  held = jnp.take_along_axis(g, jax.lax.cummax(idx, axis=1), axis=1)  # grab in force
+  prev = jnp.concatenate([held[:, :1], held[:, :-1]], axis=1)
+  return (acting & (held != prev)).reshape(b, k, n)
+
+
 def text_token_mask(tokens):
   """Tokens up to and including the first pad (the stop token) count; later pads do not."""
   is_pad = (tokens == 0).astype(jnp.int32)
@@ -107,6 +119,11 @@ def losses(out, batch, loss_cfg, burn_in: int = 0, cr_text=None):
         mv[h], targets[h])
     extra = nll.ndim - 3
     w = moving.reshape(moving.shape + (1,) * extra)
+    if h == 'grab':  # presses and releases are rare decisions among long holds (loss.grab_edge)
+      edge = grab_edges(act['grab'], act['move_noop']) & (moving > 0)
+      w = w * jnp.where(edge, loss_cfg.grab_edge, 1.0)
+      metrics['acc/grab_edge'] = _masked_mean(_acc(mv[h], targets[h]), edge)
+      metrics['frac/grab_edge'] = edge.astype(jnp.float32).sum() / jnp.maximum(moving.sum(), 1.0)
     terms[h] = (nll * w).sum() / denom
     metrics[f'acc/{h}'] = _masked_mean(_acc(mv[h], targets[h]), w > 0)
     metrics[f'base/{h}'] = _majority(targets[h], w > 0, mv[h].shape[-1], 3)

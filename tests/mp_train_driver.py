@@ -8,6 +8,7 @@ fold_in(7, i), whatever the process count; each process feeds its rows) and, on 
 writes WORKDIR/params.npz (the final parameters, flattened in tree order).
 """
 import argparse
+import faulthandler
 import os
 import sys
 
@@ -40,6 +41,9 @@ def main():
   p.add_argument('--num_processes', type=int)
   p.add_argument('--process_id', type=int)
   a = p.parse_args()
+  # A launch that outlives its time limit is killed: print every thread's stack shortly before,
+  # so a hang says where it is instead of leaving only the launcher's timeout.
+  faulthandler.dump_traceback_later(float(os.environ.get('MIA_MP_DUMP_AFTER', '540')))
   from experiments import common
   common.initialize(a.coordinator, a.num_processes, a.process_id)  # before importing mia_jax
   from mia_jax import parallel

@@ -227,3 +227,40 @@ def test_bin_sigma_rewards_near_misses(loss_fn):
   c, f = loss_fn
   m = f(mia_jax.fake_batch(c, jax.random.key(1)))
   assert 0.0 <= float(m['acc2/move']) <= 1.0 and float(m['acc2/move']) >= float(m['acc/move'])
+
+
+def test_grab_edges_are_presses_and_releases_of_the_grab_in_force():
+  """An edge is where the applied grab changes; a no-op sub-step keeps the grab in force, so
+  0, 1, (no-op 0), 1, 0 has a press and a release, not four changes."""
+  grab = jnp.array([0, 1, 0, 1, 1, 0, 0, 0], jnp.int32).reshape(1, 1, 8)
+  noop = jnp.array([0, 0, 1, 0, 0, 0, 0, 0], jnp.int32).reshape(1, 1, 8)
+  edges = np.asarray(L.grab_edges(grab, noop))[0, 0]
+  np.testing.assert_array_equal(edges, [0, 1, 0, 0, 0, 1, 0, 0])
+  # Across macro steps of the window: the press at the first sub-step of step 1 counts.
+  g2 = jnp.zeros((1, 2, 8), jnp.int32).at[0, 1].set(1)
+  np.testing.assert_array_equal(
+      np.asarray(L.grab_edges(g2, jnp.zeros_like(g2))).ravel(), [0] * 8 + [1] + [0] * 7)
+
+
+def test_grab_edge_weight_scales_only_the_edge_terms(loss_fn):
+  """loss.grab_edge multiplies the grab loss at presses and releases and nothing else."""
+  c, _ = loss_fn
+  net = mia_jax.build_model(c)
+  params = mia_jax.create_train_state(c, jax.random.key(0)).params
+  batch = mia_jax.fake_batch(c, jax.random.key(4))
+  grab = jnp.zeros_like(batch['action']['grab']).at[:, :, 4:].set(1)  # one press a macro step
+  batch['action'] = dict(batch['action'], grab=grab, move_noop=jnp.zeros_like(grab))
+  cr = shift_batch(batch['obs']['text'], None)
+  out, _ = net.apply({'params': params}, batch, mia_jax.initial_carry(c, 2), cr)
+  loss_cfg = c.loss.copy_and_resolve_references()
+  m1 = L.losses(out, batch, loss_cfg, 0, cr)[1]
+  loss_cfg.grab_edge = 5.0
+  m5 = L.losses(out, batch, loss_cfg, 0, cr)[1]
+  edges = L.grab_edges(grab, batch['action']['move_noop']) & batch['mask'][..., None]
+  nll = L._nll(out['movement']['grab'], grab)
+  extra = float((4.0 * nll * edges).sum()) / grab.shape[0] / grab.shape[1]
+  assert float(edges.sum()) > 0
+  assert float(m5['loss/grab']) == pytest.approx(float(m1['loss/grab']) + extra, rel=1e-5)
+  for k in ('loss/move', 'loss/look', 'loss/text', 'acc/grab'):
+    assert float(m5[k]) == pytest.approx(float(m1[k]), rel=1e-6), k
+  assert 0.0 < float(m1['frac/grab_edge']) < 1.0

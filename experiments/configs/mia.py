@@ -61,16 +61,18 @@ def _base():
   c.xla_cpu_opt_level = 1
   c.model = _model()
   c.loss = ml_collections.ConfigDict(
-      dict(move_noop=1.0,
-           move=1.0,
-           look=1.0,
-           rotate=1.0,
-           push_pull=1.0,
-           grab=1.0,
-           text_noop=1.0,
-           text=1.0,
-           cr=1.0,
-           bin_sigma=0.0))  # > 0: Gaussian-smoothed move / look targets, sigma in bins
+      dict(
+          move_noop=1.0,
+          move=1.0,
+          look=1.0,
+          rotate=1.0,
+          push_pull=1.0,
+          grab=1.0,
+          text_noop=1.0,
+          text=1.0,
+          cr=1.0,
+          bin_sigma=0.0,  # > 0: Gaussian-smoothed move / look targets, sigma in bins
+          grab_edge=1.0))  # weight of the grab head at presses and releases (1: the paper)
   c.train = ml_collections.ConfigDict(
       dict(
           steps=100_000,

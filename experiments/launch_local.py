@@ -6,7 +6,9 @@
 Each process gets `--coordinator 127.0.0.1:PORT --num_processes N --process_id I` appended (PORT:
 a free port of 127.0.0.1), its output lines prefixed with `[pI]` (and copied to
 LOG_DIR/process_I.log with --log_dir). `--cpu_devices D` runs on the CPU with D fake devices per
-process (XLA_FLAGS=--xla_force_host_platform_device_count=D, JAX_PLATFORMS=cpu). All processes are
+process (XLA_FLAGS=--xla_force_host_platform_device_count=D --xla_cpu_multi_thread_eigen=false,
+JAX_PLATFORMS=cpu: otherwise the devices of one process share XLA's CPU thread pool, a known
+source of intermittent hangs). All processes are
 killed when one fails or after --timeout seconds; the exit status is the first failure's (124 on
 timeout). On real hosts run the command itself once per host instead (docs/multiprocess.md).
 """
@@ -29,15 +31,22 @@ def free_port(host: str = '127.0.0.1') -> int:
     return s.getsockname()[1]
 
 
+EIGEN_FLAG = '--xla_cpu_multi_thread_eigen'
+
+
 def process_env(base: dict, cpu_devices: int | None) -> dict:
-  """Environment of one process: `base`, plus the fake CPU devices when asked for."""
+  """Environment of one process: `base`, plus the fake CPU devices when asked for, each running
+  its ops on its own thread (single-threaded Eigen) unless XLA_FLAGS already says otherwise."""
   env = dict(base)
   if cpu_devices:
     flags = [
         f for f in env.get('XLA_FLAGS', '').split()
         if not f.startswith('--xla_force_host_platform_device_count')
     ]
-    env['XLA_FLAGS'] = ' '.join(flags + [f'--xla_force_host_platform_device_count={cpu_devices}'])
+    flags.append(f'--xla_force_host_platform_device_count={cpu_devices}')
+    if not any(f.startswith(EIGEN_FLAG) for f in flags):
+      flags.append(f'{EIGEN_FLAG}=false')
+    env['XLA_FLAGS'] = ' '.join(flags)
     env['JAX_PLATFORMS'] = 'cpu'
   return env
 

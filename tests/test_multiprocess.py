@@ -66,8 +66,12 @@ def test_free_port_and_launcher_flags():
   p = launch_local.free_port()
   assert 1024 <= p < 65536
   env = launch_local.process_env({'XLA_FLAGS': '--xla_force_host_platform_device_count=8 --foo'}, 2)
-  assert env['XLA_FLAGS'].split() == ['--foo', '--xla_force_host_platform_device_count=2']
+  assert env['XLA_FLAGS'].split() == [
+      '--foo', '--xla_force_host_platform_device_count=2', '--xla_cpu_multi_thread_eigen=false'
+  ]
   assert env['JAX_PLATFORMS'] == 'cpu'
+  kept = launch_local.process_env({'XLA_FLAGS': '--xla_cpu_multi_thread_eigen=true'}, 2)
+  assert '--xla_cpu_multi_thread_eigen=false' not in kept['XLA_FLAGS'], kept  # the user's choice
   with pytest.raises(SystemExit):
     launch_local.main(['--num_processes', '2'])  # no command
 
@@ -107,7 +111,8 @@ def test_two_processes_train_like_one(tmp_path, capfd):
 
 
 EVAL = textwrap.dedent('''
-  import json, sys
+  import faulthandler, json, sys
+  faulthandler.dump_traceback_later(540)  # stacks before a hung launch is killed (TIMEOUT)
   from experiments import common
   args = sys.argv[1:]
   if args:

@@ -121,6 +121,11 @@ def default_config() -> ml_collections.ConfigDict:
   # as a person with a keyboard and mouse does, so the view shows where it goes; it aims and
   # steps sideways only within this distance of the goal.
   c.expert_walk_ahead = 0.0
+  # Grab timing. False: the expert presses grab on the first step its view ray is on the object.
+  # True: it holds still there and presses on the next first step of a macro step (every
+  # specs.MACRO steps, when a hierarchical agent gets a new frame), so the frame the agent sees
+  # shows the object under the view centre when the press comes.
+  c.expert_press_on_frame = False
   return c
 
 
@@ -357,3 +362,6 @@ def _check_expert(c: _Checks) -> None:
   for f in ('expert_look_steps', 'expert_scan_steps', 'expert_settle_steps'):
     c.num(f, 1, None, True)
   c.num('expert_walk_ahead', 0.0, 10.0)
+  if not isinstance(c.cfg.expert_press_on_frame, bool):
+    c.fail('expert_press_on_frame', c.cfg.expert_press_on_frame, 'must be True or False',
+           'set it to a bool')

@@ -316,3 +316,24 @@ def test_walk_ahead_faces_its_way_and_still_solves():
     return float((np.abs(mx) > 0.2)[acting].mean())
 
   assert strafe_share(acts) < 0.5 * strafe_share(acts0), (strafe_share(acts), strafe_share(acts0))
+
+
+def test_press_on_frame_grabs_only_when_a_macro_step_begins():
+  """expert_press_on_frame: every grab happens on a step t with t % 8 == 0 (a hierarchical
+  agent's frame), the expert standing still while it waits on target; lift and position are
+  still solved. The default presses on other steps too (the switch changes something)."""
+  cfg = ph.tiny_config()
+  cfg.expert_press_on_frame = True
+  cases = [CASES[1], CASES[2]]  # lift, position
+  (st, _), (acts, held, pos) = _rollout(cases, cfg=cfg)
+  (_, _), (_, held0, _) = _rollout(cases + [CASES[4]])
+  assert int(st.solver.held[0]) == 1 and float(st.objects.pos[0, 1, 2]) > 1.0  # lifted
+  grabs = lambda h: [
+      int(i)
+      for c in range(h.shape[0])
+      for i in np.nonzero((h[c, 1:] >= 0) & (h[c, :-1] < 0))[0] + 1
+  ]
+  on = grabs(np.asarray(held))
+  assert on and all(i % specs.MACRO == 0 for i in on), on  # action i acts on the state at t = i
+  assert any(i % specs.MACRO for i in grabs(np.asarray(held0))), grabs(np.asarray(held0))
+  assert _first_release(held, 1) is not None  # position: carried and let go

@@ -137,6 +137,7 @@ def _start(es: ExpertState, state: State, key: jax.Array, cfg) -> _W:
             scan_steps=int(cfg.expert_scan_steps),
             settle_steps=int(cfg.expert_settle_steps),
             walk_ahead=float(cfg.expert_walk_ahead),
+            press_on_frame=bool(cfg.expert_press_on_frame),
             k_wait=k_wait,
             k_idle=k_idle,
             k_noise=k_noise,
@@ -361,6 +362,10 @@ def _hands(w: _W) -> _W:
   on_target = (kind == 2) & (idx == task.obj) & (t_hit <= w.reach - 0.05)
   can_grab = w.fetching & on_target & (held < 0)
   press = can_grab & ~sv.grab_prev
+  wait_frame = jnp.zeros((), bool)
+  if w.press_on_frame:  # a static setting: hold still on target until a macro step begins
+    wait_frame = press & (w.state.t % specs.MACRO != 0)
+    press = press & ~wait_frame
   wrong = (held >= 0) & ~w.holding_it  # holding something else: drop it
   # At the stand point, aimed, but something else is in the way: try another stand point.
   blocked_view = w.fetching & w.arrived & (e_yaw < 0.1) & (e_pitch < 0.1) & ~on_target
@@ -392,6 +397,7 @@ def _hands(w: _W) -> _W:
             e_yaw=e_yaw,
             e_pitch=e_pitch,
             press=press,
+            wait_frame=wait_frame,
             wrong=wrong,
             blocked_view=blocked_view,
             give_up=give_up,
@@ -458,8 +464,10 @@ def _emit(w: _W) -> tuple[dict, ExpertState]:
   """The contract action (still on the step it presses grab, nothing but the grab button on a
   no-op step, the rotate that keeps the held object upright) and the updated memory."""
   sv, idle, noisy, es = w.sv, w.idle, w.noisy, w.es
-  # Physics moves the avatar before it casts the grab ray: keep still on the step we press.
-  mx, my, lx, ly = (jnp.where(w.press & ~noisy, 0.0, v) for v in (w.mx, w.my, w.lx, w.ly))
+  # Physics moves the avatar before it casts the grab ray: keep still on the step we press (and
+  # while waiting on target for a macro step to begin, `expert_press_on_frame`).
+  still = (w.press | w.wait_frame) & ~noisy
+  mx, my, lx, ly = (jnp.where(still, 0.0, v) for v in (w.mx, w.my, w.lx, w.ly))
   # A no-op step ignores every movement field and keeps the grab button as it was.
   move_noop = idle
   mx, my, lx, ly, push = (jnp.where(idle, 0.0, v) for v in (mx, my, lx, ly, w.push))

@@ -24,7 +24,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 from experiments.common import read_jsonl  # noqa: E402
 
 # playhouse_mjx.phases.ORDER, repeated so that reports need no JAX import
-PHASE_ORDER = ('min_dist', 'end_within_reach', 'reach', 'aimed', 'grabbed', 'lifted', 'released')
+PHASE_ORDER = ('min_dist', 'end_within_reach', 'reach', 'aimed', 'grabbed', 'lifted', 'released',
+               'aim_steps', 'longest_hold')
+STEP_PHASES = ('aim_steps', 'longest_hold')  # counts of env steps (phases.STEP_COUNTS)
+
+
+def _phase_cell(name: str, v: float) -> str:
+  if name in STEP_PHASES:
+    return f'{v:.1f} steps'
+  return f'{v:.2f} m' if name == 'min_dist' else f'{v:.0%}'
 
 
 def read_metrics(workdir: str) -> list[dict]:
@@ -162,7 +170,7 @@ def phase_table(results: dict) -> list[str]:
       cells = []
       for p in pols:
         v = results[p].get(probe, {}).get('phases', {}).get(ph)
-        cells.append('-' if v is None else (f'{v:.2f} m' if ph == 'min_dist' else f'{v:.0%}'))
+        cells.append('-' if v is None else _phase_cell(ph, v))
       rows.append(f'| {probe} | {ph} | ' + ' | '.join(cells) + ' |')
   if not rows:
     return []
@@ -170,8 +178,9 @@ def phase_table(results: dict) -> list[str]:
       '## Where episodes fail (probe phases)', '',
       'Share of episodes that got the target within reach, aimed at it (the grab\'s pick), '
       'grabbed, lifted it above the judge\'s height and released it; min_dist: the closest the '
-      'solver came (mean, m); end_within_reach: go episodes ending within the judge\'s distance.',
-      '', '| probe | phase | ' + ' | '.join(pols) + ' |', '|---' * (len(pols) + 2) + '|'
+      'solver came (mean, m); end_within_reach: go episodes ending within the judge\'s distance; '
+      'aim_steps: steps aimed at it with nothing held, longest_hold: the longest hold (means).', '',
+      '| probe | phase | ' + ' | '.join(pols) + ' |', '|---' * (len(pols) + 2) + '|'
   ] + rows + ['']
 
 

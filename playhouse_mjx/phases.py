@@ -30,7 +30,14 @@ Per-episode phases, each "at some counted step" (0/1, the summary gives the shar
   grabbed           the solver holds the object (`Solver.held`).
   lifted            held with its centre at least `judge.LIFT_Z` high (the judge's lift test).
   released          not held after having been held (position: let go).
-Each implies the one before: a grab is made on a step whose grab test picked the object (the
+Two counts of counted steps (env steps in `evaluate`'s rollouts; the summary gives the mean):
+  aim_steps         steps the grab's pick is the object while nothing is held: how long the aim
+                    dwells on it, the window a press has (the expert stops on it; an agent that
+                    sweeps the view past it gets one or two).
+  longest_hold      the longest run of consecutive steps holding the object: a lift needs it held
+                    until it is up, so a press followed by a release on the next step (a grab
+                    button sampled independently on each of a macro step's 8 steps) shows here.
+Each flag implies the one before: a grab is made on a step whose grab test picked the object (the
 solver's pose after that step's move, the objects before the grab, a state the rollout does not
 see), so grabbed counts as aimed; an aim hits the object's geometry within reach, so it counts as
 within reach. The shares are therefore ordered: released, lifted <= grabbed <= aimed <= reach.
@@ -48,8 +55,9 @@ from playhouse_mjx.language import prompts
 from playhouse_mjx.language import relations as rel
 
 GO = ('min_dist', 'end_within_reach')
-LIFT = ('min_dist', 'reach', 'aimed', 'grabbed', 'lifted')
-POSITION = LIFT + ('released',)
+STEP_COUNTS = ('aim_steps', 'longest_hold')
+LIFT = ('min_dist', 'reach', 'aimed', 'grabbed', 'lifted') + STEP_COUNTS
+POSITION = LIFT[:5] + ('released',) + STEP_COUNTS
 ORDER = GO + POSITION[1:]  # every phase, as tables list them
 _FLAGS = ('reach', 'aimed', 'grabbed', 'lifted', 'released')
 
@@ -110,6 +118,9 @@ def init(states, cfg) -> dict:
       'live': prompt >= 0,
       'min_dist': jnp.full(prompt.shape, jnp.inf, jnp.float32),
       'end_within_reach': no,
+      'aim_steps': jnp.zeros(prompt.shape, jnp.int32),
+      'hold_run': jnp.zeros(prompt.shape, jnp.int32),
+      'longest_hold': jnp.zeros(prompt.shape, jnp.int32),
       **{
           k: no for k in _FLAGS
       }
@@ -123,6 +134,7 @@ def _count(acc, states, cfg, counted):
   f = jax.vmap(lambda s, a: step_flags(s, a, cfg))(states, acc['args'])
   grabbed = acc['grabbed'] | f['held']
   aimed = acc['aimed'] | f['aimed'] | grabbed
+  hold_run = jnp.where(f['held'], acc['hold_run'] + 1, 0)
   new = {
       'min_dist': jnp.minimum(acc['min_dist'], dist),
       'end_within_reach': within,
@@ -130,7 +142,10 @@ def _count(acc, states, cfg, counted):
       'aimed': aimed,
       'grabbed': grabbed,
       'lifted': acc['lifted'] | f['lifted'],
-      'released': acc['released'] | (acc['grabbed'] & ~f['held'])
+      'released': acc['released'] | (acc['grabbed'] & ~f['held']),
+      'aim_steps': acc['aim_steps'] + (f['aimed'] & ~f['held']).astype(jnp.int32),
+      'hold_run': hold_run,
+      'longest_hold': jnp.maximum(acc['longest_hold'], hold_run)
   }
   return {**acc, **{k: jnp.where(counted, v, acc[k]) for k, v in new.items()}}
 
@@ -143,7 +158,7 @@ def update(acc: dict, states, cfg) -> dict:
 
 
 def episode_values(acc: dict) -> dict:
-  """{phase: f32[B]}: each episode's value of every phase (flags as 0/1)."""
+  """{phase: f32[B]}: each episode's value of every phase (flags as 0/1, counts in steps)."""
   return {k: jnp.asarray(acc[k], jnp.float32) for k in ORDER}
 
 
@@ -155,5 +170,7 @@ def summary(values: dict, probe: str) -> dict:
 
 
 def fmt(name: str, value: float) -> str:
-  """A phase value for a table: metres to 2 decimals, shares as percentages."""
+  """A phase value for a table: metres to 2 decimals, step counts to 1, shares as percentages."""
+  if name in STEP_COUNTS:
+    return f'{value:.1f} steps'
   return f'{value:.2f} m' if name == 'min_dist' else f'{value:.0%}'

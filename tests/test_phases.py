@@ -84,6 +84,9 @@ def test_accumulator_counts_live_steps_only_and_sees_a_release():
   assert [v['grabbed'] for v in seen] == [0, 0, 1, 1, 1, 1]
   assert [v['lifted'] for v in seen] == [0, 0, 1, 1, 1, 1]
   assert [v['released'] for v in seen] == [0, 0, 0, 1, 1, 1]
+  assert [v['longest_hold'] for v in seen] == [0, 0, 1, 1, 1, 1]  # one step held
+  # aimed with nothing held: `dropped` and `ended` (its last counted step), not `after`
+  assert [v['aim_steps'] for v in seen] == [0, 0, 0, 1, 2, 2]
   np.testing.assert_allclose([v['min_dist'] for v in seen], [4.0, 1.2, 1.2, 0.5, 0.5, 0.5],
                              atol=1e-5)
   # within GO_DIST (1.5 m) on the last counted step (`ended`), though the solver left after it
@@ -93,10 +96,12 @@ def test_accumulator_counts_live_steps_only_and_sees_a_release():
                                                                     reach=1.0,
                                                                     aimed=1.0,
                                                                     grabbed=1.0,
-                                                                    lifted=1.0)
+                                                                    lifted=1.0,
+                                                                    aim_steps=2.0,
+                                                                    longest_hold=1.0)
   assert phases.names('color') == () and phases.summary({}, 'color') == {}
   assert phases.names('go') == ('min_dist', 'end_within_reach')
-  assert phases.names('position')[-1] == 'released' and phases.names('drum_lift') == phases.LIFT
+  assert phases.names('position')[5] == 'released' and phases.names('drum_lift') == phases.LIFT
 
 
 def test_reports_show_the_phases_side_by_side_and_curves_leave_them_out():
@@ -151,8 +156,11 @@ def test_expert_gets_through_every_lift_phase_and_random_does_not():
   e, r = expert['lift']['phases'], rand['lift']['phases']
   assert expert['lift']['success'] == 1.0
   assert {
-      k: v for k, v in e.items() if k != 'min_dist'
+      k: v for k, v in e.items() if k not in ('min_dist',) + phases.STEP_COUNTS
   } == dict(reach=1.0, aimed=1.0, grabbed=1.0, lifted=1.0)
+  # it stops on the object before it presses and holds it until it is up (several steps)
+  assert e['aim_steps'] >= 1.0 and e['longest_hold'] >= 5.0, e
+  assert r['longest_hold'] <= e['longest_hold'], r
   assert r['lifted'] == 0.0 and rand['lift']['success'] == 0.0
   assert r['min_dist'] > e['min_dist']
   for res in (expert, rand):

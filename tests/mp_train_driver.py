@@ -41,9 +41,10 @@ def main():
   p.add_argument('--num_processes', type=int)
   p.add_argument('--process_id', type=int)
   a = p.parse_args()
-  # A launch that outlives its time limit is killed: print every thread's stack shortly before,
-  # so a hang says where it is instead of leaving only the launcher's timeout.
-  faulthandler.dump_traceback_later(float(os.environ.get('MIA_MP_DUMP_AFTER', '540')))
+  # A launch that outlives its time limit is killed: the test sets MIA_MP_DUMP_AFTER a little
+  # below it, so a hang prints every thread's stack (where it is) before the kill.
+  if 'MIA_MP_DUMP_AFTER' in os.environ:
+    faulthandler.dump_traceback_later(float(os.environ['MIA_MP_DUMP_AFTER']))
   from experiments import common
   common.initialize(a.coordinator, a.num_processes, a.process_id)  # before importing mia_jax
   from mia_jax import parallel

@@ -20,11 +20,13 @@ from experiments import launch_local
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DRIVER = os.path.join(ROOT, 'tests', 'mp_train_driver.py')
 TIMEOUT = 600  # s per launch; cold compiles on a loaded 2-core machine take minutes
+DUMP_AFTER = str(TIMEOUT - 60)  # the drivers print every thread's stack then (MIA_MP_DUMP_AFTER)
 
 
 def _env(devices: int) -> dict:
   env = launch_local.process_env(os.environ, devices)
   env['PYTHONPATH'] = ROOT + os.pathsep + env.get('PYTHONPATH', '')
+  env['MIA_MP_DUMP_AFTER'] = DUMP_AFTER
   return env
 
 
@@ -40,7 +42,9 @@ def _one_process(argv: list[str], devices: int = 4) -> str:
 
 
 def _two_processes(argv: list[str], capfd) -> str:
-  env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+  env = dict(os.environ,
+             PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''),
+             MIA_MP_DUMP_AFTER=DUMP_AFTER)
   old = dict(os.environ)
   os.environ.update(env)
   try:
@@ -111,8 +115,8 @@ def test_two_processes_train_like_one(tmp_path, capfd):
 
 
 EVAL = textwrap.dedent('''
-  import faulthandler, json, sys
-  faulthandler.dump_traceback_later(540)  # stacks before a hung launch is killed (TIMEOUT)
+  import faulthandler, json, os, sys
+  faulthandler.dump_traceback_later(float(os.environ['MIA_MP_DUMP_AFTER']))  # before a kill
   from experiments import common
   args = sys.argv[1:]
   if args:

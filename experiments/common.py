@@ -205,11 +205,14 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   """A config.json written before the Playhouse config became the `env` sub-tree (the house was
   named by `data.env`, with `data.include_drum`, `data.include_clear`, `data.episode_steps`):
   the same run in today's layout, so such a workdir still resumes. Keys added later get the value
-  that reproduces what those runs did (`loss.bin_sigma` 0: hard labels; `loss.grab_edge` 1)."""
+  that reproduces what those runs did (`loss.bin_sigma` 0: hard labels; `loss.grab_edge` 1;
+  `model.substep_feedback` False)."""
   if 'loss' in cfg and 'bin_sigma' not in cfg.loss:
     cfg.loss.bin_sigma = 0.0
   if 'loss' in cfg and 'grab_edge' not in cfg.loss:  # every grab label weighed alike
     cfg.loss.grab_edge = 1.0
+  if 'model' in cfg and 'substep_feedback' not in cfg.model:  # the paper's independent steps
+    cfg.model.substep_feedback = False
   if 'train' in cfg and 'probe_every' not in cfg.train:
     cfg.train.update(probe_every=0, probe_episodes=32, probes=('go', 'lift'))
   if 'train' in cfg and 'flat_optimizer' not in cfg.train:  # their per-array optimizer state

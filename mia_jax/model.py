@@ -10,6 +10,10 @@ Hierarchical: a movement LSTM fed the memory output unrolls 8 internal steps per
 itself runs 8 steps per observation frame (same frame, 8 agent steps) and feeds the heads.
 Language (no-op bit + utterance) is emitted once per observation from the memory output (flat:
 from the first of the 8 steps).
+With `model.substep_feedback` (not in the paper; hierarchical only) the movement LSTM's input at
+internal step j also holds an embedding of the movement action chosen at step j-1 (a start id at
+j = 0): the data's in training, the sampled one in acting, so the 8 steps of one observation are
+chosen in sequence rather than independently (a grab pressed at step j is seen at step j+1).
 """
 from __future__ import annotations
 
@@ -17,6 +21,7 @@ import math
 from typing import Any
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 import ml_collections
 
@@ -24,6 +29,39 @@ from mia_jax.heads import LanguagePolicy, MovementPolicy
 from mia_jax.layers import MLP, Block, Embed, LSTMStack, lstm_zeros
 from mia_jax.vision import ResNet
 from playhouse_mjx import specs
+
+FEEDBACK_KEYS = ('move_noop', 'grab', 'move', 'look')  # fed back with model.substep_feedback
+
+
+def _start_ids() -> dict:
+  """Per fed-back field, the id one past its range: 'no previous step' at internal step 0."""
+  return {'move_noop': 2, 'grab': 2, 'move': specs.MOVE_BINS, 'look': specs.LOOK_BINS}
+
+
+def previous_substep(moves: dict) -> dict:
+  """Movement actions [..., 8, ...] -> the action of the internal step before each (start ids at
+  step 0): the teacher-forced input of `model.substep_feedback`."""
+  out = {}
+  for k, start in _start_ids().items():
+    x = moves[k].astype(jnp.int32)
+    axis = x.ndim - 1 - (k in ('move', 'look'))  # the 8-step axis
+    first = jnp.full_like(jax.lax.slice_in_dim(x, 0, 1, axis=axis), start)
+    out[k] = jnp.concatenate([first, jax.lax.slice_in_dim(x, 0, specs.MACRO - 1, axis=axis)], axis)
+  return out
+
+
+class SubstepFeedback(nn.Module):
+  """Embeds one internal step's movement action (FEEDBACK_KEYS, start ids allowed) -> [..., 6E]."""
+  features: int
+  dtype: Any = jnp.float32
+
+  @nn.compact
+  def __call__(self, prev):
+    parts = []
+    for k, start in _start_ids().items():
+      e = Embed(start + 1, self.features, self.dtype, name=f'{k}_embed')(prev[k])
+      parts.append(e.reshape(e.shape[:-2] + (-1,)) if k in ('move', 'look') else e)
+    return jnp.concatenate(parts, -1)
 
 
 def visual_grid(mcfg) -> tuple[int, int]:
@@ -57,6 +95,8 @@ class MIA(nn.Module):
     self.memory = LSTMStack(tuple(c.memory_sizes), dt)
     if c.hierarchical:
       self.move_core = LSTMStack((c.move_lstm,), dt)
+      if c.substep_feedback:
+        self.feedback = SubstepFeedback(c.action_embed, dt)
     self.movement = MovementPolicy(tuple(c.head_hidden), c.action_embed, c.ternary_lstm, dt)
     self.text_noop = MLP(tuple(c.head_hidden), 2, dt)
     self.language = LanguagePolicy(c.lang_width, c.lang_layers, c.lang_heads, dt, c.onehot_embed)
@@ -94,22 +134,29 @@ class MIA(nn.Module):
     return self.discriminator(emb)[..., 0]
 
   # --- memory and features -------------------------------------------------------------------
-  def movement_features(self, mem):
-    """Memory output [N, M] -> movement features [N, 8, D] (hierarchical) or [N, 1, M] (flat)."""
+  def movement_features(self, mem, prev=None):
+    """Memory output [N, M] -> movement features [N, 8, D] (hierarchical) or [N, 1, M] (flat).
+    `prev`: with model.substep_feedback, each internal step's previous action ([N, 8, ...],
+    `previous_substep`)."""
     if not self.cfg.hierarchical:
       return mem[:, None]
     n = mem.shape[0]
     xs = jnp.broadcast_to(mem[:, None], (n, specs.MACRO, mem.shape[-1]))
+    if self.cfg.substep_feedback:
+      xs = jnp.concatenate([xs, self.feedback(prev)], -1)
     _, h = self.move_core(lstm_zeros(n, (self.cfg.move_lstm,)), xs, jnp.zeros((n, specs.MACRO),
                                                                               bool))
     return h
 
-  def core(self, carry, emb, is_first):
-    """Memory over K observations: emb [B, K, E] -> (carry, mem_lang [B, K, M], feats [B, K, 8, D])."""
+  def core(self, carry, emb, is_first, prev=None):
+    """Memory over K observations: emb [B, K, E] -> (carry, mem_lang [B, K, M], feats [B, K, 8, D]).
+    `prev` [B, K, 8, ...]: the previous internal step's actions (model.substep_feedback)."""
     b, k = emb.shape[:2]
     if self.cfg.hierarchical:
       carry, mem = self.memory(carry, emb, is_first)
-      feats = self.movement_features(mem.reshape(b * k, -1)).reshape(b, k, specs.MACRO, -1)
+      if prev is not None:
+        prev = {kk: v.reshape((b * k,) + v.shape[2:]) for kk, v in prev.items()}
+      feats = self.movement_features(mem.reshape(b * k, -1), prev).reshape(b, k, specs.MACRO, -1)
       return carry, mem, feats
     x = jnp.repeat(emb, specs.MACRO, axis=1)  # [B, 8K, E]: each frame seen on 8 agent steps
     resets = jnp.zeros((b, k, specs.MACRO), bool).at[:, :,
@@ -152,7 +199,8 @@ class MIA(nn.Module):
       shifted = cr_text.reshape(b * k, -1)
       out['cr_match'] = self.discriminate(emb).reshape(b, k)
       out['cr_mismatch'] = self.discriminate(self.fuse(vis, shifted)).reshape(b, k)
-    carry, mem, feats = self.core(carry, emb.reshape(b, k, -1), batch['is_first'])
+    prev = previous_substep(act) if self.cfg.substep_feedback else None
+    carry, mem, feats = self.core(carry, emb.reshape(b, k, -1), batch['is_first'], prev)
     flat = lambda x: x.reshape((b * k * specs.MACRO,) + x.shape[3:])
     moves = {kk: flat(act[kk]) for kk in specs.MOVEMENT_KEYS}
     logits, _ = self.policy(flat(feats), moves)
@@ -174,11 +222,34 @@ class MIA(nn.Module):
     text_noop logits [N, 2])."""
     n = text.shape[0]
     emb = self.fuse(self.encode_vision(rgb), text)
+    if self.cfg.hierarchical and self.cfg.substep_feedback:
+      carry, mem = self.memory(carry, emb[:, None], jnp.zeros((n, 1), bool))
+      moves = self._act_in_sequence(mem[:, 0], key, greedy, temperature)
+      return carry, mem[:, 0], moves, self.speak_noop(mem[:, 0])
     carry, mem, feats = self.core(carry, emb[:, None], jnp.zeros((n, 1), bool))
     d = feats.shape[-1]
     _, moves = self.policy(feats.reshape(n * specs.MACRO, d), None, key, greedy, temperature)
     moves = {kk: v.reshape((n, specs.MACRO) + v.shape[1:]) for kk, v in moves.items()}
     return carry, mem[:, 0], moves, self.speak_noop(mem[:, 0])
+
+  def _act_in_sequence(self, mem, key, greedy, temperature):
+    """model.substep_feedback acting: the 8 internal steps one after another, each fed the
+    action sampled at the one before -> movement actions [N, 8, ...]."""
+    n = mem.shape[0]
+    state = lstm_zeros(n, (self.cfg.move_lstm,))
+    prev = {
+        k: jnp.full((n,) + ((2,) if k in ('move', 'look') else ()), s, jnp.int32)
+        for k, s in _start_ids().items()
+    }
+    keys = jax.random.split(key, specs.MACRO) if key is not None else [None] * specs.MACRO
+    steps = []
+    for j in range(specs.MACRO):
+      x = jnp.concatenate([mem, self.feedback(prev)], -1)[:, None]
+      state, h = self.move_core(state, x, jnp.zeros((n, 1), bool))
+      _, a = self.policy(h[:, 0], None, keys[j], greedy, temperature)
+      steps.append(a)
+      prev = {k: a[k] for k in FEEDBACK_KEYS}
+    return {k: jnp.stack([a[k] for a in steps], 1) for k in specs.MOVEMENT_KEYS}
 
 
 def speaking_rows(text_noop, mask, n: int):

@@ -27,6 +27,10 @@ def validate_model(m):
       m.use_vision or m.use_language,
       'model.use_vision and model.use_language are both False: the agent would see nothing; '
       'enable at least one')
+  _need(
+      m.hierarchical or not m.substep_feedback,
+      'model.substep_feedback=True needs model.hierarchical=True: it feeds the movement LSTM of '
+      'the hierarchical agent (the flat agent has none); set one of them the other way')
   for f in ('width', 'mmt_layers', 'move_lstm', 'ternary_lstm', 'lang_width', 'lang_layers',
             'action_embed'):
     _need(int(m[f]) > 0, f'model.{f}={m[f]} must be a positive integer')

@@ -53,6 +53,9 @@ def test_unknown_variant_and_bad_config_raise():
   c.model.mmt_heads = 3
   with pytest.raises(ValueError, match='model.width'):
     mia_jax.build_model(c)
+  c = tiny(hierarchical=False, substep_feedback=True)
+  with pytest.raises(ValueError, match='substep_feedback=True needs model.hierarchical'):
+    mia_jax.build_model(c)
 
 
 @pytest.mark.parametrize('model', [{}, {
@@ -65,6 +68,8 @@ def test_unknown_variant_and_bad_config_raise():
     'use_cr': False
 }, {
     'vision_strides': (1, 1, 2, 2)
+}, {
+    'substep_feedback': True
 }])
 def test_forward_output_shapes(model):
   c = tiny(**model)
@@ -264,3 +269,61 @@ def test_grab_edge_weight_scales_only_the_edge_terms(loss_fn):
   for k in ('loss/move', 'loss/look', 'loss/text', 'acc/grab'):
     assert float(m5[k]) == pytest.approx(float(m1[k]), rel=1e-6), k
   assert 0.0 < float(m1['frac/grab_edge']) < 1.0
+
+
+def _feedback_agent(n):
+  """(net, variables, rgb [n, ...], text [n, 32]) of the tiny agent with model.substep_feedback."""
+  c = tiny(substep_feedback=True)
+  net = mia_jax.build_model(c)
+  v = {'params': mia_jax.create_train_state(c, jax.random.key(0)).params}
+  rgb = jax.random.randint(jax.random.key(1), (n, 72, 96, 3), 0, 256).astype(jnp.uint8)
+  text = jnp.tile(jnp.arange(32)[None] % 7, (n, 1)).astype(jnp.int32)
+  return c, net, v, rgb, text
+
+
+def _one_step_batch(c, rgb, text, moves):
+  """A K=1 training batch holding `moves` [n, 8, ...] as the actions of one observation."""
+  n = rgb.shape[0]
+  batch = jax.tree.map(jnp.zeros_like, mia_jax.example_batch(c, n, 1))
+  batch['obs'] = {'rgb': rgb[:, None], 'text': text[:, None]}
+  batch['action'].update({k: moves[k][:, None] for k in specs.MOVEMENT_KEYS})
+  batch['is_first'] = jnp.ones((n, 1), bool)
+  batch['mask'] = jnp.ones((n, 1), bool)
+  return batch
+
+
+def test_substep_feedback_acting_is_the_teacher_forced_model():
+  """Acting (8 internal steps in sequence, each fed the one before) and training (fed the data's
+  previous step) are one function: greedy actions are the argmax of the teacher-forced logits
+  given those same actions, at every internal step and head."""
+  n = 3
+  c, net, v, rgb, text = _feedback_agent(n)
+  carry = mia_jax.initial_carry(c, n)
+  _, _, moves, _ = net.apply(v,
+                             carry,
+                             rgb,
+                             text,
+                             jax.random.key(2),
+                             True,
+                             method=mia_jax.MIA.observe)
+  out, _ = net.apply(v, _one_step_batch(c, rgb, text, moves), carry)
+  lg = {k: np.asarray(x[:, 0]).argmax(-1) for k, x in out['movement'].items()}
+  code = lambda d: d[..., 0] * 9 + d[..., 1] * 3 + d[..., 2]
+  want = {**lg, 'rotate': code(lg['rotate']), 'push_pull': code(lg['push_pull'])}
+  for k in specs.MOVEMENT_KEYS:
+    np.testing.assert_array_equal(np.asarray(moves[k]), want[k], err_msg=k)
+  sampled = net.apply(v, carry, rgb, text, jax.random.key(3), method=mia_jax.MIA.observe)[2]
+  assert any(not np.array_equal(sampled[k], moves[k]) for k in specs.MOVEMENT_KEYS)
+
+
+def test_substep_feedback_reaches_only_later_internal_steps():
+  """A change to internal step 3's action changes the logits of steps 4-7 and none before."""
+  n = 2
+  c, net, v, rgb, text = _feedback_agent(n)
+  carry = mia_jax.initial_carry(c, n)
+  moves = {k: jnp.zeros((n, 8) + specs.ACTION_SPEC[k][0], jnp.int32) for k in specs.MOVEMENT_KEYS}
+  flipped = dict(moves, grab=moves['grab'].at[:, 3].set(1))
+  a = net.apply(v, _one_step_batch(c, rgb, text, moves), carry)[0]['movement']['grab'][:, 0]
+  b = net.apply(v, _one_step_batch(c, rgb, text, flipped), carry)[0]['movement']['grab'][:, 0]
+  diff = np.abs(np.asarray(a - b)).max(axis=(0, 2))
+  assert (diff[:4] == 0).all() and (diff[4:] > 0).all(), diff

@@ -48,6 +48,9 @@ def _model():
           lang_heads=8,
           cr_hidden=(512,),
           onehot_embed=False,  # True: vocab lookups as one-hot matmuls (see mia_jax.layers.Embed)
+          # True (not the paper): each internal movement step sees the action chosen at the one
+          # before (mia_jax.model.SubstepFeedback); hierarchical agents only
+          substep_feedback=False,
       ))
 
 

@@ -170,7 +170,7 @@ async def live(sess, seconds: float, hz: float, tp_hz: float, every: float) -> d
   }
 
 
-def main():
+def _parse_args():
   p = argparse.ArgumentParser()
   p.add_argument('--env', default='tiny', choices=('tiny', 'default', 'fake'))
   p.add_argument('--mode', default='setter', choices=('setter', 'solver'))
@@ -198,16 +198,19 @@ def main():
                  default=8.0,
                  help='seconds between live instructions')
   a = p.parse_args()
-  from experiments.play_app import backend as backend_lib, recorder, session as session_lib  # pylint: disable=g-import-not-at-top
-  dev = str(jax.devices()[0])
-  tag = {
-      'env': a.env,
-      'mode': a.mode,
-      'solver': f'agent:{a.agent}' if a.agent else 'expert',
-      'device': dev
-  }
   if a.mode == 'solver' and a.agent:
     raise SystemExit('--agent is for --mode setter (in solver mode a human plays)')
+  return a
+
+
+def _emit(bench: str, tag: dict, **fields) -> None:
+  print(json.dumps({'bench': bench, **tag, **fields}), flush=True)
+
+
+def start_session(a, tag: dict):
+  """The server's backend and session for the flags (a random-weights agent with --agent),
+  started (compiled): -> (backend, session). Prints the compile times."""
+  from experiments.play_app import backend as backend_lib, recorder, session as session_lib  # pylint: disable=g-import-not-at-top
   t = time.time()
   agent = None
   if a.agent:
@@ -229,24 +232,27 @@ def main():
                              recorder.SessionRecorder(tempfile.mkdtemp(), 'bench', {}),
                              seed=0)
   times = sess.start()
-  print(json.dumps({
-      'bench': 'play_compile',
-      **tag, 'total_s': round(time.time() - t, 2),
-      **{
-          f'{k}_s': round(v, 2) for k, v in times.items()
-      }
-  }),
-        flush=True)
+  _emit('play_compile',
+        tag,
+        total_s=round(time.time() - t, 2),
+        **{
+            f'{k}_s': round(v, 2) for k, v in times.items()
+        })
   sess.join('setter' if a.mode == 'setter' else 'solver')
   if a.mode == 'setter':
     sess.say('setter', instructions(sess.state, b.is_fake)[0])
   else:
     sess.set_controls({'move': [0, 1], 'look': [0.3, 0]})
   sess.tick()  # applies the instruction
-  # Both paths play the same game from the same state and keys, in alternating blocks of 10
-  # ticks (the machine's load drifts; blocks keep it fair); the old one on its own copy.
+  return b, sess
+
+
+def time_both_paths(b, sess, n: int, tag: dict) -> dict:
+  """Both paths play the same game from the same state and keys, in alternating blocks of 10
+  ticks (the machine's load drifts; blocks keep it fair), the old one on its own copy:
+  -> {path: [ms per phase, wall seconds]}. Prints whether they recorded identical steps."""
+  from experiments.play_app import recorder  # pylint: disable=g-import-not-at-top
   s0, key0, ep0 = sess.state, sess.key, sess.episode
-  n = a.steps
   old = None
   if b.solver is not None:  # the per-call path needs an automatic solver
     old = types.SimpleNamespace(state=s0,
@@ -277,14 +283,14 @@ def main():
         np.array_equal(x, y)
         for r0, r1 in zip(old.rec.steps, sess.rec.steps)
         for x, y in zip(jax.tree.leaves(r0), jax.tree.leaves(r1)))
-    print(json.dumps({
-        'bench': 'play_same_game',
-        **tag, 'steps': n,
-        'identical_records': same
-    }),
-          flush=True)
+    _emit('play_same_game', tag, steps=n, identical_records=same)
+  return results
 
-  from experiments.play_app import server  # pylint: disable=g-import-not-at-top
+
+def report_ticks(a, b, sess, results: dict, tag: dict) -> None:
+  """One `play_tick` line per path (with its third-person view's cost) and their ratio."""
+  from experiments.play_app import backend as backend_lib, server  # pylint: disable=g-import-not-at-top
+  n = a.steps
   full = tuple(b.cfg.human_view)
   old_view = b.third_person if full == b.third_person_size else backend_lib.third_person_fn(
       b.env, b.cfg, b.is_fake, full)
@@ -298,27 +304,26 @@ def main():
     size, render_jpeg, duty, where = views[name]
     vms = view_cost(render_jpeg, sess.state, a.views)
     tick_ms = 1000 * wall / n
-    view_tick = per_tick_view(vms, a.hz, a.third_person_hz, duty)
-    print(json.dumps({
-        'bench': 'play_tick',
+    _emit('play_tick', {
         'path': name,
-        **tag, 'steps': n,
-        'phase_ms': _ms(ph, n),
-        'tick_ms': round(tick_ms, 2),
-        'max_hz_no_view': round(1000 / tick_ms, 1),
-        'third_person_size': list(size),
-        'third_person_worker': where,
-        'third_person_ms': round(vms, 1),
-        'third_person_ms_per_tick': round(view_tick, 1)
-    }),
-          flush=True)
+        **tag
+    },
+          steps=n,
+          phase_ms=_ms(ph, n),
+          tick_ms=round(tick_ms, 2),
+          max_hz_no_view=round(1000 / tick_ms, 1),
+          third_person_size=list(size),
+          third_person_worker=where,
+          third_person_ms=round(vms, 1),
+          third_person_ms_per_tick=round(per_tick_view(vms, a.hz, a.third_person_hz, duty), 1))
   if 'before' in results:
     before, after = (1000 * results[k][1] / n for k in ('before', 'after'))
-    print(json.dumps({
-        'bench': 'play_tick_ratio',
-        **tag, 'before_over_after': round(before / after, 2)
-    }),
-          flush=True)
+    _emit('play_tick_ratio', tag, before_over_after=round(before / after, 2))
+
+
+def run_live(a, b, sess, tag: dict) -> None:
+  """--live S: the real server loop for S seconds (with --live-both, first with the view in a
+  thread of this process, then in its own worker)."""
   runs = [b.third_person_worker] if a.live > 0 else []
   if a.live > 0 and a.live_both and b.view is not None:
     runs = ['thread'] + runs
@@ -329,14 +334,26 @@ def main():
       np.asarray(b.third_person(sess.state))  # compile
     out = asyncio.run(live(sess, a.live, a.hz, a.third_person_hz, a.instruct_every))
     b.view = view
-    print(json.dumps({
-        'bench': 'play_live',
-        **tag, 'target_hz': a.hz,
-        'third_person_size': list(b.third_person_size),
-        'third_person_worker': where,
-        **out
-    }),
-          flush=True)
+    _emit('play_live',
+          tag,
+          target_hz=a.hz,
+          third_person_size=list(b.third_person_size),
+          third_person_worker=where,
+          **out)
+
+
+def main():
+  a = _parse_args()
+  tag = {
+      'env': a.env,
+      'mode': a.mode,
+      'solver': f'agent:{a.agent}' if a.agent else 'expert',
+      'device': str(jax.devices()[0])
+  }
+  b, sess = start_session(a, tag)
+  results = time_both_paths(b, sess, a.steps, tag)
+  report_ticks(a, b, sess, results, tag)
+  run_live(a, b, sess, tag)
   b.close()
 
 

@@ -554,68 +554,84 @@ def evaluate(policy: Any,
       n_chunks = -(-probes_lib.probe_steps(name) // (specs.MACRO * CHUNK))
       bar = tqdm(total=len(mine) * n_chunks, desc=name, disable=not progress)
       wins, posed, vals, accepts, t0 = {}, {}, {}, {}, time.time()
-      phase_names = phases_lib.names(name)
       pkey = jax.random.fold_in(key, probes_lib.PROBE_NAMES.index(name))
       for b in mine:
-        k_reset, k_init, k_run = jax.random.split(jax.random.fold_in(pkey, b), 3)
-        # Committed to one device like the rollout's outputs (with committed parameters, e.g. from
-        # a checkpoint), so the second chunk does not compile the rollout again.
-        states = jax.device_put(reset(jax.random.split(k_reset, batch_size), pid), device)
-        carry = jax.device_put(init(k_init, states), device)
-        posed[b] = np.asarray(states.game.prompt >= 0)  # the house allowed the probe's instruction
-        accepts[b] = {  # each question's accepted answers, for the constant-answer base rate
-            k: np.asarray(states.game.extra['accept'][:, i], np.float32)
-            for i, k in enumerate(ACCEPT_KEYS)
-        }
-        acc = phase_init(states) if phase_names else None
-        path = None
-        if b == 0 and name in record:
-          path = [jax.tree.map(lambda x: x[None], first_episode(states))]
-        for ci in range(n_chunks):
-          out = rollout(states,
-                        carry,
-                        jax.random.fold_in(k_run, ci),
-                        params,
-                        trace=path is not None,
-                        acc=acc)
-          states, carry = out[:2]
-          acc = acc if acc is None else out[-1]
-          if path is not None:
-            path.append(out[2])
-          bar.update(1)
-        wins[b] = np.asarray(states.game.n_success > 0)
-        if acc is not None:
-          vals[b] = jax.device_get(phases_lib.episode_values(acc))
+        wins[b], posed[b], accepts[b], v, path = _play_batch(
+            (reset, init, rollout, phase_init), name, pid, jax.random.fold_in(pkey, b), batch_size,
+            n_chunks, params, device, b == 0 and name in record, bar)
+        if v is not None:
+          vals[b] = v
         if path is not None:
-          n = probes_lib.probe_steps(name) // specs.MACRO + 1
-          trajectories[name] = jax.tree.map(lambda *x: np.concatenate(x)[:n], *jax.device_get(path))
+          trajectories[name] = path
       bar.close()
-      won = _gather(wins, n_batches, batch_size)[:episodes].astype(bool)
-      ok = _gather(posed, n_batches, batch_size)[:episodes].astype(bool)
-      per_episode = _gather_values(vals, n_batches, batch_size, phase_names)
-      accepted = _gather_values(accepts, n_batches, batch_size, ACCEPT_KEYS)
-      # Scored over the episodes whose house allowed the probe's instruction (a position probe in
-      # a room with no furniture and every object already near another has none): the others
-      # measure nothing, for any policy.
-      n, k = int(ok.sum()), int((won & ok).sum())
-      results[name] = {
-          'success': k / n if n else 0.0,
-          'ci95': wilson(k, n),
-          'n': n,
-          'episodes': int(episodes),
-          'posed': n / episodes,
-          'seconds': time.time() - t0,
-          'phases': phases_lib.summary({
-              p: v[:episodes][ok] for p, v in per_episode.items()
-          }, name)
-      }
-      prior = answer_prior(np.stack([accepted[a][:episodes][ok] for a in ACCEPT_KEYS],
-                                    -1)) if n else None
-      if prior is not None:
-        results[name]['answer_prior'] = prior
-      if outcomes:
-        results[name]['won'] = [int(w) for w in won]
+      results[name] = _probe_result(name, (wins, posed, vals, accepts), n_batches, batch_size,
+                                    episodes, outcomes)
+      results[name]['seconds'] = time.time() - t0
   return {p: results[p] for p in probes}
+
+
+def _play_batch(fns, name: str, pid, bkey, batch_size: int, n_chunks: int, params, device,
+                record: bool, bar):
+  """One batch of probe `name`'s episodes, played to the probe's limit in `n_chunks` compiled
+  chunks: -> (won, posed, accepted answers, phase values or None, first episode's trajectory or
+  None), numpy."""
+  reset, init, rollout, phase_init = fns
+  k_reset, k_init, k_run = jax.random.split(bkey, 3)
+  # Committed to one device like the rollout's outputs (with committed parameters, e.g. from a
+  # checkpoint), so the second chunk does not compile the rollout again.
+  states = jax.device_put(reset(jax.random.split(k_reset, batch_size), pid), device)
+  carry = jax.device_put(init(k_init, states), device)
+  posed = np.asarray(states.game.prompt >= 0)  # the house allowed the probe's instruction
+  accepts = {  # each question's accepted answers, for the constant-answer base rate
+      k: np.asarray(states.game.extra['accept'][:, i], np.float32) for i, k in enumerate(ACCEPT_KEYS)
+  }
+  acc = phase_init(states) if phases_lib.names(name) else None
+  path = [jax.tree.map(lambda x: x[None], first_episode(states))] if record else None
+  for ci in range(n_chunks):
+    out = rollout(states, carry, jax.random.fold_in(k_run, ci), params, trace=record, acc=acc)
+    states, carry = out[:2]
+    acc = acc if acc is None else out[-1]
+    if path is not None:
+      path.append(out[2])
+    bar.update(1)
+  vals = None if acc is None else jax.device_get(phases_lib.episode_values(acc))
+  if path is not None:
+    n = probes_lib.probe_steps(name) // specs.MACRO + 1
+    path = jax.tree.map(lambda *x: np.concatenate(x)[:n], *jax.device_get(path))
+  return np.asarray(states.game.n_success > 0), posed, accepts, vals, path
+
+
+def _probe_result(name: str, per_batch, n_batches: int, batch_size: int, episodes: int,
+                  outcomes: bool) -> dict:
+  """One probe's entry of `evaluate`'s result (less 'seconds') from its batches' outputs
+  (won, posed, phase values, accepted answers: {batch: ...} of this process), gathered over
+  every process."""
+  wins, posed, vals, accepts = per_batch
+  won = _gather(wins, n_batches, batch_size)[:episodes].astype(bool)
+  ok = _gather(posed, n_batches, batch_size)[:episodes].astype(bool)
+  per_episode = _gather_values(vals, n_batches, batch_size, phases_lib.names(name))
+  accepted = _gather_values(accepts, n_batches, batch_size, ACCEPT_KEYS)
+  # Scored over the episodes whose house allowed the probe's instruction (a position probe in a
+  # room with no furniture and every object already near another has none): the others measure
+  # nothing, for any policy.
+  n, k = int(ok.sum()), int((won & ok).sum())
+  res = {
+      'success': k / n if n else 0.0,
+      'ci95': wilson(k, n),
+      'n': n,
+      'episodes': int(episodes),
+      'posed': n / episodes,
+      'phases': phases_lib.summary({
+          p: v[:episodes][ok] for p, v in per_episode.items()
+      }, name)
+  }
+  if n:
+    prior = answer_prior(np.stack([accepted[a][:episodes][ok] for a in ACCEPT_KEYS], -1))
+    if prior is not None:
+      res['answer_prior'] = prior
+  if outcomes:
+    res['won'] = [int(w) for w in won]
+  return res
 
 
 # ---- reports -----------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ mesh spans all their devices, checkpoints are written by all, logs by process 0 
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -218,6 +219,58 @@ def _write_row(writer, log, bar, done: int, row: dict):
   bar.set_postfix(loss=f"{row.get('loss/total', math.nan):.3f}")
 
 
+def _stop_reason(t, done: int, wall_s: float, time_limit_s: float | None, stop_signal) -> str:
+  """Why training stops after step `done` ('' = it goes on): out of wall time or SIGTERM. Several
+  processes agree through a collective: without a time limit only at log steps."""
+  out_of_time = time_limit_s is not None and wall_s > time_limit_s
+  ask = time_limit_s is not None or jax.process_count() == 1 or done % t.log_every == 0
+  if not (ask and _agreed(out_of_time or stop_signal.received)):
+    return ''
+  return f'time limit ({time_limit_s:.0f} s) at step {done}' if out_of_time else (
+      f'SIGTERM at step {done}')
+
+
+@dataclasses.dataclass
+class _Loop:
+  """What the periodic actions of the training loop write to and call."""
+  mesh: Any
+  meter: _Meter
+  finite: _FiniteCheck
+  ckpt: Checkpointer
+  writer: Any
+  log: Any
+  bar: Any
+  eval_fn: Callable | None
+  make_val_batches: Callable | None
+  probe_fn: Callable | None
+
+
+def _periodic(t, done: int, end: int, state: TrainState, last: dict, loop: _Loop) -> dict:
+  """After step `done`, what is due (`_due`): log, validate, probe, checkpoint. -> the latest
+  metrics row."""
+  is_log, is_ckpt, is_val, is_probe = _due(t, done, end, loop.eval_fn is not None, loop.probe_fn
+                                           is not None)
+  if is_log or is_ckpt or is_val or is_probe:
+    loop.finite.check()
+  if is_log:
+    last = loop.meter.row(done)
+  if is_val:
+    last.update(
+        _validate(loop.eval_fn, state.params, loop.make_val_batches, t.val_batches, loop.mesh))
+  if is_probe:
+    last.update(loop.probe_fn(state.params))
+  if is_log or is_val or is_probe:
+    _write_row(loop.writer, loop.log, loop.bar, done, last)
+  if is_ckpt:
+    loop.ckpt.maybe_save(done,
+                         state, {
+                             'data_step': done,
+                             'wall_s': loop.meter.wall_s()
+                         },
+                         force=done == end)
+  return last
+
+
 def train(config: ml_collections.ConfigDict,
           workdir: str,
           make_batches: Callable[[int], Iterator[dict]],
@@ -269,6 +322,7 @@ def train(config: ml_collections.ConfigDict,
     writer = SummaryWriter(os.path.join(workdir, 'tb')) if main else _NoLog()
     log = open(os.path.join(workdir, 'metrics.jsonl'), 'a') if main else _NoLog()
     bar = tqdm.tqdm(total=end, initial=start, disable=not (progress and main), desc='train')
+    loop = _Loop(mesh, meter, finite, ckpt, writer, log, bar, eval_fn, make_val_batches, probe_fn)
     batches = make_batches(start)
     if t.prefetch:
       batches = prefetch = data_lib.Prefetch(batches, int(t.prefetch))
@@ -281,32 +335,12 @@ def train(config: ml_collections.ConfigDict,
       meter.add(metrics)
       done = step + 1
       bar.update(1)
-      out_of_time = time_limit_s is not None and meter.wall_s() - wall_before > time_limit_s
-      # Several processes agree through a collective: without a time limit only at log steps.
-      ask = time_limit_s is not None or jax.process_count() == 1 or done % t.log_every == 0
-      if done < end and ask and _agreed(out_of_time or stop_signal.received):
-        end = done  # out of wall time or told to stop: log, validate and checkpoint, then stop
-        summary['stopped'] = (f'time limit ({time_limit_s:.0f} s) at step {done}'
-                              if out_of_time else f'SIGTERM at step {done}')
-      is_log, is_ckpt, is_val, is_probe = _due(t, done, end, eval_fn is not None, probe_fn
-                                               is not None)
-      if is_log or is_ckpt or is_val or is_probe:
-        finite.check()
-      if is_log:
-        last = meter.row(done)
-      if is_val:
-        last.update(_validate(eval_fn, state.params, make_val_batches, t.val_batches, mesh))
-      if is_probe:
-        last.update(probe_fn(state.params))
-      if is_log or is_val or is_probe:
-        _write_row(writer, log, bar, done, last)
-      if is_ckpt:
-        ckpt.maybe_save(done,
-                        state, {
-                            'data_step': done,
-                            'wall_s': meter.wall_s()
-                        },
-                        force=done == end)
+      if done < end:
+        why = _stop_reason(t, done, meter.wall_s() - wall_before, time_limit_s, stop_signal)
+        if why:
+          end = done  # out of wall time or told to stop: log, validate and checkpoint, then stop
+          summary['stopped'] = why
+      last = _periodic(t, done, end, state, last, loop)
   except BaseException as e:
     # The summary travels with the exception (`e.summary`), with why the run stopped.
     summary.update(stopped=f'{type(e).__name__}: {e}', end_step=done)

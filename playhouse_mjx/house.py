@@ -363,12 +363,19 @@ def generate(key: jax.Array, cfg):
                       surf_room=surf_room,
                       surf_container=surf_container,
                       surf_mask=surf_mask)
-  # Object spots: floor grids of every room, then furniture spots.
+  objects, obj_surf = _place_objects(k_obj, cfg, *_object_spots(centre_room, room_mask, fspot))
+  solver, setter = _avatars(k_av, k_yaw, cfg, g, centre_room)
+  return house, objects, solver, setter, obj_surf.astype(jnp.int32)
+
+
+def _object_spots(centre_room, room_mask, fspot):
+  """Where objects may stand: the floor grid of every room, then the furniture's spots ->
+  (pos [S, 3], radius [S], clearance height [S], surface id [S], mask [S])."""
+  R, F, Q, Sm = room_mask.shape[0], fspot['pos'].shape[0], cat.MAX_SPOTS, cat.MAX_SURFS
   gx, gy = np.meshgrid(FLOOR_GRID, FLOOR_GRID, indexing='ij')
   grid = jnp.asarray(np.stack([gx.ravel(), gy.ravel()], -1))  # [16, 2]
   fl_xy = centre_room[:, None, :] + grid[None]
   fl_pos = jnp.concatenate([fl_xy, jnp.zeros((R, FLOOR_SPOTS, 1))], -1).reshape(-1, 3)
-  Q = cat.MAX_SPOTS
   spot_pos = jnp.concatenate([fl_pos, fspot['pos'].reshape(F * Q, 3)])
   spot_r = jnp.concatenate([jnp.full(R * FLOOR_SPOTS, FLOOR_SPOT_R), fspot['r'].reshape(-1)])
   spot_h = jnp.concatenate([jnp.full(R * FLOOR_SPOTS, 2.0), fspot['h'].reshape(-1)])
@@ -377,8 +384,12 @@ def generate(key: jax.Array, cfg):
       (R + jnp.arange(F)[:, None] * Sm + fspot['surf']).reshape(-1)
   ])
   spot_mask = jnp.concatenate([jnp.repeat(room_mask, FLOOR_SPOTS), fspot['mask'].reshape(-1)])
-  objects, obj_surf = _place_objects(k_obj, cfg, spot_pos, spot_r, spot_h, spot_surf, spot_mask)
-  # Avatars: solver and setter on opposite arms of the free plus in room 0.
+  return spot_pos, spot_r, spot_h, spot_surf, spot_mask
+
+
+def _avatars(k_av, k_yaw, cfg, g, centre_room):
+  """Solver and setter on opposite arms of the free plus in room 0, the setter facing the
+  solver, the solver facing a random way -> (Solver, Setter)."""
   arm = _randint(k_av, (), 0, 4)
   dirs = jnp.asarray([(1, 0), (0, 1), (-1, 0), (0, -1)], jnp.float32)
   solver_xy = centre_room[0] + g['arm'] * dirs[arm]
@@ -394,4 +405,4 @@ def generate(key: jax.Array, cfg):
                         grab_prev=jnp.zeros((), bool))
   setter = types.Setter(pos=setter_xy.astype(jnp.float32),
                         yaw=jnp.arctan2(d[1], d[0]).astype(jnp.float32))
-  return house, objects, solver, setter, obj_surf.astype(jnp.int32)
+  return solver, setter

@@ -102,7 +102,8 @@ def _override(p, c, item: str) -> None:
   parent[leaf] = type(old)(value)
 
 
-def main(argv=None):
+def _parse(argv):
+  """Flags -> (flags, the experiment config with their overrides)."""
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument('--config', default='baseline', help=f'one of {mia_configs.VARIANTS}')
   p.add_argument('--batch_size', type=int, default=None, help='global batch (default: config)')
@@ -141,6 +142,30 @@ def main(argv=None):
     c.train.grad_accum = a.grad_accum
   if a.onehot_embed is not None:
     c.model.onehot_embed = bool(a.onehot_embed)
+  return a, c
+
+
+def _time(compiled, state, batch, a):
+  """`a.warmup` untimed then `a.steps` timed steps (and a profile of 3 with `a.profile`) ->
+  (seconds a step, the last metrics)."""
+  for _ in range(a.warmup):
+    state, m = compiled(state, batch)
+  jax.block_until_ready(m)
+  t0 = time.time()
+  for _ in range(a.steps):
+    state, m = compiled(state, batch)
+  jax.block_until_ready(m)
+  dt = (time.time() - t0) / a.steps
+  if a.profile:
+    with jax.profiler.trace(a.profile, create_perfetto_trace=True):
+      for _ in range(3):
+        state, m = compiled(state, batch)
+      jax.block_until_ready(m)
+  return dt, m
+
+
+def main(argv=None):
+  a, c = _parse(argv)
   devices = jax.local_devices()
   mesh = parallel.make_mesh(devices)
   n = len(devices)
@@ -165,20 +190,7 @@ def main(argv=None):
   cost = cost[0] if isinstance(cost, (list, tuple)) else cost
   flops_xla = float(cost.get('flops', float('nan'))) * n if cost else float('nan')
 
-  for _ in range(a.warmup):
-    state, m = compiled(state, batch)
-  jax.block_until_ready(m)
-  t0 = time.time()
-  for _ in range(a.steps):
-    state, m = compiled(state, batch)
-  jax.block_until_ready(m)
-  dt = (time.time() - t0) / a.steps
-  if a.profile:
-    with jax.profiler.trace(a.profile, create_perfetto_trace=True):
-      for _ in range(3):
-        state, m = compiled(state, batch)
-      jax.block_until_ready(m)
-
+  dt, m = _time(compiled, state, batch, a)
   peak = peak_flops(devices[0])
   res = {
       'bench': 'train_step',

@@ -1,5 +1,9 @@
 #!/bin/bash
 # One GPU window (issue 16; replaces gpu_issue7.sh): run from the repo root on the device, carry .whl.
+#   bash scripts/gpu.sh all [SECONDS]         # <= SECONDS (570) cold: env-steps/s of both
+#                                             # backends, baseline MFU, the playroom recipe trained
+#                                             # on the stream, scored on six probes, published
+#                                             # (MIA_GPU_DRY=1: the same on the CPU, tiny sizes)
 #   bash scripts/gpu.sh bench                 # <= 6 min: env and render, MJX env-steps/s, train MFU
 #                                             # at batch 32 (profiled), soak, MFU at batch 128
 #   bash scripts/gpu.sh envs                  # <= 3 min: the env-steps/s of both backends alone
@@ -28,9 +32,13 @@
 # so a call cut short keeps what finished) and RUN.tgz / NAME.tgz (metrics, config, results).
 # `timeout -k 20`: the trainer takes SIGTERM as "stop after this step", which never comes in a
 # compile (seen on the CPU, 2026-12-17), so a stuck call is killed 20 s later.
-source scripts/device_setup.sh > "$OUT/gpu.txt" 2>&1 || { cat "$OUT/gpu.txt"; exit 1; }
-mkdir -p runs/logs
 t0=$(date +%s)
+if [ -n "${MIA_GPU_DRY:-}" ]; then  # the CPU rehearsal (tests/test_gpu_script.py): no wheels
+  echo "dry run on $(uname -n)" > "$OUT/gpu.txt"
+else
+  source scripts/device_setup.sh > "$OUT/gpu.txt" 2>&1 || { cat "$OUT/gpu.txt"; exit 1; }
+fi
+mkdir -p runs/logs
 phase() { echo "[$(($(date +%s) - t0)) s] $*" | tee -a "$OUT/phases.txt"; }
 pack() { tar czf "$OUT/logs.tgz" -C runs logs; }
 # bench_one SECONDS NAME COMMAND...: JSON lines of stdout -> $OUT/bench.jsonl, the rest -> logs.
@@ -63,6 +71,48 @@ env_figures() {
     --steps 20 --skip-render --device-agnostic
 }
 case "$1" in
+  all)  # issue 34's one cold call: every GPU figure and a scored agent in <= SECONDS (570) from
+    # the script's start, most-wanted first so that a call cut short keeps what finished: both
+    # backends' env-steps/s at batch 4,096 (kinematic with render, then MJX); the baseline train
+    # step's MFU; the playroom recipe (12x9 tokens, the expert walking ahead and pressing on a
+    # frame, grab edges x10, sub-step feedback) trained on the on-device expert stream for what is
+    # left less a 3-minute reserve; then its six probes (agent, expert, random) and the publish.
+    # MIA_GPU_DRY=1 runs the same phases at tiny sizes on the CPU (tests/test_gpu_script.py).
+    deadline=$((t0 + ${2:-570}))
+    # size DRY GPU: the CPU rehearsal's value (sizes, and limits for CPU compiles) or the GPU's
+    size() { if [ -n "${MIA_GPU_DRY:-}" ]; then echo "$1"; else echo "$2"; fi; }
+    house=$(size tiny default)
+    bench_one "$(size 400 45)" env python3 benchmarks/bench_env.py --config "$house" \
+      --batch-sizes "$(size 8 4096)" --steps "$(size 2 50)" --frames "$(size 1 5)" \
+      --repeats "$(size 1 3)" --device-agnostic
+    bench_one "$(size 600 120)" env_mjx python3 benchmarks/bench_env.py --config "$house" --physics mjx \
+      --batch-sizes "$(size 4 4096)" --steps "$(size 2 20)" --skip-render --device-agnostic
+    bench_one "$(size 400 90)" train_mfu python3 benchmarks/bench_train.py --config "$(size tiny baseline)" \
+      --steps "$(size 2 10)" --warmup "$(size 1 3)"
+    left=$((deadline - $(date +%s) - 180)); [ "$left" -gt 60 ] || left=60
+    phase "train the playroom recipe for $left s (compile included)"
+    timeout -k 20 "$left" python3 -m experiments.train --config experiments/configs/mia.py:playroom \
+      --config.data.source=stream --config.model.vision_strides='(2,2,2,1)' \
+      --config.env.expert_walk_ahead=0.6 --config.env.expert_press_on_frame=True \
+      --config.loss.grab_edge=10 --config.model.substep_feedback=True \
+      --config.train.batch_size="$(size 2 32)" --config.train.steps="$(size 3 30000)" \
+      --config.train.probe_every=0 \
+      --config.eval.episodes="$(size 2 50)" --config.eval.batch_size="$(size 2 50)" \
+      $(size "--config.eval.probes=('lift',) --config.eval.videos=0" "") \
+      --time_limit $((left - $(size 0 150))) --workdir runs/all_agent \
+      > runs/logs/train_all_agent.log 2>&1
+    phase "train rc=$?"; pack
+    left=$((deadline - $(date +%s) - 20)); [ "$left" -gt 30 ] || left=30
+    phase "probes of the agent, expert and random (limit $left s)"
+    timeout -k 10 "$left" python3 -m experiments.evaluate --workdir runs/all_agent \
+      > runs/logs/eval_all_agent.log 2>&1
+    phase "eval rc=$?"; tail -c 1500 runs/logs/eval_all_agent.log
+    python3 -m experiments.publish --workdir runs/all_agent --name gpu_all --root runs/publish \
+      --command "bash scripts/gpu.sh all" > runs/logs/publish_all.log 2>&1
+    phase "publish rc=$?"
+    tar czf "$OUT/gpu_all.tgz" -C runs publish/gpu_all all_agent/metrics.jsonl \
+      all_agent/config.json all_agent/eval 2> /dev/null
+    pack; phase "all done"; cat "$OUT/bench.jsonl" ;;
   bench)  # most-wanted first: a call cut short by its limit still brings back the earlier figures
     env_figures
     bench_one 70 train_b32 python3 benchmarks/bench_train.py --config baseline --steps 10 \
@@ -170,5 +220,5 @@ case "$1" in
     tar czf "$OUT/$name.tgz" -C runs "publish/$name" "$run/metrics.jsonl" "$run/config.json" \
       "$run/eval" 2> /dev/null
     pack; phase "eval done" ;;
-  *) echo "usage: $0 bench | envs | env_both [SECONDS] | mjx_env | mjx_all | mjx | train RUN SECONDS [VARIANT] | sweep [SECONDS] | walk [SECONDS] [STEPS] | eval RUN NAME [SECONDS]"; exit 2 ;;
+  *) echo "usage: $0 all [SECONDS] | bench | envs | env_both [SECONDS] | mjx_env | mjx_all | mjx | train RUN SECONDS [VARIANT] | sweep [SECONDS] | walk [SECONDS] [STEPS] | eval RUN NAME [SECONDS]"; exit 2 ;;
 esac

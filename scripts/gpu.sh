@@ -78,16 +78,20 @@ case "$1" in
     # frame, grab edges x10, sub-step feedback) trained on the on-device expert stream for what is
     # left less a 3-minute reserve; then its six probes (agent, expert, random) and the publish.
     # MIA_GPU_DRY=1 runs the same phases at tiny sizes on the CPU (tests/test_gpu_script.py).
+    # Measured cold on an H100 (jax 0.11.2, benchmarks/results/gpu_all_h100.jsonl): the kinematic
+    # bench still compiling at 45 s, MJX 70 s (57 s of it the first call), the baseline step
+    # still compiling at 90 s, the recipe's stream + step compiles 150 s before its first step,
+    # the probes 126 s: the compiles fill the call, hence these limits (and issue 34's first part).
     deadline=$((t0 + ${2:-570}))
     # size DRY GPU: the CPU rehearsal's value (sizes, and limits for CPU compiles) or the GPU's
     size() { if [ -n "${MIA_GPU_DRY:-}" ]; then echo "$1"; else echo "$2"; fi; }
     house=$(size tiny default)
-    bench_one "$(size 400 45)" env python3 benchmarks/bench_env.py --config "$house" \
+    bench_one "$(size 400 90)" env python3 benchmarks/bench_env.py --config "$house" \
       --batch-sizes "$(size 8 4096)" --steps "$(size 2 50)" --frames "$(size 1 5)" \
       --repeats "$(size 1 3)" --device-agnostic
     bench_one "$(size 600 120)" env_mjx python3 benchmarks/bench_env.py --config "$house" --physics mjx \
       --batch-sizes "$(size 4 4096)" --steps "$(size 2 20)" --skip-render --device-agnostic
-    bench_one "$(size 400 90)" train_mfu python3 benchmarks/bench_train.py --config "$(size tiny baseline)" \
+    bench_one "$(size 400 150)" train_mfu python3 benchmarks/bench_train.py --config "$(size tiny baseline)" \
       --steps "$(size 2 10)" --warmup "$(size 1 3)"
     left=$((deadline - $(date +%s) - 180)); [ "$left" -gt 60 ] || left=60
     phase "train the playroom recipe for $left s (compile included)"

@@ -167,7 +167,9 @@ def object_bottom(objects: types.Objects, i) -> jax.Array:
   return objects.pos[i, 2] - object_world_half(objects)[i, 2]
 
 
-_PERM = np.asarray(
+# Per long axis of a shape (x, y, z: the index), the permutation that takes it to the primitive's
+# local z; shared with the renderer, which draws the same primitives.
+AXIS_TO_Z = np.asarray(
     [
         [[0, 0, 1], [1, 0, 0], [0, 1, 0]],  # long axis x -> prim-local z
         [[0, 1, 0], [0, 0, 1], [1, 0, 0]],  # long axis y
@@ -186,7 +188,7 @@ def object_prims(objects: types.Objects):
   r_obj = geo.quat_to_mat(objects.quat)  # [O, 3, 3]
   lp = jnp.asarray(cat.OBJ_PRIM_POS)[c]
   axis = jnp.asarray(cat.OBJ_PRIM_AXIS)[c]
-  rot = jnp.einsum('oij,okjl->okil', r_obj, jnp.asarray(_PERM)[axis])
+  rot = jnp.einsum('oij,okjl->okil', r_obj, jnp.asarray(AXIS_TO_Z)[axis])
   centre = objects.pos[:, None, :] + jnp.einsum('oij,okj->oki', r_obj, lp)
   pc = jnp.asarray(cat.OBJ_PRIM_COLOUR)[c]
   rgb_tab = jnp.asarray(cat.COLOUR_RGB)

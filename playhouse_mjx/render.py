@@ -189,7 +189,7 @@ def _object_pools(objects, obj_idx, obj_ok, eye, caps, multiple):
   sp = take(cat.RENDER_SPH, cat.MAX_SPH, caps[0])
   bx = take(cat.RENDER_BOX, cat.MAX_BOXP, caps[1])
   cy = take(cat.RENDER_CYL, cat.MAX_CYL, caps[2])
-  cy['rot'] = jnp.einsum('mij,mjl->mil', cy['rot'], jnp.asarray(ph._PERM)[cy['axis']])
+  cy['rot'] = jnp.einsum('mij,mjl->mil', cy['rot'], jnp.asarray(ph.AXIS_TO_Z)[cy['axis']])
   sp['o'] = (eye[None] - sp['centre']).T  # spheres: world frame
   sp['c'] = jnp.sum(sp['o']**2, 0) - sp['r']**2
   for p in (bx, cy):

@@ -419,17 +419,20 @@ def test_published_params_round_trip_and_refuse_another_model(tmp_path):
     evaluate.load_params(mia.get_config('cpu'), str(tmp_path))
 
 
-def test_the_published_playroom_run_loads_for_scoring_again():
-  """experiments/results/playroom_cpu carries its parameters: they load against its own config
-  (as `experiments.evaluate --workdir COPY` does) with the step and size the run reports."""
+@pytest.mark.parametrize('name,step,size', [('playroom_cpu', 10_808, 1_229_626),
+                                            ('playroom_cpu_feedback_dagger', 22_000, 1_248_186)])
+def test_the_published_playroom_runs_load_for_scoring_again(name, step, size):
+  """Published runs carry their parameters: they load against their own config (as
+  `experiments.evaluate --workdir COPY` does) with the step and size the run reports; the second
+  has the sub-step feedback's extra parameters."""
   import numpy as np
   from experiments import evaluate
-  pub = os.path.join(ROOT, 'experiments', 'results', 'playroom_cpu')
+  pub = os.path.join(ROOT, 'experiments', 'results', name)
   cfg = common.resolve_config(None, pub)
-  params, step = evaluate.load_params(cfg, pub)
+  params, got = evaluate.load_params(cfg, pub)
   summary = json.load(open(os.path.join(pub, 'summary.json')))
-  assert step == summary['step'] == 10_808
-  assert sum(x.size for x in jax.tree.leaves(params)) == summary['params'] == 1_229_626
+  assert got == summary['step'] == step
+  assert sum(x.size for x in jax.tree.leaves(params)) == summary['params'] == size
   assert all(np.isfinite(x).all() for x in jax.tree.leaves(params))
 
 

@@ -213,6 +213,8 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     cfg.loss.grab_edge = 1.0
   if 'model' in cfg and 'substep_feedback' not in cfg.model:  # the paper's independent steps
     cfg.model.substep_feedback = False
+  if 'model' in cfg and 'feedback_keys' not in cfg.model:  # every field, as it was at first
+    cfg.model.feedback_keys = ('move_noop', 'grab', 'move', 'look')
   if 'train' in cfg and 'probe_every' not in cfg.train:
     cfg.train.update(probe_every=0, probe_episodes=32, probes=('go', 'lift'))
   if 'train' in cfg and 'flat_optimizer' not in cfg.train:  # their per-array optimizer state

@@ -11,8 +11,8 @@ itself runs 8 steps per observation frame (same frame, 8 agent steps) and feeds 
 Language (no-op bit + utterance) is emitted once per observation from the memory output (flat:
 from the first of the 8 steps).
 With `model.substep_feedback` (not in the paper; hierarchical only) the movement LSTM's input at
-internal step j also holds an embedding of the movement action chosen at step j-1 (a start id at
-j = 0): the data's in training, the sampled one in acting, so the 8 steps of one observation are
+internal step j also holds an embedding of the movement action chosen at step j-1 (its fields
+`model.feedback_keys`; a start id at j = 0): the data's in training, the sampled one in acting, so the 8 steps of one observation are
 chosen in sequence rather than independently (a grab pressed at step j is seen at step j+1).
 """
 from __future__ import annotations
@@ -30,7 +30,7 @@ from mia_jax.layers import MLP, Block, Embed, LSTMStack, lstm_zeros
 from mia_jax.vision import ResNet
 from playhouse_mjx import specs
 
-FEEDBACK_KEYS = ('move_noop', 'grab', 'move', 'look')  # fed back with model.substep_feedback
+FEEDBACK_KEYS = ('move_noop', 'grab', 'move', 'look')  # what model.feedback_keys may name
 
 
 def _start_ids() -> dict:
@@ -51,14 +51,18 @@ def previous_substep(moves: dict) -> dict:
 
 
 class SubstepFeedback(nn.Module):
-  """Embeds one internal step's movement action (FEEDBACK_KEYS, start ids allowed) -> [..., 6E]."""
+  """Embeds one internal step's movement action (the fields `keys` of FEEDBACK_KEYS, start ids
+  allowed) -> [..., E per field and component]."""
   features: int
+  keys: tuple[str, ...] = FEEDBACK_KEYS
   dtype: Any = jnp.float32
 
   @nn.compact
   def __call__(self, prev):
     parts = []
     for k, start in _start_ids().items():
+      if k not in self.keys:
+        continue
       e = Embed(start + 1, self.features, self.dtype, name=f'{k}_embed')(prev[k])
       parts.append(e.reshape(e.shape[:-2] + (-1,)) if k in ('move', 'look') else e)
     return jnp.concatenate(parts, -1)
@@ -96,7 +100,7 @@ class MIA(nn.Module):
     if c.hierarchical:
       self.move_core = LSTMStack((c.move_lstm,), dt)
       if c.substep_feedback:
-        self.feedback = SubstepFeedback(c.action_embed, dt)
+        self.feedback = SubstepFeedback(c.action_embed, tuple(c.feedback_keys), dt)
     self.movement = MovementPolicy(tuple(c.head_hidden), c.action_embed, c.ternary_lstm, dt)
     self.text_noop = MLP(tuple(c.head_hidden), 2, dt)
     self.language = LanguagePolicy(c.lang_width, c.lang_layers, c.lang_heads, dt, c.onehot_embed)

@@ -31,6 +31,13 @@ def validate_model(m):
       m.hierarchical or not m.substep_feedback,
       'model.substep_feedback=True needs model.hierarchical=True: it feeds the movement LSTM of '
       'the hierarchical agent (the flat agent has none); set one of them the other way')
+  from mia_jax.model import FEEDBACK_KEYS  # pylint: disable=g-import-not-at-top
+  keys = tuple(m.feedback_keys)
+  _need(
+      isinstance(m.feedback_keys, (tuple, list)) and len(keys) >= 1 and
+      set(keys) <= set(FEEDBACK_KEYS) and len(set(keys)) == len(keys),
+      f'model.feedback_keys={m.feedback_keys!r}: expected a tuple of distinct names from '
+      f'{FEEDBACK_KEYS}, e.g. "(\'grab\',)"')
   for f in ('width', 'mmt_layers', 'move_lstm', 'ternary_lstm', 'lang_width', 'lang_layers',
             'action_embed'):
     _need(int(m[f]) > 0, f'model.{f}={m[f]} must be a positive integer')

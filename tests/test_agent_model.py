@@ -56,6 +56,9 @@ def test_unknown_variant_and_bad_config_raise():
   c = tiny(hierarchical=False, substep_feedback=True)
   with pytest.raises(ValueError, match='substep_feedback=True needs model.hierarchical'):
     mia_jax.build_model(c)
+  for bad in (('grab', 'rotate'), (), ('grab', 'grab')):
+    with pytest.raises(ValueError, match='model.feedback_keys'):
+      mia_jax.build_model(tiny(substep_feedback=True, feedback_keys=bad))
 
 
 @pytest.mark.parametrize('model', [{}, {
@@ -271,9 +274,10 @@ def test_grab_edge_weight_scales_only_the_edge_terms(loss_fn):
   assert 0.0 < float(m1['frac/grab_edge']) < 1.0
 
 
-def _feedback_agent(n):
-  """(net, variables, rgb [n, ...], text [n, 32]) of the tiny agent with model.substep_feedback."""
-  c = tiny(substep_feedback=True)
+def _feedback_agent(n, keys=('move_noop', 'grab', 'move', 'look')):
+  """(config, net, variables, rgb [n, ...], text [n, 32]) of the tiny agent with
+  model.substep_feedback of the fields `keys`."""
+  c = tiny(substep_feedback=True, feedback_keys=keys)
   net = mia_jax.build_model(c)
   v = {'params': mia_jax.create_train_state(c, jax.random.key(0)).params}
   rgb = jax.random.randint(jax.random.key(1), (n, 72, 96, 3), 0, 256).astype(jnp.uint8)
@@ -292,12 +296,14 @@ def _one_step_batch(c, rgb, text, moves):
   return batch
 
 
-def test_substep_feedback_acting_is_the_teacher_forced_model():
+@pytest.mark.parametrize('keys', [('move_noop', 'grab', 'move', 'look'), ('grab',)])
+def test_substep_feedback_acting_is_the_teacher_forced_model(keys):
   """Acting (8 internal steps in sequence, each fed the one before) and training (fed the data's
   previous step) are one function: greedy actions are the argmax of the teacher-forced logits
-  given those same actions, at every internal step and head."""
+  given those same actions, at every internal step and head; only `feedback_keys` get tables."""
   n = 3
-  c, net, v, rgb, text = _feedback_agent(n)
+  c, net, v, rgb, text = _feedback_agent(n, keys)
+  assert sorted(v['params']['feedback']) == sorted(f'{k}_embed' for k in keys)
   carry = mia_jax.initial_carry(c, n)
   _, _, moves, _ = net.apply(v,
                              carry,

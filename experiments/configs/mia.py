@@ -51,6 +51,7 @@ def _model():
           # True (not the paper): each internal movement step sees the action chosen at the one
           # before (mia_jax.model.SubstepFeedback); hierarchical agents only
           substep_feedback=False,
+          feedback_keys=('move_noop', 'grab', 'move', 'look'),  # what it feeds back
       ))
 
 

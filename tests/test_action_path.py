@@ -42,6 +42,7 @@ def test_demonstrations_replay_through_the_evaluation_path():
   assert all(cmp[f] == 1.0 for f in ('move', 'look', 'grab', 'move_noop', 'text', 'text_noop'))
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_greedy_actor_is_the_argmax_of_the_training_forward():
   """Run the actor greedily on a sequence of observations, then feed its own actions back as
   teacher labels: every head's argmax must equal what the actor chose (memory carried the same
@@ -78,6 +79,7 @@ def test_greedy_actor_is_the_argmax_of_the_training_forward():
   np.testing.assert_array_equal(argmax(out['text'])[speak], acts['text'][speak])
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_greedy_heads_take_the_argmax_and_the_others_sample():
   """`greedy=('grab', 'text_noop')`: those heads give the all-greedy actor's values whatever the
   key; move (sampled from 101 bins, 8 steps x 2 envs) changes with the key."""

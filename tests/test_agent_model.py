@@ -296,6 +296,7 @@ def _one_step_batch(c, rgb, text, moves):
   return batch
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 @pytest.mark.parametrize('keys', [('move_noop', 'grab', 'move', 'look'), ('grab',)])
 def test_substep_feedback_acting_is_the_teacher_forced_model(keys):
   """Acting (8 internal steps in sequence, each fed the one before) and training (fed the data's
@@ -322,6 +323,7 @@ def test_substep_feedback_acting_is_the_teacher_forced_model(keys):
   assert any(not np.array_equal(sampled[k], moves[k]) for k in specs.MOVEMENT_KEYS)
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_substep_feedback_reaches_only_later_internal_steps():
   """A change to internal step 3's action changes the logits of steps 4-7 and none before."""
   n = 2

@@ -83,6 +83,7 @@ def test_resume_is_exact(tmp_path):
   assert os.listdir(tmp_path / 'b' / 'tb')
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_carried_state_and_grad_accum():
   c = tiny()
   c.train.update(batch_size=4, carry_state=True, grad_accum=2)

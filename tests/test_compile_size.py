@@ -39,6 +39,7 @@ def per_array_adamw(c):
                   mask=lambda p: jax.tree.map(lambda x: x.ndim >= 2, p)))
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_flat_optimizer_is_the_per_array_one():
   """Same gradients in, same parameters out (3 updates, random gradients on the tiny agent)."""
   params = mia_jax.create_train_state(tiny(True), jax.random.key(0)).params

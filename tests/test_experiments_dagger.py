@@ -20,6 +20,7 @@ def _cfg():
   return c
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_dagger_rounds_train_on_the_union_and_resume(tmp_path):
   w = str(tmp_path / 'run')
   for split, n in (('train', 4), ('val', 2)):

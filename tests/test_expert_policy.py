@@ -296,6 +296,7 @@ def test_actions_match_the_recorded_episode(rollout):
   })
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_walk_ahead_faces_its_way_and_still_solves():
   """expert_walk_ahead > 0: far from the goal the expert walks forward only (no strafing) and
   looks where it goes; it still solves go, lift and color. 0 (the default) strafes."""
@@ -318,6 +319,7 @@ def test_walk_ahead_faces_its_way_and_still_solves():
   assert strafe_share(acts) < 0.5 * strafe_share(acts0), (strafe_share(acts), strafe_share(acts0))
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_press_on_frame_grabs_only_when_a_macro_step_begins():
   """expert_press_on_frame: every grab happens on a step t with t % 8 == 0 (a hierarchical
   agent's frame), the expert standing still while it waits on target; lift and position are

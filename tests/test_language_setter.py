@@ -138,6 +138,7 @@ def test_all_prompts_reachable_except_clear(samples):
   assert len(seen) >= 10, seen
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_probe_mode_is_templated():
   st = fake_state.fake_state(1, n_obj=10)
   cfg = probes.probe_config('lift', CFG)

@@ -21,7 +21,7 @@ from playhouse_mjx import physics_mjx
 from playhouse_mjx import specs
 
 B = 2
-BACKENDS = ['kinematic', 'mjx']
+BACKENDS = ['kinematic', pytest.param('mjx', marks=pytest.mark.slow)]  # MJX compiles: CI's slow run
 
 
 def _cfg(backend):

@@ -118,6 +118,7 @@ def test_macro_step_equals_8_steps_and_renders_once(env, fns, monkeypatch):
   assert np.mean(np.asarray(sm.obs['rgb']) != np.asarray(s.obs['rgb'])) < 0.01
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_step_and_macro_step_trace_once(env):
   """step/macro_step return states with the avals they were given, so a jitted step compiles once
   however many steps it runs and whichever house it steps; chex counts the traces and raises on a

@@ -254,6 +254,7 @@ def test_dropped_object_never_inside_wall(world, step):
   assert int(v['in_solid']) == 0 and int(v['outside_house']) == 0 and bool(objs.resting[0])
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_small_soak_random_actions():
   """Few houses, a few hundred random steps: every violation counter stays 0."""
   from playhouse_mjx import env as env_lib

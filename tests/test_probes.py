@@ -105,6 +105,7 @@ def _raw(tree):
       if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x, tree)
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_stepwise_rollout_equals_the_scan_and_compiles_the_env_step_once():
   """Random and agent policies run stepwise (separate env-step, action and render programs); the
   states, carries and traced first episode equal those of one jitted scan over env + policy, and
@@ -169,6 +170,7 @@ def test_bad_arguments_list_valid_values():
     ev.evaluate(ev.random_policy(), probes='go', episodes=3, batch_size=-1)
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_evaluate_pipeline_scores_and_reports(tmp_path):
   cfg = config.tiny_config()
   res = ev.evaluate(Answerer(),
@@ -285,6 +287,7 @@ class BareEnv(StillEnv):
     self._st = fake_state.fake_state(0, n_rooms=1, n_furn=0, n_obj=1)
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_a_probe_the_house_cannot_pose_is_not_scored_and_never_replaced():
   """No feasible position instruction at reset: the episode stays without one (a retry drew from
   every prompt and scored another task as `position`) and the evaluation leaves it unscored."""

@@ -24,6 +24,7 @@ from playhouse_mjx import specs
 N_TERNARY = 12  # 3 rotation axes x 3 digits + 3 push/pull digits
 
 GREEDY_HEADS = (*specs.MOVEMENT_KEYS, 'text_noop', 'text')  # names `greedy` may list
+FEEDBACK_KEYS = ('move_noop', 'grab', 'move', 'look')  # names model.feedback_keys may list
 
 
 def is_greedy(greedy, name: str) -> bool:

@@ -25,12 +25,10 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from mia_jax.heads import LanguagePolicy, MovementPolicy
+from mia_jax.heads import FEEDBACK_KEYS, LanguagePolicy, MovementPolicy
 from mia_jax.layers import MLP, Block, Embed, LSTMStack, lstm_zeros
 from mia_jax.vision import ResNet
 from playhouse_mjx import specs
-
-FEEDBACK_KEYS = ('move_noop', 'grab', 'move', 'look')  # what model.feedback_keys may name
 
 
 def _start_ids() -> dict:

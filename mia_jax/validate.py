@@ -1,6 +1,8 @@
 """Config checks with errors that name the field, its limits and how to fix it."""
 from __future__ import annotations
 
+from mia_jax.heads import FEEDBACK_KEYS
+
 
 def _need(cond, msg):
   if not cond:
@@ -31,7 +33,6 @@ def validate_model(m):
       m.hierarchical or not m.substep_feedback,
       'model.substep_feedback=True needs model.hierarchical=True: it feeds the movement LSTM of '
       'the hierarchical agent (the flat agent has none); set one of them the other way')
-  from mia_jax.model import FEEDBACK_KEYS  # pylint: disable=g-import-not-at-top
   keys = tuple(m.feedback_keys)
   _need(
       isinstance(m.feedback_keys, (tuple, list)) and len(keys) >= 1 and

@@ -250,6 +250,7 @@ def test_grab_edges_are_presses_and_releases_of_the_grab_in_force():
       np.asarray(L.grab_edges(g2, jnp.zeros_like(g2))).ravel(), [0] * 8 + [1] + [0] * 7)
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_grab_edge_weight_scales_only_the_edge_terms(loss_fn):
   """loss.grab_edge multiplies the grab loss at presses and releases and nothing else."""
   c, _ = loss_fn

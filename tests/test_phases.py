@@ -40,6 +40,7 @@ def _stand(st, o, back, turn=0.0):
   return st.replace(solver=st.solver.replace(pos=pos, yaw=jnp.float32(turn), pitch=pitch))
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_step_flags_reach_aim_hold_and_lift_on_hand_made_states():
   st, o = _lift_state()
   flags = jax.jit(lambda s: phases.step_flags(s, s.game.args, CFG))

@@ -68,6 +68,7 @@ def test_same_state_shapes_and_dtypes_on_both_backends(backend):
   assert np.all(np.asarray(s2.t) == 1)
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_same_key_same_episode_bitwise(backend):
   keys = jax.random.split(jax.random.PRNGKey(7), B)
   acts = specs.random_action(jax.random.PRNGKey(8), (6, B))
@@ -92,6 +93,7 @@ def test_out_of_range_actions_clipped_no_nan(backend):
       assert np.all(np.isfinite(np.asarray(leaf, np.float64)))
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_random_play_keeps_the_invariants(backend):
   """30 random steps with the grab held for stretches: no NaN, nothing below the floor, outside
   the house or in a wall or furniture, no avatar in a wall (physics.violations, 2 mm tolerance)."""
@@ -169,6 +171,7 @@ def test_walking_into_a_ball_pushes_it(world):
   np.testing.assert_allclose(np.dot(np.asarray(s.pos - sv.pos), fwd), 10 * 2.0 / 15, atol=0.05)
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 @pytest.mark.parametrize('name', ['block', 'ball', 'banana'])
 def test_released_object_falls_and_rests_on_the_floor(world, name):
   st, h = world['state'], world['empty']

@@ -51,6 +51,7 @@ def test_real_language_game_plugs_in():
   assert s.obs['text'].shape == (32,) and s.reward.dtype == jnp.float32 and int(s.t) == 1
 
 
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
 def test_reset_step_shapes_and_dtypes(env, fns):
   keys = jax.random.split(jax.random.PRNGKey(0), B)
   s = fns['reset'](keys)

@@ -12,8 +12,9 @@ Language (no-op bit + utterance) is emitted once per observation from the memory
 from the first of the 8 steps).
 With `model.substep_feedback` (not in the paper; hierarchical only) the movement LSTM's input at
 internal step j also holds an embedding of the movement action chosen at step j-1 (its fields
-`model.feedback_keys`; a start id at j = 0): the data's in training, the sampled one in acting, so the 8 steps of one observation are
-chosen in sequence rather than independently (a grab pressed at step j is seen at step j+1).
+`model.feedback_keys`; a start id at j = 0): the data's in training, the sampled one in acting,
+so the 8 steps of one observation are chosen in sequence rather than independently (a grab
+pressed at step j is seen at step j+1).
 """
 from __future__ import annotations
 

@@ -48,7 +48,10 @@ def main():
   from experiments import common
   common.initialize(a.coordinator, a.num_processes, a.process_id)  # before importing mia_jax
   from mia_jax import parallel
-  cache = os.environ.get('MIA_TEST_JAX_CACHE')
+  # Only process 0 writes JAX's persistent cache, so a resumed pair met process 0 loading its
+  # step in seconds and process 1 compiling it for a minute; in one CI run such a pair hung (each
+  # waiting in a step for the other). Two-process launches compile alike, without the cache.
+  cache = os.environ.get('MIA_TEST_JAX_CACHE') if a.num_processes is None else None
   if cache:
     jax.config.update('jax_compilation_cache_dir', os.path.abspath(cache))
     jax.config.update('jax_persistent_cache_min_compile_time_secs', 1.0)
@@ -56,11 +59,13 @@ def main():
   from mia_jax import trainer
   assert jax.device_count() == 4, jax.devices()
   c = config(a.steps)
-  make_global = mia_jax.fake_batches(c, seed=7)
+  # The global batches are made here, before training: the trainer's prefetch thread then only
+  # hands numpy rows over (as the disk loader does) and runs no JAX op beside the step.
+  made = mia_jax.fake_batches(c, seed=7)(0)
+  rows = [parallel.local_rows(next(made)) for _ in range(a.steps)]
 
   def make(start):
-    for b in make_global(start):
-      yield parallel.local_rows(b)
+    yield from rows[start:]
 
   state, summary = trainer.train(c, a.workdir, make, stop_at=a.stop_at, progress=False)
   leaves = [

@@ -32,19 +32,24 @@ from mia_jax.vision import ResNet
 from playhouse_mjx import specs
 
 
-def _start_ids() -> dict:
-  """Per fed-back field, the id one past its range: 'no previous step' at internal step 0."""
-  return {'move_noop': 2, 'grab': 2, 'move': specs.MOVE_BINS, 'look': specs.LOOK_BINS}
+def _start_id(k: str) -> int:
+  """The id one past field k's range: 'no previous step' at internal step 0."""
+  return specs.ACTION_SPEC[k][1]
 
 
-def previous_substep(moves: dict) -> dict:
-  """Movement actions [..., 8, ...] -> the action of the internal step before each (start ids at
-  step 0): the teacher-forced input of `model.substep_feedback`."""
+def _components(k: str) -> int:
+  """Trailing component axes of field k (move, look: 1; grab, move_noop: 0)."""
+  return len(specs.ACTION_SPEC[k][0])
+
+
+def previous_substep(moves: dict, keys=FEEDBACK_KEYS) -> dict:
+  """Movement actions [..., 8, ...] -> for the fields `keys`, the action of the internal step
+  before each (start ids at step 0): the teacher-forced input of `model.substep_feedback`."""
   out = {}
-  for k, start in _start_ids().items():
+  for k in keys:
     x = moves[k].astype(jnp.int32)
-    axis = x.ndim - 1 - (k in ('move', 'look'))  # the 8-step axis
-    first = jnp.full_like(jax.lax.slice_in_dim(x, 0, 1, axis=axis), start)
+    axis = x.ndim - 1 - _components(k)  # the 8-step axis
+    first = jnp.full_like(jax.lax.slice_in_dim(x, 0, 1, axis=axis), _start_id(k))
     out[k] = jnp.concatenate([first, jax.lax.slice_in_dim(x, 0, specs.MACRO - 1, axis=axis)], axis)
   return out
 
@@ -59,11 +64,12 @@ class SubstepFeedback(nn.Module):
   @nn.compact
   def __call__(self, prev):
     parts = []
-    for k, start in _start_ids().items():
+    for k in FEEDBACK_KEYS:  # a fixed order, whatever the order of `keys`
       if k not in self.keys:
         continue
-      e = Embed(start + 1, self.features, self.dtype, name=f'{k}_embed')(prev[k])
-      parts.append(e.reshape(e.shape[:-2] + (-1,)) if k in ('move', 'look') else e)
+      x = prev[k]
+      e = Embed(_start_id(k) + 1, self.features, self.dtype, name=f'{k}_embed')(x)
+      parts.append(e.reshape(x.shape[:x.ndim - _components(k)] + (-1,)))
     return jnp.concatenate(parts, -1)
 
 
@@ -202,7 +208,7 @@ class MIA(nn.Module):
       shifted = cr_text.reshape(b * k, -1)
       out['cr_match'] = self.discriminate(emb).reshape(b, k)
       out['cr_mismatch'] = self.discriminate(self.fuse(vis, shifted)).reshape(b, k)
-    prev = previous_substep(act) if self.cfg.substep_feedback else None
+    prev = previous_substep(act, self.cfg.feedback_keys) if self.cfg.substep_feedback else None
     carry, mem, feats = self.core(carry, emb.reshape(b, k, -1), batch['is_first'], prev)
     flat = lambda x: x.reshape((b * k * specs.MACRO,) + x.shape[3:])
     moves = {kk: flat(act[kk]) for kk in specs.MOVEMENT_KEYS}
@@ -240,10 +246,8 @@ class MIA(nn.Module):
     action sampled at the one before -> movement actions [N, 8, ...]."""
     n = mem.shape[0]
     state = lstm_zeros(n, (self.cfg.move_lstm,))
-    prev = {
-        k: jnp.full((n,) + ((2,) if k in ('move', 'look') else ()), s, jnp.int32)
-        for k, s in _start_ids().items()
-    }
+    keys_fed = tuple(self.cfg.feedback_keys)
+    prev = {k: jnp.full((n,) + specs.ACTION_SPEC[k][0], _start_id(k), jnp.int32) for k in keys_fed}
     keys = jax.random.split(key, specs.MACRO) if key is not None else [None] * specs.MACRO
     steps = []
     for j in range(specs.MACRO):
@@ -251,7 +255,7 @@ class MIA(nn.Module):
       state, h = self.move_core(state, x, jnp.zeros((n, 1), bool))
       _, a = self.policy(h[:, 0], None, keys[j], greedy, temperature)
       steps.append(a)
-      prev = {k: a[k] for k in FEEDBACK_KEYS}
+      prev = {k: a[k] for k in keys_fed}
     return {k: jnp.stack([a[k] for a in steps], 1) for k in specs.MOVEMENT_KEYS}
 
 

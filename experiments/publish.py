@@ -209,55 +209,59 @@ def _fmt(r):
   return f"{r['success']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
 
 
-def publish_run(workdir: str,
-                out: str,
-                command: str = '',
-                baselines_from: str | None = None) -> dict:
-  os.makedirs(out, exist_ok=True)
-  s = summarize(workdir, baselines_from)
-  rows = report.read_metrics(workdir)
+def _copy_run_files(workdir: str, out: str, s: dict):
+  """config, metrics, evaluation results and the evaluated parameters (to score again)."""
   for name in ('config.json', 'metrics.jsonl'):
     if os.path.exists(os.path.join(workdir, name)):
       shutil.copy(os.path.join(workdir, name), os.path.join(out, name))
   shutil.copy(os.path.join(workdir, 'eval', 'results.json'), os.path.join(out, 'eval.json'))
-  if os.path.isdir(os.path.join(workdir, 'ckpt')):  # the evaluated parameters, to score again
+  if os.path.isdir(os.path.join(workdir, 'ckpt')):
     from experiments import evaluate as ev_run  # pylint: disable=g-import-not-at-top
     params, step = ev_run.load_params(common.resolve_config(None, workdir), workdir, s['step'])
     ev_run.save_published_params(params, step, os.path.join(out, ev_run.PARAMS_FILE))
   for dec in s['other_decodings']:
     shutil.copy(os.path.join(workdir, f'eval_{dec}', 'results.json'),
                 os.path.join(out, f'eval_{dec}.json'))
-  figs = []
+
+
+def _run_figures(workdir: str, out: str, s: dict, rows: list) -> list[tuple[str, str]]:
+  """Draws the run's figures into `out` -> [(title, file)]: probes, losses, learning curve and
+  the in-training probe curve, those the run has data for."""
+  figs = [('Probe success, 95% Wilson intervals', 'probes.png')]
+  report.plot_probes({p: s['probes'][p] for p in s['probes']}, os.path.join(out, 'probes.png'))
   if rows and report.plot_losses(rows, os.path.join(out, 'losses.png')):
     figs.append(('Training and validation losses', 'losses.png'))
-  report.plot_probes({p: s['probes'][p] for p in s['probes']}, os.path.join(out, 'probes.png'))
-  figs.insert(0, ('Probe success, 95% Wilson intervals', 'probes.png'))
+  lines = s['probes'].get('expert'), s['probes'].get('random')
   curve = _load(os.path.join(workdir, 'eval', 'curve.json'))
   if curve:
     curve = _with_final_point(curve, s)
     with open(os.path.join(out, 'curve.json'), 'w') as f:
       json.dump(curve, f, indent=2)
-    plot_curve(curve, os.path.join(out, 'curve.png'), s['probes'].get('expert'),
-               s['probes'].get('random'))
+    plot_curve(curve, os.path.join(out, 'curve.png'), *lines)
     figs.append(('Learning curve: agent success against hours of play seen', 'curve.png'))
   cfg = _load(os.path.join(workdir, 'config.json'))
   during = train_curve(rows, cfg) if cfg else []
   if during:
     with open(os.path.join(out, 'train_curve.json'), 'w') as f:
       json.dump(during, f, indent=2)
-    plot_curve(during, os.path.join(out, 'train_curve.png'), s['probes'].get('expert'),
-               s['probes'].get('random'))
+    plot_curve(during, os.path.join(out, 'train_curve.png'), *lines)
     figs.append((f'During training (`train.probe_every`): agent success on the same '
                  f'{during[0]["episodes"]} episodes per probe at each point', 'train_curve.png'))
-  gifs = []
-  vids = os.path.join(workdir, 'videos')
+  return figs
+
+
+def _copy_gifs(workdir: str, out: str, n: int = 3) -> list[str]:
+  vids, gifs = os.path.join(workdir, 'videos'), []
   if os.path.isdir(vids):
     os.makedirs(os.path.join(out, 'videos'), exist_ok=True)
-    for g in sorted(f for f in os.listdir(vids) if f.endswith('.gif'))[:3]:
+    for g in sorted(f for f in os.listdir(vids) if f.endswith('.gif'))[:n]:
       shutil.copy(os.path.join(vids, g), os.path.join(out, 'videos', g))
       gifs.append(g)
-  with open(os.path.join(out, 'summary.json'), 'w') as f:
-    json.dump(s, f, indent=2)
+  return gifs
+
+
+def _run_header(s: dict, command: str, baselines_from: str | None) -> list[str]:
+  """The README's title and bullet list: parameters, data, training, evaluation, command."""
   wall = s['train_wall_s']
   lines = [
       f"# {s['variant']} on {s['device']}", '',
@@ -275,6 +279,11 @@ def publish_run(workdir: str,
   ]
   if command:
     lines.append(f'- reproduce: `{command}`')
+  return lines
+
+
+def _probe_table(s: dict) -> tuple[list[str], dict, list[str]]:
+  """The probe x policy table -> (lines, its columns, the probes)."""
   cols = {p: s['probes'][p] for p in POLICIES if p in s['probes']}
   if 'agent' in cols:  # the other decoding's column right after the agent's
     cols = dict([('agent', cols.pop('agent'))] +
@@ -284,9 +293,8 @@ def publish_run(workdir: str,
       p: r['answer_prior'] for res in cols.values() for p, r in res.items() if 'answer_prior' in r
   }
   extra = ' always one answer |' if prior else ''
-  lines += [
-      '', '| probe | ' + ' | '.join(cols) + ' |' + extra,
-      '|---' * (1 + len(cols) + bool(prior)) + '|'
+  lines = [
+      '| probe | ' + ' | '.join(cols) + ' |' + extra, '|---' * (1 + len(cols) + bool(prior)) + '|'
   ]
   probes = list(s['probes'].get('agent', next(iter(s['probes'].values()))))
   for probe in probes:
@@ -296,6 +304,23 @@ def publish_run(workdir: str,
   lines.append('| **mean** | ' + ' | '.join(
       f"{sum(x['success'] for x in r.values()) / len(r):.3f}" for r in cols.values()) + ' |' +
                (' |' if prior else ''))
+  return lines, cols, probes
+
+
+def publish_run(workdir: str,
+                out: str,
+                command: str = '',
+                baselines_from: str | None = None) -> dict:
+  os.makedirs(out, exist_ok=True)
+  s = summarize(workdir, baselines_from)
+  rows = report.read_metrics(workdir)
+  _copy_run_files(workdir, out, s)
+  figs = _run_figures(workdir, out, s, rows)
+  gifs = _copy_gifs(workdir, out)
+  with open(os.path.join(out, 'summary.json'), 'w') as f:
+    json.dump(s, f, indent=2)
+  table, cols, probes = _probe_table(s)
+  lines = _run_header(s, command, baselines_from) + [''] + table
   if 'agent_over_expert' in s:
     lines += [
         '', f"Agent / expert, averaged over probes: **{s['agent_over_expert']:.3f}** "

@@ -21,6 +21,30 @@ _AXIS_QUAT = {
 }
 
 
+def _prim_volume(t, s) -> float:
+  r = float(s[0])
+  if t == cat.SPHERE:
+    return 4 / 3 * np.pi * r**3
+  if t == cat.BOX:
+    return 8 * float(np.prod(s))
+  if t == cat.CAPSULE:
+    return np.pi * r**2 * 2 * float(s[1]) + 4 / 3 * np.pi * r**3
+  return np.pi * r**2 * 2 * float(s[1])  # cylinder
+
+
+def _densities(mass: float) -> np.ndarray:
+  """Per object category, the density (kg/m^3) that gives it `mass` in all: its mass sits where
+  its volume is, so a leaf on an apple weighs what a leaf weighs."""
+  out = np.zeros(len(cat.OBJECT_NAMES))
+  for c in range(len(cat.OBJECT_NAMES)):
+    ks = np.nonzero(cat.OBJ_PRIM_MASK[c])[0]
+    out[c] = mass / sum(_prim_volume(cat.OBJ_PRIM_TYPE[c, k], cat.OBJ_PRIM_SIZE[c, k]) for k in ks)
+  return out
+
+
+_DENSITY = _densities(0.25)
+
+
 def _f(v):
   return ' '.join(f'{float(x):.6g}' for x in np.ravel(v))
 
@@ -29,8 +53,9 @@ def _rgba(rgb):
   return _f(list(np.asarray(rgb)[:3]) + [1.0])
 
 
-def house_xml(house, objects, cfg=None) -> str:
-  """MJCF text for one house (House and Objects of a single key, numpy or jax arrays)."""
+def house_xml(house, objects, cfg=None, fixed_furniture: bool = False) -> str:
+  """MJCF text for one house (House and Objects of a single key, numpy or jax arrays).
+  `fixed_furniture`: furniture bodies are welded to the world (no free joint)."""
   h = {k: np.asarray(v) for k, v in vars(house).items()}
   o = {k: np.asarray(v) for k, v in vars(objects).items() if v is not None}
   R = h['room_rect'].shape[0]
@@ -51,7 +76,8 @@ def house_xml(house, objects, cfg=None) -> str:
   for f, geoms in sorted(furn_geoms.items()):
     fc = h['furn_center'][f]
     name = cat.FURNITURE_NAMES[int(h['furn_kind'][f])]
-    out.append(f'<body name="furn{f}_{name}" pos="{_f(fc)}"><freejoint/>')
+    joint = '' if fixed_furniture else '<freejoint/>'
+    out.append(f'<body name="furn{f}_{name}" pos="{_f(fc)}">{joint}')
     for j, (c, hf, rgb) in enumerate(geoms):
       out.append(f'<geom name="furn{f}_part{j}" type="box" pos="{_f(c - fc)}" size="{_f(hf)}" '
                  f'rgba="{_rgba(rgb)}"/>')
@@ -73,16 +99,38 @@ def house_xml(house, objects, cfg=None) -> str:
         geom = f'type="capsule" size="{_f(s[:2])}" quat="{_f(q)}"'
       else:
         geom = f'type="cylinder" size="{_f(s[:2])}" quat="{_f(q)}"'
-      out.append(f'<geom name="obj{i}_p{k}" {geom} pos="{_f(p)}" rgba="{_rgba(rgb)}" mass="0.1"/>')
+      out.append(f'<geom name="obj{i}_p{k}" {geom} pos="{_f(p)}" rgba="{_rgba(rgb)}" '
+                 f'density="{_DENSITY[c]:.6g}"/>')
     out.append('</body>')
   out += ['</worldbody>', '</mujoco>']
   return '\n'.join(out)
 
 
-def house_model(house, objects, cfg=None):
+def house_model(house, objects, cfg=None, fixed_furniture: bool = False):
   """A `mujoco.MjModel` of one house."""
   import mujoco
-  return mujoco.MjModel.from_xml_string(house_xml(house, objects, cfg))
+  return mujoco.MjModel.from_xml_string(house_xml(house, objects, cfg, fixed_furniture))
+
+
+def settle(house, objects, seconds: float = 2.0) -> np.ndarray:
+  """How far each object moves (m, f32[O]; 0 where masked) in `seconds` of native MuJoCo with
+  the furniture fixed, from its generated pose at rest: whether the house is at rest without MJX's
+  sleeping bodies."""
+  import mujoco
+  m = house_model(house, objects, fixed_furniture=True)
+  d = mujoco.MjData(m)
+  mask = np.asarray(objects.mask).astype(bool)
+  ids = [
+      mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY,
+                        m.body(b).name) for b in range(m.nbody) if m.body(b).name.startswith('obj')
+  ]
+  mujoco.mj_forward(m, d)
+  start = d.xpos[ids].copy()
+  for _ in range(int(round(seconds / m.opt.timestep))):
+    mujoco.mj_step(m, d)
+  out = np.zeros(mask.shape, np.float32)
+  out[np.nonzero(mask)[0]] = np.linalg.norm(d.xpos[ids] - start, axis=-1)
+  return out
 
 
 def max_penetration(house, objects, cfg=None):

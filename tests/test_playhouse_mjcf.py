@@ -1,7 +1,10 @@
-"""Independent interpenetration check: native MuJoCo finds no deep contact in reset houses."""
+"""Native MuJoCo as an independent judge of generated houses: no deep contact at reset, and
+nothing moves when nothing touches it (`mjcf.settle`)."""
 import jax
 import numpy as np
+import pytest
 
+from playhouse_mjx import catalogue as cat
 from playhouse_mjx import config
 from playhouse_mjx import house as house_lib
 from playhouse_mjx import mjcf
@@ -9,15 +12,45 @@ from playhouse_mjx import mjcf
 TOL = 2e-3
 
 
-def test_no_penetration_at_reset_in_mujoco():
-  cfg = config.default_config()
+def _houses(cfg, n: int, seed: int = 42):
+  """n generated houses as [(House, Objects)] of numpy arrays."""
   gen = jax.jit(jax.vmap(lambda k: house_lib.generate(k, cfg)[:2]))
-  houses, objs = gen(jax.random.split(jax.random.PRNGKey(42), 6))
-  for i in range(6):
-    h = jax.tree.map(lambda x: np.asarray(x[i]), houses)
-    o = jax.tree.map(lambda x: np.asarray(x[i]), objs)
+  houses, objs = gen(jax.random.split(jax.random.PRNGKey(seed), n))
+  return [(jax.tree.map(lambda x, i=i: np.asarray(x[i]),
+                        houses), jax.tree.map(lambda x, i=i: np.asarray(x[i]), objs))
+          for i in range(n)]
+
+
+@pytest.fixture(scope='module')
+def default_houses():
+  return _houses(config.default_config(), 6)
+
+
+def test_no_penetration_at_reset_in_mujoco(default_houses):
+  for i, (h, o) in enumerate(default_houses):
     depth, pair = mjcf.max_penetration(h, o)
     assert depth <= TOL, (i, depth, pair)
+
+
+def test_generated_houses_rest_in_mujoco(default_houses):
+  """Nothing touched, no object moves 5 cm in 2 s of native MuJoCo (furniture welded): no ball
+  on a flat top with its weight off-centre, no clock on its rim, no train on a line. Many more
+  seeds: benchmarks/bench_rest.py."""
+  playroom = _houses(config.playroom_config(), 4)
+  for i, (h, o) in enumerate(default_houses + playroom):
+    d = mjcf.settle(h, o, 2.0)
+    moved = [cat.OBJECT_NAMES[int(o.category[j])] for j in np.nonzero(d > 0.05)[0]]
+    assert not moved, (i, moved, d.max())
+
+
+def test_settle_sees_an_object_fall(default_houses):
+  h, o = default_houses[0]
+  j = int(np.nonzero(o.mask)[0][0])
+  pos = o.pos.copy()
+  pos[j, 2] += 0.3  # 30 cm above where it rested: it falls
+  d = mjcf.settle(h, o.replace(pos=pos), 2.0)
+  assert d[j] > 0.2, d[j]
+  assert np.all(d[~o.mask.astype(bool)] == 0)
 
 
 def test_check_catches_a_planted_penetration():

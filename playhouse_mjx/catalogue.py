@@ -139,6 +139,7 @@ _OBJECTS = [
               (CA, (.04, 0, .2), (.008, .07, 0), Y, 'brown')]),
 ]
 OBJECT_NAMES = [n for n, _ in _OBJECTS]
+OBJECT_MASS = 0.25  # kg, every object (the MJX backend's bodies and the MJCF export)
 DRUM = OBJECT_NAMES.index('drum')
 assert DRUM == len(OBJECT_NAMES) - 1, 'drum must be the last object category'
 MAX_PRIMS = 4

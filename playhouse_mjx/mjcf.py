@@ -1,8 +1,10 @@
 """Export one generated house to native MuJoCo (MJCF XML / MjModel).
 
 Used (1) by a test as an *independent* interpenetration check at reset — MuJoCo's own collision
-detection must find no contact deeper than a small tolerance — and (2) by people who want to look
-at a house in MuJoCo's viewer (`python -m mujoco.viewer --mjcf house.xml`).
+detection must find no contact deeper than a small tolerance —, (2) to check that a generated house
+is at rest (`settle`: nothing touched, no object may move; `benchmarks/bench_rest.py`) and (3) by
+people who want to look at a house in MuJoCo's viewer (`python -m mujoco.viewer --mjcf house.xml`).
+An object's mass (`catalogue.OBJECT_MASS`) is spread over its primitives by volume.
 
 Floors and walls are static geoms of the world body; every furniture piece and every object is its
 own body with a free joint (so MuJoCo checks all pairs between them and against the walls). The
@@ -42,7 +44,7 @@ def _densities(mass: float) -> np.ndarray:
   return out
 
 
-_DENSITY = _densities(0.25)
+_DENSITY = _densities(cat.OBJECT_MASS)
 
 
 def _f(v):
@@ -120,10 +122,7 @@ def settle(house, objects, seconds: float = 2.0) -> np.ndarray:
   m = house_model(house, objects, fixed_furniture=True)
   d = mujoco.MjData(m)
   mask = np.asarray(objects.mask).astype(bool)
-  ids = [
-      mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY,
-                        m.body(b).name) for b in range(m.nbody) if m.body(b).name.startswith('obj')
-  ]
+  ids = [b for b in range(m.nbody) if m.body(b).name.startswith('obj')]  # in slot order
   mujoco.mj_forward(m, d)
   start = d.xpos[ids].copy()
   for _ in range(int(round(seconds / m.opt.timestep))):

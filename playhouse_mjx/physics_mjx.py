@@ -118,7 +118,7 @@ from playhouse_mjx import physics
 from playhouse_mjx import specs
 from playhouse_mjx import types
 
-OBJ_MASS = 0.25  # kg, every object
+OBJ_MASS = cat.OBJECT_MASS  # kg, every object
 AVATAR_MASS = 70.0  # kg
 LIN_DAMP = 0.5 * OBJ_MASS  # N s/m on each free joint's linear dofs (time constant 2 s)
 ANG_DAMP = 2e-3  # N m s/rad on the angular dofs: a ball pushed at 2 m/s rolls about 2 m

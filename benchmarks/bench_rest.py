@@ -16,24 +16,18 @@ import collections
 import json
 import time
 
-import jax
 import numpy as np
 from tqdm import tqdm
 
 from playhouse_mjx import catalogue as cat
 from playhouse_mjx import config as config_lib
-from playhouse_mjx import house as house_lib
 from playhouse_mjx import mjcf
 
 
 def measure(preset: str, houses: int, seconds: float, seed: int) -> dict:
-  cfg = config_lib.preset(preset)
-  gen = jax.jit(jax.vmap(lambda k: house_lib.generate(k, cfg)[:2]))
-  hs, objs = gen(jax.random.split(jax.random.key(seed), houses))
   moves, names = [], []
-  for i in tqdm(range(houses), desc=f'{preset} {seconds:g} s', leave=False):
-    h = jax.tree.map(lambda x, i=i: np.asarray(x[i]), hs)
-    o = jax.tree.map(lambda x, i=i: np.asarray(x[i]), objs)
+  generated = mjcf.generated_houses(config_lib.preset(preset), houses, seed)
+  for h, o in tqdm(generated, desc=f'{preset} {seconds:g} s', leave=False):
     d = mjcf.settle(h, o, seconds)
     for j in np.nonzero(o.mask)[0]:
       moves.append(float(d[j]))

@@ -114,6 +114,18 @@ def house_model(house, objects, cfg=None, fixed_furniture: bool = False):
   return mujoco.MjModel.from_xml_string(house_xml(house, objects, cfg, fixed_furniture))
 
 
+def generated_houses(cfg, n: int, seed: int = 0) -> list:
+  """Houses i < n of `seed` (`jax.random.split(jax.random.key(seed), n)[i]`, generated in one
+  jitted batch) as [(House, Objects)] of numpy arrays, the form the export takes."""
+  import jax
+  from playhouse_mjx import house as house_lib
+  gen = jax.jit(jax.vmap(lambda k: house_lib.generate(k, cfg)[:2]))
+  houses, objs = jax.device_get(gen(jax.random.split(jax.random.key(seed), n)))
+  return [(jax.tree.map(lambda x, i=i: np.asarray(x[i]),
+                        houses), jax.tree.map(lambda x, i=i: np.asarray(x[i]), objs))
+          for i in range(n)]
+
+
 def settle(house, objects, seconds: float = 2.0) -> np.ndarray:
   """How far each object moves (m, f32[O]; 0 where masked) in `seconds` of native MuJoCo with
   the furniture fixed, from its generated pose at rest: whether the house is at rest without MJX's

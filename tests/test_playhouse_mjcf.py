@@ -12,18 +12,9 @@ from playhouse_mjx import mjcf
 TOL = 2e-3
 
 
-def _houses(cfg, n: int, seed: int = 42):
-  """n generated houses as [(House, Objects)] of numpy arrays."""
-  gen = jax.jit(jax.vmap(lambda k: house_lib.generate(k, cfg)[:2]))
-  houses, objs = gen(jax.random.split(jax.random.PRNGKey(seed), n))
-  return [(jax.tree.map(lambda x, i=i: np.asarray(x[i]),
-                        houses), jax.tree.map(lambda x, i=i: np.asarray(x[i]), objs))
-          for i in range(n)]
-
-
 @pytest.fixture(scope='module')
 def default_houses():
-  return _houses(config.default_config(), 6)
+  return mjcf.generated_houses(config.default_config(), 6, seed=42)
 
 
 def test_no_penetration_at_reset_in_mujoco(default_houses):
@@ -36,7 +27,7 @@ def test_generated_houses_rest_in_mujoco(default_houses):
   """Nothing touched, no object moves 5 cm in 2 s of native MuJoCo (furniture welded): no ball
   on a flat top with its weight off-centre, no clock on its rim, no train on a line. Many more
   seeds: benchmarks/bench_rest.py."""
-  playroom = _houses(config.playroom_config(), 4)
+  playroom = mjcf.generated_houses(config.playroom_config(), 4, seed=42)
   for i, (h, o) in enumerate(default_houses + playroom):
     d = mjcf.settle(h, o, 2.0)
     moved = [cat.OBJECT_NAMES[int(o.category[j])] for j in np.nonzero(d > 0.05)[0]]

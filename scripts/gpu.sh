@@ -41,6 +41,9 @@ fi
 mkdir -p runs/logs
 phase() { echo "[$(($(date +%s) - t0)) s] $*" | tee -a "$OUT/phases.txt"; }
 pack() { tar czf "$OUT/logs.tgz" -C runs logs; }
+# logtail FILE [LINES]: a log's last whole lines, progress bars' carriage returns made newlines
+# (a byte-count tail can cut a bar's multi-byte character in half: not UTF-8 any more).
+logtail() { tr '\r' '\n' < "$1" | grep -v '^[[:space:]]*$' | tail -n "${2:-20}"; }
 # bench_one SECONDS NAME COMMAND...: JSON lines of stdout -> $OUT/bench.jsonl, the rest -> logs.
 bench_one() {
   local secs=$1 name=$2; shift 2
@@ -111,7 +114,7 @@ case "$1" in
     phase "probes of the agent, expert and random (limit $left s)"
     timeout -k 10 "$left" python3 -m experiments.evaluate --workdir runs/all_agent \
       > runs/logs/eval_all_agent.log 2>&1
-    phase "eval rc=$?"; tail -c 1500 runs/logs/eval_all_agent.log
+    phase "eval rc=$?"; logtail runs/logs/eval_all_agent.log
     python3 -m experiments.publish --workdir runs/all_agent --name gpu_all --root runs/publish \
       --command "bash scripts/gpu.sh all" > runs/logs/publish_all.log 2>&1
     phase "publish rc=$?"
@@ -129,7 +132,7 @@ case "$1" in
     # Measured on an H200 on 2026-12-16 and not repeated here (python3 benchmarks/...):
     #   bench_train.py --config baseline --steps 10 --onehot_embed 1 (mfu.md), and
     #   bench_data.py stream --env default --batch 512 --seq-len 10 --calls 3.
-    phase "bench done"; tail -c 3000 "$OUT/bench.jsonl" ;;
+    phase "bench done"; tail -n 30 "$OUT/bench.jsonl" ;;
   envs)  # the first two figures of `bench` alone (a short window): both backends' env-steps/s
     env_figures
     phase "envs done"; cat "$OUT/bench.jsonl" ;;
@@ -137,20 +140,20 @@ case "$1" in
     # side, then the full-size MJX soak (256 houses x 1,000 steps, default house) on seeds 0, 1, 2
     env_both 240
     for s in 0 1 2; do soak_mjx 110 "$s"; done
-    phase "mjx_env done"; tail -c 3000 "$OUT/bench.jsonl" ;;
+    phase "mjx_env done"; tail -n 30 "$OUT/bench.jsonl" ;;
   env_both)  # the least device time (~4 min with the start): both backends side by side only
     env_both "${2:-240}"
     phase "env_both done"; cat "$OUT/bench.jsonl" ;;
   mjx_all)  # one call for a short window: env-steps/s, one soak seed, the gate (prompt lines as
     # they finish), in this order
     env_both 150; soak_mjx 90 0; gate_mjx 320
-    phase "mjx_all done"; tail -c 3000 "$OUT/bench.jsonl" ;;
+    phase "mjx_all done"; tail -n 30 "$OUT/bench.jsonl" ;;
   mjx)  # issue 17 on the GPU: the expert gate and the expert's six probes with physics='mjx'
     gate_mjx 280
     bench_one 200 probes_mjx python3 benchmarks/bench_probes.py --physics mjx --episodes 100
     bench_one 90 probes_mjx_random python3 benchmarks/bench_probes.py --physics mjx \
       --policy random --episodes 100
-    phase "mjx done"; tail -c 3000 "$OUT/bench.jsonl" ;;
+    phase "mjx done"; tail -n 30 "$OUT/bench.jsonl" ;;
   train)
     run=$2; secs=$3; variant=${4:-gpu_window}; cfg=""
     [ -f "runs/$run/config.json" ] || cfg="--config experiments/configs/mia.py:$variant"
@@ -158,7 +161,7 @@ case "$1" in
     # shellcheck disable=SC2086  # $cfg is two words or none
     timeout -k 20 $((secs + 150)) python3 -m experiments.train $cfg --workdir "runs/$run" \
       --time_limit "$secs" > "runs/logs/train_$run.log" 2>&1
-    phase "train rc=$?"; tr '\r' '\n' < "runs/logs/train_$run.log" | grep -v "^train:" | tail -n 8
+    phase "train rc=$?"; logtail "runs/logs/train_$run.log" 40 | grep -v "^train:" | tail -n 8
     tar czf "$OUT/$run.tgz" -C runs "$run/metrics.jsonl" "$run/config.json" 2> /dev/null
     pack; ls "runs/$run/ckpt" ;;
   sweep)  # issue 33's levers side by side: the playroom agent (12x9 tokens) and one change per
@@ -217,7 +220,7 @@ case "$1" in
     phase "eval $run (limit $secs s)"
     timeout -k 20 "$secs" python3 -m experiments.evaluate --workdir "runs/$run" --curve \
       > "runs/logs/eval_$run.log" 2>&1
-    phase "eval rc=$?"; tail -c 1500 "runs/logs/eval_$run.log"; pack
+    phase "eval rc=$?"; logtail "runs/logs/eval_$run.log"; pack
     python3 -m experiments.publish --workdir "runs/$run" --name "$name" --root runs/publish \
       --command "bash scripts/gpu.sh train $run SECONDS (one or more calls of one lease), then bash scripts/gpu.sh eval $run $name" \
       > "runs/logs/publish_$run.log" 2>&1

@@ -16,6 +16,8 @@ ACT_FLAGS="--config.data.source=stream --config.train.batch_size=128 --config.tr
   --config.train.steps=30000 --config.eval.videos=1 --config.env.instr_per_episode=40
   --config.loss.bin_sigma=1.5"
 t0=$(date +%s); phase() { echo "[$(( $(date +%s) - t0 )) s] $*"; }
+# logtail FILE LINES: whole last lines (a byte-count tail can cut a progress bar's character).
+logtail() { tr '\r' '\n' < "$1" | grep -v '^[[:space:]]*$' | tail -n "$2"; }
 case "$1" in
   train)
     run=$2; secs=$3; shift 3
@@ -30,7 +32,7 @@ case "$1" in
     run=$2; secs=${3:-500}; mkdir -p "$OUT/$run"
     phase "eval $run, sampled (config as trained), with expert and random"
     timeout "$secs" python3 -m experiments.evaluate --workdir "runs/$run" > "$OUT/$run/eval_sample.log" 2>&1
-    phase "eval rc=$?"; tail -c 600 "$OUT/$run/eval_sample.log"
+    phase "eval rc=$?"; logtail "$OUT/$run/eval_sample.log" 10
     cp -r "runs/$run/eval" "$OUT/$run/sample"; cp -r "runs/$run/videos" "$OUT/$run/" 2>/dev/null
     python3 -m experiments.publish --workdir "runs/$run" --name "$run" --root "$OUT/publish" \
       --command "bash scripts/gpu_act.sh train $run SECONDS; bash scripts/gpu_act.sh eval $run" > /dev/null
@@ -45,7 +47,7 @@ EOF
     phase "eval $run, greedy"
     timeout "$secs" python3 -m experiments.evaluate --workdir "runs/${run}_greedy" --nobaselines \
       > "$OUT/$run/eval_greedy.log" 2>&1
-    phase "eval rc=$?"; tail -c 600 "$OUT/$run/eval_greedy.log"
+    phase "eval rc=$?"; logtail "$OUT/$run/eval_greedy.log" 10
     cp -r "runs/${run}_greedy/eval" "$OUT/$run/greedy"
     cp "runs/${run}_greedy/videos/agent_go.gif" "$OUT/$run/videos/agent_go_greedy.gif" 2>/dev/null
     last=$(ls "runs/$run/ckpt" | grep -E '^[0-9]+$' | sort -n | tail -n 1)  # small: bring it back
@@ -61,7 +63,7 @@ EOF
       python3 -c "import json,sys; p=sys.argv[1]; c=json.load(open(p)); c['eval']['decoding']=sys.argv[2]; json.dump(c,open(p,'w'),indent=2)" "runs/${run}_$dec/config.json" $dec
       timeout "$left" python3 -m experiments.evaluate --workdir "runs/${run}_$dec" --nobaselines \
         > "$OUT/$run/eval_$dec.log" 2>&1
-      phase "eval rc=$?"; tail -c 400 "$OUT/$run/eval_$dec.log"
+      phase "eval rc=$?"; logtail "$OUT/$run/eval_$dec.log" 8
       cp -r "runs/${run}_$dec/eval" "$OUT/$run/$dec" 2>/dev/null; cp -r "runs/${run}_$dec/videos" "$OUT/$run/videos_$dec" 2>/dev/null
     done ;;
   *) echo "usage: $0 train RUN SECONDS [flags] | eval RUN [SECONDS] | oneshot RUN TRAIN_S TOTAL_S"; exit 2 ;;

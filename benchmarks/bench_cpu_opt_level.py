@@ -1,6 +1,6 @@
 """XLA's CPU backend optimisation level: compile time against run time of the probe rollout's core.
 
-  python benchmarks/bench_cpu_opt_level.py --levels 3,1,0 --out benchmarks/results/cpu_opt_level.jsonl
+  python benchmarks/bench_cpu_opt_level.py --levels 3,1,0 --out benchmarks/results/cpu_opt_level_cpu.jsonl
 
 Compiles (in a fresh process per level, so no cache is shared) a jitted scan of 8 vmapped tiny-house
 env steps (batch 4, no rendering: the inner loop of every probe rollout) with

@@ -1,7 +1,7 @@
 """Probe evaluation in 1 vs N local JAX processes: episodes per second (issue 19).
 
     python benchmarks/bench_multiprocess_eval.py --processes 1,2 --episodes 64 \
-      --out benchmarks/results/multiprocess_eval_cpu_2026-12-16.json
+      --out benchmarks/results/multiprocess_eval_cpu.json
 
 Each setting runs this file's `--worker` mode as that many processes (experiments.launch_local,
 127.0.0.1, one CPU device each): every process first evaluates once to compile, then the timed

@@ -35,7 +35,7 @@ class Embed(nn.Module):
   serialises: 150 of the baseline's 267 ms per step on an H100 (2026-12-16). Here the gather reads
   the float32 table (its gradient scatter-adds in float32), or, with `onehot=True`, the lookup is
   a one-hot matmul (no scatter at all). Both took 0.096-0.097 s per baseline step on an H200
-  (benchmarks/results/train_step_h200_2026-12-16.jsonl); the gather compiles faster and costs
+  (benchmarks/results/train_step_h200.jsonl); the gather compiles faster and costs
   no extra FLOPs on a CPU, so it is the default.
   """
   num: int

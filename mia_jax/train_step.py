@@ -92,7 +92,7 @@ def make_optimizer(config: ml_collections.ConfigDict) -> optax.GradientTransform
   matrices, the rest) instead of per parameter array: the same elementwise maths (the global
   norm sums in another order), but a few large ops in place of ~20 per array (236 arrays in the
   baseline), which took about 40 % of the train step's compile time
-  (benchmarks/results/compile_cpu_2026-12-17.md). The optimizer state is then two vectors, so
+  (benchmarks/results/compile_cpu.md). The optimizer state is then two vectors, so
   checkpoints of one layout do not restore into the other (old runs migrate to False,
   experiments.common).
   """

@@ -300,9 +300,9 @@ def _gpu_window(c):
   vision) at batch 64 x 16, bf16, streamed from the on-device expert, stopped by --time_limit.
 
   Why this size. Measured (benchmarks/results): the baseline step (57.2 M, batch 32 x 16) costs
-  23.6 TFLOP and ran at 0.096 s on an H200 (24.8 % MFU, train_step_h200_2026-12-16.jsonl); the
-  stream makes 529 k env-steps/s on an H200 (stream_h200_2026-12-16.jsonl), ~10 ms per batch-32
-  step. Analytic FLOPs per observation (`bench_compile.py --flops`, flops_cpu_2026-12-17.jsonl):
+  23.6 TFLOP and ran at 0.096 s on an H200 (24.8 % MFU, train_step_h200.jsonl); the
+  stream makes 529 k env-steps/s on an H200 (stream_h200.jsonl), ~10 ms per batch-32
+  step. Analytic FLOPs per observation (`bench_compile.py --flops`, flops_cpu.jsonl):
   baseline 46.1 G, size_16m 18.3 G, size_5m 6.6 G, low_res 9.5 G.
   Estimated, not measured (no GPU step time exists for any size but the baseline): at the
   baseline's MFU a 16 M step of batch 64 x 16 (18.8 TFLOP) takes ~0.08 s, so ~1,000 s of

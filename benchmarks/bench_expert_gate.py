@@ -5,7 +5,8 @@ type (success over feasible games, failure game ids, per-variant success, mean s
 and a summary line with the gate (>= 0.98 on every prompt type).
 
 Usage: python benchmarks/bench_expert_gate.py --games 1000 [--config default|tiny] [--batch 256]
-       [--physics kinematic|mjx] [--prompts go,lift,...] [--seed 0] [--steps N] [--out results.jsonl]
+       [--physics kinematic|mjx] [--prompts go,lift,clear,drum_lift,...] [--seed 0] [--steps N]
+       [--out results.jsonl]
        python benchmarks/bench_expert_gate.py --speed 256   # ms per expert.act vs env.step
 A failing game is reproduced by its prompt, id and seed (`gate.game_keys(seed, prompt, [id])`).
 """
@@ -66,7 +67,10 @@ def main(argv=None):
                   choices=('kinematic', 'mjx'),
                   default='kinematic',
                   help='cfg.physics backend the games run on')
-  ap.add_argument('--prompts', default='', help='comma list (default: every enabled prompt)')
+  ap.add_argument(
+      '--prompts',
+      default='',
+      help='comma list of gate types (default: all of gate.TYPES, the transfer ones too)')
   ap.add_argument('--seed', type=int, default=0)
   ap.add_argument('--steps', type=int, default=0, help='steps per game (default instr_timeout)')
   ap.add_argument('--out',

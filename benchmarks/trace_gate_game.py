@@ -47,7 +47,9 @@ def _finite(tree, j) -> bool:
 
 def main():
   p = argparse.ArgumentParser()
-  p.add_argument('--prompt', required=True, help='prompt type, e.g. together')
+  p.add_argument('--prompt',
+                 required=True,
+                 help='gate type (gate.TYPES), e.g. together, clear, drum_lift')
   p.add_argument('--ids', required=True, help='comma list of game ids')
   p.add_argument('--seed', type=int, default=0)
   p.add_argument('--config', default='tiny', choices=['default', 'tiny'])
@@ -57,10 +59,11 @@ def main():
   args = p.parse_args()
   cfg = preset_config(args.config, args.physics)
   ids = [int(x) for x in args.ids.split(',')]
-  runner = gate.Runner(cfg, chunk=1)
+  runner = gate.Runner(gate.type_config(cfg, args.prompt), chunk=1)
   mask = gate.prompt_variants(args.prompt)
   carry, ok = runner.start(gate.game_keys(args.seed, args.prompt, ids),
-                           jnp.asarray(np.broadcast_to(mask, (len(ids),) + mask.shape)))
+                           jnp.asarray(np.broadcast_to(mask, (len(ids),) + mask.shape)),
+                           np.full((len(ids),), gate.drum_only(args.prompt)))
   first_bad = {i: -1 for i in ids}
   for t in range(1, (args.steps or runner.steps) + 1):
     prev_pos, prev_quat = np.asarray(carry[0].objects.pos), np.asarray(carry[0].objects.quat)

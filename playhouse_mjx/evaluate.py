@@ -44,13 +44,12 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from playhouse_mjx import config as config_lib
-from playhouse_mjx import catalogue
+from playhouse_mjx import house as house_lib
 from playhouse_mjx import phases as phases_lib
 from playhouse_mjx import probes as probes_lib
 from playhouse_mjx import specs
 from playhouse_mjx.language import prompts
 from playhouse_mjx.language import game as game_lib
-from playhouse_mjx.language import names
 
 CHUNK = 8  # macro steps per jitted call (progress granularity)
 
@@ -349,33 +348,14 @@ def _scan_rollout(env, pol_at, n_chunk, trace, compiler_options, bindable, polic
   return rollout
 
 
-def ensure_drum(key, state):
-  """Turn one object into a drum when the house has none (drum probes need one).
-
-  Picks the active object with the largest footprint (it stood on a spot at least that big),
-  swaps its category to the drum's and re-seats it on the same support height.
-  """
-  del key
-  ob = state.objects
-  has = (ob.mask & (ob.category == names.DRUM)).any()
-  foot = jnp.asarray(catalogue.OBJ_FOOT)[ob.category]
-  o = jnp.argmax(jnp.where(ob.mask, foot, -1.0))
-  dh = jnp.asarray(catalogue.OBJ_HALF, jnp.float32)[names.DRUM]
-  bottom = ob.pos[o, 2] - ob.half[o, 2]
-  new = ob.replace(category=ob.category.at[o].set(names.DRUM),
-                   half=ob.half.at[o].set(dh),
-                   pos=ob.pos.at[o, 2].set(bottom + dh[2]))
-  objects = jax.tree.map(lambda a, b: jnp.where(has | ~ob.mask.any(), a, b), ob, new)
-  return state.replace(objects=objects)
-
-
 def reset_probe(env, key, probe_id):
   """env.reset(key), then the probe's house fix-ups and forced instruction (probe_id may be traced)."""
   k_env, k_drum, k_game = jax.random.split(key, 3)
   state = env.reset(k_env)
   if env.cfg.enable_drum:
     drum_ids = jnp.asarray([probes_lib.PROBE_NAMES.index(d) for d in probes_lib.DRUM_PROBES])
-    fixed = ensure_drum(k_drum, state)
+    del k_drum  # (split all the same: a probe episode's keys are as before)
+    fixed = house_lib.ensure_drum(state)
     state = jax.tree.map(lambda a, b: jnp.where(jnp.isin(probe_id, drum_ids), a, b), fixed, state)
     if env.cfg.render_every_step:
       state = state.replace(obs={**state.obs, 'rgb': env.render(state)})

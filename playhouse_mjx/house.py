@@ -406,3 +406,23 @@ def _avatars(k_av, k_yaw, cfg, g, centre_room):
   setter = types.Setter(pos=setter_xy.astype(jnp.float32),
                         yaw=jnp.arctan2(d[1], d[0]).astype(jnp.float32))
   return solver, setter
+
+
+def ensure_drum(state):
+  """Turn one object into a drum when the house has none (drum probes and gate games need one).
+
+  Picks the active object with the largest footprint (it stood on a spot at least that big),
+  swaps its category to the drum's and re-seats it on the same support height.
+  """
+  drum = cat.OBJECT_NAMES.index('drum')
+  ob = state.objects
+  has = (ob.mask & (ob.category == drum)).any()
+  foot = jnp.asarray(cat.OBJ_FOOT)[ob.category]
+  o = jnp.argmax(jnp.where(ob.mask, foot, -1.0))
+  dh = jnp.asarray(cat.OBJ_HALF, jnp.float32)[drum]
+  bottom = ob.pos[o, 2] - ob.half[o, 2]
+  new = ob.replace(category=ob.category.at[o].set(drum),
+                   half=ob.half.at[o].set(dh),
+                   pos=ob.pos.at[o, 2].set(bottom + dh[2]))
+  objects = jax.tree.map(lambda a, b: jnp.where(has | ~ob.mask.any(), a, b), ob, new)
+  return state.replace(objects=objects)

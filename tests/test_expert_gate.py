@@ -15,11 +15,13 @@ on that older expert (it loses them again), which the sampled games alone did no
 fixed keys, so the test is deterministic. Compiling reset + setter + expert + physics dominates
 the runtime on CPU.
 """
+import jax
 import numpy as np
 import pytest
 
 import playhouse_mjx as ph
 from playhouse_mjx.expert import gate
+from playhouse_mjx.language import prompts
 
 GAMES = 8
 POSITION_GAMES = 24
@@ -71,3 +73,22 @@ def test_prompt_names_are_checked():
     assert 'valid prompts' in str(e) and 'go' in str(e)
   else:
     raise AssertionError('unknown prompt accepted')
+
+
+def test_gate_types_turn_on_the_switches_their_games_need():
+  cfg = ph.tiny_config()
+  assert not cfg.enable_clear and not cfg.enable_drum
+  assert gate.default_prompts(cfg) == [p for p in prompts.PROMPTS if p != 'clear']
+  clear, drum = gate.type_config(cfg, 'clear'), gate.type_config(cfg, 'drum_lift')
+  assert clear.enable_clear and not clear.enable_drum
+  assert drum.enable_drum and not drum.enable_clear
+  assert not cfg.enable_clear and not cfg.enable_drum  # the base config is left alone
+  assert gate.default_prompts(drum) == [p for p in gate.TYPES if p != 'clear']
+  np.testing.assert_array_equal(gate.prompt_variants('drum_lift'), gate.prompt_variants('lift'))
+  assert gate.drum_only('drum_color') and not gate.drum_only('color')
+  # a prompt's games keep their keys; the drum types get their own
+  want = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(0), prompts.PROMPT_ID['lift']), 3)
+  np.testing.assert_array_equal(gate.game_keys(0, 'lift', [3])[0], want)
+  assert not np.array_equal(gate.game_keys(0, 'drum_lift', [3]), gate.game_keys(0, 'lift', [3]))
+  with pytest.raises(ValueError, match='drum_color'):
+    gate.check_type('drum_colour')

@@ -9,6 +9,7 @@ import pytest
 
 from playhouse_mjx import config
 from playhouse_mjx import evaluate as ev
+from playhouse_mjx import house
 from playhouse_mjx import phases
 from playhouse_mjx import probes
 from playhouse_mjx import specs
@@ -238,13 +239,13 @@ def test_ensure_drum_swaps_one_object_and_keeps_its_support():
   from playhouse_mjx.language import names
   st = fake_state.fake_state(4, n_obj=6)
   assert not (np.asarray(st.objects.category) == names.DRUM).any()
-  out = ev.ensure_drum(None, st)
+  out = house.ensure_drum(st)
   cat = np.asarray(out.objects.category)
   assert (cat == names.DRUM).sum() == 1
   o = int(np.argmax(cat == names.DRUM))
   bottom = lambda s: float(s.objects.pos[o, 2] - s.objects.half[o, 2])
   assert abs(bottom(out) - bottom(st)) < 1e-6
-  again = ev.ensure_drum(None, out)
+  again = house.ensure_drum(out)
   assert (np.asarray(again.objects.category) == cat).all()
 
 

@@ -6,6 +6,12 @@ first instruction, `instr_per_episode = 1`, and the expert acts until the judge 
 a wrong answer, or `instr_timeout`). `Game.n_success > 0` is the verdict. Games run as
 `jit(vmap(lax.scan))` in chunks until every game in the batch has ended, without rendering (the
 expert reads privileged state only). Used by `benchmarks/bench_expert_gate.py` and the tests.
+
+Gate types (`TYPES`) are every prompt plus the transfer experiments' games on the new noun,
+`drum_color` and `drum_lift` (a color question / lift instruction whose object is the drum, one
+object of the house made a drum where it has none, as in the drum probes).
+`clear` games run with `cfg.enable_clear` on and the drum ones with `cfg.enable_drum` on, whatever
+the base config says (`type_config`); `evaluate` compiles one `Runner` per switch set.
 """
 from __future__ import annotations
 
@@ -16,10 +22,21 @@ import jax.numpy as jnp
 import numpy as np
 
 from playhouse_mjx import expert as expert_lib
+from playhouse_mjx import house as house_lib
 from playhouse_mjx.language import prompts as P
 from playhouse_mjx.language import setter as setter_lib
 
 GATE = 0.98
+# gate type -> (its prompt, the object must be the drum)
+TYPES = {
+    **{
+        p: (p, False) for p in P.PROMPTS
+    },
+    'drum_color': ('color', True),
+    'drum_lift': ('lift', True),
+}
+# a game's key folds in its type's id: the prompt's id (as before the drum types), then past them
+TYPE_ID = {**P.PROMPT_ID, 'drum_color': len(P.PROMPTS), 'drum_lift': len(P.PROMPTS) + 1}
 
 
 def gate_config(cfg):
@@ -31,24 +48,56 @@ def gate_config(cfg):
   return cfg
 
 
-def prompt_variants(prompt: str) -> np.ndarray:
-  """bool[len(VARIANTS)]: the setter variants of one prompt type."""
-  if prompt not in P.PROMPTS:
-    raise ValueError(f'unknown prompt {prompt!r}; valid prompts: {", ".join(P.PROMPTS)}')
+def check_type(name: str) -> None:
+  if name not in TYPES:
+    raise ValueError(f'unknown prompt {name!r}; valid prompts: {", ".join(TYPES)}')
+
+
+def prompt_variants(name: str) -> np.ndarray:
+  """bool[len(VARIANTS)]: the setter variants of one gate type (those of its prompt)."""
+  check_type(name)
+  prompt = TYPES[name][0]
   return np.array([P.VARIANTS[v][0] == prompt for v in P.VARIANT_NAMES])
 
 
+def drum_only(name: str) -> bool:
+  """Whether the games of gate type `name` are about the drum."""
+  check_type(name)
+  return TYPES[name][1]
+
+
+def type_config(cfg, name: str):
+  """A copy of cfg with the switches gate type `name` needs turned on (clear, the drum)."""
+  check_type(name)
+  prompt, drum = TYPES[name]
+  cfg = cfg.copy_and_resolve_references()
+  with cfg.unlocked():
+    cfg.enable_clear = bool(cfg.enable_clear) or prompt == 'clear'
+    cfg.enable_drum = bool(cfg.enable_drum) or drum
+  return cfg
+
+
 def default_prompts(cfg) -> list[str]:
-  """Every prompt type the config enables (clear only with enable_clear)."""
-  return [p for p in P.PROMPTS if p != 'clear' or cfg.enable_clear]
+  """The gate types a `Runner(cfg)` can pose with cfg's own switches."""
+  return [n for n in TYPES if _switches(type_config(cfg, n)) == _switches(cfg)]
 
 
-def force_instruction(state, key, cfg, mask):
-  """Replace the episode's instruction by one drawn from the variants in `mask` (bool[NV]).
+def _switches(cfg) -> tuple[bool, bool]:
+  return bool(cfg.enable_clear), bool(cfg.enable_drum)
+
+
+def force_instruction(state, key, cfg, mask, drum=False):
+  """Replace the episode's instruction by one drawn from the variants in `mask` (bool[NV]), about
+  the drum if `drum` (may be traced).
 
   Returns (state, ok): ok is False when no variant of the mask is feasible in this house.
   """
-  s = setter_lib.sample_instruction(key, state, cfg, jnp.asarray(mask), probe_mode=False)
+  s = setter_lib.sample_instruction(key,
+                                    state,
+                                    cfg,
+                                    jnp.asarray(mask),
+                                    probe_mode=False,
+                                    drum_only=drum)
   g = state.game
   ok = s['ok']
   pick = lambda new, old: jnp.where(ok, new, old)
@@ -70,19 +119,20 @@ def force_instruction(state, key, cfg, mask):
   return state.replace(game=game, obs={**state.obs, 'text': game.setter_text}), ok
 
 
-def game_keys(seed: int, prompt: str, ids) -> jax.Array:
-  """Key of game i of one prompt type: fold_in(fold_in(PRNGKey(seed), prompt id), i)."""
-  base = jax.random.fold_in(jax.random.PRNGKey(seed), P.PROMPT_ID[prompt])
+def game_keys(seed: int, name: str, ids) -> jax.Array:
+  """Key of game i of one gate type: fold_in(fold_in(PRNGKey(seed), TYPE_ID[name]), i)."""
+  check_type(name)
+  base = jax.random.fold_in(jax.random.PRNGKey(seed), TYPE_ID[name])
   return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(ids))
 
 
 class Runner:
   """Batched gate games, stepped in jitted chunks until every game has ended.
 
-  `Runner(cfg)(keys, masks)` -> numpy dict: ok, success, t_end (step the instruction ended, -1
-  if it had not), variant, args, ambiguous (named ambiguously: the expert has to ask "which ...?"
-  first), steps (steps simulated). One compilation serves every prompt type (the variant mask is
-  an input).
+  `Runner(cfg)(keys, masks, drum)` -> numpy dict: ok, success, t_end (step the instruction ended,
+  -1 if it had not), variant, args, ambiguous (named ambiguously: the expert has to ask "which
+  ...?" first), steps (steps simulated). One compilation serves every gate type cfg's switches
+  allow (the variant mask and `drum`, bool[B], default all False, are inputs).
   """
 
   def __init__(self, cfg, steps: int | None = None, chunk: int = 32):
@@ -91,13 +141,21 @@ class Runner:
     self.env, self.ex = Playhouse(cfg), expert_lib.Expert(cfg)
     self.cfg, self.chunk = cfg, chunk
     self.steps = int(steps or cfg.instr_timeout)
-    self.start = jax.jit(jax.vmap(self._start_one))
+    self._start = jax.jit(jax.vmap(self._start_one))
     self.run_chunk = jax.jit(jax.vmap(self._chunk_one))
 
-  def _start_one(self, key, mask):
+  def start(self, keys, masks, drum=None):
+    """The games' first carry (state, expert state, key, t_end) and ok (an instruction posed)."""
+    drum = jnp.zeros((len(keys),), bool) if drum is None else jnp.asarray(drum, bool)
+    return self._start(keys, jnp.asarray(masks), drum)
+
+  def _start_one(self, key, mask, drum):
     k_reset, k_instr, k_act = jax.random.split(key, 3)
     state = self.env.reset(k_reset)
-    state, ok = force_instruction(state, k_instr, self.cfg, mask)
+    if self.cfg.enable_drum:  # a drum game's house gets one (as a drum probe's does)
+      fixed = house_lib.ensure_drum(state)
+      state = jax.tree.map(lambda a, b: jnp.where(drum, a, b), fixed, state)
+    state, ok = force_instruction(state, k_instr, self.cfg, mask, drum)
     return (state, self.ex.init(state), k_act, jnp.full((), -1, jnp.int32)), ok
 
   def _chunk_one(self, carry):
@@ -113,8 +171,8 @@ class Runner:
 
     return jax.lax.scan(body, carry, None, length=self.chunk)[0]
 
-  def __call__(self, keys, masks) -> dict:
-    carry, ok = self.start(keys, jnp.asarray(masks))
+  def __call__(self, keys, masks, drum=None) -> dict:
+    carry, ok = self.start(keys, masks, drum)
     ambiguous = carry[0].game.extra['ambiguous']  # named ambiguously: the expert must ask first
     done = 0
     while done < self.steps:
@@ -174,22 +232,28 @@ def evaluate(cfg,
              steps=None,
              runner: Runner | None = None,
              log=None) -> list[dict]:
-  """Gate rows (see `summarise`) for each prompt type; `log(row)` is called as each finishes."""
+  """Gate rows (see `summarise`) for each gate type (default: all of `TYPES`); `log(row)` is called
+  as each finishes. `runner`, if given, serves the types cfg's own switches allow; the others get
+  a Runner of their `type_config`, compiled when first needed."""
   if games < 1 or batch < 1:
     raise ValueError(f'games ({games}) and batch ({batch}) must be >= 1')
-  runner = runner or Runner(cfg, steps)
-  names = list(prompts) if prompts else default_prompts(cfg)
+  names = list(prompts) if prompts else list(TYPES)
   for n in names:
-    prompt_variants(n)  # validates the name
+    check_type(n)
+  runners = {_switches(cfg): runner} if runner else {}
   batch = min(batch, games)
   rows = []
   for name in names:
-    mask = prompt_variants(name)
+    type_cfg = type_config(cfg, name)
+    if _switches(type_cfg) not in runners:
+      runners[_switches(type_cfg)] = Runner(type_cfg, steps)
+    run = runners[_switches(type_cfg)]
+    mask, drum = prompt_variants(name), np.full((batch,), drum_only(name))
     t0 = time.time()
     parts = []
     for start in range(0, games, batch):
       ids = np.arange(start, start + batch)
-      out = runner(game_keys(seed, name, ids), np.broadcast_to(mask, (batch,) + mask.shape))
+      out = run(game_keys(seed, name, ids), np.broadcast_to(mask, (batch,) + mask.shape), drum)
       n = min(batch, games - start)
       parts.append({k: (v[:n] if k != 'steps' else v) for k, v in out.items()})
     merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k != 'steps'}

@@ -206,7 +206,8 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   named by `data.env`, with `data.include_drum`, `data.include_clear`, `data.episode_steps`):
   the same run in today's layout, so such a workdir still resumes. Keys added later get the value
   that reproduces what those runs did (`loss.bin_sigma` 0: hard labels; `loss.grab_edge` 1;
-  `model.substep_feedback` False)."""
+  `model.substep_feedback` False), or, where no batch depends on it, today's default (so the
+  same --config resumes them: `data.file_formats`)."""
   if 'loss' in cfg and 'bin_sigma' not in cfg.loss:
     cfg.loss.bin_sigma = 0.0
   if 'loss' in cfg and 'grab_edge' not in cfg.loss:  # every grab label weighed alike
@@ -223,6 +224,8 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     cfg.train.prefetch = 2
   if 'data' in cfg and 'cache_mb' not in cfg.data:  # a bigger cache changes no batch
     cfg.data.cache_mb = 4096
+  if 'data' in cfg and 'file_formats' not in cfg.data:  # a set's file formats change no batch;
+    cfg.data.file_formats = ('array_record', 'tfrecord')  # finished sets are kept as they are
   if 'eval' in cfg and 'greedy_heads' not in cfg.eval:
     cfg.eval.greedy_heads = ()
   if 'train' in cfg and 'dagger' not in cfg:  # runs before DAgger existed: none
@@ -331,6 +334,12 @@ def validate(cfg: ml_collections.ConfigDict):
       'a number > 0 (MB of decoded episodes the disk loader keeps in memory)')
   if d.source == 'disk':
     _check(int(d.episodes) >= 1, 'data.episodes', d.episodes, 'an integer >= 1')
+  from playhouse_mjx.datasets import generate as gen_lib  # pylint: disable=g-import-not-at-top
+  formats = (d.file_formats,) if isinstance(d.file_formats, str) else tuple(d.file_formats)
+  _check(
+      formats in (gen_lib.FILE_FORMATS, ('array_record',)), 'data.file_formats', d.file_formats,
+      f"{gen_lib.FILE_FORMATS!r} (tf.data can read the sets too) or ('array_record',) (half the "
+      'disk: the loader reads ArrayRecord only)')
   _check(int(e.episodes) >= 1, 'eval.episodes', e.episodes, 'an integer >= 1')
   g = cfg.dagger
   _check(int(g.rounds) >= 0, 'dagger.rounds', g.rounds, 'an integer >= 0 (0 = no DAgger)')

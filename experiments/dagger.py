@@ -81,18 +81,22 @@ def write_round(cfg, workdir: str, r: int, env_factory=None, expert_factory=None
       ro, params, seed, [r * ROUND_IDS + i for i in ids], env_name=name)
   out = round_dirs(cfg, workdir)[r]
   os.makedirs(os.path.dirname(out), exist_ok=True)
-  table = writer.write_dataset(out,
-                               gen,
-                               num_episodes=int(g.episodes),
-                               shard_size=int(g.batch),
-                               batch_size=int(g.batch),
-                               args={
-                                   'seed': seed,
-                                   'env': name,
-                                   'dagger_round': r,
-                                   'driver_step': step,
-                                   'beta': float(g.beta)
-                               })
+  try:
+    table = writer.write_dataset(out,
+                                 gen,
+                                 num_episodes=int(g.episodes),
+                                 shard_size=int(g.batch),
+                                 batch_size=int(g.batch),
+                                 args={
+                                     'seed': seed,
+                                     'env': name,
+                                     'dagger_round': r,
+                                     'driver_step': step,
+                                     'beta': float(g.beta)
+                                 },
+                                 file_formats=tuple(cfg.data.file_formats))
+  except writer.DatasetError as e:  # e.g. an unfinished round written by an older version
+    raise common.UsageError(f'error: DAgger round {r}: {e}') from None
   return {'round': r, 'driver_step': step, 'episodes': table['episodes'], 'hours': table['hours']}
 
 

@@ -68,7 +68,8 @@ def _generate(cfg, workdir: str, verify: bool = False) -> dict:
                       seed=int(seed),
                       env_name=config_lib.house_name(ecfg),
                       batch=int(d.gen_batch),
-                      compiler_options=ev.cpu_compiler_options(cfg.xla_cpu_opt_level))
+                      compiler_options=ev.cpu_compiler_options(cfg.xla_cpu_opt_level),
+                      file_formats=tuple(d.file_formats))
     if rc:
       raise SystemExit(f'error: generating {out} failed (exit {rc}); see the message above')
     still = verify_lib.check(out) if verify else []

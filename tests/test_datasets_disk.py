@@ -11,8 +11,8 @@ from playhouse_mjx.datasets import fake, features, rollout, splits, stats, write
 STEPS = 80
 
 
-def _files(d):
-  return sorted(n for n in os.listdir(d) if '.array_record-' in n)
+def _files(d, formats=writer.FILE_FORMATS):
+  return sorted(n for n in os.listdir(d) if any(f'.{f}-' in n for f in formats))
 
 
 def _same_shards(a, b):
@@ -100,7 +100,7 @@ def test_deterministic_and_resume_after_interrupt(ds_dir, tmp_path):
                             shard_size=2,
                             episode_steps=STEPS,
                             generate_hook=crash_on_shard1)
-  assert _files(d) == [writer.shard_name(0, 3)]
+  assert _files(d) == sorted(writer.shard_name(0, 3, f) for f in writer.FILE_FORMATS)
   assert not os.path.exists(os.path.join(d, 'dataset_info.json'))
   with pytest.raises(writer.DatasetError, match='unfinished'):
     writer.open_dataset(d)
@@ -114,6 +114,58 @@ def test_deterministic_and_resume_after_interrupt(ds_dir, tmp_path):
   assert min(calls) >= writer.MAX_TRIES * 2  # shard 0 was not generated again
   _same_shards(d, ds_dir)  # same bytes as the uninterrupted run
   assert len(writer.open_dataset(d)) == 5
+
+
+def test_resume_after_a_crash_between_the_formats_of_a_shard(ds_dir, tmp_path, monkeypatch):
+  """Killed with shard 1's ArrayRecord file renamed and its TFRecord file half written: the shard
+  does not count (progress.json lists it only once both are there), and the rerun writes it again,
+  every file the same bytes as an uninterrupted run."""
+  real = writer.WRITERS['tfrecord']
+
+  def crash_on_shard1(path, records):
+    if '-00001-of-' in path:
+      open(os.path.join(os.path.dirname(path), '.' + os.path.basename(path) + '.tmp'),
+           'wb').write(b'half')
+      raise KeyboardInterrupt
+    real(path, records)
+
+  d = str(tmp_path / 'crashed')
+  monkeypatch.setitem(writer.WRITERS, 'tfrecord', crash_on_shard1)
+  with pytest.raises(KeyboardInterrupt):
+    fake.write_fake_dataset(d, episodes=5, shard_size=2, episode_steps=STEPS)
+  assert writer.shard_name(1, 3) in _files(d) and writer.shard_name(1, 3,
+                                                                    'tfrecord') not in _files(d)
+  prog = json.load(open(os.path.join(d, writer.PROGRESS)))
+  assert sorted(prog['shards']) == ['0']
+  monkeypatch.setitem(writer.WRITERS, 'tfrecord', real)
+  fake.write_fake_dataset(d, episodes=5, shard_size=2, episode_steps=STEPS)
+  _same_shards(d, ds_dir)
+  assert len(_files(d)) == 6
+
+
+def test_array_record_only(ds_dir, tmp_path):
+  """`file_formats=('array_record',)`: no TFRecord copy, the same ArrayRecord shards; a resume
+  with other formats, and formats that leave ArrayRecord out, are refused."""
+  d = str(tmp_path / 'ar')
+  fake.write_fake_dataset(d,
+                          episodes=5,
+                          shard_size=2,
+                          episode_steps=STEPS,
+                          file_formats=('array_record',))
+  assert _files(d) == _files(ds_dir, ('array_record',))
+  for n in _files(d):
+    assert open(os.path.join(d, n), 'rb').read() == open(os.path.join(ds_dir, n), 'rb').read()
+  info = json.load(open(os.path.join(d, 'dataset_info.json')))
+  assert info['fileFormat'] == 'array_record' and not info.get('alternativeFileFormats')
+  info = json.load(open(os.path.join(ds_dir, 'dataset_info.json')))
+  assert info['fileFormat'] == 'tfrecord' and info['alternativeFileFormats'] == ['array_record']
+  assert len(writer.open_dataset(d)) == 5
+  with pytest.raises(writer.DatasetError, match='other arguments'):
+    fake.write_fake_dataset(d, episodes=5, shard_size=2, episode_steps=STEPS)
+  for bad in (('tfrecord',), ('array_record', 'array_record'), ('array_record', 'parquet')):
+    with pytest.raises(writer.DatasetError, match='ArrayRecord alone or with TFRecord'):
+      writer.check_file_formats(bad)
+  assert writer.check_file_formats(['tfrecord', 'array_record']) == writer.FILE_FORMATS
 
 
 def test_bad_paths_and_versions(ds_dir, tmp_path):
@@ -163,7 +215,8 @@ def test_stats_table(ds_dir):
   assert t['instructions_per_episode']['mean'] == 2.0
   assert 0.3 < t['idling_proportion']['mean'] < 0.9
   assert t['setter_utterance_length']['mean'] > 0
-  assert t['bytes'] == sum(os.path.getsize(os.path.join(ds_dir, n)) for n in _files(ds_dir))
+  assert t['bytes'] == sum(
+      os.path.getsize(os.path.join(ds_dir, n)) for n in _files(ds_dir, ('array_record',)))
   md = open(os.path.join(ds_dir, 'stats.md')).read()
   assert 'Idling proportion' in md and '| Number of episodes | 5 |' in md
   assert stats.table([])['episodes'] == 0
@@ -232,6 +285,9 @@ def test_cli(tmp_path, capsys):
   assert generate.main(argv[:3] + ['4'] + argv[4:]) == 2  # other arguments than on disk
   assert 'other arguments' in capsys.readouterr().err
   assert generate.main(['--out', out, '--episodes', '0', '--env', 'fake']) == 2
+  assert generate.main(argv[:1] + [str(tmp_path / 'y')] + argv[2:] +
+                       ['--file-formats', 'tfrecord']) == 2
+  assert 'ArrayRecord alone or with TFRecord' in capsys.readouterr().err
   assert generate.main(
       ['--out',
        str(tmp_path / 'x'), '--episodes', '1', '--env', 'fake', '--episode-steps', '4']) == 2

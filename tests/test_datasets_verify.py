@@ -61,6 +61,26 @@ def test_check_names_each_damaged_shard_and_a_mend_restores_the_same_bytes(prist
   assert len(writer.open_dataset(d)) == 5
 
 
+def test_a_damaged_tfrecord_copy_is_found_and_mended(pristine, tmp_path):
+  """The TFRecord copy's checksums are read too: a damaged one is named, set aside and written
+  again, the same bytes."""
+  d = str(tmp_path / 'set')
+  shutil.copytree(pristine, d)
+  path = os.path.join(d, writer.shard_name(0, 3, 'tfrecord'))
+  with open(path, 'r+b') as f:
+    f.seek(os.path.getsize(path) // 2)
+    f.write(b'\0' * 64)
+  found = verify.check(d)
+  assert [(x['shard'], x['path']) for x in found] == [(0, path)]
+  assert found[0]['reason'] == 'corrupted (record 0: data checksum mismatch)'
+  assert verify.check(d, read=False) == []  # same size: only a read finds it
+  verify.set_aside(d, found)
+  fake.write_fake_dataset(d, episodes=5, shard_size=2, episode_steps=STEPS)
+  assert verify.check(d) == []
+  assert open(path, 'rb').read() == open(os.path.join(pristine, os.path.basename(path)),
+                                         'rb').read()
+
+
 def _run_with_sets(tmp_path, pristine):
   w = str(tmp_path / 'run')
   cfg = mia.get_config('tiny')

@@ -403,6 +403,23 @@ def test_xla_cpu_opt_level_migrates_from_old_and_interim_config_files(tmp_path):
   common.validate(cfg)
 
 
+def test_data_file_formats_are_checked_and_old_config_files_resume_with_the_same_config(tmp_path):
+  """`data.file_formats`: a value that leaves ArrayRecord out is named; a config.json from before
+  the key resumes, and the same --config takes it up again (no "another config" refusal)."""
+  c = mia.get_config('tiny')
+  c.data.file_formats = ('tfrecord',)
+  with pytest.raises(SystemExit, match="data.file_formats=.*'array_record',"):
+    common.validate(c)
+  c.data.file_formats = ('array_record',)
+  common.validate(c)
+  old = json.loads(common._to_json(mia.get_config('tiny')))
+  del old['data']['file_formats']
+  (tmp_path / 'config.json').write_text(json.dumps(old))
+  assert common.resolve_config(None,
+                               str(tmp_path)).data.file_formats == ('array_record', 'tfrecord')
+  common.resolve_config(mia.get_config('tiny'), str(tmp_path))
+
+
 def test_published_params_round_trip_and_refuse_another_model(tmp_path):
   """publish writes the evaluated parameters alone; evaluate.load_params reads them from a folder
   with no checkpoints, and refuses a file of another model."""

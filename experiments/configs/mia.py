@@ -124,6 +124,10 @@ def _base():
           # Decoded episodes the disk loader keeps in memory (frames stay zlib-compressed, ~2 MB
           # per 600-step episode): a set that fits is read from disk once.
           cache_mb=4096,
+          # What generate (and DAgger rounds) write: both formats, so tf.data (`as_dataset()`) can
+          # read the sets too, or ('array_record',) alone where disk is tight (half the bytes; the
+          # loader and `as_data_source()` read ArrayRecord).
+          file_formats=('array_record', 'tfrecord'),
           gen_batch=8))  # episodes generated in parallel (one vmapped batch) by generate
   # DAgger (`python -m experiments.dagger`, after experiments.train): `rounds` rounds, each rolls
   # the current agent out for `episodes` episodes (`batch` at a time) of the run's house with the

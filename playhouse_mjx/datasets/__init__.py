@@ -3,7 +3,8 @@
 Modules (import them directly; this package imports nothing heavy):
   rollout   jit(vmap(scan)) of expert + env -> RLDS episode dicts (failed episodes flagged)
   features  the on-disk FeaturesDict (RLDS layout, Tensor features, zlib frames)
-  writer    sharded, resumable ArrayRecord writer; `open_dataset`; `episode_table`
+  writer    sharded, resumable writer (ArrayRecord + TFRecord); `open_dataset`; `episode_table`
+  tfrecord  TFRecord framing without TensorFlow (the copy tf.data reads)
   stats     the Table-1 statistics
   loader    `Loader`: random windows of K macro steps from disk, exact resume
   stream    `Stream`: the same batches generated on the accelerator inside jit

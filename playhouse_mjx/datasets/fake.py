@@ -176,7 +176,8 @@ def write_fake_dataset(out_dir: str,
                        batch_size: int = 4,
                        episode_steps: int = 80,
                        seed: int = 0,
-                       generate_hook=None) -> dict:
+                       generate_hook=None,
+                       file_formats=('array_record', 'tfrecord')) -> dict:
   """Write a small dataset of fake episodes with the real writer; returns its stats table.
 
   `generate_hook(ids)`, if given, is called before each rollout batch (tests use it to interrupt).
@@ -195,4 +196,5 @@ def write_fake_dataset(out_dir: str,
                               num_episodes=episodes,
                               shard_size=shard_size,
                               batch_size=batch_size,
-                              args=args)
+                              args=args,
+                              file_formats=file_formats)

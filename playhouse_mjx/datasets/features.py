@@ -16,6 +16,7 @@ from playhouse_mjx import specs
 
 DATASET_NAME = 'mia_playhouse'
 VERSION = '1.0.0'
+READ_VERSIONS = (VERSION,)  # versions the loader reads
 SPLIT = 'train'
 
 # Small per-step dict of privileged state, for analysis only (never fed to the agent).

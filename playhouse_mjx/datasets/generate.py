@@ -1,8 +1,9 @@
-"""CLI: write an expert demonstration dataset (TFDS/RLDS, ArrayRecord) and print its statistics.
+"""CLI: write an expert demonstration dataset (TFDS/RLDS, ArrayRecord + TFRecord) and its statistics.
 
   python -m playhouse_mjx.datasets.generate --out DIR --episodes N --env playroom|tiny|default \
       --seed S \
-      [--shard-size M] [--drum] [--clear] [--batch B] [--episode-steps T]
+      [--shard-size M] [--drum] [--clear] [--batch B] [--episode-steps T] \
+      [--file-formats array_record,tfrecord | array_record]
 
 Rerunning the same command after a crash or Ctrl-C continues from the last finished shard.
 `--env fake` uses the fake env/expert (tests, benchmarks of the writer alone).
@@ -16,6 +17,7 @@ import sys
 import time
 
 ENVS = ('playroom', 'tiny', 'default', 'fake')  # the house presets (config.PRESETS) and the fake
+FILE_FORMATS = ('array_record', 'tfrecord')  # writer.FILE_FORMATS (not imported: it loads TFDS)
 JAX_CACHE = os.path.expanduser('~/.cache/playhouse_mjx/jax')
 
 
@@ -53,7 +55,11 @@ def parse_args(argv=None):
   p.add_argument('--episodes', type=int, required=True, help='episodes to keep (expert solved all)')
   p.add_argument('--env', default='tiny', choices=ENVS)
   p.add_argument('--seed', type=int, default=0)
-  p.add_argument('--shard-size', type=int, default=16, help='episodes per ArrayRecord shard')
+  p.add_argument('--shard-size', type=int, default=16, help='episodes per shard')
+  p.add_argument('--file-formats',
+                 default=','.join(FILE_FORMATS),
+                 help='comma-separated: array_record,tfrecord (tf.data reads the set too) or '
+                 'array_record (half the disk)')
   p.add_argument('--drum', action='store_true', help='enable the drum (new-noun transfer data)')
   p.add_argument('--clear', action='store_true', help='enable the clear prompt (new-verb data)')
   p.add_argument('--batch', type=int, default=8, help='episodes rolled out in parallel')
@@ -81,7 +87,8 @@ def main(argv=None) -> int:
                   batch=a.batch,
                   shard_size=a.shard_size,
                   chunk=a.chunk,
-                  jax_cache=a.jax_cache)
+                  jax_cache=a.jax_cache,
+                  file_formats=tuple(f.strip() for f in a.file_formats.split(',') if f.strip()))
 
 
 def generate(cfg,
@@ -94,9 +101,13 @@ def generate(cfg,
              shard_size: int = 16,
              chunk: int = 150,
              jax_cache: str = JAX_CACHE,
-             compiler_options: dict | None = None) -> int:
+             compiler_options: dict | None = None,
+             file_formats: tuple[str, ...] = FILE_FORMATS) -> int:
   """Write (or continue) the data set of `episodes` expert episodes of env config `cfg` to `out`;
   0 on success, 2 (message on stderr) on a bad argument, 130 on Ctrl-C.
+
+  `file_formats`: ('array_record', 'tfrecord') or ('array_record',) (see writer.FILE_FORMATS).
+  A finished set of an older readable version at `out` is left as it is (a note says so).
 
   `compiler_options`: XLA options of the rollout's compiles (experiments.generate passes the
   config's `xla_cpu_opt_level`; the CLI leaves XLA's default).
@@ -108,7 +119,7 @@ def generate(cfg,
     jax.config.update('jax_compilation_cache_dir', jax_cache)
     jax.config.update('jax_persistent_cache_min_compile_time_secs', 10.0)
   from tqdm import tqdm
-  from playhouse_mjx.datasets import rollout, stats, writer
+  from playhouse_mjx.datasets import features, rollout, stats, writer
   if cfg.episode_steps < 8:
     print(f'error: episode_steps must be >= 8 for a data set, got {cfg.episode_steps}',
           file=sys.stderr)
@@ -132,10 +143,17 @@ def generate(cfg,
   if env_name == 'custom':
     run_args['env_config'] = json.loads(cfg.to_json())
   try:
-    prog = writer.check_out_dir(out, dict(run_args, episodes=episodes, shard_size=shard_size))
+    prog = writer.check_out_dir(out, writer.run_args(run_args, episodes, shard_size, file_formats))
   except writer.DatasetError as e:
     print(f'error: {e}', file=sys.stderr)
     return 2
+  if prog is not None and prog['version'] != features.VERSION:
+    print(
+        f"note: {out} is a finished set of version {prog['version']} (this code writes "
+        f'{features.VERSION}: RLDS reward, discount, language_instruction and a TFRecord copy); '
+        'it is used as it is. For the new fields write it again in a new directory.',
+        file=sys.stderr)
+    return 0
   done = sum(s['episodes'] for s in prog['shards'].values()) if prog else 0
   env, expert = make_env_expert(env_name, cfg)
   ro = rollout.Rollout(env,
@@ -153,6 +171,7 @@ def generate(cfg,
                                  shard_size=shard_size,
                                  batch_size=batch,
                                  args=run_args,
+                                 file_formats=file_formats,
                                  on_episodes=bar.update)
   except writer.DatasetError as e:
     bar.close()

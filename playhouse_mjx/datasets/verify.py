@@ -3,8 +3,9 @@
 A shard depends only on (seed, shard index, generation arguments) (`writer.write_dataset`), so a
 damaged shard is mended by moving it aside, dropping it from progress.json and rerunning the set's
 generate command with the same arguments: the rewritten set equals an undamaged one episode for
-episode. `check` reads every record (array_record verifies each chunk's checksum) or, with
-`read=False`, compares only presence, sizes and counts with progress.json (instant at any size).
+episode. `check` reads every record of every file format the set holds (array_record verifies
+each chunk's checksum; TFRecord's two checksums per record are checked too) or, with `read=False`,
+compares only presence, sizes and counts with progress.json (instant at any size).
 """
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import json
 import os
 import shutil
 
-from playhouse_mjx.datasets import writer
+from playhouse_mjx.datasets import tfrecord, writer
 
 DAMAGED_DIR = '.damaged'  # where set_aside moves damaged shards (never deleted)
 FULL_READ_MB = 256  # sets up to this size are read in full on every training start (~3 s)
@@ -33,11 +34,19 @@ def _n_shards(prog: dict) -> int:
 
 
 def set_bytes(out_dir: str) -> int:
-  """Bytes of the set's finished shards, as progress.json records them."""
-  return sum(int(s['bytes']) for s in _progress(out_dir)['shards'].values())
+  """Bytes of the set's finished shards in every format it holds, as progress.json records them."""
+  prog = _progress(out_dir)
+  keys = [writer.SIZE_KEY[f] for f in writer.set_file_formats(prog)]
+  return sum(int(s[k]) for s in prog['shards'].values() for k in keys)
 
 
-def _read_problem(path: str, want: int) -> str | None:
+def _read_problem(path: str, want: int, file_format: str = 'array_record') -> str | None:
+  if file_format == 'tfrecord':
+    try:
+      n = sum(1 for _ in tfrecord.read(path))
+    except ValueError as e:
+      return f'corrupted ({e})'
+    return None if n == want else f'{n} records, {want} written'
   from array_record.python.array_record_module import ArrayRecordReader
   try:
     r = ArrayRecordReader(path)
@@ -66,16 +75,18 @@ def check(out_dir: str, read: bool = True) -> list[dict]:
     s = prog['shards'].get(str(j))
     if s is None:
       continue
-    path = os.path.join(out_dir, writer.shard_name(j, n))
-    reason = None
-    if not os.path.exists(path):
-      reason = 'missing'
-    elif os.path.getsize(path) != int(s['bytes']):
-      reason = f'{os.path.getsize(path):,} bytes, {int(s["bytes"]):,} written'
-    elif read:
-      reason = _read_problem(path, int(s['episodes']))
-    if reason:
-      out.append({'shard': j, 'path': path, 'reason': reason})
+    for fmt in writer.set_file_formats(prog):
+      path = os.path.join(out_dir, writer.shard_name(j, n, fmt))
+      size = int(s[writer.SIZE_KEY[fmt]])
+      reason = None
+      if not os.path.exists(path):
+        reason = 'missing'
+      elif os.path.getsize(path) != size:
+        reason = f'{os.path.getsize(path):,} bytes, {size:,} written'
+      elif read:
+        reason = _read_problem(path, int(s['episodes']), fmt)
+      if reason:
+        out.append({'shard': j, 'path': path, 'reason': reason})
   info_path = os.path.join(out_dir, 'dataset_info.json')
   if os.path.exists(info_path) and not out:
     with open(info_path) as f:

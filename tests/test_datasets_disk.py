@@ -62,6 +62,28 @@ def test_round_trip_equal(ds_dir):
     assert m['instr_success'].all() and m['instr_success'].size == 2
 
 
+def test_rlds_reward_discount_and_language_instruction(ds_dir):
+  """The RLDS fields of every step: the judge's reward for the step's action (the privileged
+  reward of the next step; one per judged success), discount 1, the instruction in force as text
+  ('' before the first one)."""
+  src = writer.open_dataset(ds_dir)
+  for i in range(len(src)):
+    ep = src[i]
+    rows = [ep['steps'][t] for t in range(len(ep['steps']))]
+    reward = np.array([r['reward'] for r in rows])
+    priv = np.array([r['privileged']['reward'] for r in rows])
+    assert reward.dtype == np.float32 and set(np.unique(reward)) <= {0.0, 1.0}
+    np.testing.assert_array_equal(reward[:-1], priv[1:])
+    assert reward.sum() == ep['episode_metadata']['instr_success'].sum() == 2
+    disc = np.array([r['discount'] for r in rows])
+    assert disc.dtype == np.float32 and (disc == 1).all()
+    instr = [r['language_instruction'].decode() for r in rows]
+    live = np.array([r['privileged']['prompt'] >= 0 for r in rows])
+    assert all(s == '' for s, lv in zip(instr, live) if not lv) and not live[0]
+    said = [u.decode() for u in ep['episode_metadata']['setter_utterances']]
+    assert [s for j, s in enumerate(instr) if live[j] and (j == 0 or instr[j - 1] != s)] == said
+
+
 def test_metadata_matches_steps(ds_dir):
   ep = writer.open_dataset(ds_dir)[1]
   m = ep['episode_metadata']

@@ -1,10 +1,14 @@
-"""The disk loader: batch layout, window contents (offsets, masks, is_first), resume, sharding."""
+"""The disk loader: batch layout, window contents (offsets, masks, is_first), resume, sharding,
+sets of the previous format version."""
+import json
+import os
+
 import jax
 import numpy as np
 import pytest
 
 from playhouse_mjx import specs
-from playhouse_mjx.datasets import fake, features, loader, windows, writer
+from playhouse_mjx.datasets import fake, features, loader, rollout, windows, writer
 
 STEPS = 80  # 10 macro steps per episode
 K = 6
@@ -183,3 +187,65 @@ def test_prefetch_keeps_order_and_reraises(ds_dir):
   with pytest.raises(StopIteration):
     next(ends)
   ends.close()
+
+
+def _as_version_1_0(src: str, dst: str, batch: int = 4) -> None:
+  """The set at `src` as version 1.0.0 wrote it: the same episodes without the RLDS reward,
+  discount and language_instruction, ArrayRecord only, the metadata of that version."""
+  os.makedirs(dst)
+  prog = json.load(open(os.path.join(src, writer.PROGRESS)))
+  old = features.episode_features('1.0.0')
+  n = len(prog['shards'])
+  for j in range(n):
+    s = prog['shards'][str(j)]
+    eps = [
+        ep for ep, _ in rollout.rollout_episodes(
+            fake.fake_rollout(STEPS, batch), 0, s['episode_ids'], env_name='fake')
+    ]
+    for ep in eps:
+      for k in ('reward', 'discount', 'language_instruction'):
+        del ep['steps'][k]
+    path = os.path.join(dst, writer.shard_name(j, n))
+    writer.write_records(path, [old.serialize_example(ep) for ep in eps])
+    s['bytes'] = os.path.getsize(path)
+    del s['tfrecord_bytes']
+  prog['version'] = '1.0.0'
+  del prog['args']['file_formats']
+  json.dump(prog, open(os.path.join(dst, writer.PROGRESS), 'w'))
+  info = json.load(open(os.path.join(src, 'dataset_info.json')))
+  info.update(version='1.0.0', fileFormat='array_record')
+  del info['alternativeFileFormats']
+  json.dump(info, open(os.path.join(dst, 'dataset_info.json'), 'w'))
+  old.save_config(dst)
+  for name in ('stats.json', 'stats.md'):
+    open(os.path.join(dst, name), 'w').write(open(os.path.join(src, name)).read())
+
+
+def test_a_set_of_version_1_0_trains_as_before_and_is_left_as_it_is(ds_dir, tmp_path, capsys):
+  """A 1.0.0 set (on disk in earlier runs) gives the loader the batches the same episodes give
+  in today's format, alone and beside a new set (DAgger rounds); generating into it again leaves
+  it as it is and says so; an unfinished one is refused with the way out."""
+  from playhouse_mjx.datasets import generate, verify
+  old = str(tmp_path / 'old')
+  _as_version_1_0(ds_dir, old)
+  assert writer.dataset_version(old) == '1.0.0' and verify.check(old) == []
+  for a, b in ((ds_dir, old), ([ds_dir, old], [old, ds_dir])):
+    la = loader.Loader(a, batch_size=4, seq_len=K, seed=5)
+    lb = loader.Loader(b, batch_size=4, seq_len=K, seed=5)
+    for _ in range(2):
+      jax.tree.map(np.testing.assert_array_equal, next(la), next(lb))
+  before = {n: open(os.path.join(old, n), 'rb').read() for n in os.listdir(old)}
+  table = fake.write_fake_dataset(old, episodes=4, shard_size=2, episode_steps=STEPS)
+  assert table['episodes'] == 4
+  assert {n: open(os.path.join(old, n), 'rb').read() for n in os.listdir(old)} == before
+  cli = str(tmp_path / 'cli_old')  # the same through the CLI's generate (its own arguments)
+  argv = ['--episodes', '2', '--env', 'fake', '--shard-size', '2', '--batch', '2']
+  argv += ['--episode-steps', str(STEPS), '--jax-cache', '']
+  assert generate.main(['--out', str(tmp_path / 'cli_new')] + argv) == 0
+  _as_version_1_0(str(tmp_path / 'cli_new'), cli, batch=2)
+  capsys.readouterr()
+  assert generate.main(['--out', cli] + argv) == 0
+  assert 'finished set of version 1.0.0' in capsys.readouterr().err
+  os.remove(os.path.join(old, 'dataset_info.json'))
+  with pytest.raises(writer.DatasetError, match='unfinished .* version .1.0.0.*new directory'):
+    fake.write_fake_dataset(old, episodes=4, shard_size=2, episode_steps=STEPS)

@@ -4,8 +4,17 @@ One record = one episode `{steps: Dataset({...}), episode_metadata: {...}}` (RLD
 docs/architecture.md, "Data flow"). Every
 feature is a `tfds.features.Tensor` (no `Image`/`Text` decoding that would need TF); the camera
 frames are zlib-compressed per step (`encoding='zlib'`). Steps are RLDS steps: `observation[t]` is
-what the solver saw before acting, `action[t]` what it did there. Episodes end on the time limit, so
-`is_terminal` is False everywhere and `is_last` is True on the final step only.
+what the solver saw before acting, `action[t]` what it did there, `reward[t]` what the judge gave
+for it (1 on the step an instruction is judged a success; `privileged/reward[t]` is the reward of
+the step before, so `reward[t] == privileged/reward[t + 1]`), `discount[t]` 1 (0 only on a
+terminal step: there are none), `language_instruction[t]` the setter's instruction in force (the
+utterance that gave it, decoded; '' while no instruction is live; a clarifying reply changes
+`observation/text`, not this). Episodes end on the time limit, so `is_terminal` is False
+everywhere and `is_last` is True on the final step only.
+
+Versions: 1.1.0 added `reward`, `discount` and `language_instruction` (the fields RLDS and
+Open X-Embodiment readers expect); 1.0.0 sets lack them and still load for training
+(`READ_VERSIONS`; `episode_features(version)` gives each version's features).
 """
 from __future__ import annotations
 
@@ -15,8 +24,8 @@ import tensorflow_datasets as tfds
 from playhouse_mjx import specs
 
 DATASET_NAME = 'mia_playhouse'
-VERSION = '1.0.0'
-READ_VERSIONS = (VERSION,)  # versions the loader reads
+VERSION = '1.1.0'
+READ_VERSIONS = ('1.0.0', VERSION)  # versions the loader reads (see the module doc)
 SPLIT = 'train'
 
 # Small per-step dict of privileged state, for analysis only (never fed to the agent).
@@ -56,33 +65,45 @@ def _t(shape, dtype, **kw):
   return tfds.features.Tensor(shape=shape, dtype=dtype, **kw)
 
 
-def episode_features() -> tfds.features.FeaturesDict:
-  """The `FeaturesDict` of one episode (RLDS layout)."""
+def _check_version(version: str) -> None:
+  if version not in READ_VERSIONS:
+    raise ValueError(f'{DATASET_NAME} version {version!r}: this code knows {READ_VERSIONS}')
+
+
+def episode_features(version: str = VERSION) -> tfds.features.FeaturesDict:
+  """The `FeaturesDict` of one episode (RLDS layout) as sets of `version` hold it."""
+  _check_version(version)
   obs = {
       'rgb': _t(specs.OBS_SPEC['rgb'][0], np.uint8, encoding='zlib'),
       'text': _t(specs.OBS_SPEC['text'][0], np.int32)
   }
   action = {k: _t(shape, np.int32) for k, (shape, _) in specs.ACTION_SPEC.items()}
   priv = {k: _t(shape, dt) for k, (shape, dt) in PRIVILEGED_SPEC.items()}
-  steps = tfds.features.Dataset({
+  steps = {
       'observation': obs,
       'action': action,
       'privileged': priv,
       'is_first': _t((), np.bool_),
       'is_last': _t((), np.bool_),
       'is_terminal': _t((), np.bool_),
-  })
+  }
+  if version != '1.0.0':
+    steps.update(reward=_t((), np.float32),
+                 discount=_t((), np.float32),
+                 language_instruction=_t((), np.object_))
+  steps = tfds.features.Dataset(steps)
   meta = {k: _t(shape, dt) for k, (shape, dt) in METADATA_SPEC.items()}
   return tfds.features.FeaturesDict({'steps': steps, 'episode_metadata': meta})
 
 
-def parser():
-  """A numpy parser of serialized episodes -> nested dict of [T, ...] arrays, frames as zlib bytes.
+def parser(version: str = VERSION):
+  """A numpy parser of serialized episodes of `version` -> nested dict of [T, ...] arrays, frames
+  as zlib bytes.
 
   Much faster than decoding step by step (`as_data_source()` decodes each step on access).
   """
   from tensorflow_datasets.core import example_parser
-  return example_parser.ExampleParserNp(episode_features().get_serialized_info())
+  return example_parser.ExampleParserNp(episode_features(version).get_serialized_info())
 
 
 def skip_rgb_decoders() -> dict:

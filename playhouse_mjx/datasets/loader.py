@@ -5,7 +5,9 @@ augmentation) and a first macro step k0 are drawn; macro step k covers env steps
 [o + 8 (k0 + k), o + 8 (k0 + k) + 8). Steps past the episode's end (or a partial last macro step)
 are padding with mask False; `is_first` is True on the episode's first macro step (k0 + k == 0).
 
-`path_or_source` may be a list of data set paths, read as one set (records in list order).
+`path_or_source` may be a list of data set paths, read as one set (records in list order); each
+set is parsed by its own version's features (a 1.0.0 set, from before the RLDS reward, discount
+and language_instruction fields, reads the same: only observations and actions are used).
 Batch i is a pure function of (seed, process index, i), so `state()` / `restore()` (or
 `start_step`) resume exactly. Each process reads only its own episodes (index % process_count ==
 process_index) and yields `batch_size // process_count` rows; `split_for_devices` /
@@ -56,6 +58,22 @@ def _stack_episode(ep: dict) -> dict:
       'action': act,
       'length': len(rows)
   }
+
+
+class ParsedSource:
+  """The finished set at `path` as a sequence of parsed episodes (raw records, the parser of the
+  set's own version)."""
+
+  def __init__(self, path: str):
+    self.version = writer.dataset_version(path)
+    self.raw = writer.open_dataset(path, raw=True)
+    self._parse = feat.parser(self.version).parse_example
+
+  def __len__(self) -> int:
+    return len(self.raw)
+
+  def __getitem__(self, i: int) -> dict:
+    return self._parse(self.raw[i])
 
 
 class ConcatSource:
@@ -109,13 +127,12 @@ class Loader:
     if pool_batches < 1 or (pool_size is not None and pool_size < 1):
       raise ValueError(f'pool_size ({pool_size}) and pool_batches ({pool_batches}) must be >= 1')
     if isinstance(path_or_source, str):  # raw records + our parser: fastest path
-      self.source = writer.open_dataset(path_or_source, raw=True)
-      self._parse = feat.parser().parse_example
+      self.source, self._parsed = ParsedSource(path_or_source), True
     elif isinstance(path_or_source, (list, tuple)):  # several sets read as one (e.g. + DAgger)
-      self.source = ConcatSource([writer.open_dataset(p, raw=True) for p in path_or_source])
-      self._parse = feat.parser().parse_example
+      self.source = ConcatSource([ParsedSource(p) for p in path_or_source])
+      self._parsed = True
     else:  # a data source opened with features.skip_rgb_decoders()
-      self.source, self._parse = path_or_source, None
+      self.source, self._parsed = path_or_source, False
     all_eps = np.arange(len(self.source)) if episodes is None else np.asarray(episodes, np.int64)
     if all_eps.size and (all_eps.min() < 0 or all_eps.max() >= len(self.source)):
       raise ValueError(f'episode indices must be in [0, {len(self.source)})')
@@ -154,7 +171,7 @@ class Loader:
       self._cache.move_to_end(idx)
       return self._cache[idx]
     rec = self.source[int(idx)]
-    ep = _from_parsed(self._parse(rec)) if self._parse else _stack_episode(rec)
+    ep = _from_parsed(rec) if self._parsed else _stack_episode(rec)
     ep['nbytes'] = _nbytes(ep)
     self._cache[idx] = ep
     self._cache_bytes += ep['nbytes']

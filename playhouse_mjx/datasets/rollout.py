@@ -42,7 +42,8 @@ def _privileged(state) -> dict:
 
 def step_record(state, action: dict, nxt) -> dict:
   """What a rollout keeps of one env step: the observation of `state`, the action recorded for
-  it, privileged fields for analysis and the game counters after the step (`nxt`)."""
+  it, privileged fields for analysis and, after the step (`nxt`), the game counters and the
+  judge's reward (RLDS's `reward`: for the action taken, the executed one in a DAgger rollout)."""
   return {
       'observation': {
           'rgb': state.obs['rgb'],
@@ -54,7 +55,8 @@ def step_record(state, action: dict, nxt) -> dict:
           'done': nxt.done,
           'n_instr': nxt.game.n_instr,
           'n_success': nxt.game.n_success,
-          'prompt': nxt.game.prompt
+          'prompt': nxt.game.prompt,
+          'reward': nxt.reward.astype(jnp.float32)
       }
   }
 
@@ -132,6 +134,17 @@ def _is_idle(action: dict) -> np.ndarray:
            (action['rotate'] == specs.TERNARY_STILL).all(-1) &
            (action['push_pull'] == specs.TERNARY_STILL))
   return ((action['move_noop'] == 1) | still) & (action['text_noop'] == 1)
+
+
+def language_instructions(priv: dict, setter_text: np.ndarray, decode) -> np.ndarray:
+  """Per step, the setter's instruction in force as a string ('' while none is live): the
+  utterance at the instruction's first live step (`priv`: the privileged steps, before acting)."""
+  live = priv['prompt'] >= 0
+  out = np.full(live.shape, '', dtype=object)
+  for k in np.unique(priv['n_instr'][live]):  # one live run of steps per instruction number
+    steps = np.flatnonzero(live & (priv['n_instr'] == k))
+    out[steps] = decode(setter_text[steps[0]])
+  return out
 
 
 def to_episode(raw: dict,
@@ -214,6 +227,9 @@ def to_episode(raw: dict,
   if L:
     st['is_first'][0] = True
     st['is_last'][-1] = True
+  st['reward'] = np.asarray(post['reward'], np.float32)
+  st['discount'] = (1 - st['is_terminal']).astype(np.float32)
+  st['language_instruction'] = language_instructions(st['privileged'], txt, decode)
   return {'steps': st, 'episode_metadata': meta}, ok
 
 

@@ -34,7 +34,7 @@ from playhouse_mjx.datasets import writer
 M = specs.MACRO
 
 
-def _from_parsed(ep: dict) -> dict:
+def compact_episode(ep: dict) -> dict:
   """One parsed (not decoded) episode -> the loader's compact arrays (frames stay zlib bytes)."""
   st = ep['steps']
   return {
@@ -91,6 +91,38 @@ class ConcatSource:
       raise IndexError(f'record {i} of {len(self)}')
     j = int(np.searchsorted(self.starts, i, side='right')) - 1
     return self.sources[j][int(i - self.starts[j])]
+
+
+def draw_window(rng: np.random.Generator, length: int) -> tuple[int, int]:
+  """A random window's (offset o, first macro step k0) in an episode of `length` env steps."""
+  o = int(rng.integers(min(M - 1, max(length - M, 0)) + 1))
+  n_full = max((length - o) // M, 1)
+  return o, int(rng.integers(n_full))
+
+
+def fill_window(batch: dict, r: int, ep: dict, o: int, k0: int) -> None:
+  """Row r of `batch` (windows.empty_batch layout) <- the window (o, k0) of the compact episode
+  `ep` (`compact_episode`): K macro steps, padding past the episode's end left as it is."""
+  K = batch['mask'].shape[1]
+  act = batch['action']
+  L = ep['length']
+  n = min(K, max((L - o) // M - k0, 0))  # full macro steps left in the episode
+  if n == 0:
+    return
+  t0 = o + M * k0
+  sl = slice(t0, t0 + M * n)
+  for k in windows.MOVEMENT_KEYS:
+    a = ep['action'][k][sl]
+    act[k][r, :n] = a.reshape((n, M) + a.shape[1:])
+  txt, noop = windows.macro_text(ep['action']['text'][sl].reshape(n, M, -1),
+                                 ep['action']['text_noop'][sl].reshape(n, M))
+  act['text'][r, :n], act['text_noop'][r, :n] = txt, noop
+  firsts = t0 + M * np.arange(n)
+  batch['obs']['text'][r, :n] = ep['text'][firsts]
+  for k, t in enumerate(firsts):
+    batch['obs']['rgb'][r, k] = feat.decode_rgb(ep['rgb'][t])
+  batch['mask'][r, :n] = True
+  batch['is_first'][r, 0] = k0 == 0
 
 
 def _nbytes(ep: dict) -> int:
@@ -171,7 +203,7 @@ class Loader:
       self._cache.move_to_end(idx)
       return self._cache[idx]
     rec = self.source[int(idx)]
-    ep = _from_parsed(rec) if self._parsed else _stack_episode(rec)
+    ep = compact_episode(rec) if self._parsed else _stack_episode(rec)
     ep['nbytes'] = _nbytes(ep)
     self._cache[idx] = ep
     self._cache_bytes += ep['nbytes']
@@ -189,10 +221,7 @@ class Loader:
     out = []
     for _ in range(self.local_batch):
       e = int(cand[rng.integers(cand.size)])
-      L = self._length(e)
-      o = int(rng.integers(min(M - 1, max(L - M, 0)) + 1))
-      n_full = max((L - o) // M, 1)
-      out.append((e, o, int(rng.integers(n_full))))
+      out.append((e, *draw_window(rng, self._length(e))))
     return out
 
   def _length(self, e: int) -> int:
@@ -202,29 +231,9 @@ class Loader:
 
   def get_batch(self, i: int) -> dict:
     """Batch number i (pure function of seed, process index and i)."""
-    B, K = self.local_batch, self.seq_len
-    batch = windows.empty_batch(B, K)
-    act = batch['action']
+    batch = windows.empty_batch(self.local_batch, self.seq_len)
     for r, (e, o, k0) in enumerate(self.windows_of(i)):
-      ep = self._episode(e)
-      L = ep['length']
-      n = min(K, max((L - o) // M - k0, 0))  # full macro steps left in the episode
-      if n == 0:
-        continue
-      t0 = o + M * k0
-      sl = slice(t0, t0 + M * n)
-      for k in windows.MOVEMENT_KEYS:
-        a = ep['action'][k][sl]
-        act[k][r, :n] = a.reshape((n, M) + a.shape[1:])
-      txt, noop = windows.macro_text(ep['action']['text'][sl].reshape(n, M, -1),
-                                     ep['action']['text_noop'][sl].reshape(n, M))
-      act['text'][r, :n], act['text_noop'][r, :n] = txt, noop
-      firsts = t0 + M * np.arange(n)
-      batch['obs']['text'][r, :n] = ep['text'][firsts]
-      for k, t in enumerate(firsts):
-        batch['obs']['rgb'][r, k] = feat.decode_rgb(ep['rgb'][t])
-      batch['mask'][r, :n] = True
-      batch['is_first'][r, 0] = k0 == 0
+      fill_window(batch, r, self._episode(e), o, k0)
     return batch
 
 

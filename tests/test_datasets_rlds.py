@@ -1,11 +1,14 @@
-"""A tf.data RLDS consumer reads a set the writer wrote (the way Open X-Embodiment / Octo pipelines
-do): `tfds.builder_from_directory(d).as_dataset()` reads the TFRecord copy, every step carries the
-RLDS standard fields, and every step equals the ArrayRecord read (`as_data_source()`).
+"""A tf.data RLDS consumer reads a set `experiments.generate` wrote (the way Open X-Embodiment /
+Octo pipelines do): `tfds.builder_from_directory(d).as_dataset()` reads the TFRecord copy, every
+step carries the RLDS standard fields, and every step equals the ArrayRecord read
+(`as_data_source()`). The fake env and expert stand in for the Playhouse (whose compile takes
+minutes); everything else is the stage's own code.
 
 TensorFlow comes with the optional extra (`pip install -e '.[rlds]'`), never with the package:
 without it this test skips, except where MIA_REQUIRE_TF is set. CI (.ci/run) installs the extra
 and sets it, so there a missing TensorFlow fails the test instead.
 """
+import functools
 import os
 
 import numpy as np
@@ -33,9 +36,21 @@ def tf():
 
 @pytest.fixture(scope='module')
 def ds_dir(tmp_path_factory):
-  d = str(tmp_path_factory.mktemp('rlds') / 'data')
-  fake.write_fake_dataset(d, episodes=EPISODES, shard_size=2, episode_steps=STEPS)
-  return d
+  """The training set of a `tiny` run, written by `experiments.generate`."""
+  from experiments import common
+  from experiments import generate as generate_stage
+  from experiments.configs import mia
+  from playhouse_mjx.datasets import generate as gen
+  w = str(tmp_path_factory.mktemp('rlds') / 'run')
+  cfg = mia.get_config('tiny')
+  cfg.env.episode_steps = STEPS
+  cfg.data.update(episodes=EPISODES, val_episodes=1, gen_batch=4)
+  cfg = common.resolve_config(cfg, w)
+  with pytest.MonkeyPatch.context() as mp:
+    mp.setattr(gen, 'make_env_expert', lambda name, c: (fake.FakeEnv(c), fake.FakeExpert))
+    mp.setattr(gen, 'generate', functools.partial(gen.generate, jax_cache=''))  # the test's cache
+    generate_stage.run(cfg, w)
+  return common.data_dirs(cfg, w)[0]
 
 
 def _flat(tree, prefix=''):

@@ -33,6 +33,12 @@ CASES = {
         ('playhouse_mjx.evaluate', '--probes=fly', '--out={tmp}/ev', 'valid probes'),
     'data generation: no batch': ('playhouse_mjx.datasets.generate', '--out={tmp}/d',
                                   '--episodes=4', '--batch=0', '--batch must be >= 1'),
+    'generate: file formats without ArrayRecord':
+        ('experiments.generate', TINY, '--workdir={tmp}/r',
+         "--config.data.file_formats=('tfrecord',)", "data.file_formats=('tfrecord',) is invalid"),
+    'data generation: file formats without ArrayRecord':
+        ('playhouse_mjx.datasets.generate', '--out={tmp}/d', '--episodes=4', '--env=fake',
+         '--file-formats=tfrecord', 'ArrayRecord alone or with TFRecord'),
 }
 
 

@@ -338,7 +338,7 @@ def validate(cfg: ml_collections.ConfigDict):
   formats = (d.file_formats,) if isinstance(d.file_formats, str) else tuple(d.file_formats)
   _check(
       formats in (gen_lib.FILE_FORMATS, ('array_record',)), 'data.file_formats', d.file_formats,
-      f"{gen_lib.FILE_FORMATS!r} (tf.data can read the sets too) or ('array_record',) (half the "
+      f"{gen_lib.FILE_FORMATS!r} (tf.data can read the sets too) or ('array_record',) (less "
       'disk: the loader reads ArrayRecord only)')
   _check(int(e.episodes) >= 1, 'eval.episodes', e.episodes, 'an integer >= 1')
   g = cfg.dagger

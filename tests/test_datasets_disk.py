@@ -239,6 +239,9 @@ def test_stats_table(ds_dir):
   assert t['setter_utterance_length']['mean'] > 0
   assert t['bytes'] == sum(
       os.path.getsize(os.path.join(ds_dir, n)) for n in _files(ds_dir, ('array_record',)))
+  for f in writer.FILE_FORMATS:
+    assert t['file_bytes'][f] == sum(
+        os.path.getsize(os.path.join(ds_dir, n)) for n in _files(ds_dir, (f,)))
   md = open(os.path.join(ds_dir, 'stats.md')).read()
   assert 'Idling proportion' in md and '| Number of episodes | 5 |' in md
   assert stats.table([])['episodes'] == 0

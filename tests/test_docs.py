@@ -14,7 +14,7 @@ DOCS = ('README.md', 'docs/architecture.md', 'docs/results.md', 'docs/multiproce
 # `a.jsonl`, `dir/b.json`, `c_seed{0,1,2}.json` in backticks; not commands (no spaces)
 _RECORD = re.compile(r'`([\w./{},-]+\.jsonl?)`')
 # what a run writes in its own directory, named by the docs that explain it
-RUN_OUTPUTS = ('progress.json', 'stages.json', 'dataset_info.json')
+RUN_OUTPUTS = ('progress.json', 'stages.json', 'dataset_info.json', 'stats.json')
 
 
 def _expand(name: str) -> list[str]:

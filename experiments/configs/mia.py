@@ -125,8 +125,9 @@ def _base():
           # per 600-step episode): a set that fits is read from disk once.
           cache_mb=4096,
           # What generate (and DAgger rounds) write: both formats, so tf.data (`as_dataset()`) can
-          # read the sets too, or ('array_record',) alone where disk is tight (half the bytes; the
-          # loader and `as_data_source()` read ArrayRecord).
+          # read the sets too, or ('array_record',) alone where disk is tight (the TFRecord copy
+          # is uncompressed: 1.65x the ArrayRecord bytes on a playroom set; the loader and
+          # `as_data_source()` read ArrayRecord).
           file_formats=('array_record', 'tfrecord'),
           gen_batch=8))  # episodes generated in parallel (one vmapped batch) by generate
   # DAgger (`python -m experiments.dagger`, after experiments.train): `rounds` rounds, each rolls

@@ -59,7 +59,7 @@ def parse_args(argv=None):
   p.add_argument('--file-formats',
                  default=','.join(FILE_FORMATS),
                  help='comma-separated: array_record,tfrecord (tf.data reads the set too) or '
-                 'array_record (half the disk)')
+                 'array_record (less disk: the TFRecord copy is uncompressed)')
   p.add_argument('--drum', action='store_true', help='enable the drum (new-noun transfer data)')
   p.add_argument('--clear', action='store_true', help='enable the clear prompt (new-verb data)')
   p.add_argument('--batch', type=int, default=8, help='episodes rolled out in parallel')

@@ -49,7 +49,8 @@ def check_file_formats(file_formats) -> tuple[str, ...]:
     raise DatasetError(
         f'file formats {tuple(given)!r}: give ArrayRecord alone or with TFRecord, each once: '
         "('array_record', 'tfrecord') (tf.data can read the set too) or ('array_record',) "
-        '(half the disk; the loader and as_data_source() read ArrayRecord)')
+        '(less disk: the TFRecord copy is uncompressed; the loader and as_data_source() read '
+        'ArrayRecord)')
   return tuple(f for f in FILE_FORMATS if f in given)
 
 
@@ -272,6 +273,9 @@ def finalize(out_dir: str, prog: dict) -> dict:
   summaries = [x for s in shards for x in s['summaries']]
   t = stats_lib.table(summaries, dropped=sum(s['dropped'] for s in shards), num_bytes=num_bytes)
   t['args'] = prog['args']
+  t['file_bytes'] = {  # what each format takes on disk (`bytes` above: the ArrayRecord copy)
+      f: sum(int(s[SIZE_KEY[f]]) for s in shards) for f in set_file_formats(prog)
+  }
   write_json(os.path.join(out_dir, 'stats.json'), t)
   with open(os.path.join(out_dir, 'stats.md'), 'w') as f:
     f.write(stats_lib.to_markdown(t))

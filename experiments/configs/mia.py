@@ -126,7 +126,7 @@ def _base():
           cache_mb=4096,
           # What generate (and DAgger rounds) write: both formats, so tf.data (`as_dataset()`) can
           # read the sets too, or ('array_record',) alone where disk is tight (the TFRecord copy
-          # is uncompressed: 1.65x the ArrayRecord bytes on a playroom set; the loader and
+          # is uncompressed: 1.7-2.7x the ArrayRecord bytes in the sets tried; the loader and
           # `as_data_source()` read ArrayRecord).
           file_formats=('array_record', 'tfrecord'),
           gen_batch=8))  # episodes generated in parallel (one vmapped batch) by generate

@@ -65,8 +65,7 @@ def step_record(state, action: dict, nxt, xp=np) -> dict:
           'n_instr': xp.asarray(nxt.game.n_instr, xp.int32),
           'n_success': xp.asarray(nxt.game.n_success, xp.int32),
           'prompt': xp.asarray(nxt.game.prompt, xp.int32),
-          'reward':
-              xp.asarray(nxt.reward, xp.float32)  # RLDS's `reward` of this step
+          'reward': xp.asarray(nxt.reward, xp.float32)
       }
   }
 

@@ -11,8 +11,8 @@ from playhouse_mjx.datasets import fake, features, rollout, splits, stats, write
 STEPS = 80
 
 
-def _files(d):
-  return sorted(n for n in os.listdir(d) if '.array_record-' in n)
+def _files(d, formats=writer.FILE_FORMATS):
+  return sorted(n for n in os.listdir(d) if any(f'.{f}-' in n for f in formats))
 
 
 def _same_shards(a, b):
@@ -62,6 +62,28 @@ def test_round_trip_equal(ds_dir):
     assert m['instr_success'].all() and m['instr_success'].size == 2
 
 
+def test_rlds_reward_discount_and_language_instruction(ds_dir):
+  """The RLDS fields of every step: the judge's reward for the step's action (the privileged
+  reward of the next step; one per judged success), discount 1, the instruction in force as text
+  ('' before the first one)."""
+  src = writer.open_dataset(ds_dir)
+  for i in range(len(src)):
+    ep = src[i]
+    rows = [ep['steps'][t] for t in range(len(ep['steps']))]
+    reward = np.array([r['reward'] for r in rows])
+    priv = np.array([r['privileged']['reward'] for r in rows])
+    assert reward.dtype == np.float32 and set(np.unique(reward)) <= {0.0, 1.0}
+    np.testing.assert_array_equal(reward[:-1], priv[1:])
+    assert reward.sum() == ep['episode_metadata']['instr_success'].sum() == 2
+    disc = np.array([r['discount'] for r in rows])
+    assert disc.dtype == np.float32 and (disc == 1).all()
+    instr = [r['language_instruction'].decode() for r in rows]
+    live = np.array([r['privileged']['prompt'] >= 0 for r in rows])
+    assert all(s == '' for s, lv in zip(instr, live) if not lv) and not live[0]
+    said = [u.decode() for u in ep['episode_metadata']['setter_utterances']]
+    assert [s for j, s in enumerate(instr) if live[j] and (j == 0 or instr[j - 1] != s)] == said
+
+
 def test_metadata_matches_steps(ds_dir):
   ep = writer.open_dataset(ds_dir)[1]
   m = ep['episode_metadata']
@@ -100,7 +122,7 @@ def test_deterministic_and_resume_after_interrupt(ds_dir, tmp_path):
                             shard_size=2,
                             episode_steps=STEPS,
                             generate_hook=crash_on_shard1)
-  assert _files(d) == [writer.shard_name(0, 3)]
+  assert _files(d) == sorted(writer.shard_name(0, 3, f) for f in writer.FILE_FORMATS)
   assert not os.path.exists(os.path.join(d, 'dataset_info.json'))
   with pytest.raises(writer.DatasetError, match='unfinished'):
     writer.open_dataset(d)
@@ -114,6 +136,58 @@ def test_deterministic_and_resume_after_interrupt(ds_dir, tmp_path):
   assert min(calls) >= writer.MAX_TRIES * 2  # shard 0 was not generated again
   _same_shards(d, ds_dir)  # same bytes as the uninterrupted run
   assert len(writer.open_dataset(d)) == 5
+
+
+def test_resume_after_a_crash_between_the_formats_of_a_shard(ds_dir, tmp_path, monkeypatch):
+  """Killed with shard 1's ArrayRecord file renamed and its TFRecord file half written: the shard
+  does not count (progress.json lists it only once both are there), and the rerun writes it again,
+  every file the same bytes as an uninterrupted run."""
+  real = writer.WRITERS['tfrecord']
+
+  def crash_on_shard1(path, records):
+    if '-00001-of-' in path:
+      open(os.path.join(os.path.dirname(path), '.' + os.path.basename(path) + '.tmp'),
+           'wb').write(b'half')
+      raise KeyboardInterrupt
+    real(path, records)
+
+  d = str(tmp_path / 'crashed')
+  monkeypatch.setitem(writer.WRITERS, 'tfrecord', crash_on_shard1)
+  with pytest.raises(KeyboardInterrupt):
+    fake.write_fake_dataset(d, episodes=5, shard_size=2, episode_steps=STEPS)
+  assert writer.shard_name(1, 3) in _files(d) and writer.shard_name(1, 3,
+                                                                    'tfrecord') not in _files(d)
+  prog = json.load(open(os.path.join(d, writer.PROGRESS)))
+  assert sorted(prog['shards']) == ['0']
+  monkeypatch.setitem(writer.WRITERS, 'tfrecord', real)
+  fake.write_fake_dataset(d, episodes=5, shard_size=2, episode_steps=STEPS)
+  _same_shards(d, ds_dir)
+  assert len(_files(d)) == 6
+
+
+def test_array_record_only(ds_dir, tmp_path):
+  """`file_formats=('array_record',)`: no TFRecord copy, the same ArrayRecord shards; a resume
+  with other formats, and formats that leave ArrayRecord out, are refused."""
+  d = str(tmp_path / 'ar')
+  fake.write_fake_dataset(d,
+                          episodes=5,
+                          shard_size=2,
+                          episode_steps=STEPS,
+                          file_formats=('array_record',))
+  assert _files(d) == _files(ds_dir, ('array_record',))
+  for n in _files(d):
+    assert open(os.path.join(d, n), 'rb').read() == open(os.path.join(ds_dir, n), 'rb').read()
+  info = json.load(open(os.path.join(d, 'dataset_info.json')))
+  assert info['fileFormat'] == 'array_record' and not info.get('alternativeFileFormats')
+  info = json.load(open(os.path.join(ds_dir, 'dataset_info.json')))
+  assert info['fileFormat'] == 'tfrecord' and info['alternativeFileFormats'] == ['array_record']
+  assert len(writer.open_dataset(d)) == 5
+  with pytest.raises(writer.DatasetError, match='other arguments'):
+    fake.write_fake_dataset(d, episodes=5, shard_size=2, episode_steps=STEPS)
+  for bad in (('tfrecord',), ('array_record', 'array_record'), ('array_record', 'parquet')):
+    with pytest.raises(writer.DatasetError, match='ArrayRecord alone or with TFRecord'):
+      writer.check_file_formats(bad)
+  assert writer.check_file_formats(['tfrecord', 'array_record']) == writer.FILE_FORMATS
 
 
 def test_bad_paths_and_versions(ds_dir, tmp_path):
@@ -163,7 +237,11 @@ def test_stats_table(ds_dir):
   assert t['instructions_per_episode']['mean'] == 2.0
   assert 0.3 < t['idling_proportion']['mean'] < 0.9
   assert t['setter_utterance_length']['mean'] > 0
-  assert t['bytes'] == sum(os.path.getsize(os.path.join(ds_dir, n)) for n in _files(ds_dir))
+  assert t['bytes'] == sum(
+      os.path.getsize(os.path.join(ds_dir, n)) for n in _files(ds_dir, ('array_record',)))
+  for f in writer.FILE_FORMATS:
+    assert t['file_bytes'][f] == sum(
+        os.path.getsize(os.path.join(ds_dir, n)) for n in _files(ds_dir, (f,)))
   md = open(os.path.join(ds_dir, 'stats.md')).read()
   assert 'Idling proportion' in md and '| Number of episodes | 5 |' in md
   assert stats.table([])['episodes'] == 0
@@ -232,6 +310,9 @@ def test_cli(tmp_path, capsys):
   assert generate.main(argv[:3] + ['4'] + argv[4:]) == 2  # other arguments than on disk
   assert 'other arguments' in capsys.readouterr().err
   assert generate.main(['--out', out, '--episodes', '0', '--env', 'fake']) == 2
+  assert generate.main(argv[:1] + [str(tmp_path / 'y')] + argv[2:] +
+                       ['--file-formats', 'tfrecord']) == 2
+  assert 'ArrayRecord alone or with TFRecord' in capsys.readouterr().err
   assert generate.main(
       ['--out',
        str(tmp_path / 'x'), '--episodes', '1', '--env', 'fake', '--episode-steps', '4']) == 2

@@ -5,7 +5,9 @@ augmentation) and a first macro step k0 are drawn; macro step k covers env steps
 [o + 8 (k0 + k), o + 8 (k0 + k) + 8). Steps past the episode's end (or a partial last macro step)
 are padding with mask False; `is_first` is True on the episode's first macro step (k0 + k == 0).
 
-`path_or_source` may be a list of data set paths, read as one set (records in list order).
+`path_or_source` may be a list of data set paths, read as one set (records in list order); each
+set is parsed by its own version's features (a 1.0.0 set, from before the RLDS reward, discount
+and language_instruction fields, reads the same: only observations and actions are used).
 Batch i is a pure function of (seed, process index, i), so `state()` / `restore()` (or
 `start_step`) resume exactly. Each process reads only its own episodes (index % process_count ==
 process_index) and yields `batch_size // process_count` rows; `split_for_devices` /
@@ -32,7 +34,7 @@ from playhouse_mjx.datasets import writer
 M = specs.MACRO
 
 
-def _from_parsed(ep: dict) -> dict:
+def compact_episode(ep: dict) -> dict:
   """One parsed (not decoded) episode -> the loader's compact arrays (frames stay zlib bytes)."""
   st = ep['steps']
   return {
@@ -58,6 +60,22 @@ def _stack_episode(ep: dict) -> dict:
   }
 
 
+class ParsedSource:
+  """The finished set at `path` as a sequence of parsed episodes (raw records, the parser of the
+  set's own version)."""
+
+  def __init__(self, path: str):
+    self.version = writer.dataset_version(path)
+    self.raw = writer.open_dataset(path, raw=True)
+    self._parse = feat.parser(self.version).parse_example
+
+  def __len__(self) -> int:
+    return len(self.raw)
+
+  def __getitem__(self, i: int) -> dict:
+    return self._parse(self.raw[i])
+
+
 class ConcatSource:
   """Several data sources as one: record i is record i - start[j] of the j-th source."""
 
@@ -73,6 +91,38 @@ class ConcatSource:
       raise IndexError(f'record {i} of {len(self)}')
     j = int(np.searchsorted(self.starts, i, side='right')) - 1
     return self.sources[j][int(i - self.starts[j])]
+
+
+def draw_window(rng: np.random.Generator, length: int) -> tuple[int, int]:
+  """A random window's (offset o, first macro step k0) in an episode of `length` env steps."""
+  o = int(rng.integers(min(M - 1, max(length - M, 0)) + 1))
+  n_full = max((length - o) // M, 1)
+  return o, int(rng.integers(n_full))
+
+
+def fill_window(batch: dict, r: int, ep: dict, o: int, k0: int) -> None:
+  """Row r of `batch` (windows.empty_batch layout) <- the window (o, k0) of the compact episode
+  `ep` (`compact_episode`): K macro steps, padding past the episode's end left as it is."""
+  K = batch['mask'].shape[1]
+  act = batch['action']
+  L = ep['length']
+  n = min(K, max((L - o) // M - k0, 0))  # full macro steps left in the episode
+  if n == 0:
+    return
+  t0 = o + M * k0
+  sl = slice(t0, t0 + M * n)
+  for k in windows.MOVEMENT_KEYS:
+    a = ep['action'][k][sl]
+    act[k][r, :n] = a.reshape((n, M) + a.shape[1:])
+  txt, noop = windows.macro_text(ep['action']['text'][sl].reshape(n, M, -1),
+                                 ep['action']['text_noop'][sl].reshape(n, M))
+  act['text'][r, :n], act['text_noop'][r, :n] = txt, noop
+  firsts = t0 + M * np.arange(n)
+  batch['obs']['text'][r, :n] = ep['text'][firsts]
+  for k, t in enumerate(firsts):
+    batch['obs']['rgb'][r, k] = feat.decode_rgb(ep['rgb'][t])
+  batch['mask'][r, :n] = True
+  batch['is_first'][r, 0] = k0 == 0
 
 
 def _nbytes(ep: dict) -> int:
@@ -109,13 +159,12 @@ class Loader:
     if pool_batches < 1 or (pool_size is not None and pool_size < 1):
       raise ValueError(f'pool_size ({pool_size}) and pool_batches ({pool_batches}) must be >= 1')
     if isinstance(path_or_source, str):  # raw records + our parser: fastest path
-      self.source = writer.open_dataset(path_or_source, raw=True)
-      self._parse = feat.parser().parse_example
+      self.source, self._parsed = ParsedSource(path_or_source), True
     elif isinstance(path_or_source, (list, tuple)):  # several sets read as one (e.g. + DAgger)
-      self.source = ConcatSource([writer.open_dataset(p, raw=True) for p in path_or_source])
-      self._parse = feat.parser().parse_example
+      self.source = ConcatSource([ParsedSource(p) for p in path_or_source])
+      self._parsed = True
     else:  # a data source opened with features.skip_rgb_decoders()
-      self.source, self._parse = path_or_source, None
+      self.source, self._parsed = path_or_source, False
     all_eps = np.arange(len(self.source)) if episodes is None else np.asarray(episodes, np.int64)
     if all_eps.size and (all_eps.min() < 0 or all_eps.max() >= len(self.source)):
       raise ValueError(f'episode indices must be in [0, {len(self.source)})')
@@ -154,7 +203,7 @@ class Loader:
       self._cache.move_to_end(idx)
       return self._cache[idx]
     rec = self.source[int(idx)]
-    ep = _from_parsed(self._parse(rec)) if self._parse else _stack_episode(rec)
+    ep = compact_episode(rec) if self._parsed else _stack_episode(rec)
     ep['nbytes'] = _nbytes(ep)
     self._cache[idx] = ep
     self._cache_bytes += ep['nbytes']
@@ -172,10 +221,7 @@ class Loader:
     out = []
     for _ in range(self.local_batch):
       e = int(cand[rng.integers(cand.size)])
-      L = self._length(e)
-      o = int(rng.integers(min(M - 1, max(L - M, 0)) + 1))
-      n_full = max((L - o) // M, 1)
-      out.append((e, o, int(rng.integers(n_full))))
+      out.append((e, *draw_window(rng, self._length(e))))
     return out
 
   def _length(self, e: int) -> int:
@@ -185,29 +231,9 @@ class Loader:
 
   def get_batch(self, i: int) -> dict:
     """Batch number i (pure function of seed, process index and i)."""
-    B, K = self.local_batch, self.seq_len
-    batch = windows.empty_batch(B, K)
-    act = batch['action']
+    batch = windows.empty_batch(self.local_batch, self.seq_len)
     for r, (e, o, k0) in enumerate(self.windows_of(i)):
-      ep = self._episode(e)
-      L = ep['length']
-      n = min(K, max((L - o) // M - k0, 0))  # full macro steps left in the episode
-      if n == 0:
-        continue
-      t0 = o + M * k0
-      sl = slice(t0, t0 + M * n)
-      for k in windows.MOVEMENT_KEYS:
-        a = ep['action'][k][sl]
-        act[k][r, :n] = a.reshape((n, M) + a.shape[1:])
-      txt, noop = windows.macro_text(ep['action']['text'][sl].reshape(n, M, -1),
-                                     ep['action']['text_noop'][sl].reshape(n, M))
-      act['text'][r, :n], act['text_noop'][r, :n] = txt, noop
-      firsts = t0 + M * np.arange(n)
-      batch['obs']['text'][r, :n] = ep['text'][firsts]
-      for k, t in enumerate(firsts):
-        batch['obs']['rgb'][r, k] = feat.decode_rgb(ep['rgb'][t])
-      batch['mask'][r, :n] = True
-      batch['is_first'][r, 0] = k0 == 0
+      fill_window(batch, r, self._episode(e), o, k0)
     return batch
 
 

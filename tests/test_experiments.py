@@ -438,11 +438,12 @@ def test_published_params_round_trip_and_refuse_another_model(tmp_path):
 
 @pytest.mark.parametrize('name,step,size', [('playroom_cpu', 10_808, 1_229_626),
                                             ('playroom_cpu_feedback_dagger', 22_000, 1_248_186),
-                                            ('playroom_cpu_grabfb_dagger', 22_000, 1_236_690)])
+                                            ('playroom_cpu_grabfb_dagger', 22_000, 1_236_690),
+                                            ('playroom_cpu_dagger_volume', 24_000, 1_236_690)])
 def test_the_published_playroom_runs_load_for_scoring_again(name, step, size):
   """Published runs carry their parameters: they load against their own config (as
-  `experiments.evaluate --workdir COPY` does) with the step and size the run reports; the other
-  two have the sub-step feedback's extra parameters (all four fields, the grab alone)."""
+  `experiments.evaluate --workdir COPY` does) with the step and size the run reports; the others
+  have the sub-step feedback's extra parameters (all four fields, the grab alone)."""
   import numpy as np
   from experiments import evaluate
   pub = os.path.join(ROOT, 'experiments', 'results', name)

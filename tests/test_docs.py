@@ -5,7 +5,6 @@ import glob
 import itertools
 import os
 import re
-import subprocess
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = 'benchmarks/results'
@@ -13,6 +12,9 @@ DOCS = ('README.md', 'docs/architecture.md', 'docs/results.md', 'docs/multiproce
         'mia_jax/README.md')
 # `a.jsonl`, `dir/b.json`, `c_seed{0,1,2}.json` in backticks; not commands (no spaces)
 _RECORD = re.compile(r'`([\w./{},-]+\.jsonl?)`')
+# the folders whose code and docs may name a record
+CODE_DIRS = ('benchmarks', 'docs', 'experiments', 'mia_jax', 'playhouse_mjx', 'scripts', 'tests',
+             '.ci')
 # what a run writes in its own directory, named by the docs that explain it
 RUN_OUTPUTS = ('progress.json', 'stages.json', 'dataset_info.json', 'stats.json')
 
@@ -25,9 +27,12 @@ def _expand(name: str) -> list[str]:
 
 
 def _tracked_text() -> str:
-  files = subprocess.run(['git', 'ls-files'], cwd=ROOT, capture_output=True, text=True,
-                         check=True).stdout.split()
-  # the code, the docs and the records' own notes (benchmarks/results/*.md)
+  # the code, the docs and the records' own notes (benchmarks/results/*.md); a walk of the
+  # project's folders rather than `git ls-files`, so it runs in a checkout without .git too
+  files = ['README.md']
+  for top in CODE_DIRS:
+    for d, _, names in os.walk(os.path.join(ROOT, top)):
+      files += [os.path.relpath(os.path.join(d, n), ROOT) for n in names]
   text = '\n'.join(
       open(os.path.join(ROOT, f), encoding='utf-8').read()
       for f in files

@@ -238,11 +238,12 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     cfg.xla_cpu_opt_level = 3  # XLA's default: what those runs compiled with
   if 'env' in cfg:
     # Playhouse fields added later (`physics`, the `mjx_*` knobs, `expert_walk_ahead`,
-    # `expert_press_on_frame`): their defaults are what those runs did (kinematic physics, the
-    # strafing expert pressing grab as soon as it is on target).
+    # `expert_press_on_frame`, `expert_aim_per_frame`): their defaults are what those runs did
+    # (kinematic physics, the strafing expert turning at full speed and pressing grab as soon as
+    # it is on target).
     from playhouse_mjx import config as env_config  # pylint: disable=g-import-not-at-top
     new = config_from_json(env_config.default_config().to_json())
-    for k in ('physics', 'expert_walk_ahead', 'expert_press_on_frame',
+    for k in ('physics', 'expert_walk_ahead', 'expert_press_on_frame', 'expert_aim_per_frame',
               *(k for k in new if k.startswith('mjx_'))):
       if k not in cfg.env:
         setattr(cfg.env, k, new[k])

@@ -126,6 +126,12 @@ def default_config() -> ml_collections.ConfigDict:
   # specs.MACRO steps, when a hierarchical agent gets a new frame), so the frame the agent sees
   # shows the object under the view centre when the press comes.
   c.expert_press_on_frame = False
+  # Aim timing. False: close to the goal the expert turns to its aim as fast as it can and then
+  # holds still. True: it spreads that turn evenly over the steps left before the next frame (one
+  # look value for a whole macro step while the target keeps still), so it comes on target as a
+  # frame begins: a hierarchical agent that picks 8 steps from one frame sees the error it has to
+  # close and one value that closes it, instead of a count of full-speed steps to hit exactly.
+  c.expert_aim_per_frame = False
   return c
 
 
@@ -362,6 +368,6 @@ def _check_expert(c: _Checks) -> None:
   for f in ('expert_look_steps', 'expert_scan_steps', 'expert_settle_steps'):
     c.num(f, 1, None, True)
   c.num('expert_walk_ahead', 0.0, 10.0)
-  if not isinstance(c.cfg.expert_press_on_frame, bool):
-    c.fail('expert_press_on_frame', c.cfg.expert_press_on_frame, 'must be True or False',
-           'set it to a bool')
+  for f in ('expert_press_on_frame', 'expert_aim_per_frame'):
+    if not isinstance(c.cfg[f], bool):
+      c.fail(f, c.cfg[f], 'must be True or False', 'set it to a bool')

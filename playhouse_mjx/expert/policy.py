@@ -138,6 +138,7 @@ def _start(es: ExpertState, state: State, key: jax.Array, cfg) -> _W:
             settle_steps=int(cfg.expert_settle_steps),
             walk_ahead=float(cfg.expert_walk_ahead),
             press_on_frame=bool(cfg.expert_press_on_frame),
+            aim_per_frame=bool(cfg.expert_aim_per_frame),
             k_wait=k_wait,
             k_idle=k_idle,
             k_noise=k_noise,
@@ -344,7 +345,14 @@ def _look(w: _W) -> _W:
   want_yaw = jnp.where(hold_up & (mode == K.LIFT), sv.yaw, want_yaw)
   # Scanning a room: turn on the spot once there.
   scanning = w.task.scan & w.arrived & ~w.finished
-  lx, ly = C.look_values(sv.yaw, sv.pitch, want_yaw, want_pitch, max_turn, w.max_pitch, dt)
+  # Aiming per frame (`expert_aim_per_frame`): close to the goal, spread the turn to the aim over
+  # the steps left before the next frame (the same look value on each of them while the target
+  # keeps still), so it arrives on a frame; else close the error as fast as the turn allows.
+  turn_dt = dt
+  if w.aim_per_frame:  # a static setting: the default expert traces none of this
+    left = specs.MACRO - w.state.t % specs.MACRO
+    turn_dt = jnp.where(close & ~hold_up, dt * left, dt)
+  lx, ly = C.look_values(sv.yaw, sv.pitch, want_yaw, want_pitch, max_turn, w.max_pitch, turn_dt)
   lx = jnp.where(scanning, 0.6 * C.LOOK_X_SIGN, lx)
   ly = jnp.where(scanning, C.LOOK_Y_SIGN * jnp.clip((-0.25 - sv.pitch) / (max_turn * dt), -1, 1),
                  ly)

@@ -4,6 +4,8 @@
 #                                             # backends, baseline MFU, the playroom recipe trained
 #                                             # on the stream, scored on six probes, published
 #                                             # (MIA_GPU_DRY=1: the same on the CPU, tiny sizes)
+#   bash scripts/gpu.sh figures               # <= 8.5 min: the baseline step's compile and MFU,
+#                                             # kinematic env-steps/s, the stream's compile and rate
 #   bash scripts/gpu.sh bench                 # <= 6 min: env and render, MJX env-steps/s, train MFU
 #                                             # at batch 32 (profiled), soak, MFU at batch 128
 #   bash scripts/gpu.sh envs                  # <= 3 min: the env-steps/s of both backends alone
@@ -121,6 +123,16 @@ case "$1" in
     tar czf "$OUT/gpu_all.tgz" -C runs publish/gpu_all all_agent/metrics.jsonl \
       all_agent/config.json all_agent/eval 2> /dev/null
     pack; phase "all done"; cat "$OUT/bench.jsonl" ;;
+  figures)  # issue 34's GPU figures with room for the cold compiles that cut the `all` call's
+    # phases short (gpu_all_h100.jsonl): the baseline step's compile and MFU (profiled), the
+    # kinematic backend's env-steps/s at 4,096 with its render, the expert stream's compile and rate
+    bench_one 220 train_mfu python3 benchmarks/bench_train.py --config baseline --steps 10 \
+      --warmup 3 --profile runs/profile_b32
+    bench_one 130 env python3 benchmarks/bench_env.py --batch-sizes 4096 --steps 50 --frames 5 \
+      --repeats 3 --device-agnostic
+    bench_one 150 stream python3 benchmarks/bench_data.py stream --env default --batch 512 \
+      --seq-len 10 --calls 3
+    phase "figures done"; cat "$OUT/bench.jsonl" ;;
   bench)  # most-wanted first: a call cut short by its limit still brings back the earlier figures
     env_figures
     bench_one 70 train_b32 python3 benchmarks/bench_train.py --config baseline --steps 10 \

@@ -339,3 +339,35 @@ def test_press_on_frame_grabs_only_when_a_macro_step_begins():
   assert on and all(i % specs.MACRO == 0 for i in on), on  # action i acts on the state at t = i
   assert any(i % specs.MACRO for i in grabs(np.asarray(held0))), grabs(np.asarray(held0))
   assert _first_release(held, 1) is not None  # position: carried and let go
+
+
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
+def test_aim_per_frame_arrives_on_target_as_a_frame_begins():
+  """expert_aim_per_frame (with press_on_frame): the turn to the aim is spread over the macro
+  step, so the expert reaches the target as the next frame begins instead of turning at full
+  speed and then standing still on it until the frame; every grab is still on a frame, lift and
+  position are still solved, and no grab comes later than the default expert's."""
+  cases = [CASES[1], CASES[2]]  # lift, position
+  runs = {}
+  for aim in (False, True):
+    cfg = ph.tiny_config()
+    cfg.expert_press_on_frame, cfg.expert_aim_per_frame = True, aim
+    runs[aim] = _rollout(cases, cfg=cfg)
+  (st, _), (acts, held, _) = runs[True]
+  assert int(st.solver.held[0]) == 1 and float(st.objects.pos[0, 1, 2]) > 1.0  # lifted
+  assert _first_release(held, 1) is not None  # position: carried and let go
+
+  def first_grabs(h):
+    h = np.asarray(h)
+    return [int(np.nonzero((h[c, 1:] >= 0) & (h[c, :-1] < 0))[0][0]) + 1 for c in range(len(h))]
+
+  def still_before(a, t, c=0):  # acting steps with the view still in the macro step before t
+    look, noop = np.asarray(a['look'])[c], np.asarray(a['move_noop'])[c]
+    span = range(t - specs.MACRO, t)
+    return sum(bool((look[i] == specs.LOOK_STILL).all() and noop[i] == 0) for i in span)
+
+  on, on0 = first_grabs(held), first_grabs(runs[False][1][1])
+  assert all(i % specs.MACRO == 0 for i in on), on
+  assert all(i <= j for i, j in zip(on, on0)), (on, on0)
+  waited, waited0 = still_before(acts, on[0]), still_before(runs[False][1][0], on0[0])
+  assert waited0 >= 3 and waited < waited0, (waited, waited0)

@@ -224,6 +224,8 @@ def _migrate(cfg: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
     cfg.train.prefetch = 2
   if 'data' in cfg and 'cache_mb' not in cfg.data:  # a bigger cache changes no batch
     cfg.data.cache_mb = 4096
+  if 'data' in cfg and 'window_offsets' not in cfg.data:  # runs before the switch: random
+    cfg.data.window_offsets = True
   if 'data' in cfg and 'file_formats' not in cfg.data:  # a set's file formats change no batch;
     cfg.data.file_formats = ('array_record', 'tfrecord')  # finished sets are kept as they are
   if 'eval' in cfg and 'greedy_heads' not in cfg.eval:
@@ -341,6 +343,8 @@ def validate(cfg: ml_collections.ConfigDict):
       formats in (gen_lib.FILE_FORMATS, ('array_record',)), 'data.file_formats', d.file_formats,
       f"{gen_lib.FILE_FORMATS!r} (tf.data can read the sets too) or ('array_record',) (less "
       'disk: the loader reads ArrayRecord only)')
+  _check(isinstance(d.window_offsets, bool), 'data.window_offsets', d.window_offsets,
+         'True or False')
   _check(int(e.episodes) >= 1, 'eval.episodes', e.episodes, 'an integer >= 1')
   g = cfg.dagger
   _check(int(g.rounds) >= 0, 'dagger.rounds', g.rounds, 'an integer >= 0 (0 = no DAgger)')

@@ -12,6 +12,7 @@ checkpoints after S seconds of wall time (chained device calls of fixed length: 
 from __future__ import annotations
 
 import os
+import sys
 
 import jax
 import numpy as np
@@ -42,7 +43,8 @@ def _disk_batches(cfg, path: str, seed: int, fraction: float = 1.0, extra: tuple
                          seed=seed,
                          episodes=idx,
                          start_step=start_step,
-                         cache_mb=float(cfg.data.cache_mb))
+                         cache_mb=float(cfg.data.cache_mb),
+                         offsets=cfg.data.window_offsets)
 
   return make
 
@@ -59,8 +61,11 @@ def _stream_batches(cfg, seed: int):
     raise common.UsageError(
         f'error: train.batch_size={cfg.train.batch_size} must be a multiple of the '
         f'{n_proc} processes (each streams batch_size / processes rows)')
-  st = stream_lib.Stream(env, expert_lib.Expert(ecfg), cfg.train.batch_size // n_proc,
-                         cfg.train.unroll)
+  st = stream_lib.Stream(env,
+                         expert_lib.Expert(ecfg),
+                         cfg.train.batch_size // n_proc,
+                         cfg.train.unroll,
+                         offsets=cfg.data.window_offsets)
 
   def make(start_step: int):
     # The stream is unlimited i.i.d. play: a resumed run continues with fresh envs seeded by the
@@ -136,6 +141,13 @@ def run(cfg,
   """Train (or resume) the run; `extra_train_dirs`: more data sets to train on beside the run's
   own (experiments.dagger's rounds)."""
   from mia_jax import trainer
+  timed = [k for k in ('expert_press_on_frame', 'expert_aim_per_frame') if cfg.env[k]]
+  if timed and cfg.data.window_offsets:
+    print(
+        f'warning: env.{timed[0]} times the expert to frames on steps t % 8 == 0, but '
+        'data.window_offsets=True starts each window at a random step, so the agent sees those '
+        'frames only 1 window in 8; pass --config.data.window_offsets=False',
+        file=sys.stderr)
   if cfg.data.source == 'disk':
     train_dir, val_dir = common.data_dirs(cfg, workdir)
     for p in (train_dir, val_dir):

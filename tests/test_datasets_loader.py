@@ -78,6 +78,20 @@ def test_window_contents_offsets_masks(ds_dir, episodes):
   assert len(offsets) >= 5 and padded > 0 and firsts > 0
 
 
+def test_no_offsets_puts_every_frame_on_a_closed_loop_step(ds_dir, episodes):
+  """offsets=False (data.window_offsets, for an expert timed to frames): every window starts at
+  o = 0, so its frames are the steps t % 8 == 0 that an agent sees in closed loop."""
+  ld = loader.Loader(ds_dir, batch_size=8, seq_len=K, seed=3, offsets=False)
+  starts = set()
+  for i in range(6):
+    b = ld.get_batch(i)
+    for r, (e, o, k0) in enumerate(ld.windows_of(i)):
+      assert o == 0
+      starts.add(k0)
+      np.testing.assert_array_equal(b['obs']['rgb'][r, 0], episodes[e]['rgb'][8 * k0])
+  assert len(starts) >= 3  # the first macro step is still drawn
+
+
 def test_macro_text_first_utterance():
   text = np.zeros((2, 8, 25), np.int32)
   noop = np.ones((2, 8), np.int32)

@@ -420,6 +420,19 @@ def test_data_file_formats_are_checked_and_old_config_files_resume_with_the_same
   common.resolve_config(mia.get_config('tiny'), str(tmp_path))
 
 
+def test_config_files_from_before_frame_timing_resume_with_what_those_runs_did(tmp_path):
+  """A config.json without `data.window_offsets` or `env.expert_aim_per_frame` (runs before
+  them) resolves to what those runs did: random window offsets, the expert turning at full
+  speed; a frame-timed expert beside random offsets is the one pairing the trainer warns of."""
+  old = json.loads(common._to_json(mia.get_config('playroom')))
+  del old['data']['window_offsets'], old['env']['expert_aim_per_frame']
+  (tmp_path / 'config.json').write_text(json.dumps(old))
+  cfg = common.resolve_config(None, str(tmp_path))
+  assert cfg.data.window_offsets is True and cfg.env.expert_aim_per_frame is False
+  common.validate(cfg)
+  common.resolve_config(mia.get_config('playroom'), str(tmp_path))  # the same config again
+
+
 def test_published_params_round_trip_and_refuse_another_model(tmp_path):
   """publish writes the evaluated parameters alone; evaluate.load_params reads them from a folder
   with no checkpoints, and refuses a file of another model."""

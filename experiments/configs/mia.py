@@ -129,6 +129,11 @@ def _base():
           # is uncompressed: 1.7-2.7x the ArrayRecord bytes in the sets tried; the loader and
           # `as_data_source()` read ArrayRecord).
           file_formats=('array_record', 'tfrecord'),
+          # Each training window starts at a random offset o in 0..7 env steps (the paper's
+          # augmentation), so its frames fall on steps t % 8 == o. False: o = 0, frames on t % 8 ==
+          # 0 as in closed loop, which an expert timed to frames (`env.expert_press_on_frame`,
+          # `env.expert_aim_per_frame`) needs: with offsets its presses land on a random sub-step.
+          window_offsets=True,
           gen_batch=8))  # episodes generated in parallel (one vmapped batch) by generate
   # DAgger (`python -m experiments.dagger`, after experiments.train): `rounds` rounds, each rolls
   # the current agent out for `episodes` episodes (`batch` at a time) of the run's house with the

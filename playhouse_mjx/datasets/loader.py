@@ -1,7 +1,8 @@
 """Training batches of random windows from a dataset on disk (TFDS ArrayRecord data source).
 
 Each batch row is a window of K macro steps of one episode: a start offset o in 0..7 (the paper's
-augmentation) and a first macro step k0 are drawn; macro step k covers env steps
+augmentation; `offsets=False`: o = 0, frames on the steps t % 8 == 0 as in closed loop) and a first
+macro step k0 are drawn; macro step k covers env steps
 [o + 8 (k0 + k), o + 8 (k0 + k) + 8). Steps past the episode's end (or a partial last macro step)
 are padding with mask False; `is_first` is True on the episode's first macro step (k0 + k == 0).
 
@@ -93,9 +94,10 @@ class ConcatSource:
     return self.sources[j][int(i - self.starts[j])]
 
 
-def draw_window(rng: np.random.Generator, length: int) -> tuple[int, int]:
-  """A random window's (offset o, first macro step k0) in an episode of `length` env steps."""
-  o = int(rng.integers(min(M - 1, max(length - M, 0)) + 1))
+def draw_window(rng: np.random.Generator, length: int, offsets: bool = True) -> tuple[int, int]:
+  """A random window's (offset o, first macro step k0) in an episode of `length` env steps
+  (`offsets=False`: o = 0)."""
+  o = int(rng.integers(min(M - 1, max(length - M, 0)) + 1)) if offsets else 0
   n_full = max((length - o) // M, 1)
   return o, int(rng.integers(n_full))
 
@@ -146,7 +148,8 @@ class Loader:
                process_count: int | None = None,
                cache_mb: float = 4096.0,
                pool_size: int | None = None,
-               pool_batches: int = 1):
+               pool_batches: int = 1,
+               offsets: bool = True):
     self.pi = jax.process_index() if process_index is None else int(process_index)
     self.pc = jax.process_count() if process_count is None else int(process_count)
     if not 0 <= self.pi < self.pc:
@@ -175,6 +178,7 @@ class Loader:
     self.batch_size, self.local_batch, self.seq_len = batch_size, batch_size // self.pc, seq_len
     self.seed, self.step = int(seed), int(start_step)
     self.pool_size, self.pool_batches = pool_size, pool_batches
+    self.offsets = bool(offsets)
     self._cache: collections.OrderedDict = collections.OrderedDict()
     if cache_mb <= 0:
       raise ValueError(f'cache_mb must be > 0, got {cache_mb}')
@@ -221,7 +225,7 @@ class Loader:
     out = []
     for _ in range(self.local_batch):
       e = int(cand[rng.integers(cand.size)])
-      out.append((e, *draw_window(rng, self._length(e))))
+      out.append((e, *draw_window(rng, self._length(e), self.offsets)))
     return out
 
   def _length(self, e: int) -> int:

@@ -41,7 +41,7 @@ def bench_stream(a):
   cfg = generate.make_config(a.env, episode_steps=a.episode_steps)
   cfg.render_every_step = False  # the stream renders once per macro step itself
   env, expert = generate.make_env_expert(a.env, cfg)
-  st = stream.Stream(env, expert, batch_size=a.batch, seq_len=a.seq_len)
+  st = stream.Stream(env, expert, batch_size=a.batch, seq_len=a.seq_len, offsets=not a.no_offsets)
   t = time.time()
   ss = st.init(jax.random.PRNGKey(a.seed))
   b, ss = st.next(ss)
@@ -55,6 +55,7 @@ def bench_stream(a):
   steps = a.calls * a.batch * a.seq_len * 8
   _emit(bench='stream',
         env=a.env,
+        offsets=not a.no_offsets,
         batch=a.batch,
         seq_len=a.seq_len,
         calls=a.calls,
@@ -165,6 +166,9 @@ def main(argv=None):
   p.add_argument('--data', default=None)
   p.add_argument('--out', default=None)
   p.add_argument('--seed', type=int, default=0)
+  p.add_argument('--no-offsets',
+                 action='store_true',
+                 help='stream: windows on the closed-loop frames (data.window_offsets=False)')
   a = p.parse_args(argv)
   {'stream': bench_stream, 'write': bench_write, 'loader': bench_loader}[a.mode](a)
   return 0

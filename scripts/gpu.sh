@@ -103,7 +103,7 @@ case "$1" in
     timeout -k 20 "$left" python3 -m experiments.train --config experiments/configs/mia.py:playroom \
       --config.data.source=stream --config.model.vision_strides='(2,2,2,1)' \
       --config.env.expert_walk_ahead=0.6 --config.env.expert_press_on_frame=True \
-      --config.loss.grab_edge=10 --config.model.substep_feedback=True \
+      --config.data.window_offsets=False --config.loss.grab_edge=10 --config.model.substep_feedback=True \
       --config.model.feedback_keys="('grab',)" \
       --config.train.batch_size="$(size 2 32)" --config.train.steps="$(size 3 30000)" \
       --config.train.probe_every=0 \

@@ -80,7 +80,9 @@ class Stream:
     key, k_reset, k_off = jax.random.split(key, 3)
     state = self.env.reset(k_reset)
     estate = self.expert.init(state)
-    o = jax.random.randint(k_off, (), 0, M) if self.offsets else jnp.int32(0)
+    if not self.offsets:  # frames on t % 8 == 0: no steps before the first macro step, and no
+      return state, estate, key  # second copy of the expert + env step in the program
+    o = jax.random.randint(k_off, (), 0, M)
 
     def pre(c, i):  # the first o steps of the episode, which no macro step covers
       s, e, k = c

@@ -32,6 +32,8 @@ def make_actor(config: ml_collections.ConfigDict) -> tuple[Callable, Callable]:
     return initial_carry(config, batch_size)
 
   def act(params, carry, obs, key, greedy: bool = False, temperature: float = 1.0):
+    specs.check_fields(obs, specs.OBS_SPEC, (), 'obs',
+                       'one env\'s observation (vmap act over envs, carry from init_carry(n))')
     v = {'params': params}
     carry1 = jax.tree.map(lambda x: x[None], carry)
     k_move, k_noop, k_text = jax.random.split(key, 3)

@@ -5,7 +5,8 @@
     state = env.step(state, action)      # one 1/15 s step; renders obs['rgb'] if render_every_step
     state = env.macro_step(state, acts)  # 8 steps (leading axis specs.MACRO), renders once
 
-All methods are pure and jit-/vmap-able. Out-of-range actions are clipped (`specs.clip_action`).
+All methods are pure and jit-/vmap-able. Out-of-range actions are clipped (`specs.clip_action`);
+an action with a field missing, of another shape or not integer raises ValueError at trace time.
 The language game (`playhouse_mjx.language.game`) is called at the end of reset (`init_game`) and
 after physics on every step (`step_game`); its reward becomes `state.reward`. Physics is
 `cfg.physics`: 'kinematic' (`physics.py`) or 'mjx' (`physics_mjx.py`), chosen in `physics_step`.
@@ -123,6 +124,8 @@ class Playhouse:
 
   def step(self, state: types.State, action: dict[str, jax.Array]) -> types.State:
     """One env step. Renders obs['rgb'] unless cfg.render_every_step is False."""
+    specs.check_fields(action, specs.ACTION_SPEC, (), 'action',
+                       'one env step (vmap env.step over a batch of states and actions)')
     state = self._physics_and_game(state, action)
     if self.cfg.render_every_step:
       state = state.replace(obs={'rgb': self.render(state), 'text': state.obs['text']})
@@ -133,6 +136,8 @@ class Playhouse:
 
     The returned state's reward is the sum of the 8 rewards; done is set if any step ended it.
     """
+    specs.check_fields(actions, specs.ACTION_SPEC, (specs.MACRO,), 'actions',
+                       f'a macro step (a leading axis of {specs.MACRO}, one action per env step)')
 
     def body(s, a):
       s = self._physics_and_game(s, a)

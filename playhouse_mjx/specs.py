@@ -72,6 +72,30 @@ def random_action(key: jax.Array, batch_shape: tuple[int, ...] = ()) -> dict[str
   return out
 
 
+def check_fields(x, spec: dict, lead: tuple[int, ...], what: str, hint: str) -> None:
+  """Raise ValueError naming the first field of `x` that is missing, not shaped lead + its spec
+  shape, or not integer (uint8 for `rgb`): the boundary check of `Playhouse.step` / `macro_step`
+  and the actor, run at trace time on static shapes. `hint` says how the call is meant."""
+  if not isinstance(x, dict):
+    raise ValueError(f'{what} must be a dict of arrays with the keys {sorted(spec)}, got '
+                     f'{type(x).__name__}')
+  missing = [k for k in spec if k not in x]
+  if missing:
+    raise ValueError(f'{what} lacks the fields {missing}; it needs all of {list(spec)} '
+                     '(specs.noop_action() gives a complete one to start from)')
+  for k, entry in spec.items():
+    v = x[k]
+    shape, dtype = tuple(np.shape(v)), np.dtype(getattr(v, 'dtype', np.asarray(v).dtype))
+    want = tuple(lead) + tuple(entry[0])
+    if shape != want:
+      raise ValueError(f"{what}['{k}'] has shape {shape}; {hint} takes {want}")
+    ok = dtype == np.uint8 if k == 'rgb' else dtype.kind in 'iub'
+    if not ok:
+      kind = 'uint8 (0-255)' if k == 'rgb' else 'integer bin indices'
+      conv = '' if k == 'rgb' else ' (specs.unit_to_bin / unit_to_ternary map values in [-1, 1])'
+      raise ValueError(f"{what}['{k}'] is {dtype}; the contract's {k} is {kind}{conv}")
+
+
 def clip_action(action: dict[str, jax.Array]) -> dict[str, jax.Array]:
   """Clip every field into its valid range (out-of-range actions are clipped, never NaN)."""
   return {

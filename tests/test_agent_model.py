@@ -196,6 +196,21 @@ def test_actor_shapes_ranges_under_vmap_and_jit():
   assert any(not np.array_equal(a3[k], a[k]) for k in a)
 
 
+def test_actor_names_a_bad_observation():
+  """The actor takes one env's uint8 frame and int tokens: a batch without vmap, or a float frame
+  (an image scaled to [0, 1]), stops at trace time with the fix instead of acting on it."""
+  init_carry, act = mia_jax.make_actor(tiny())
+  carry, key = jax.tree.map(lambda x: x[0], init_carry(1)), jax.random.key(0)
+  rgb = jnp.zeros((72, 96, 3), jnp.uint8)
+  text = jnp.zeros((32,), jnp.int32)
+  cases = ((dict(rgb=rgb[None], text=text), r"'rgb'\] has shape \(1, 72, 96, 3\).*vmap act"),
+           (dict(rgb=rgb.astype(jnp.float32), text=text),
+            r"'rgb'\] is float32.*uint8"), (dict(rgb=rgb), r"lacks the fields \['text'\]"))
+  for obs, match in cases:
+    with pytest.raises(ValueError, match=match):
+      act(None, carry, obs, key)
+
+
 def test_actor_unbatched_matches_vmapped():
   """Unbatched, the actor skips the text decoder on silent steps (lax.cond); vmapped, both sides
   run (select). Both paths must give the same actions, speaking or silent."""

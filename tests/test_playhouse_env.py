@@ -189,6 +189,26 @@ def test_specs_and_noop(env, fns):
   assert env.render_human(s).shape == tuple(env.cfg.human_view) + (3,)
 
 
+@pytest.mark.parametrize('change,match', [
+    (lambda a: a.pop('grab'), r"lacks the fields \['grab'\].*noop_action"),
+    (lambda a: a.update(move=jnp.zeros((64, 2), jnp.int32)), r"'move'\] has shape \(64, 2\).*vmap"),
+    (lambda a: a.update(look=jnp.zeros((2,), jnp.float32)), r"'look'\] is float32.*unit_to_bin"),
+    (lambda a: a.update(text=0), r"'text'\] has shape \(\).*\(25,\)"),
+])
+def test_bad_actions_raise_at_the_boundary(env, change, match):
+  """A researcher's own action dict is checked at trace time (static shapes): a missing field, a
+  batched action given to one env, float values where bins are meant each name the fix."""
+  a = env.noop_action()
+  change(a)
+  with pytest.raises(ValueError, match=match):
+    env.step(None, a)  # the check comes before the state is read
+  macro = {k: jnp.broadcast_to(jnp.asarray(v), (specs.MACRO,) + jnp.shape(v)) for k, v in a.items()}
+  with pytest.raises(ValueError, match='actions'):
+    env.macro_step(None, macro)
+  with pytest.raises(ValueError, match=r'leading axis of 8'):
+    env.macro_step(None, env.noop_action())
+
+
 @pytest.mark.parametrize('field,value,match', [
     ('max_rooms', 0, 'max_rooms'),
     ('min_rooms', 0, 'min_rooms'),

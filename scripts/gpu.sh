@@ -6,9 +6,9 @@
 #                                             # (MIA_GPU_DRY=1: the same on the CPU, tiny sizes)
 #   bash scripts/gpu.sh figures               # <= 8.5 min: the baseline step's compile and MFU,
 #                                             # kinematic env-steps/s, the stream's compile and rate
-#   bash scripts/gpu.sh transfer_gate         # <= 8.5 min: the expert gate of clear and the drum
-#                                             # (512 games, default and tiny), the clear probe on
-#                                             # two seed ranges, traces of failed clear games
+#   bash scripts/gpu.sh transfer_gate         # <= 14 min: the expert gate of clear and the drum
+#                                             # (512 games) and traces of failed clear games, default
+#                                             # and tiny houses; the clear probe on two seed ranges
 #   bash scripts/gpu.sh bench                 # <= 6 min: env and render, MJX env-steps/s, train MFU
 #                                             # at batch 32 (profiled), soak, MFU at batch 128
 #   bash scripts/gpu.sh envs                  # <= 3 min: the env-steps/s of both backends alone
@@ -164,23 +164,23 @@ case "$1" in
     env_both 150; soak_mjx 90 0; gate_mjx 320
     phase "mjx_all done"; tail -n 30 "$OUT/bench.jsonl" ;;
   transfer_gate)  # issue 38 on the GPU, most-wanted first: the expert gate of the transfer
-    # prompts (clear, the drum's colour and lift), 512 games each, default house; the expert's
-    # clear probe there on two seed ranges (100 episodes each); step traces of the first three
-    # failed clear games; then the same gate and probes on the tiny house
+    # prompts (clear, the drum's colour and lift), 512 games each, and step traces of the first
+    # three failed clear games, on the default house, then the tiny one; then the expert's clear
+    # probe on two seed ranges (100 episodes each) on both
     for house in default tiny; do
       bench_one "$([ $house = default ] && echo 150 || echo 110)" "gate_$house" \
         python3 benchmarks/bench_expert_gate.py --config $house --prompts clear,drum_color,drum_lift \
         --games 512 --batch 512
+      ids=$(python3 -c "import json,sys; r=[json.loads(l) for l in open(sys.argv[1]) if '\"prompt\": \"clear\"' in l]; print(','.join(map(str, r[-1]['failures'][:3])) if r else '')" "runs/logs/gate_$house.log")
+      [ -n "$ids" ] && bench_one 90 "trace_$house" python3 benchmarks/trace_gate_game.py \
+        --prompt clear --config $house --ids "$ids"
+    done
+    for house in default tiny; do
       for seed in 0 777; do
         bench_one 70 "probe_${house}_$seed" python3 -m playhouse_mjx.evaluate --policy expert \
           --probes clear --episodes 100 --config $house --seed $seed --no-progress \
           --out "runs/logs/probe_${house}_$seed"
       done
-      if [ $house = default ]; then
-        ids=$(python3 -c "import json,sys; r=[json.loads(l) for l in open(sys.argv[1]) if '\"prompt\": \"clear\"' in l]; print(','.join(map(str, r[-1]['failures'][:3])) if r else '')" "runs/logs/gate_default.log")
-        [ -n "$ids" ] && bench_one 90 trace_default python3 benchmarks/trace_gate_game.py \
-          --prompt clear --config default --ids "$ids"
-      fi
     done
     phase "transfer_gate done"; cat "$OUT/bench.jsonl" ;;
   mjx)  # issue 17 on the GPU: the expert gate and the expert's six probes with physics='mjx'

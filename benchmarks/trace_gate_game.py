@@ -6,8 +6,9 @@
 A game is `gate.game_keys(seed, prompt, [id])`, as in the gate; the games run batched together
 (as the gate runs them; numerics may differ from a batch of another size, so a failure seen in the
 gate may not repeat here). From --from-step on, one line per game and step: the solver's position,
-the held object, the instruction's first two objects (position, velocity, spin, at rest) and the
-objects not at rest (height, speed, spin, how far they moved and turned in the step); a game whose
+the held object, the instruction's first two objects (position, velocity, spin, at rest), the
+objects on or in its furniture (clear, what_on) and the objects not at rest (height, speed,
+spin, how far they moved and turned in the step); a game whose
 state turns non-finite is reported at that step and then left out. The last line is JSON: for
 each game, success, the step the instruction ended (-1: never), and the first non-finite step
 (-1: none).
@@ -25,6 +26,7 @@ import numpy as np
 
 from playhouse_mjx import catalogue as cat
 from playhouse_mjx.expert import gate
+from playhouse_mjx.language import relations as rel
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from variants import preset_config  # noqa: E402  (benchmarks/ is not a package)
@@ -70,6 +72,7 @@ def main():
     carry = runner.run_chunk(carry)
     st = carry[0]
     o = st.objects
+    on_furn = jax.vmap(rel.furniture_objects)(st.house, o, st.game.args[:, 2])
     for j, gid in enumerate(ids):
       if first_bad[gid] >= 0:
         continue
@@ -91,6 +94,9 @@ def main():
                        f'vel {rounded(o.vel[j, k], 2)} '
                        f'spin {rounded(o.angvel[j, k], 1)} '
                        f'rest {bool(o.resting[j, k])}')
+      if int(a[2]) >= 0:  # clear, what_on, ...: what rests on / in the instruction's furniture
+        on = np.nonzero(np.asarray(on_furn[j]))[0].tolist()
+        parts.append(f'on furniture {int(a[2])}: {on}')
       moving = np.nonzero(np.asarray(o.mask[j]) & ~np.asarray(o.resting[j]))[0].tolist()
       parts.append('not at rest ' + ', '.join(
           f'{k}:{cat.OBJECT_NAMES[int(o.category[j, k])]} z {float(o.pos[j, k, 2]):.3f} '

@@ -85,7 +85,8 @@ def check_fields(x, spec: dict, lead: tuple[int, ...], what: str, hint: str) -> 
                      '(specs.noop_action() gives a complete one to start from)')
   for k, entry in spec.items():
     v = x[k]
-    shape, dtype = tuple(np.shape(v)), np.dtype(getattr(v, 'dtype', np.asarray(v).dtype))
+    a = v if hasattr(v, 'dtype') else np.asarray(v)  # tracers stay tracers: static shape, dtype
+    shape, dtype = tuple(a.shape), np.dtype(a.dtype)
     want = tuple(lead) + tuple(entry[0])
     if shape != want:
       raise ValueError(f"{what}['{k}'] has shape {shape}; {hint} takes {want}")

@@ -209,6 +209,15 @@ def test_bad_actions_raise_at_the_boundary(env, change, match):
     env.macro_step(None, env.noop_action())
 
 
+def test_the_action_check_passes_traced_actions():
+  """Under jit and vmap the check reads tracers' static shapes and dtypes, never their values."""
+  check = lambda a: specs.check_fields(a, specs.ACTION_SPEC, (), 'action', 'one env step')
+  jax.jit(lambda a: check(a) or a['grab'])(specs.noop_action())
+  jax.jit(jax.vmap(lambda a: check(a) or a['grab']))(specs.noop_action((3,)))
+  with pytest.raises(ValueError, match="'move'"):
+    jax.jit(lambda a: check(a) or a['grab'])(dict(specs.noop_action(), move=jnp.zeros(3, int)))
+
+
 @pytest.mark.parametrize('field,value,match', [
     ('max_rooms', 0, 'max_rooms'),
     ('min_rooms', 0, 'min_rooms'),

@@ -371,3 +371,38 @@ def test_aim_per_frame_arrives_on_target_as_a_frame_begins():
   assert all(i <= j for i, j in zip(on, on0)), (on, on0)
   waited, waited0 = still_before(acts, on[0]), still_before(runs[False][1][0], on0[0])
   assert waited0 >= 3 and waited < waited0, (waited, waited0)
+
+
+@pytest.mark.slow  # a minute or more of CPU compiles: CI runs it after the README command
+def test_clear_carries_each_object_off_the_furniture():
+  """clear: each object is carried to the floor in front of the furniture and put down once. The
+  failure this guards (expert gate, default house, seed 0, games 5 / 17 / 20: 110 of 505 clear
+  games failed): the task's object left out the held one, so the expert let go of everything
+  it picked up, right after the grab, and where the hold point was over the furniture the object
+  fell back on it, grab after grab, until the time ran out."""
+  one = M.make_state(CFG, P.PROMPT_ID['clear'], [-1, -1, 0, -1])  # object 0 on the table
+  objs = one.objects
+  two = one.replace(objects=objs.replace(pos=objs.pos.at[2].set(jnp.array([2.2, 4.5, 0.85]))))
+  st = jax.tree.map(lambda *x: jnp.stack(x), one, two)
+
+  def run(st, key):
+    es = expert.init(st, CFG)
+
+    def body(c, k):
+      st, es = c
+      a, es = expert.act(es, st, k, CFG)
+      nxt = M.step(st, a, CFG)
+      return (nxt, es), nxt.solver.held
+
+    return jax.lax.scan(body, (st, es), jax.random.split(key, 400))
+
+  (final, _), held = jax.jit(jax.vmap(run))(st, jax.random.split(jax.random.PRNGKey(0), 2))
+  held = np.asarray(held)
+  for c, objects in enumerate(([0], [0, 2])):
+    on = np.asarray(
+        R.furniture_objects(jax.tree.map(lambda x: x[c], final.house),
+                            jax.tree.map(lambda x: x[c], final.objects), 0))
+    assert not on.any() and int(final.solver.held[c]) == -1, (c, np.nonzero(on)[0])
+    grabs = np.nonzero((held[c, 1:] >= 0) & (held[c, :-1] < 0))[0] + 1
+    assert sorted(set(held[c][held[c] >= 0].tolist())) == objects, held[c]
+    assert len(grabs) == len(objects), grabs  # one grab per object, no drop and re-grab

@@ -186,7 +186,9 @@ def _what_now(w: _W) -> _W:
   # After a release wait for the judge; if the object settled and no success came, retry.
   retry = es.released & objs.resting[obj] & (es.settle > w.settle_steps) & ~g.success
   es = es.replace(released=es.released & ~retry)
-  fetching = wants_obj & ~holding_it & ~es.released & ~g.success
+  # A release waits for the judge before another fetch, except in clear, where the next object to
+  # fetch is another one (the released one is off the furniture, or object_on names it again).
+  fetching = wants_obj & ~holding_it & (~es.released | (mode == K.CLEAR)) & ~g.success
   carrying = holding_it & ~g.success
   finished = (g.success | es.spoken | (mode == K.IDLE) | ((mode == K.CLEAR) & ~wants_obj &
                                                           (held < 0)))

@@ -79,7 +79,11 @@ def decode(state: State) -> Task:
   q_idx = jnp.where(match >= 0, match, jnp.where(on_furn >= 0, on_furn, a[3]))
   # count: several may match; scanning the room shows them all (house-wide: look at one).
   count_scan = (p == _pid('count')) & (a[3] >= 0)
-  clear_obj = object_on(state, a[2])
+  # clear: the object in hand while one is carried off (object_on leaves the held one out, so
+  # without this the expert let go of every object it picked up: it dropped back on the furniture
+  # whenever the hold point was over it, gate default seed 0 games 5, 17, 20), else the next one
+  # still on the furniture.
+  clear_obj = jnp.where(state.solver.held >= 0, state.solver.held, object_on(state, a[2]))
 
   table = {  # prompt -> (mode, obj, ref_kind, ref_idx, rel, scan)
       'go': (GO, m1, go_kind, go_idx, T.NEAR, go_kind == T.ROOM),

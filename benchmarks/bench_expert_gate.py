@@ -4,7 +4,7 @@ See `playhouse_mjx.expert.gate` for how games are made and scored. Prints one JS
 type (success over feasible games, failure game ids, per-variant success, mean steps to success)
 and a summary line with the gate (>= 0.98 on every prompt type).
 
-Usage: python benchmarks/bench_expert_gate.py --games 1000 [--config default|tiny] [--batch 256]
+Usage: python benchmarks/bench_expert_gate.py --games 1000 [--config default|tiny|playroom] [--batch 256]
        [--physics kinematic|mjx] [--prompts go,lift,clear,drum_lift,...] [--seed 0] [--steps N]
        [--out results.jsonl]
        python benchmarks/bench_expert_gate.py --speed 256   # ms per expert.act vs env.step
@@ -62,7 +62,7 @@ def main(argv=None):
   ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
   ap.add_argument('--games', type=int, default=1000, help='games per prompt type')
   ap.add_argument('--batch', type=int, default=256)
-  ap.add_argument('--config', choices=('default', 'tiny'), default='default')
+  ap.add_argument('--config', choices=tuple(ph.PRESETS), default='default')
   ap.add_argument('--physics',
                   choices=('kinematic', 'mjx'),
                   default='kinematic',
@@ -81,7 +81,7 @@ def main(argv=None):
                   default=0,
                   help='only time expert.act vs env.step at this batch size')
   args = ap.parse_args(argv)
-  cfg = ph.default_config() if args.config == 'default' else ph.tiny_config()
+  cfg = ph.preset(args.config)
   cfg.physics = args.physics
   if args.speed:
     print(json.dumps(speed(cfg, args.speed)), flush=True)

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import playhouse_mjx as ph
 from playhouse_mjx import catalogue as cat
 from playhouse_mjx.expert import gate
 from playhouse_mjx.language import relations as rel
@@ -54,7 +55,7 @@ def main():
                  help='gate type (gate.TYPES), e.g. together, clear, drum_lift')
   p.add_argument('--ids', required=True, help='comma list of game ids')
   p.add_argument('--seed', type=int, default=0)
-  p.add_argument('--config', default='tiny', choices=['default', 'tiny'])
+  p.add_argument('--config', default='tiny', choices=sorted(ph.PRESETS))
   p.add_argument('--physics', default='kinematic', choices=['kinematic', 'mjx'])
   p.add_argument('--from-step', type=int, default=0, help='first step to print')
   p.add_argument('--steps', type=int, default=0, help='steps to run (default instr_timeout)')

@@ -30,7 +30,11 @@ STEPS = 260
 
 def _rollout(cases, key=0, cfg=CFG):
   """(final (state, estate), per-step (action, held slot, object positions)) for every case."""
-  states = [M.make_state(cfg, P.PROMPT_ID[p], a) for p, a in cases]
+  return _run([M.make_state(cfg, P.PROMPT_ID[p], a) for p, a in cases], key, cfg)
+
+
+def _run(states, key=0, cfg=CFG, steps=STEPS):
+  """`_rollout` from the given mock states."""
   st = jax.tree.map(lambda *x: jnp.stack(x), *states)
 
   def one(st, key):
@@ -42,9 +46,9 @@ def _rollout(cases, key=0, cfg=CFG):
       nxt = M.step(st, a, cfg)
       return (nxt, es), (a, nxt.solver.held, nxt.objects.pos)
 
-    return jax.lax.scan(body, (st, es), jax.random.split(key, STEPS))
+    return jax.lax.scan(body, (st, es), jax.random.split(key, steps))
 
-  keys = jax.random.split(jax.random.PRNGKey(key), len(cases))
+  keys = jax.random.split(jax.random.PRNGKey(key), len(states))
   return jax.jit(jax.vmap(one))(st, keys)
 
 
@@ -383,20 +387,7 @@ def test_clear_carries_each_object_off_the_furniture():
   one = M.make_state(CFG, P.PROMPT_ID['clear'], [-1, -1, 0, -1])  # object 0 on the table
   objs = one.objects
   two = one.replace(objects=objs.replace(pos=objs.pos.at[2].set(jnp.array([2.2, 4.5, 0.85]))))
-  st = jax.tree.map(lambda *x: jnp.stack(x), one, two)
-
-  def run(st, key):
-    es = expert.init(st, CFG)
-
-    def body(c, k):
-      st, es = c
-      a, es = expert.act(es, st, k, CFG)
-      nxt = M.step(st, a, CFG)
-      return (nxt, es), nxt.solver.held
-
-    return jax.lax.scan(body, (st, es), jax.random.split(key, 400))
-
-  (final, _), held = jax.jit(jax.vmap(run))(st, jax.random.split(jax.random.PRNGKey(0), 2))
+  (final, _), (_, held, _) = _run([one, two], steps=400)
   held = np.asarray(held)
   for c, objects in enumerate(([0], [0, 2])):
     on = np.asarray(

@@ -36,7 +36,23 @@ def _phase_cell(name: str, v: float) -> str:
 
 
 def read_metrics(workdir: str) -> list[dict]:
-  return read_jsonl(os.path.join(workdir, 'metrics.jsonl'))
+  """metrics.jsonl without the rows a resume superseded (see `latest_rows`)."""
+  return latest_rows(read_jsonl(os.path.join(workdir, 'metrics.jsonl')))
+
+
+def latest_rows(rows: list[dict]) -> list[dict]:
+  """The rows of the run as it went on: a run stopped past its last checkpoint and resumed from
+  it logs the steps after the checkpoint again, so a row whose step is below an earlier row's
+  drops the earlier rows from that step on (the trajectory the resume threw away)."""
+  kept: list[dict] = []
+  last = -1
+  for row in rows:
+    if 'step' in row:
+      if row['step'] < last:
+        kept = [r for r in kept if r.get('step', -1) < row['step']]
+      last = row['step']
+    kept.append(row)
+  return kept
 
 
 def read_eval(workdir: str) -> dict:

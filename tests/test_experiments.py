@@ -355,6 +355,21 @@ def test_run_stops_after_a_preempted_training_and_resumes_it(tmp_path, monkeypat
   assert not common.Stages(w).is_done('train') and common.Stages(w).is_done('generate')
 
 
+def test_reports_drop_the_rows_a_resume_logged_again(tmp_path):
+  """Killed at step 45 with its last checkpoint at 40, a run resumed there logs 41-45 again: the
+  report reads the resumed trajectory only; rows sharing a step (train, val, probe) all stay."""
+  rows = [{'step': s, 'loss': 1.0} for s in (10, 20, 30, 40)] + [{'step': 40, 'val/loss': 2.0}]
+  rows += [{'step': s, 'loss': 9.0} for s in (41, 43, 45)]  # the thrown-away steps
+  rows += [{'step': s, 'loss': 0.5} for s in (41, 43, 45, 50)] + [{'step': 50, 'probe/go': 0.3}]
+  with open(tmp_path / 'metrics.jsonl', 'w') as f:
+    f.write(''.join(json.dumps(r) + '\n' for r in rows))
+  got = report.read_metrics(str(tmp_path))
+  assert [(r['step'], r.get('loss')) for r in got] == [(10, 1.0), (20, 1.0), (30, 1.0), (40, 1.0),
+                                                       (40, None), (41, 0.5), (43, 0.5), (45, 0.5),
+                                                       (50, 0.5), (50, None)]
+  assert report.latest_rows(rows[:5]) == rows[:5]  # a run never resumed is read as written
+
+
 def test_publish_adds_the_other_decoding_of_the_same_checkpoint(tmp_path):
   """`evaluate --decoding sample` beside a greedy run: publish shows both agent columns; an
   eval_sample of another step (stale) is left out."""

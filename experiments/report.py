@@ -25,8 +25,9 @@ from experiments.common import read_jsonl  # noqa: E402
 
 # playhouse_mjx.phases.ORDER, repeated so that reports need no JAX import
 PHASE_ORDER = ('min_dist', 'end_within_reach', 'reach', 'aimed', 'grabbed', 'lifted', 'released',
-               'aim_steps', 'longest_hold')
-STEP_PHASES = ('aim_steps', 'longest_hold')  # counts of env steps (phases.STEP_COUNTS)
+               'aim_steps', 'aim_frames', 'longest_hold')
+STEP_PHASES = ('aim_steps', 'aim_frames', 'longest_hold'
+              )  # counts of env steps (phases.STEP_COUNTS)
 
 
 def _phase_cell(name: str, v: float) -> str:
@@ -195,7 +196,8 @@ def phase_table(results: dict) -> list[str]:
       'Share of episodes that got the target within reach, aimed at it (the grab\'s pick), '
       'grabbed, lifted it above the judge\'s height and released it; min_dist: the closest the '
       'solver came (mean, m); end_within_reach: go episodes ending within the judge\'s distance; '
-      'aim_steps: steps aimed at it with nothing held, longest_hold: the longest hold (means).', '',
+      'aim_steps: steps aimed at it with nothing held, aim_frames: those of them that end on a '
+      'frame (the states the agent chooses from), longest_hold: the longest hold (means).', '',
       '| probe | phase | ' + ' | '.join(pols) + ' |', '|---' * (len(pols) + 2) + '|'
   ] + rows + ['']
 

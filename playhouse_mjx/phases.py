@@ -30,10 +30,14 @@ Per-episode phases, each "at some counted step" (0/1, the summary gives the shar
   grabbed           the solver holds the object (`Solver.held`).
   lifted            held with its centre at least `judge.LIFT_Z` high (the judge's lift test).
   released          not held after having been held (position: let go).
-Two counts of counted steps (env steps in `evaluate`'s rollouts; the summary gives the mean):
+Three counts of counted steps (env steps in `evaluate`'s rollouts; the summary gives the mean):
   aim_steps         steps the grab's pick is the object while nothing is held: how long the aim
                     dwells on it, the window a press has (the expert stops on it; an agent that
                     sweeps the view past it gets one or two).
+  aim_frames        the same, counting only the steps that end on a frame (t a multiple of
+                    specs.MACRO): the states an agent sees and chooses its next 8 actions from, so
+                    the aims it can press on (an aim that only falls between frames is one it
+                    sweeps through blind).
   longest_hold      the longest run of consecutive steps holding the object: a lift needs it held
                     until it is up, so a press followed by a release on the next step (a grab
                     button sampled independently on each of a macro step's 8 steps) shows here.
@@ -50,12 +54,13 @@ import numpy as np
 
 from playhouse_mjx import physics
 from playhouse_mjx import probes as probes_lib
+from playhouse_mjx import specs
 from playhouse_mjx.language import judge
 from playhouse_mjx.language import prompts
 from playhouse_mjx.language import relations as rel
 
 GO = ('min_dist', 'end_within_reach')
-STEP_COUNTS = ('aim_steps', 'longest_hold')
+STEP_COUNTS = ('aim_steps', 'aim_frames', 'longest_hold')
 LIFT = ('min_dist', 'reach', 'aimed', 'grabbed', 'lifted') + STEP_COUNTS
 POSITION = LIFT[:5] + ('released',) + STEP_COUNTS
 ORDER = GO + POSITION[1:]  # every phase, as tables list them
@@ -119,6 +124,7 @@ def init(states, cfg) -> dict:
       'min_dist': jnp.full(prompt.shape, jnp.inf, jnp.float32),
       'end_within_reach': no,
       'aim_steps': jnp.zeros(prompt.shape, jnp.int32),
+      'aim_frames': jnp.zeros(prompt.shape, jnp.int32),
       'hold_run': jnp.zeros(prompt.shape, jnp.int32),
       'longest_hold': jnp.zeros(prompt.shape, jnp.int32),
       **{
@@ -135,6 +141,8 @@ def _count(acc, states, cfg, counted):
   grabbed = acc['grabbed'] | f['held']
   aimed = acc['aimed'] | f['aimed'] | grabbed
   hold_run = jnp.where(f['held'], acc['hold_run'] + 1, 0)
+  free_aim = f['aimed'] & ~f['held']
+  on_frame = states.t % specs.MACRO == 0
   new = {
       'min_dist': jnp.minimum(acc['min_dist'], dist),
       'end_within_reach': within,
@@ -143,7 +151,8 @@ def _count(acc, states, cfg, counted):
       'grabbed': grabbed,
       'lifted': acc['lifted'] | f['lifted'],
       'released': acc['released'] | (acc['grabbed'] & ~f['held']),
-      'aim_steps': acc['aim_steps'] + (f['aimed'] & ~f['held']).astype(jnp.int32),
+      'aim_steps': acc['aim_steps'] + free_aim.astype(jnp.int32),
+      'aim_frames': acc['aim_frames'] + (free_aim & on_frame).astype(jnp.int32),
       'hold_run': hold_run,
       'longest_hold': jnp.maximum(acc['longest_hold'], hold_run)
   }

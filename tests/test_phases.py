@@ -88,6 +88,10 @@ def test_accumulator_counts_live_steps_only_and_sees_a_release():
   assert [v['longest_hold'] for v in seen] == [0, 0, 1, 1, 1, 1]  # one step held
   # aimed with nothing held: `dropped` and `ended` (its last counted step), not `after`
   assert [v['aim_steps'] for v in seen] == [0, 0, 0, 1, 2, 2]
+  assert [v['aim_frames'] for v in seen] == [0, 0, 0, 1, 2, 2]  # every state here has t = 0
+  between = phases.update(phases.init(batch(near), CFG), batch(dropped.replace(t=jnp.int32(3))),
+                          CFG)  # aimed on a step that ends between two frames
+  assert float(between['aim_steps'][0]) == 1 and float(between['aim_frames'][0]) == 0
   np.testing.assert_allclose([v['min_dist'] for v in seen], [4.0, 1.2, 1.2, 0.5, 0.5, 0.5],
                              atol=1e-5)
   # within GO_DIST (1.5 m) on the last counted step (`ended`), though the solver left after it
@@ -99,6 +103,7 @@ def test_accumulator_counts_live_steps_only_and_sees_a_release():
                                                                     grabbed=1.0,
                                                                     lifted=1.0,
                                                                     aim_steps=2.0,
+                                                                    aim_frames=2.0,
                                                                     longest_hold=1.0)
   assert phases.names('color') == () and phases.summary({}, 'color') == {}
   assert phases.names('go') == ('min_dist', 'end_within_reach')

@@ -26,8 +26,7 @@ from experiments.common import read_jsonl  # noqa: E402
 # playhouse_mjx.phases.ORDER, repeated so that reports need no JAX import
 PHASE_ORDER = ('min_dist', 'end_within_reach', 'reach', 'aimed', 'grabbed', 'lifted', 'released',
                'aim_steps', 'aim_frames', 'longest_hold')
-STEP_PHASES = ('aim_steps', 'aim_frames', 'longest_hold'
-              )  # counts of env steps (phases.STEP_COUNTS)
+STEP_PHASES = PHASE_ORDER[-3:]  # the counts of env steps (phases.STEP_COUNTS)
 
 
 def _phase_cell(name: str, v: float) -> str:
